@@ -1,0 +1,104 @@
+"""Speed of the guidance core: microseconds per decision against 1, 10, 100 and 1000 tracks.
+
+A decision here is what a tick of the avoider costs in the core: the collision cone of every
+track (eq 1) and its 3D closest approach, the threat mask, and eq 13 for the engagement under
+way. Choosing an aim point and synthesising parameters happen once per engagement and are timed
+separately. Figures are medians and 99th percentiles of repeated runs on this machine; the
+ratios between them are what carries over to another.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from guidance.aim import choose_aim_point
+from guidance.cone import closest_approach, collision_cone
+from guidance.engagement import law_state
+from guidance.law import paper_parameters
+from guidance.limits import VehicleLimits
+from guidance.synthesis import synthesize
+
+LIM = VehicleLimits(max_load_factor_g=0.5, max_speed_m_s=20.0)
+TRACK_COUNTS = (1, 10, 100, 1000)
+
+
+def _timeit(fn, repeat: int) -> tuple[float, float]:
+    fn()  # warm up
+    samples = np.empty(repeat)
+    for i in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        samples[i] = time.perf_counter() - t0
+    return float(np.median(samples) * 1e6), float(np.percentile(samples, 99) * 1e6)
+
+
+def _tracks(k: int, rng: np.random.Generator):
+    rel = rng.uniform(-2000, 2000, (k, 3)) * [1, 1, 0.05]
+    vel = rng.uniform(-15, 15, (k, 3)) * [1, 1, 0.1]
+    rel[0] = [300.0, 2.0, 0.0]  # one head-on threat
+    vel[0] = [-8.0, 0.0, 0.0]
+    return rel, vel
+
+
+def main() -> None:
+    rng = np.random.default_rng(1)
+    own_v = np.array([10.0, 0.0, 0.0])
+    print(__doc__.strip().splitlines()[0])
+    print(
+        f"{'tracks':>7} {'decision us (median / p99)':>28} {'per track us':>13} "
+        f"{'aim choice us':>14} {'20 Hz budget used':>18}"
+    )
+    base = None
+    for k in TRACK_COUNTS:
+        rel, vel = _tracks(k, rng)
+        radius = np.full(k, 15.0)
+        threat = np.zeros(k, dtype=bool)
+        threat[0] = True
+        aim = choose_aim_point(own_v, rel, vel, radius, threat, LIM, margin_m=10.0).aim
+        params = paper_parameters(aim.theta0_rad, aim.psi0_rad, 3.0, 0.3)
+
+        def decision(rel=rel, vel=vel, radius=radius, aim=aim, params=params):
+            rv = own_v[None, :] - vel
+            collision_cone(rel[:, :2], rv[:, :2], radius)
+            ca = closest_approach(rel, rv)
+            _ = (ca.distance_m < radius) & (ca.time_s < 30.0)
+            law_state(
+                aim,
+                params.nav_gain,
+                params.b0_rad,
+                params.b1_per_s,
+                1.0,
+                np.zeros(3),
+                rel[0],
+                vel[0],
+            )
+
+        med, p99 = _timeit(decision, 2000 if k < 1000 else 500)
+        aim_med, _ = _timeit(
+            lambda rel=rel, vel=vel, radius=radius, threat=threat: choose_aim_point(
+                own_v, rel, vel, radius, threat, LIM, margin_m=10.0
+            ),
+            300,
+        )
+        base = base or med
+        print(
+            f"{k:>7} {med:>14.1f} / {p99:>9.1f} {med / k:>13.2f} {aim_med:>14.1f} "
+            f"{med / 50_000:>17.2%}   ({med / base:.1f}x the 1-track decision)"
+        )
+
+    rel, vel = _tracks(10, rng)
+    radius = np.full(10, 15.0)
+    threat = np.zeros(10, dtype=bool)
+    threat[0] = True
+    aim = choose_aim_point(own_v, rel, vel, radius, threat, LIM, margin_m=10.0).aim
+    med, p99 = _timeit(lambda: synthesize(aim, np.zeros(3), own_v, rel, vel, radius, LIM), 30)
+    print(
+        f"parameter synthesis (60 candidates x 400 steps, 10 tracks): "
+        f"{med / 1000:.1f} ms median, {p99 / 1000:.1f} ms p99 (once per engagement)"
+    )
+
+
+if __name__ == "__main__":
+    main()

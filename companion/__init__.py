@@ -1,0 +1,1 @@
+"""The angleshift companion: the service around the guidance core, and its command line."""

@@ -1,0 +1,296 @@
+"""Aim point of minimum angle shift: which tangent, in which plane, against which intruder.
+
+In 3D the paper reduces the problem to a plane (section 4.1). Two planes are offered here:
+
+* ``horizontal`` (the paper's B_xy): the relative velocity's horizontal part turns, its vertical
+  part is kept; the protected volume is taken as the vertical cylinder over the protected
+  circle, which is conservative for a sphere.
+* ``vertical``: the relative velocity turns in the vertical plane that contains it; the sphere's
+  cross-section by that plane is the circle to clear.
+
+For each threatening track, each plane allowed and each side, the candidate is the relative
+velocity turned onto that tangent with its magnitude kept (the paper's assumption), giving the
+ownship velocity ``v_rel' + v_obs``. A candidate is valid when that velocity respects the
+airframe's limits and leaves every other track's cone too: the valid candidates are the edges of
+the union of the collision cones. The one of smallest angle shift wins; its track is binding.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import StrEnum
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from guidance.cone import Geometry, closest_approach, collision_cone
+from guidance.frames import unit_vector
+from guidance.limits import VehicleLimits, velocity_within_limits
+
+TIE_TOLERANCE_RAD = 1e-6
+"""Two shifts closer than this are a tie, settled by the configured side."""
+
+DOWN = np.array([0.0, 0.0, 1.0])
+
+
+class Plane(StrEnum):
+    HORIZONTAL = "horizontal"
+    VERTICAL = "vertical"
+
+
+@dataclass(frozen=True)
+class PlaneBasis:
+    """An avoidance plane through the ownship: in-plane axes e1, e2 and normal e3 (NED)."""
+
+    plane: Plane
+    e1: NDArray[np.float64]
+    e2: NDArray[np.float64]
+    e3: NDArray[np.float64]
+
+    def to_plane(self, vec: ArrayLike) -> NDArray[np.float64]:
+        """(..., 3) NED -> (..., 2) in-plane coordinates."""
+        v = np.asarray(vec, dtype=float)
+        return np.stack([v @ self.e1, v @ self.e2], axis=-1)
+
+    def from_plane(self, vec2: ArrayLike) -> NDArray[np.float64]:
+        """(..., 2) in-plane coordinates -> (..., 3) NED."""
+        v = np.asarray(vec2, dtype=float)
+        return v[..., :1] * self.e1 + v[..., 1:2] * self.e2
+
+
+HORIZONTAL_BASIS = PlaneBasis(
+    Plane.HORIZONTAL, np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]), DOWN.copy()
+)
+
+
+def vertical_basis(rel_vel_m_s: ArrayLike, rel_pos_m: ArrayLike) -> PlaneBasis:
+    """The vertical plane containing the relative velocity (or, if it is vertical, the line of
+    sight); e1 horizontal along it, e2 down, so positive angles descend."""
+    for vec in (np.asarray(rel_vel_m_s, dtype=float), np.asarray(rel_pos_m, dtype=float)):
+        h = np.array([vec[0], vec[1], 0.0])
+        n = np.linalg.norm(h)
+        if n > 1e-6:
+            e1 = h / n
+            return PlaneBasis(Plane.VERTICAL, e1, DOWN.copy(), np.cross(e1, DOWN))
+    return PlaneBasis(
+        Plane.VERTICAL, np.array([1.0, 0.0, 0.0]), DOWN.copy(), np.array([0.0, -1.0, 0.0])
+    )
+
+
+@dataclass(frozen=True)
+class AimPoint:
+    """The chosen aim point B and everything eq 13 needs to fly to it."""
+
+    track_index: int
+    """Index of the binding intruder in the arrays given."""
+    side: int
+    """+1: tangent at los + gamma (right turn / dive); -1: los - gamma (left turn / climb)."""
+    basis: PlaneBasis
+    theta0_rad: float
+    """In-plane sight angle from the ownship to B at t0: the tangent direction."""
+    psi0_rad: float
+    """In-plane relative-velocity angle at t0."""
+    angle_shift_rad: float
+    """3D angle between the relative velocity now and once the law has converged."""
+    aim_offset_m: NDArray[np.float64]
+    """B relative to the binding intruder's centre, NED m (fixed in the intruder's frame)."""
+    range_to_aim_m: float
+    """In-plane distance from the ownship to B at t0 (r_Bu0)."""
+    rel_speed_in_plane_m_s: float
+    """Magnitude of the in-plane relative velocity, held by the law."""
+    rel_vel_out_of_plane_m_s: NDArray[np.float64]
+    """The relative velocity's part normal to the plane, kept as it is (NED m/s)."""
+    aim_radius_m: float
+    """Radius of the circle whose tangent is flown (protected radius plus margin)."""
+    own_velocity_after_m_s: NDArray[np.float64]
+    """Ownship velocity once converged on the tangent, NED m/s."""
+
+    @property
+    def t_reach_s(self) -> float:
+        """T_reach = r_Bu0 / v_rel (section 3.4; in 3D the in-plane speed, section 4.2)."""
+        return self.range_to_aim_m / self.rel_speed_in_plane_m_s
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One tangent considered, valid or with the reason it was not."""
+
+    track_index: int
+    plane: Plane
+    side: int
+    angle_shift_rad: float
+    valid: bool
+    reason: str
+
+
+@dataclass(frozen=True)
+class AimChoice:
+    """The result of :func:`choose_aim_point`: the aim point, or why there is none."""
+
+    aim: AimPoint | None
+    candidates: tuple[Candidate, ...]
+    reason: str
+
+
+def _plane_cone(basis: PlaneBasis, p: NDArray, v: NDArray, radius: float):
+    """In-plane cone of one track: projected geometry and the circle to clear (or None)."""
+    p2, v2 = basis.to_plane(p), basis.to_plane(v)
+    if basis.plane is Plane.HORIZONTAL:
+        rho = radius
+    else:
+        off = float(p @ basis.e3)
+        if abs(off) >= radius:
+            return None, p2, v2, 0.0
+        rho = float(np.sqrt(radius**2 - off**2))
+    return collision_cone(p2[None], v2[None], rho), p2, v2, rho
+
+
+def choose_aim_point(
+    own_vel_m_s: ArrayLike,
+    rel_pos_m: ArrayLike,
+    obs_vel_m_s: ArrayLike,
+    radius_m: ArrayLike,
+    threats: ArrayLike,
+    limits: VehicleLimits,
+    *,
+    margin_m: float = 0.0,
+    horizon_s: float = np.inf,
+    allow_vertical: bool = False,
+    tie_side: int = 1,
+    sides: tuple[int, ...] = (-1, 1),
+) -> AimChoice:
+    """Choose the aim point of minimum angle shift against K tracks.
+
+    Args:
+        own_vel_m_s: (3,) ownship velocity, NED m/s.
+        rel_pos_m: (K, 3) intruder positions seen from the ownship, NED m.
+        obs_vel_m_s: (K, 3) intruder velocities, NED m/s.
+        radius_m: (K,) combined protected radius of each pair, m.
+        threats: (K,) bool, the tracks to avoid (the others are only checked against).
+        limits: the ownship's limits; a candidate velocity outside them is invalid.
+        margin_m: added to each radius for the circle whose tangent is flown.
+        horizon_s: a candidate only has to clear conflicts closer in time than this.
+        allow_vertical: also consider the vertical plane.
+        tie_side: the side taken when both sides need the same shift (+1 right, -1 left).
+        sides: the sides allowed (the paper's cases fix one).
+    """
+    own_v = np.asarray(own_vel_m_s, dtype=float)
+    p = np.asarray(rel_pos_m, dtype=float).reshape(-1, 3)
+    vo = np.asarray(obs_vel_m_s, dtype=float).reshape(-1, 3)
+    radius = np.broadcast_to(np.asarray(radius_m, dtype=float), p.shape[:1])
+    threat = np.asarray(threats, dtype=bool).reshape(-1)
+    rel_v = own_v[None, :] - vo
+
+    candidates: list[Candidate] = []
+    valid: list[tuple[float, int, int, int, AimPoint]] = []
+    planes = [Plane.HORIZONTAL, Plane.VERTICAL] if allow_vertical else [Plane.HORIZONTAL]
+    for k in np.flatnonzero(threat):
+        for plane in planes:
+            basis = (
+                HORIZONTAL_BASIS if plane is Plane.HORIZONTAL else vertical_basis(rel_v[k], p[k])
+            )
+            aim_r = radius[k] + margin_m
+            cone, _, v2, rho = _plane_cone(basis, p[k], rel_v[k], aim_r)
+            if cone is None:
+                for s in sides:
+                    candidates.append(
+                        Candidate(int(k), plane, s, np.nan, False, "plane misses the sphere")
+                    )
+                continue
+            geometry = Geometry(int(cone.geometry[0]))
+            if geometry in (Geometry.INSIDE_PROTECTED, Geometry.COINCIDENT):
+                for s in sides:
+                    candidates.append(
+                        Candidate(
+                            int(k), plane, s, np.nan, False, f"{geometry.name.lower()}: no tangent"
+                        )
+                    )
+                continue
+            speed2 = float(cone.rel_speed_m_s[0])
+            if speed2 <= 1e-6:
+                for s in sides:
+                    candidates.append(
+                        Candidate(int(k), plane, s, np.nan, False, "no in-plane relative motion")
+                    )
+                continue
+            out_of_plane = rel_v[k] - basis.from_plane(v2)
+            for s in sides:
+                theta0 = float(cone.tangent_rad[0, 0 if s < 0 else 1])
+                new_rel = basis.from_plane(unit_vector(theta0) * speed2) + out_of_plane
+                shift = _angle_between(rel_v[k], new_rel)
+                own_after = new_rel + vo[k]
+                ok, why = _check_candidate(own_after, k, p, vo, radius, horizon_s, limits)
+                tangent_pt = basis.from_plane(cone.tangent_point_m[0, 0 if s < 0 else 1])
+                candidates.append(Candidate(int(k), plane, s, shift, ok, why))
+                if ok:
+                    aim = AimPoint(
+                        track_index=int(k),
+                        side=s,
+                        basis=basis,
+                        theta0_rad=theta0,
+                        psi0_rad=float(cone.rel_angle_rad[0]),
+                        angle_shift_rad=shift,
+                        aim_offset_m=tangent_pt - p[k],
+                        range_to_aim_m=float(cone.tangent_length_m[0]),
+                        rel_speed_in_plane_m_s=speed2,
+                        rel_vel_out_of_plane_m_s=out_of_plane,
+                        aim_radius_m=rho,
+                        own_velocity_after_m_s=own_after,
+                    )
+                    # Sort key: shift (ties broken by side, then plane: horizontal first).
+                    valid.append(
+                        (
+                            round(shift / TIE_TOLERANCE_RAD),
+                            0 if s == tie_side else 1,
+                            0 if plane is Plane.HORIZONTAL else 1,
+                            len(valid),
+                            aim,
+                        )
+                    )
+    if not valid:
+        if not threat.any():
+            return AimChoice(None, tuple(candidates), "no threat to avoid")
+        reasons = "; ".join(
+            f"track {c.track_index} {c.plane.value} side {c.side:+d}: {c.reason}"
+            for c in candidates
+        )
+        return AimChoice(None, tuple(candidates), f"no tangent clears every cone ({reasons})")
+    valid.sort(key=lambda item: item[:4])
+    best = valid[0][4]
+    why = (
+        f"track {best.track_index}: {best.basis.plane.value} tangent side {best.side:+d}, "
+        f"shift {np.degrees(best.angle_shift_rad):.1f} deg, smallest of {len(valid)} valid "
+        f"of {len(candidates)} candidates"
+    )
+    return AimChoice(best, tuple(candidates), why)
+
+
+def _angle_between(a: NDArray, b: NDArray) -> float:
+    na, nb = np.linalg.norm(a), np.linalg.norm(b)
+    if na < 1e-12 or nb < 1e-12:
+        return 0.0
+    return float(np.arccos(np.clip(a @ b / (na * nb), -1.0, 1.0)))
+
+
+def _check_candidate(
+    own_after: NDArray,
+    k: int,
+    p: NDArray,
+    vo: NDArray,
+    radius: NDArray,
+    horizon_s: float,
+    limits: VehicleLimits,
+) -> tuple[bool, str]:
+    if not bool(velocity_within_limits(own_after, limits)):
+        return False, (
+            f"needs ownship velocity {np.round(own_after, 2).tolist()} m/s, outside the limits"
+        )
+    others = np.arange(p.shape[0]) != k
+    if not others.any():
+        return True, "clears the only cone"
+    ca = closest_approach(p[others], own_after[None, :] - vo[others])
+    conflict = (ca.distance_m < radius[others]) & (ca.time_s <= horizon_s)
+    if conflict.any():
+        j = int(np.flatnonzero(others)[np.flatnonzero(conflict)[0]])
+        return False, f"enters the cone of track {j}"
+    return True, "clears every cone"

@@ -1,0 +1,166 @@
+"""Collision cone (eq 1), closest approach and tangent points, for K tracks at once.
+
+All functions take arrays with a leading track axis K. ``rel_pos_m`` is where the intruder is
+seen from the ownship (intruder - ownship), ``rel_vel_m_s`` the paper's relative velocity
+(v_ownship - v_intruder): the ownship moves along ``rel_vel`` in a frame in which the intruder
+stands still (eq 4-5).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from guidance.frames import plane_angle, unit_vector, wrap_pi
+
+COINCIDENT_RANGE_M = 1e-6
+"""Below this range the line of sight has no direction."""
+
+ZERO_SPEED_M_S = 1e-9
+"""Below this relative speed the relative velocity has no direction."""
+
+
+class Geometry(IntEnum):
+    """The named cases of one ownship-track geometry."""
+
+    CLEAR = 0
+    """Relative velocity outside the cone and range closing: the track passes clear."""
+    DIVERGING = 1
+    """Range opening: no threat whatever the geometry ahead."""
+    IN_CONE = 2
+    """Eq 1 holds: on this course the ownship enters the protected circle."""
+    INSIDE_PROTECTED = 3
+    """Already inside the protected circle: no tangent exists, escape along the line of sight."""
+    ZERO_RELATIVE_SPEED = 4
+    """Both move together: range constant, no cone to speak of."""
+    COINCIDENT = 5
+    """Same position: no line of sight; treated as inside the protected circle."""
+
+
+@dataclass(frozen=True)
+class ClosestApproach:
+    """Time (s, >= 0, from now) and distance (m) of closest approach on straight courses."""
+
+    time_s: NDArray[np.float64]
+    distance_m: NDArray[np.float64]
+
+
+def closest_approach(rel_pos_m: ArrayLike, rel_vel_m_s: ArrayLike) -> ClosestApproach:
+    """Closest approach for straight courses, any dimension (K, D).
+
+    Separation over time is ``rel_pos - rel_vel * t``; its minimum over t >= 0 is at
+    ``t* = rel_pos . rel_vel / |rel_vel|^2``. Diverging tracks (t* < 0) are closest now, and
+    so are tracks with zero relative speed.
+    """
+    p = np.asarray(rel_pos_m, dtype=float)
+    v = np.asarray(rel_vel_m_s, dtype=float)
+    v2 = np.einsum("...i,...i->...", v, v)
+    pv = np.einsum("...i,...i->...", p, v)
+    moving = v2 > ZERO_SPEED_M_S**2
+    t = np.where(moving, pv / np.where(moving, v2, 1.0), 0.0)
+    t = np.maximum(t, 0.0)
+    d = np.linalg.norm(p - v * t[..., None], axis=-1)
+    return ClosestApproach(time_s=t, distance_m=d)
+
+
+@dataclass(frozen=True)
+class CollisionCone:
+    """The collision cone of each track in one plane; every field has the track axis K first.
+
+    ``tangent_rad[:, 0]`` is side -1 (``los - gamma``), ``tangent_rad[:, 1]`` side +1.
+    """
+
+    range_m: NDArray[np.float64]
+    range_rate_m_s: NDArray[np.float64]
+    los_rad: NDArray[np.float64]
+    half_angle_rad: NDArray[np.float64]
+    rel_speed_m_s: NDArray[np.float64]
+    rel_angle_rad: NDArray[np.float64]
+    geometry: NDArray[np.int64]
+    in_cone: NDArray[np.bool_]
+    tangent_rad: NDArray[np.float64]
+    tangent_length_m: NDArray[np.float64]
+    tangent_point_m: NDArray[np.float64]
+    closest: ClosestApproach
+
+    def shift_to_tangent_rad(self) -> NDArray[np.float64]:
+        """Signed turn (rad) of the relative velocity onto each tangent, shape (K, 2)."""
+        return wrap_pi(self.tangent_rad - self.rel_angle_rad[:, None])
+
+
+def collision_cone(
+    rel_pos_m: ArrayLike, rel_vel_m_s: ArrayLike, radius_m: ArrayLike
+) -> CollisionCone:
+    """Collision cone of K tracks in a plane (eq 1).
+
+    Args:
+        rel_pos_m: (K, 2) intruder position seen from the ownship, m.
+        rel_vel_m_s: (K, 2) relative velocity v_own - v_intruder, m/s.
+        radius_m: (K,) or scalar combined protected radius, m.
+
+    The cone's axis is the line of sight ``los``; its half-angle is ``gamma = asin(R / r)``.
+    The relative velocity angle ``psi`` is inside when ``los - gamma < psi < los + gamma``,
+    which is the paper's ``theta_Ru - 2 gamma < psi_rel < theta_Ru`` with
+    ``theta_Ru = los + gamma``. Tangent points lie at ``sqrt(r^2 - R^2)`` along each tangent.
+    """
+    p = np.atleast_2d(np.asarray(rel_pos_m, dtype=float))
+    v = np.atleast_2d(np.asarray(rel_vel_m_s, dtype=float))
+    radius = np.broadcast_to(np.asarray(radius_m, dtype=float), p.shape[:1])
+    rng = np.hypot(p[:, 0], p[:, 1])
+    speed = np.hypot(v[:, 0], v[:, 1])
+
+    coincident = rng < COINCIDENT_RANGE_M
+    still = speed < ZERO_SPEED_M_S
+    inside = (rng <= radius) & ~coincident
+
+    rel_angle = plane_angle(v)
+    los = plane_angle(p)
+    # Coincident: no line of sight. Take it along the relative velocity, so that "escape along
+    # the line of sight" (away from the intruder) means reversing the relative velocity.
+    los = np.where(coincident, np.where(still, 0.0, rel_angle), los)
+    # Zero relative speed: no direction of motion. Report it along the line of sight so that
+    # the angle shifts below measure from there, and flag the case.
+    rel_angle = np.where(still, los, rel_angle)
+
+    safe_rng = np.where(coincident, 1.0, rng)
+    range_rate = np.where(
+        coincident, -speed, -np.einsum("ki,ki->k", p, v) / safe_rng
+    )  # eq 4: r_dot = -v_rel cos(theta - psi)
+
+    outside = ~(inside | coincident)
+    ratio = np.where(outside, radius / np.where(outside, rng, 1.0), 1.0)
+    # Inside (or on) the circle every closing direction is a collision; the limiting directions
+    # are perpendicular to the line of sight, where the range stops closing.
+    half = np.where(outside, np.arcsin(np.clip(ratio, 0.0, 1.0)), np.pi / 2.0)
+    tangent = np.stack([wrap_pi(los - half), wrap_pi(los + half)], axis=1)
+    length = np.where(outside, np.sqrt(np.maximum(rng**2 - radius**2, 0.0)), 0.0)
+    tangent_point = unit_vector(tangent) * length[:, None, None]
+
+    off_axis = np.abs(wrap_pi(rel_angle - los))
+    in_cone_eq1 = outside & ~still & (off_axis < half)
+    diverging = outside & ~still & (range_rate >= 0.0)
+
+    geometry = np.full(p.shape[0], int(Geometry.CLEAR), dtype=np.int64)
+    geometry[in_cone_eq1] = Geometry.IN_CONE
+    geometry[diverging] = Geometry.DIVERGING
+    geometry[outside & still] = Geometry.ZERO_RELATIVE_SPEED
+    geometry[inside] = Geometry.INSIDE_PROTECTED
+    geometry[coincident] = Geometry.COINCIDENT
+
+    return CollisionCone(
+        range_m=rng,
+        range_rate_m_s=range_rate,
+        los_rad=los,
+        half_angle_rad=half,
+        rel_speed_m_s=speed,
+        rel_angle_rad=rel_angle,
+        geometry=geometry,
+        in_cone=in_cone_eq1 | inside | coincident,
+        tangent_rad=tangent,
+        tangent_length_m=length,
+        tangent_point_m=tangent_point,
+        closest=closest_approach(p, v),
+    )

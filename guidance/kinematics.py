@@ -1,0 +1,84 @@
+"""Relative kinematics (eq 2-5, 21-22) and the ownship velocity solution (eq 26-28)."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from guidance.frames import G_M_S2
+
+
+def relative_kinematics(
+    range_m: ArrayLike, theta_rad: ArrayLike, rel_speed_m_s: ArrayLike, psi_rel_rad: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Range rate (m/s) and sight-angle rate (rad/s) to a point fixed in the intruder's frame.
+
+    Eq 4: r_dot = -v_rel cos(theta - psi_rel); eq 5: r theta_dot = v_rel sin(theta - psi_rel).
+    With eq 13 substituted for psi_rel these are eq 21-22.
+    """
+    r = np.asarray(range_m, dtype=float)
+    off = np.asarray(theta_rad, dtype=float) - np.asarray(psi_rel_rad, dtype=float)
+    v = np.asarray(rel_speed_m_s, dtype=float)
+    return -v * np.cos(off), v * np.sin(off) / r
+
+
+def absolute_kinematics(
+    range_m: ArrayLike,
+    theta_rad: ArrayLike,
+    own_speed_m_s: ArrayLike,
+    own_angle_rad: ArrayLike,
+    obs_speed_m_s: ArrayLike,
+    obs_angle_rad: ArrayLike,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Eq 2-3: the same rates from both bodies' own speeds (m/s) and path angles (rad)."""
+    th = np.asarray(theta_rad, dtype=float)
+    vu, pu = np.asarray(own_speed_m_s, dtype=float), np.asarray(own_angle_rad, dtype=float)
+    vo, po = np.asarray(obs_speed_m_s, dtype=float), np.asarray(obs_angle_rad, dtype=float)
+    r_dot = vo * np.cos(th - po) - vu * np.cos(th - pu)
+    theta_dot = (vu * np.sin(th - pu) - vo * np.sin(th - po)) / np.asarray(range_m, dtype=float)
+    return r_dot, theta_dot
+
+
+def ownship_velocity(rel_vel_m_s: ArrayLike, obs_vel_m_s: ArrayLike) -> NDArray[np.float64]:
+    """The ownship velocity (m/s) that realises a relative velocity: v_uav = v_rel + v_obs.
+
+    This is eq 27-28 integrated: against an intruder in uniform motion the relative
+    acceleration is the ownship's own (section 3.3), so the ownship velocity is the commanded
+    relative velocity plus the intruder's.
+    """
+    return np.asarray(rel_vel_m_s, dtype=float) + np.asarray(obs_vel_m_s, dtype=float)
+
+
+def ownship_rates(
+    rel_accel_m_s2: ArrayLike,
+    psi_rel_rad: ArrayLike,
+    psi_own_rad: ArrayLike,
+    own_speed_m_s: ArrayLike,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Eq 27-28: ownship speed rate (m/s^2) and path-angle rate (rad/s).
+
+    ``rel_accel_m_s2`` is a_rel = v_rel psi_rel_dot (eq 26), normal to the relative velocity.
+    Its component along the ownship velocity changes the speed, the rest turns it.
+    """
+    a = np.asarray(rel_accel_m_s2, dtype=float)
+    off = np.asarray(psi_rel_rad, dtype=float) - np.asarray(psi_own_rad, dtype=float)
+    return -a * np.sin(off), a * np.cos(off) / np.asarray(own_speed_m_s, dtype=float)
+
+
+def normal_acceleration_m_s2(accel_m_s2: ArrayLike, vel_m_s: ArrayLike) -> NDArray[np.float64]:
+    """Magnitude (m/s^2) of the acceleration normal to the velocity; arrays (..., D).
+
+    With no velocity to be normal to, the whole acceleration counts.
+    """
+    a = np.asarray(accel_m_s2, dtype=float)
+    v = np.asarray(vel_m_s, dtype=float)
+    speed = np.linalg.norm(v, axis=-1, keepdims=True)
+    moving = speed > 1e-9
+    vhat = np.where(moving, v / np.where(moving, speed, 1.0), 0.0)
+    along = np.einsum("...i,...i->...", a, vhat)[..., None] * vhat
+    return np.linalg.norm(a - along, axis=-1)
+
+
+def normal_load_factor_g(accel_m_s2: ArrayLike, vel_m_s: ArrayLike) -> NDArray[np.float64]:
+    """The paper's "normal overload": acceleration normal to the velocity in g, gravity excluded."""
+    return normal_acceleration_m_s2(accel_m_s2, vel_m_s) / G_M_S2

@@ -1,0 +1,133 @@
+"""Airframe limits, and their application to accelerations and velocity commands."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from guidance.frames import G_M_S2
+
+
+@dataclass(frozen=True)
+class VehicleLimits:
+    """What the airframe can fly. NED: a climb is a negative z velocity."""
+
+    max_load_factor_g: float = 2.0
+    """Acceleration normal to the velocity, in g, gravity excluded."""
+    max_speed_m_s: float = 15.0
+    min_speed_m_s: float = 0.0
+    """A fixed-wing's stall margin; 0 for a vehicle that hovers."""
+    max_climb_rate_m_s: float = 3.0
+    max_descent_rate_m_s: float = 2.0
+    max_tangential_accel_m_s2: float = 5.0
+    """Acceleration along the velocity (speeding up or slowing down)."""
+
+    def __post_init__(self) -> None:
+        for name in (
+            "max_load_factor_g",
+            "max_speed_m_s",
+            "max_climb_rate_m_s",
+            "max_descent_rate_m_s",
+            "max_tangential_accel_m_s2",
+        ):
+            value = getattr(self, name)
+            if not (math.isfinite(value) or value == math.inf) or not value > 0.0:
+                raise ValueError(f"{name} = {value}: must be a positive number")
+        if not 0.0 <= self.min_speed_m_s < self.max_speed_m_s:
+            raise ValueError(
+                f"min_speed_m_s = {self.min_speed_m_s}: must be >= 0 and below "
+                f"max_speed_m_s = {self.max_speed_m_s}"
+            )
+
+    @property
+    def max_normal_accel_m_s2(self) -> float:
+        """The load-factor limit as an acceleration, m/s^2."""
+        return self.max_load_factor_g * G_M_S2
+
+
+def limit_acceleration(
+    accel_m_s2: ArrayLike, vel_m_s: ArrayLike, limits: VehicleLimits
+) -> NDArray[np.float64]:
+    """Clamp an acceleration (..., 3) m/s^2: its normal part to the load factor, its part along
+    the velocity to the tangential limit. From (near) rest there is no normal direction, so the
+    whole acceleration is held to the smaller of the two limits."""
+    a = np.asarray(accel_m_s2, dtype=float)
+    v = np.asarray(vel_m_s, dtype=float)
+    speed = np.linalg.norm(v, axis=-1, keepdims=True)
+    moving = speed > 1e-3
+    vhat = np.where(moving, v / np.where(moving, speed, 1.0), 0.0)
+    a_t = np.einsum("...i,...i->...", a, vhat)[..., None]
+    a_n = a - a_t * vhat
+    n_mag = np.linalg.norm(a_n, axis=-1, keepdims=True)
+    n_cap = limits.max_normal_accel_m_s2
+    a_n = np.where(n_mag > n_cap, a_n * (n_cap / np.where(n_mag > 0, n_mag, 1.0)), a_n)
+    a_t = np.clip(a_t, -limits.max_tangential_accel_m_s2, limits.max_tangential_accel_m_s2)
+    out = a_n + a_t * vhat
+    rest_cap = min(n_cap, limits.max_tangential_accel_m_s2)
+    a_mag = np.linalg.norm(a, axis=-1, keepdims=True)
+    at_rest = np.where(a_mag > rest_cap, a * (rest_cap / np.where(a_mag > 0, a_mag, 1.0)), a)
+    return np.where(moving, out, at_rest)
+
+
+def limit_velocity(vel_m_s: ArrayLike, limits: VehicleLimits) -> NDArray[np.float64]:
+    """Clamp a velocity command (..., 3) NED m/s to the climb/descent rates and speed band.
+
+    The vertical rate is clamped first, then the speed is scaled along the command's own
+    direction (so the heading of the command is kept). Non-finite commands raise ValueError:
+    a NaN must never reach an actuator.
+    """
+    v = np.array(vel_m_s, dtype=float)
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"velocity command {v.tolist()} is not finite")
+    v[..., 2] = np.clip(v[..., 2], -limits.max_climb_rate_m_s, limits.max_descent_rate_m_s)
+    speed = np.linalg.norm(v, axis=-1, keepdims=True)
+    over = speed > limits.max_speed_m_s
+    v = v * np.where(over, limits.max_speed_m_s / np.where(over, speed, 1.0), 1.0)
+    if limits.min_speed_m_s > 0.0:
+        under = (speed < limits.min_speed_m_s) & (speed > 1e-9)
+        v = v * np.where(under, limits.min_speed_m_s / np.where(under, speed, 1.0), 1.0)
+    return v
+
+
+def velocity_within_limits(
+    vel_m_s: ArrayLike, limits: VehicleLimits, tol: float = 1e-6
+) -> NDArray[np.bool_]:
+    """Whether velocities (..., 3) NED m/s respect the speed band and vertical-rate limits."""
+    v = np.asarray(vel_m_s, dtype=float)
+    speed = np.linalg.norm(v, axis=-1)
+    return (
+        (speed <= limits.max_speed_m_s + tol)
+        & (speed >= limits.min_speed_m_s - tol)
+        & (v[..., 2] >= -limits.max_climb_rate_m_s - tol)
+        & (v[..., 2] <= limits.max_descent_rate_m_s + tol)
+    )
+
+
+def track_velocity(
+    vel_m_s: ArrayLike,
+    cmd_m_s: ArrayLike,
+    dt_s: float,
+    limits: VehicleLimits,
+    time_constant_s: float = 0.0,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """One step of vehicles (..., 3) tracking velocity commands within their limits.
+
+    The vehicle wants ``(cmd - v) / max(tau, dt)`` (a first-order response, or a dead-beat one
+    with tau = 0), gets it clamped by :func:`limit_acceleration`, and the result is held within
+    the speed band (scaling along the new velocity, which only lowers the normal part).
+    Returns (new velocity m/s, the acceleration applied m/s^2, the acceleration wanted m/s^2).
+    """
+    v = np.asarray(vel_m_s, dtype=float)
+    cmd = limit_velocity(cmd_m_s, limits)
+    want = (cmd - v) / max(time_constant_s, dt_s)
+    accel = limit_acceleration(want, v, limits)
+    new_v = v + accel * dt_s
+    speed = np.linalg.norm(new_v, axis=-1, keepdims=True)
+    over = speed > limits.max_speed_m_s
+    if np.any(over):
+        new_v = np.where(over, new_v * (limits.max_speed_m_s / np.where(over, speed, 1.0)), new_v)
+        accel = (new_v - v) / dt_s
+    return new_v, accel, want

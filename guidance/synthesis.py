@@ -1,0 +1,224 @@
+"""Parameter synthesis for eq 13 that guarantees the load-factor limit.
+
+Eq 19 bounds b1 by the deviation term's own turn rate and ignores the N * theta_dot part, so a
+b1 inside eq 20 can still ask for more than the airframe gives. Here every candidate (N, b1) is
+flown forward, all at once (numpy over the candidate axis), through the same vehicle model the
+simulator uses, against every known track on its straight course. A candidate is feasible when
+
+* the law never asks for more than ``load_factor_headroom * max_load_factor_g`` (so the vehicle
+  flies the law exactly, unsaturated) and no velocity command is outside the limits,
+* the ownship reaches B within the prediction window,
+* no track's protected radius is entered,
+* b1 is above the eq 15 lower bound (the deviation has settled below epsilon at B).
+
+Among the feasible ones the lowest predicted peak load factor wins: the smoothest manoeuvre.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from guidance.aim import AimPoint
+from guidance.engagement import law_state
+from guidance.frames import G_M_S2, wrap_pi
+from guidance.kinematics import normal_acceleration_m_s2
+from guidance.law import DEFAULT_SETTLE_EPSILON_RAD, LawParameters, b1_bounds, paper_parameters
+from guidance.limits import VehicleLimits, limit_velocity, track_velocity
+
+
+@dataclass(frozen=True)
+class SynthesisConfig:
+    """How the parameter search runs."""
+
+    nav_gains: tuple[float, ...] = (2.5, 3.0, 3.5, 4.0, 5.0, 6.0)
+    b1_count: int = 10
+    """b1 values per N, log-spaced from the eq 15 lower bound upward."""
+    b1_span: float = 12.0
+    """The largest b1 tried is this multiple of the lowest."""
+    settle_epsilon_rad: float = DEFAULT_SETTLE_EPSILON_RAD
+    load_factor_headroom: float = 0.95
+    """The law may ask for at most this fraction of the limit (room for disturbances)."""
+    time_constant_s: float = 0.0
+    """The vehicle's velocity response, as in the simulator (0: dead-beat)."""
+    window_factor: float = 1.3
+    """Prediction runs for this multiple of T_reach (after B the tangent is held)."""
+    steps: int = 400
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """What a forward run of eq 13 predicts for each candidate (arrays over candidates)."""
+
+    nav_gain: NDArray[np.float64]
+    b1_per_s: NDArray[np.float64]
+    peak_load_factor_g: NDArray[np.float64]
+    """Largest normal acceleration the law asks for, g."""
+    min_clearance_m: NDArray[np.float64]
+    """Smallest distance to any track minus its protected radius, m."""
+    time_to_aim_s: NDArray[np.float64]
+    """When B is reached, s from the law's start (NaN if not within the window)."""
+    within_limits: NDArray[np.bool_]
+    """No velocity command outside the speed and climb limits."""
+
+
+@dataclass(frozen=True)
+class Synthesis:
+    """The parameters chosen for one engagement, or why none are feasible."""
+
+    feasible: bool
+    params: LawParameters | None
+    """Chosen parameters; when infeasible, the least-bad candidate (for reports) or None."""
+    b1_bounds: tuple[float, float]
+    """The eq 20 band (eq 15 lower, eq 19 upper), 1/s."""
+    predicted_peak_load_factor_g: float
+    predicted_min_clearance_m: float
+    predicted_time_to_aim_s: float
+    candidates: int
+    feasible_candidates: int
+    reason: str
+
+
+def predict(
+    aim: AimPoint,
+    b0_rad: float,
+    nav_gain: ArrayLike,
+    b1_per_s: ArrayLike,
+    own_pos_m: ArrayLike,
+    own_vel_m_s: ArrayLike,
+    obs_pos_m: ArrayLike,
+    obs_vel_m_s: ArrayLike,
+    radius_m: ArrayLike,
+    limits: VehicleLimits,
+    config: SynthesisConfig = SynthesisConfig(),
+) -> Prediction:
+    """Fly eq 13 forward for a batch of (N, b1) against K straight-flying tracks.
+
+    Positions NED m (absolute), velocities NED m/s; ``radius_m`` (K,) combined protected radii.
+    The binding track is ``aim.track_index`` of these arrays.
+    """
+    n = np.atleast_1d(np.asarray(nav_gain, dtype=float))
+    b1 = np.atleast_1d(np.asarray(b1_per_s, dtype=float))
+    c = n.shape[0]
+    obs_p = np.asarray(obs_pos_m, dtype=float).reshape(-1, 3)
+    obs_v = np.asarray(obs_vel_m_s, dtype=float).reshape(-1, 3)
+    radius = np.broadcast_to(np.asarray(radius_m, dtype=float), obs_p.shape[:1])
+    k = aim.track_index
+    window = config.window_factor * aim.t_reach_s
+    steps = config.steps
+    if config.time_constant_s > 0.0:
+        steps = int(min(max(steps, np.ceil(2.0 * window / config.time_constant_s)), 4000))
+    dt = window / steps
+
+    own = np.repeat(np.asarray(own_pos_m, dtype=float)[None, :], c, axis=0)
+    vel = np.repeat(np.asarray(own_vel_m_s, dtype=float)[None, :], c, axis=0)
+    peak = np.zeros(c)
+    clearance = np.full(c, np.inf)
+    reach_t = np.full(c, np.nan)
+    ok_limits = np.ones(c, dtype=bool)
+    for i in range(steps):
+        t = i * dt
+        st = law_state(aim, n, b0_rad, b1, t, own, obs_p[k] + obs_v[k] * t, obs_v[k])
+        newly = st.reached & np.isnan(reach_t)
+        reach_t[newly] = t
+        cmd = st.own_velocity_cmd_m_s
+        ok_limits &= np.all(np.abs(limit_velocity(cmd, limits) - cmd) < 1e-6, axis=-1)
+        vel_next, _, want = track_velocity(vel, cmd, dt, limits, config.time_constant_s)
+        peak = np.maximum(peak, normal_acceleration_m_s2(want, vel) / G_M_S2)
+        vel = vel_next
+        own = own + vel * dt
+        tracks = obs_p + obs_v * (t + dt)
+        dist = np.linalg.norm(own[:, None, :] - tracks[None, :, :], axis=-1) - radius[None, :]
+        clearance = np.minimum(clearance, dist.min(axis=1))
+    return Prediction(n, b1, peak, clearance, reach_t, ok_limits)
+
+
+def synthesize(
+    aim: AimPoint,
+    own_pos_m: ArrayLike,
+    own_vel_m_s: ArrayLike,
+    obs_pos_m: ArrayLike,
+    obs_vel_m_s: ArrayLike,
+    radius_m: ArrayLike,
+    limits: VehicleLimits,
+    config: SynthesisConfig = SynthesisConfig(),
+) -> Synthesis:
+    """Choose N and b1 for the engagement toward ``aim`` so that the limit holds (see module).
+
+    c and b0 follow from the aim point (c = -(N-1) theta0, b0 = psi0 - theta0).
+    """
+    b0 = float(wrap_pi(aim.psi0_rad - aim.theta0_rad))
+    bounds = b1_bounds(
+        b0,
+        aim.t_reach_s,
+        aim.rel_speed_in_plane_m_s,
+        limits.max_load_factor_g,
+        config.settle_epsilon_rad,
+    )
+    low = max(bounds[0], 1.0 / aim.t_reach_s) * 1.0001
+    b1_grid = np.geomspace(low, low * config.b1_span, config.b1_count)
+    gains = np.asarray(config.nav_gains, dtype=float)
+    n_all = np.repeat(gains, b1_grid.size)
+    b1_all = np.tile(b1_grid, gains.size)
+    pred = predict(
+        aim,
+        b0,
+        n_all,
+        b1_all,
+        own_pos_m,
+        own_vel_m_s,
+        obs_pos_m,
+        obs_vel_m_s,
+        radius_m,
+        limits,
+        config,
+    )
+    load_cap = config.load_factor_headroom * limits.max_load_factor_g
+    reached = ~np.isnan(pred.time_to_aim_s)
+    fits_load = pred.peak_load_factor_g <= load_cap
+    clear = pred.min_clearance_m >= 0.0
+    feasible = reached & fits_load & clear & pred.within_limits
+    count = int(feasible.sum())
+    if count:
+        idx = int(np.flatnonzero(feasible)[np.argmin(pred.peak_load_factor_g[feasible])])
+        reason = (
+            f"N={n_all[idx]:g} b1={b1_all[idx]:.4g}/s: lowest predicted peak "
+            f"{pred.peak_load_factor_g[idx]:.2f} g (limit {limits.max_load_factor_g:g} g) of "
+            f"{count} feasible of {n_all.size} candidates; clearance "
+            f"{pred.min_clearance_m[idx]:.1f} m; B reached at {pred.time_to_aim_s[idx]:.1f} s"
+        )
+    else:
+        # Least-bad candidate: the one whose worst violation is smallest, for the report.
+        over = np.maximum(pred.peak_load_factor_g / load_cap - 1.0, 0.0)
+        short = np.maximum(-pred.min_clearance_m, 0.0) / max(aim.aim_radius_m, 1e-9)
+        badness = over + short + np.where(reached, 0.0, 1.0) + np.where(pred.within_limits, 0, 1)
+        idx = int(np.argmin(badness))
+        why = []
+        if not reached.any():
+            why.append("B not reached in the window")
+        if not fits_load.any():
+            why.append(
+                f"every candidate asks >= {pred.peak_load_factor_g.min():.2f} g "
+                f"(cap {load_cap:.2f} g)"
+            )
+        if not clear.any():
+            why.append(f"best clearance {pred.min_clearance_m.max():.1f} m < 0")
+        if not pred.within_limits.any():
+            why.append("every candidate needs a velocity outside the limits")
+        if not why:
+            why.append("no candidate meets all constraints at once")
+        reason = "infeasible: " + "; ".join(why)
+    params = paper_parameters(aim.theta0_rad, aim.psi0_rad, float(n_all[idx]), float(b1_all[idx]))
+    return Synthesis(
+        feasible=bool(count),
+        params=params,
+        b1_bounds=bounds,
+        predicted_peak_load_factor_g=float(pred.peak_load_factor_g[idx]),
+        predicted_min_clearance_m=float(pred.min_clearance_m[idx]),
+        predicted_time_to_aim_s=float(pred.time_to_aim_s[idx]),
+        candidates=int(n_all.size),
+        feasible_candidates=count,
+        reason=reason,
+    )

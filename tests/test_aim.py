@@ -1,0 +1,68 @@
+import math
+
+import numpy as np
+
+from guidance.aim import Plane, choose_aim_point
+from guidance.limits import VehicleLimits
+
+LIM = VehicleLimits(max_load_factor_g=1.0, max_speed_m_s=20.0)
+OWN_V = np.array([10.0, 0.0, 0.0])
+
+
+def test_minimum_shift_takes_the_nearer_tangent():
+    # Intruder 200 m ahead, 5 m to the right: the relative velocity points left of its centre,
+    # so the left tangent needs the smaller turn.
+    choice = choose_aim_point(OWN_V, [[200.0, 5.0, 0.0]], [[0.0, 0.0, 0.0]], 20.0, [True], LIM)
+    aim = choice.aim
+    assert aim is not None and aim.side == -1 and aim.basis.plane is Plane.HORIZONTAL
+    los, gamma = math.atan2(5.0, 200.0), math.asin(20.0 / math.hypot(200.0, 5.0))
+    assert math.isclose(aim.theta0_rad, los - gamma)
+    assert math.isclose(aim.angle_shift_rad, gamma - los)
+    # B is on the circle, fixed relative to the intruder, and the tangent length is r_Bu0.
+    assert math.isclose(float(np.linalg.norm(aim.aim_offset_m)), 20.0)
+    assert math.isclose(aim.range_to_aim_m, math.sqrt(200.0**2 + 25.0 - 400.0))
+
+
+def test_exact_tie_goes_to_the_configured_side():
+    for tie in (1, -1):
+        choice = choose_aim_point(
+            OWN_V, [[200.0, 0.0, 0.0]], [[-5.0, 0.0, 0.0]], 20.0, [True], LIM, tie_side=tie
+        )
+        assert choice.aim.side == tie
+
+
+def test_margin_widens_the_circle_flown():
+    choice = choose_aim_point(
+        OWN_V, [[200.0, 0.0, 0.0]], [[0.0, 0.0, 0.0]], 20.0, [True], LIM, margin_m=10.0
+    )
+    assert math.isclose(float(np.linalg.norm(choice.aim.aim_offset_m)), 30.0)
+
+
+def test_a_tangent_into_another_cone_is_rejected_for_the_union_edge():
+    # Threat ahead; a second track sits just left of the left tangent, so turning left would
+    # fly into it: the right tangent is taken even though the left one needs the smaller turn.
+    rel = np.array([[200.0, 5.0, 0.0], [150.0, -25.0, 0.0]])
+    vel = np.zeros((2, 3))
+    choice = choose_aim_point(OWN_V, rel, vel, 20.0, [True, False], LIM)
+    rejected = [c for c in choice.candidates if not c.valid]
+    assert any("enters the cone of track 1" in c.reason for c in rejected)
+    assert choice.aim.side == 1 and choice.aim.track_index == 0
+
+
+def test_vertical_tangent_wins_when_the_intruder_is_mostly_above_or_below():
+    # Intruder ahead and 15 m below (NED +z): climbing over it needs less shift than turning.
+    rel = [[200.0, 0.0, 15.0]]
+    flat = choose_aim_point(OWN_V, rel, [[0.0, 0.0, 0.0]], 20.0, [True], LIM)
+    both = choose_aim_point(OWN_V, rel, [[0.0, 0.0, 0.0]], 20.0, [True], LIM, allow_vertical=True)
+    assert flat.aim.basis.plane is Plane.HORIZONTAL
+    assert both.aim.basis.plane is Plane.VERTICAL and both.aim.side == -1  # up
+    assert both.aim.angle_shift_rad < flat.aim.angle_shift_rad
+    assert both.aim.own_velocity_after_m_s[2] < 0  # climbing
+
+
+def test_no_candidate_within_the_speed_limit_says_why():
+    slow = VehicleLimits(max_load_factor_g=1.0, max_speed_m_s=10.5)
+    # A fast intruder overtaking from straight behind: each tangent needs 12 m/s or more.
+    choice = choose_aim_point(OWN_V, [[-100.0, 0.0, 0.0]], [[40.0, 0.0, 0.0]], 20.0, [True], slow)
+    assert choice.aim is None
+    assert "outside the limits" in choice.reason

@@ -1,0 +1,90 @@
+import math
+
+import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
+
+from guidance.cone import Geometry, closest_approach, collision_cone
+
+R = 10.0
+
+
+def test_head_on_is_in_cone_with_symmetric_tangents():
+    cone = collision_cone([[100.0, 0.0]], [[20.0, 0.0]], R)
+    assert cone.geometry[0] == Geometry.IN_CONE and cone.in_cone[0]
+    gamma = math.asin(R / 100.0)
+    assert math.isclose(cone.half_angle_rad[0], gamma)
+    np.testing.assert_allclose(cone.tangent_rad[0], [-gamma, gamma])
+    np.testing.assert_allclose(cone.tangent_length_m[0], math.sqrt(100.0**2 - R**2))
+    # The tangent point lies on the protected circle, at right angles to the centre.
+    for side in range(2):
+        tp = cone.tangent_point_m[0, side]
+        assert math.isclose(np.linalg.norm(tp - [100.0, 0.0]), R)
+        assert abs(np.dot(tp, tp - [100.0, 0.0])) < 1e-9
+    assert math.isclose(cone.closest.time_s[0], 5.0)
+    assert math.isclose(cone.closest.distance_m[0], 0.0, abs_tol=1e-12)
+    np.testing.assert_allclose(cone.shift_to_tangent_rad()[0], [-gamma, gamma])
+
+
+def test_passing_clear_and_diverging_are_not_threats():
+    cone = collision_cone([[100.0, 30.0], [100.0, 0.0]], [[20.0, 0.0], [-5.0, 0.0]], R)
+    assert cone.geometry[0] == Geometry.CLEAR and not cone.in_cone[0]
+    assert cone.geometry[1] == Geometry.DIVERGING and not cone.in_cone[1]
+    assert cone.range_rate_m_s[1] == 5.0
+    assert math.isclose(cone.closest.distance_m[0], 30.0)
+    assert cone.closest.time_s[1] == 0.0  # diverging: closest now
+
+
+def test_inside_protected_circle_has_no_tangent_and_is_a_threat():
+    cone = collision_cone([[5.0, 0.0]], [[-1.0, 0.0]], R)  # inside and opening
+    assert cone.geometry[0] == Geometry.INSIDE_PROTECTED and cone.in_cone[0]
+    assert cone.half_angle_rad[0] == np.pi / 2
+    assert cone.tangent_length_m[0] == 0.0
+
+
+def test_coincident_and_zero_relative_speed_stay_finite():
+    cone = collision_cone([[0.0, 0.0], [50.0, 50.0]], [[3.0, 4.0], [0.0, 0.0]], R)
+    assert cone.geometry[0] == Geometry.COINCIDENT and cone.in_cone[0]
+    assert cone.geometry[1] == Geometry.ZERO_RELATIVE_SPEED and not cone.in_cone[1]
+    for field in ("los_rad", "half_angle_rad", "rel_angle_rad", "tangent_rad", "range_rate_m_s"):
+        assert np.all(np.isfinite(getattr(cone, field))), field
+    assert cone.los_rad[0] == math.atan2(4.0, 3.0)  # along the relative velocity
+    assert cone.closest.time_s[1] == 0.0
+    assert math.isclose(cone.closest.distance_m[1], math.hypot(50.0, 50.0))
+
+
+def test_vectorised_cone_matches_one_track_at_a_time():
+    rng = np.random.default_rng(7)
+    p = rng.uniform(-500, 500, (1000, 2))
+    v = rng.uniform(-30, 30, (1000, 2))
+    radius = rng.uniform(5, 50, 1000)
+    all_at_once = collision_cone(p, v, radius)
+    for i in range(0, 1000, 97):
+        one = collision_cone(p[i : i + 1], v[i : i + 1], radius[i])
+        assert one.geometry[0] == all_at_once.geometry[i]
+        np.testing.assert_allclose(one.tangent_rad[0], all_at_once.tangent_rad[i])
+        np.testing.assert_allclose(one.closest.distance_m[0], all_at_once.closest.distance_m[i])
+
+
+def test_closest_approach_in_3d():
+    ca = closest_approach([[100.0, 10.0, -5.0]], [[10.0, 0.0, 0.0]])
+    assert math.isclose(ca.time_s[0], 10.0)
+    assert math.isclose(ca.distance_m[0], math.hypot(10.0, 5.0))
+
+
+coords = st.floats(-1000, 1000, allow_nan=False)
+
+
+@given(coords, coords, coords, coords, st.floats(1, 100))
+def test_eq1_cone_agrees_with_closest_approach(px, py, vx, vy, radius):
+    """Eq 1 holds exactly when, on straight courses, the ownship would pass within R ahead."""
+    p, v = np.array([[px, py]]), np.array([[vx, vy]])
+    rng, speed = math.hypot(px, py), math.hypot(vx, vy)
+    if rng <= radius * 1.001 or speed < 1e-3:
+        return
+    cone = collision_cone(p, v, radius)
+    miss = cone.closest.distance_m[0]
+    if abs(miss - radius) < 1e-6 * rng:  # grazing: either answer is right
+        return
+    ahead = cone.closest.time_s[0] > 0
+    assert bool(cone.geometry[0] == Geometry.IN_CONE) == bool(miss < radius and ahead)

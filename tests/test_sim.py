@@ -1,0 +1,130 @@
+"""Closed-loop properties of the simulated avoidance."""
+
+import math
+
+import numpy as np
+from hypothesis import assume, given
+from hypothesis import strategies as st
+
+from guidance.aim import Plane
+from guidance.frames import wrap_pi
+from guidance.limits import VehicleLimits
+from guidance.scenario import AvoidanceSettings, Body, Manoeuvre, Scenario
+from guidance.sim import simulate
+
+LIM = VehicleLimits(
+    max_load_factor_g=0.5,
+    max_speed_m_s=18.0,
+    max_climb_rate_m_s=3.0,
+    max_descent_rate_m_s=2.0,
+    max_tangential_accel_m_s2=4.0,
+)
+
+
+def encounter(t_cpa, miss, speed, heading, own_speed=10.0, radius=(5.0, 10.0), **kw):
+    """Ownship north; intruder placed for a closest approach of ``miss`` m at ``t_cpa`` s."""
+    own_v = np.array([own_speed, 0.0, 0.0])
+    iv = speed * np.array([math.cos(heading), math.sin(heading), 0.0])
+    rel = own_v - iv
+    u = rel / np.linalg.norm(rel)
+    perp = np.array([-u[1], u[0], 0.0])
+    return Body("intruder", rel * t_cpa + perp * miss, iv, radius[1], kw.pop("manoeuvres", ())), (
+        Body("own", np.zeros(3), own_v, radius[0])
+    )
+
+
+def scenario(intruders, own, duration=60.0, tau=0.3, **avoid):
+    return Scenario(
+        name="t",
+        duration_s=duration,
+        step_s=0.05,
+        ownship=own,
+        intruders=tuple(intruders),
+        limits=LIM,
+        avoidance=AvoidanceSettings(**avoid),
+        velocity_time_constant_s=tau,
+    )
+
+
+def check_result(res):
+    radius = res.scenario.protected_radius_m
+    assert np.all(res.separation_m.min(axis=0) >= radius), "entered a protected circle"
+    assert res.max_load_factor_g <= LIM.max_load_factor_g + 1e-9
+
+
+@given(
+    t_cpa=st.floats(12.0, 30.0),
+    miss=st.floats(-14.0, 14.0),
+    speed=st.floats(0.0, 12.0),
+    heading=st.floats(-math.pi, math.pi),
+    own_speed=st.floats(5.0, 14.0),
+    margin=st.floats(5.0, 15.0),
+)
+def test_random_encounters_keep_separation_and_the_limit_and_end_on_the_tangent(
+    t_cpa, miss, speed, heading, own_speed, margin
+):
+    closure = math.hypot(own_speed - speed * math.cos(heading), speed * math.sin(heading))
+    assume(closure >= 2.0)
+    intruder, own = encounter(t_cpa, miss, speed, heading, own_speed)
+    # The feasible envelope: seen in time (well outside the circle) and closing at a real speed.
+    assume(np.linalg.norm(intruder.position_m) > 3.0 * (15.0 + margin))
+    res = simulate(scenario([intruder], own, separation_margin_m=margin, alert_horizon_s=30.0))
+    recs = res.controller.engagements
+    assert recs, "a collision course must be engaged"
+    rec = recs[0]
+    assume(rec.synthesis is not None and rec.synthesis.feasible)
+    check_result(res)
+    assert rec.reached_s is not None
+    i = int(np.argmin(np.abs(res.t_s - rec.reached_s)))
+    rel = res.own_vel_m_s[i] - res.obs_vel_m_s[i, 0]
+    psi = math.atan2(rel[1], rel[0])
+    assert abs(float(wrap_pi(psi - rec.params.theta0_rad))) < 0.02, "not parallel to the tangent"
+
+
+def test_head_on_hands_back_to_the_cruise_velocity():
+    intruder, own = encounter(20.0, 0.0, 8.0, math.pi)
+    res = simulate(scenario([intruder], own, duration=70.0))
+    check_result(res)
+    assert res.phase[-1] == "cruise"
+    np.testing.assert_allclose(res.own_vel_m_s[-1], own.velocity_m_s, atol=0.05)
+    assert res.controller.engagements[0].aim.side == 1  # tie: right, as the rules of the air
+
+
+def test_three_intruders_at_once_all_stay_clear():
+    a, own = encounter(18.0, 0.0, 8.0, math.pi)
+    b, _ = encounter(18.0, 20.0, 7.0, math.pi / 2)
+    c, _ = encounter(20.0, -10.0, 6.0, -math.pi / 2)
+    res = simulate(scenario([a, b, c], own, duration=70.0))
+    check_result(res)
+    assert res.controller.engagements
+
+
+def test_intruder_turning_mid_avoidance_is_re_engaged_and_missed():
+    turn = (Manoeuvre(start_s=6.0, duration_s=4.0, turn_rate_rad_s=-0.25),)
+    intruder, own = encounter(20.0, 10.0, 8.0, math.pi - 1.0, manoeuvres=turn)
+    res = simulate(scenario([intruder], own, duration=70.0))
+    check_result(res)
+
+
+def test_vertical_plane_is_used_when_allowed_and_cheaper():
+    intruder, own = encounter(20.0, 0.0, 8.0, math.pi)
+    intruder = Body(
+        intruder.id,
+        np.add(intruder.position_m, [0.0, 0.0, 10.0]),
+        intruder.velocity_m_s,
+        intruder.radius_m,
+    )
+    res = simulate(scenario([intruder], own, allow_vertical=True))
+    check_result(res)
+    rec = res.controller.engagements[0]
+    assert rec.aim.basis.plane is Plane.VERTICAL
+    assert res.own_pos_m[:, 2].min() < -5.0  # it climbed (NED: up is negative)
+    assert np.all(res.own_vel_m_s[:, 2] >= -LIM.max_climb_rate_m_s - 1e-9)
+
+
+def test_no_threat_means_no_engagement():
+    intruder, own = encounter(20.0, 200.0, 8.0, math.pi)
+    res = simulate(scenario([intruder], own, duration=40.0))
+    assert not res.controller.engagements
+    assert set(res.phase) == {"cruise"}
+    assert res.max_load_factor_g == 0.0
