@@ -265,6 +265,20 @@ def choose_aim_point(
     return AimChoice(best, tuple(candidates), why)
 
 
+def escape_velocity(rel_pos_m: ArrayLike, limits: VehicleLimits) -> NDArray[np.float64]:
+    """Inside the protected circle already: no tangent exists, escape along the line of sight.
+
+    The ownship flies straight away from the intruder (``rel_pos_m``, (3,) NED m, intruder seen
+    from the ownship) horizontally at its maximum speed; coincident, it escapes north. NED m/s.
+    """
+    p = np.asarray(rel_pos_m, dtype=float)
+    h = np.array([p[0], p[1], 0.0])
+    n = float(np.linalg.norm(h))
+    away = -h / n if n > 1e-6 else np.array([1.0, 0.0, 0.0])
+    speed = limits.max_speed_m_s if np.isfinite(limits.max_speed_m_s) else 1.0
+    return away * speed
+
+
 def _angle_between(a: NDArray, b: NDArray) -> float:
     na, nb = np.linalg.norm(a), np.linalg.norm(b)
     if na < 1e-12 or nb < 1e-12:

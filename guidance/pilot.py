@@ -11,6 +11,8 @@ when no other controller is given. Phases:
   velocity would conflict with no track.
 * RESUMING: fly the cruise velocity again (the vehicle's limits shape the turn back); threats
   are tested as in CRUISE.
+* ESCAPING: a track is inside its protected circle already (no tangent exists): fly straight
+  away from it until it is outside the alert radius, then test again as in CRUISE.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from enum import StrEnum
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from guidance.aim import AimChoice, AimPoint, choose_aim_point
+from guidance.aim import AimChoice, AimPoint, choose_aim_point, escape_velocity
 from guidance.cone import closest_approach
 from guidance.engagement import LawState, law_state
 from guidance.law import LawParameters, b1_bounds, paper_parameters
@@ -35,6 +37,7 @@ class Phase(StrEnum):
     AVOIDING = "avoiding"
     HOLDING = "holding"
     RESUMING = "resuming"
+    ESCAPING = "escaping"
 
 
 @dataclass
@@ -129,6 +132,15 @@ class LawPilot:
         obs_vel_m_s: NDArray[np.float64],
     ) -> PilotOutput:
         s = self.settings
+        inside = np.linalg.norm(obs_pos_m - own_pos_m, axis=-1) < self.alert_radius
+        if inside.any():
+            self.phase = Phase.ESCAPING
+            j = int(np.argmin(np.linalg.norm(obs_pos_m - own_pos_m, axis=-1) - self.radius))
+            return PilotOutput(
+                escape_velocity(obs_pos_m[j] - own_pos_m, self.limits), self.phase, None
+            )
+        if self.phase is Phase.ESCAPING:
+            self.phase = Phase.RESUMING
         if self.phase in (Phase.CRUISE, Phase.RESUMING):
             threat = threats(
                 own_pos_m,

@@ -128,3 +128,17 @@ def test_no_threat_means_no_engagement():
     assert not res.controller.engagements
     assert set(res.phase) == {"cruise"}
     assert res.max_load_factor_g == 0.0
+
+
+def test_starting_inside_the_protected_circle_escapes_along_the_line_of_sight():
+    own = Body("own", np.zeros(3), np.array([10.0, 0.0, 0.0]), 5.0)
+    intruder = Body("intruder", np.array([8.0, 3.0, 0.0]), np.array([0.0, 0.0, 0.0]), 10.0)
+    res = simulate(scenario([intruder], own, duration=20.0))
+    assert res.phase[0] == "escaping"
+    escaping = np.array([p == "escaping" for p in res.phase])
+    rel = res.obs_pos_m[escaping, 0] - res.own_pos_m[escaping]
+    away = -np.einsum("ki,ki->k", res.cmd_vel_m_s[escaping], rel) / np.linalg.norm(rel, axis=1)
+    assert np.all(away > 0.99 * LIM.max_speed_m_s)  # every escape command opens the range
+    assert res.separation_m[-1, 0] > 15.0
+    assert res.max_load_factor_g <= LIM.max_load_factor_g + 1e-9
+    assert "escaping" not in res.phase[-10:]
