@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -51,3 +53,44 @@ def enu_to_ned(vec: ArrayLike) -> NDArray[np.float64]:
 def ned_to_enu(vec: ArrayLike) -> NDArray[np.float64]:
     """Vectors in NED -> the paper's frame (x east, y north, z up); the map is its own inverse."""
     return enu_to_ned(vec)
+
+
+WGS84_A_M = 6378137.0
+WGS84_E2 = 6.69437999014e-3
+
+
+def _radii_m(lat_rad: float) -> tuple[float, float]:
+    """Meridian and prime-vertical radii of curvature (m) of WGS-84 at a latitude."""
+    s2 = math.sin(lat_rad) ** 2
+    w = math.sqrt(1.0 - WGS84_E2 * s2)
+    return WGS84_A_M * (1.0 - WGS84_E2) / w**3, WGS84_A_M / w
+
+
+def geodetic_to_ned(
+    lat_deg: ArrayLike, lon_deg: ArrayLike, alt_m: ArrayLike, home: tuple[float, float, float]
+) -> NDArray[np.float64]:
+    """Latitude, longitude (deg) and altitude (m AMSL) -> local NED (m) around ``home``
+    (lat deg, lon deg, alt m AMSL), on the tangent plane at home: good to centimetres over the
+    few kilometres an encounter spans."""
+    lat0, lon0, alt0 = home
+    r_m, r_n = _radii_m(math.radians(lat0))
+    lat = np.asarray(lat_deg, dtype=float)
+    lon = np.asarray(lon_deg, dtype=float)
+    dlon = (lon - lon0 + 180.0) % 360.0 - 180.0
+    north = np.radians(lat - lat0) * (r_m + alt0)
+    east = np.radians(dlon) * (r_n + alt0) * math.cos(math.radians(lat0))
+    down = alt0 - np.asarray(alt_m, dtype=float)
+    return np.stack(np.broadcast_arrays(north, east, down), axis=-1)
+
+
+def ned_to_geodetic(
+    ned_m: ArrayLike, home: tuple[float, float, float]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Local NED (m) around ``home`` -> (lat deg, lon deg, alt m AMSL); inverse of
+    :func:`geodetic_to_ned`."""
+    lat0, lon0, alt0 = home
+    r_m, r_n = _radii_m(math.radians(lat0))
+    p = np.asarray(ned_m, dtype=float)
+    lat = lat0 + np.degrees(p[..., 0] / (r_m + alt0))
+    lon = lon0 + np.degrees(p[..., 1] / ((r_n + alt0) * math.cos(math.radians(lat0))))
+    return lat, (lon + 180.0) % 360.0 - 180.0, alt0 - p[..., 2]

@@ -191,8 +191,16 @@ _AVOID_KEYS = {
 }
 
 
-def scenario_from_dict(data: Mapping[str, Any], default_name: str = "scenario") -> Scenario:
-    """Validate a parsed scenario document and build the :class:`Scenario` it describes."""
+def scenario_from_dict(
+    data: Mapping[str, Any],
+    default_name: str = "scenario",
+    extra_sections: tuple[str, ...] = ("mock",),
+) -> Scenario:
+    """Validate a parsed scenario document and build the :class:`Scenario` it describes.
+
+    ``extra_sections`` are top-level keys that belong to other readers of the same file (the
+    mock autopilot's ``mock:``); they are accepted here and left to them.
+    """
     _check_keys(
         data,
         "scenario",
@@ -205,6 +213,7 @@ def scenario_from_dict(data: Mapping[str, Any], default_name: str = "scenario") 
             "limits",
             "avoidance",
             "velocity_time_constant_s",
+            *extra_sections,
         },
         {"ownship", "intruders", "duration_s"},
     )

@@ -1,0 +1,45 @@
+"""Loading a scenario file for the mock (the shared format plus ``mock:``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import yaml
+
+from guidance.scenario import ScenarioError
+from sitl_mock.config import MockConfig, mock_config_from_dict
+
+DEFAULT_SCENARIO = {
+    "name": "hover",
+    "duration_s": 600,
+    "ownship": {"position_m": [0, 0, -20], "velocity_m_s": [0, 0, 0], "radius_m": 5},
+    "intruders": [
+        {
+            "id": "TRAFFIC1",
+            "position_m": [300, -300, -40],
+            "velocity_m_s": [0, 8, 0],
+            "radius_m": 10,
+        }
+    ],
+    "limits": {"max_load_factor_g": 1.0, "max_speed_m_s": 15},
+}
+
+
+def load_mock_config(path: str | Path | None, flavour: str | None = None) -> MockConfig:
+    """The mock configuration of a scenario file, or of a hovering vehicle with one intruder."""
+    if path is None:
+        return mock_config_from_dict(DEFAULT_SCENARIO, flavour)
+    p = Path(path)
+    try:
+        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ScenarioError(f"scenario {str(p)!r}: no such file") from None
+    except OSError as exc:
+        raise ScenarioError(f"scenario {str(p)!r}: cannot read it: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark else ""
+        raise ScenarioError(f"scenario {str(p)!r}: not valid YAML{where}") from None
+    if not isinstance(data, dict):
+        raise ScenarioError(f"scenario {str(p)!r}: must be a YAML mapping of scenario keys")
+    return mock_config_from_dict(data, flavour, default_name=p.stem)

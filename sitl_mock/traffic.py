@@ -1,0 +1,132 @@
+"""Scripted traffic: intruders from the scenario, reported as ADSB_VEHICLE (or as other MAVLink
+systems' GLOBAL_POSITION_INT), with configurable rate, dropouts, noise and latency."""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from guidance.frames import ned_to_geodetic
+from guidance.scenario import Body
+from guidance.sim import intruder_velocity
+
+ADSB_VALID_FLAGS = (
+    mav.ADSB_FLAGS_VALID_COORDS
+    | mav.ADSB_FLAGS_VALID_ALTITUDE
+    | mav.ADSB_FLAGS_VALID_HEADING
+    | mav.ADSB_FLAGS_VALID_VELOCITY
+    | mav.ADSB_FLAGS_VALID_CALLSIGN
+)
+
+
+@dataclass(frozen=True)
+class TrafficConfig:
+    rate_hz: float = 2.0
+    """Reports per second of vehicle time, per intruder."""
+    dropout_probability: float = 0.0
+    """Chance that a report is lost."""
+    position_noise_m: float = 0.0
+    """Standard deviation of the horizontal and vertical position error."""
+    velocity_noise_m_s: float = 0.0
+    latency_s: float = 0.0
+    """Age of a report when it is sent."""
+    seed: int = 1
+    simulated_flag: bool = True
+    """Set ADSB_FLAGS_SIMULATED, as ArduPilot's simulated traffic does."""
+
+
+@dataclass
+class Intruder:
+    body: Body
+    icao: int
+    callsign: str
+    report: str  # "adsb" or "system"
+    system_id: int
+    position_m: np.ndarray
+    velocity_m_s: np.ndarray
+    next_report_s: float = 0.0
+    absent: tuple[tuple[float, float], ...] = ()
+    """Windows (start_s, end_s) of vehicle time in which nothing is reported (drop-outs)."""
+
+
+class Traffic:
+    """Propagates the intruders and yields the messages that report them."""
+
+    def __init__(
+        self,
+        intruders: list[Intruder],
+        config: TrafficConfig,
+        home: tuple[float, float, float],
+    ) -> None:
+        self.intruders = intruders
+        self.config = config
+        self.home = home
+        self.rng = np.random.default_rng(config.seed)
+        self._pending: deque[tuple[float, object]] = deque()
+
+    def step(self, dt: float, t_s: float) -> None:
+        for it in self.intruders:
+            it.velocity_m_s = intruder_velocity(it.body, it.velocity_m_s, t_s, dt)
+            it.position_m = it.position_m + it.velocity_m_s * dt
+
+    def due(self, t_s: float, codec) -> list[tuple[object, int]]:
+        """Messages to send now, each with the system id to send it as."""
+        cfg = self.config
+        for it in self.intruders:
+            if t_s + 1e-9 < it.next_report_s:
+                continue
+            it.next_report_s = t_s + 1.0 / cfg.rate_hz
+            if any(a <= t_s < b for a, b in it.absent):
+                continue
+            if cfg.dropout_probability and self.rng.random() < cfg.dropout_probability:
+                continue
+            pos = it.position_m + self.rng.normal(0.0, cfg.position_noise_m, 3) * bool(
+                cfg.position_noise_m
+            )
+            vel = it.velocity_m_s + self.rng.normal(0.0, cfg.velocity_noise_m_s, 3) * bool(
+                cfg.velocity_noise_m_s
+            )
+            self._pending.append((t_s + cfg.latency_s, self._encode(it, pos, vel, t_s, codec)))
+        out = []
+        while self._pending and self._pending[0][0] <= t_s + 1e-9:
+            out.append(self._pending.popleft()[1])
+        return out
+
+    def _encode(self, it: Intruder, pos, vel, t_s: float, codec):
+        lat, lon, alt = ned_to_geodetic(pos, self.home)
+        ground = math.hypot(vel[0], vel[1])
+        course = math.degrees(math.atan2(vel[1], vel[0])) % 360.0
+        if it.report == "system":
+            msg = codec.global_position_int_encode(
+                int(t_s * 1000) & 0xFFFFFFFF,
+                round(float(lat) * 1e7),
+                round(float(lon) * 1e7),
+                round(float(alt) * 1000),
+                round((float(alt) - self.home[2]) * 1000),
+                round(vel[0] * 100),
+                round(vel[1] * 100),
+                round(vel[2] * 100),
+                round(course * 100) % 36000,
+            )
+            return msg, it.system_id
+        flags = ADSB_VALID_FLAGS | (mav.ADSB_FLAGS_SIMULATED if self.config.simulated_flag else 0)
+        msg = codec.adsb_vehicle_encode(
+            it.icao,
+            round(float(lat) * 1e7),
+            round(float(lon) * 1e7),
+            mav.ADSB_ALTITUDE_TYPE_GEOMETRIC,
+            round(float(alt) * 1000),
+            round(course * 100) % 36000,
+            min(round(ground * 100), 0xFFFF),
+            max(-32768, min(32767, round(-vel[2] * 100))),
+            it.callsign.encode("ascii")[:9],
+            mav.ADSB_EMITTER_TYPE_LIGHT,
+            min(round(self.config.latency_s), 255),
+            flags,
+            1200,
+        )
+        return msg, 0
