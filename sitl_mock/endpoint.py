@@ -24,7 +24,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from guidance.frames import ned_to_geodetic
 from sitl_mock.config import MockConfig
-from sitl_mock.flightstack import FlightStack, MissionItem, Setpoint
+from sitl_mock.flightstack import FlightStack, MissionItem, Setpoint, int_param
 from sitl_mock.mission_protocol import MissionServer
 from sitl_mock.modes import ModeTable
 from sitl_mock.params import ParamStore
@@ -410,6 +410,14 @@ class MockAutopilot:
             if msg.tc1 == 0:
                 self._send(self.codec.timesync_encode(int(self.t_s * 1e9), msg.ts1))
             return
+        if name == "PING":
+            if msg.target_system == 0:  # a request: answer it to the sender
+                self._send(
+                    self.codec.ping_encode(
+                        msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()
+                    )
+                )
+            return
         if not self._for_us(msg):
             return
         if name == "COMMAND_LONG":
@@ -437,7 +445,7 @@ class MockAutopilot:
     def _command(self, msg, command: int, p: tuple[float, ...]) -> None:
         self.commands_seen.append((msg.get_srcComponent(), command))
         if command == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
-            name = STREAM_IDS.get(int(p[0]))
+            name = STREAM_IDS.get(int_param(p[0]))
             if name is None:
                 self._ack(msg, command, mav.MAV_RESULT_DENIED)
                 return
@@ -455,18 +463,18 @@ class MockAutopilot:
             self._ack(msg, command, mav.MAV_RESULT_ACCEPTED)
             return
         if command == mav.MAV_CMD_GET_MESSAGE_INTERVAL:
-            name = STREAM_IDS.get(int(p[0]))
+            name = STREAM_IDS.get(int_param(p[0]))
             if name is None:
                 self._ack(msg, command, mav.MAV_RESULT_DENIED)
                 return
             rate = self.rates_hz[name]
             self._ack(msg, command, mav.MAV_RESULT_ACCEPTED)
             self._send(
-                self.codec.message_interval_encode(int(p[0]), int(1e6 / rate) if rate else -1)
+                self.codec.message_interval_encode(int_param(p[0]), int(1e6 / rate) if rate else -1)
             )
             return
         if command in (mav.MAV_CMD_REQUEST_MESSAGE, mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
-            wanted = int(p[0]) if command == mav.MAV_CMD_REQUEST_MESSAGE else 148
+            wanted = int_param(p[0]) if command == mav.MAV_CMD_REQUEST_MESSAGE else 148
             if wanted == mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
                 self._ack(msg, command, mav.MAV_RESULT_ACCEPTED)
                 self._send(self.telemetry.autopilot_version())

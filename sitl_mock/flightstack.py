@@ -29,6 +29,13 @@ from sitl_mock.params import ParamStore
 from sitl_mock.vehicle import AttitudeTarget, Vehicle
 
 FORCE_DISARM_MAGIC = 21196
+
+
+def int_param(value: float) -> int:
+    """A command parameter as an integer; NaN ("unused", as MAVSDK sends it) is 0."""
+    return int(value) if math.isfinite(value) else 0
+
+
 HOLD_GAIN_PER_S = 0.8
 """Position-hold and position-target loop gain: velocity m/s per metre of error."""
 LOITER_RADIUS_M = 60.0
@@ -175,9 +182,10 @@ class FlightStack:
     def command(self, command: int, p: tuple[float, ...], t_s: float) -> int:
         """A COMMAND_LONG/COMMAND_INT that the stack handles; returns the MAV_RESULT."""
         if command == mav.MAV_CMD_COMPONENT_ARM_DISARM:
-            return self._arm_disarm(p[0] > 0.5, int(p[1]) == FORCE_DISARM_MAGIC, t_s)
+            return self._arm_disarm(p[0] > 0.5, int_param(p[1]) == FORCE_DISARM_MAGIC, t_s)
         if command == mav.MAV_CMD_DO_SET_MODE:
-            return self.request_mode(self.table.from_do_set_mode(p[0], p[1], p[2]), t_s)
+            mode = self.table.from_do_set_mode(int_param(p[0]), int_param(p[1]), int_param(p[2]))
+            return self.request_mode(mode, t_s)
         if command == mav.MAV_CMD_NAV_TAKEOFF:
             return self._takeoff(p[6], t_s)
         if command == mav.MAV_CMD_NAV_LAND:
@@ -188,7 +196,7 @@ class FlightStack:
             if not self.armed:
                 return mav.MAV_RESULT_DENIED
             if self.mission:
-                first = int(p[0])
+                first = int_param(p[0])
                 if 0 <= first < len(self.mission):
                     self.mission_current = first
             return self.request_mode(self.table.mission_mode(), t_s)
