@@ -13,8 +13,8 @@ from guidance.paper import PAPER_CASES
 def _simulate(args: argparse.Namespace) -> int:
     from companion.scenario_file import load_scenario
     from companion.simreport import format_table, summarise
+    from companion.simulation import fly
     from guidance.scenario import ScenarioError
-    from guidance.sim import simulate
 
     try:
         scenario = load_scenario(args.scenario)
@@ -22,7 +22,7 @@ def _simulate(args: argparse.Namespace) -> int:
         print(f"angleshift simulate: {exc}", file=sys.stderr)
         return 2
     paper = args.scenario in PAPER_CASES
-    result = simulate(scenario)
+    result = fly(scenario)
     summary = summarise(result, paper_frame=paper)
     if args.plot:
         from companion.plots import plot_simulation

@@ -7,9 +7,10 @@ from typing import Any
 
 import numpy as np
 
+from companion.avoider import Plan
+from companion.simulation import SimAutopilot
 from guidance.aim import Plane
 from guidance.frames import paper_angle_from_heading, wrap_pi
-from guidance.pilot import EngagementRecord, LawPilot
 from guidance.sim import SimResult
 
 SEPARATION_TOLERANCE_M = 0.01
@@ -19,13 +20,15 @@ CONVERGED_TOLERANCE_RAD = 0.01
 """psi_rel counts as converged on the tangent within this."""
 
 
-def engagements(result: SimResult) -> list[EngagementRecord]:
-    """The engagements the simulated pilot flew, in order."""
+def engagements(result: SimResult) -> list[Plan]:
+    """The plans the avoider flew (take-overs and re-plans), each as it stood last."""
     ctrl = result.controller
-    return list(ctrl.engagements) if isinstance(ctrl, LawPilot) else []
+    if not isinstance(ctrl, SimAutopilot):
+        return []
+    return [ctrl.final_plan(d) for d in ctrl.plans()]
 
 
-def relative_angle_history(result: SimResult, rec: EngagementRecord) -> np.ndarray:
+def relative_angle_history(result: SimResult, rec: Plan) -> np.ndarray:
     """Actual in-plane relative-velocity angle (rad) toward the engagement's intruder, per tick."""
     rel = result.own_vel_m_s - result.obs_vel_m_s[:, rec.aim.track_index, :]
     r2 = rec.aim.basis.to_plane(rel)
@@ -83,7 +86,8 @@ def summarise(result: SimResult, paper_frame: bool = False) -> dict[str, Any]:
         )
         return out
 
-    rec = recs[0]
+    # The plan flown to its end: the last one that reached B (a re-plan replaces the first).
+    rec = next((r for r in reversed(recs) if r.reached_s is not None), recs[-1])
     p = rec.params
     paper = paper_frame and rec.aim.basis.plane is Plane.HORIZONTAL
     theta0 = _to_output_angle(p.theta0_rad, paper)
@@ -110,7 +114,7 @@ def summarise(result: SimResult, paper_frame: bool = False) -> dict[str, Any]:
     out["threat"] = sc.intruders[rec.aim.track_index].id
     out["t_reach_predicted_s"] = rec.aim.t_reach_s
     out["start_s"] = rec.start_s
-    out["aim_choice"] = rec.choice.reason
+    out["aim_choice"] = rec.choice_reason
     if rec.synthesis is not None:
         s = rec.synthesis
         out["synthesis"] = {
@@ -128,8 +132,11 @@ def summarise(result: SimResult, paper_frame: bool = False) -> dict[str, Any]:
         psi_final = float(relative_angle_history(result, rec)[i])
         out["final_psi_rel_rad"] = _to_output_angle(psi_final, paper)
         converged = abs(float(wrap_pi(psi_final - p.theta0_rad))) < CONVERGED_TOLERANCE_RAD
-    handed_back = (not sc.avoidance.resume) or result.phase[-1] in ("resuming", "cruise")
-    out["handed_back"] = result.phase[-1] in ("resuming", "cruise")
+    ctrl = result.controller
+    out["handed_back"] = bool(ctrl.handed_back)
+    out["avoiding_s"] = ctrl.avoiding_s()
+    out["replans"] = len(recs) - 1
+    handed_back = (not sc.avoidance.resume) or out["handed_back"]
     out["success"] = bool(
         separated and within_limit and rec.reached_s is not None and converged and handed_back
     )

@@ -54,6 +54,8 @@ class AvoidanceSettings:
     """Added to the protected radius for the circle whose tangent is flown."""
     alert_horizon_s: float = 30.0
     """Conflicts further ahead in time than this are not yet threats."""
+    alert_confirm_s: float = 0.0
+    """A threat must last this long before the vehicle is taken."""
     allow_vertical: bool = False
     """Also consider the vertical-plane tangent and take it when it needs the smaller shift."""
     tie_side: int = 1
@@ -185,6 +187,7 @@ _AVOID_KEYS = {
     "alert_horizon_s",
     "allow_vertical",
     "tie_break",
+    "alert_confirm_s",
     "nav_gain",
     "b1_per_s",
     "side",
@@ -282,6 +285,7 @@ def scenario_from_dict(
                 av, "avoidance", "separation_margin_m", 5.0, low=0.0, strict=False
             ),
             alert_horizon_s=_number(av, "avoidance", "alert_horizon_s", 30.0, low=0.0),
+            alert_confirm_s=_number(av, "avoidance", "alert_confirm_s", 0.0, low=0.0, strict=False),
             allow_vertical=allow_vertical,
             tie_side=_SIDES[tie],
             fixed_nav_gain=fixed_n,

@@ -18,11 +18,24 @@ from numpy.typing import NDArray
 from guidance.frames import G_M_S2
 from guidance.kinematics import normal_acceleration_m_s2
 from guidance.limits import track_velocity
-from guidance.pilot import LawPilot, PilotOutput
 from guidance.scenario import Body, Scenario
 
-Controller = Callable[[float, NDArray, NDArray, NDArray, NDArray], PilotOutput]
-"""(t_s, own_pos_m, own_vel_m_s, obs_pos_m (K,3), obs_vel_m_s (K,3)) -> PilotOutput."""
+
+@dataclass(frozen=True)
+class ControlOutput:
+    """What a controller returns each step."""
+
+    velocity_cmd_m_s: NDArray[np.float64]
+    """Velocity command, NED m/s."""
+    phase: str
+    """A label for the step (recorded in the result)."""
+    sight_angle_rad: float | None = None
+    """The guidance law's sight angle to its aim point, if one is being flown."""
+    psi_cmd_rad: float | None = None
+
+
+Controller = Callable[[float, NDArray, NDArray, NDArray, NDArray], ControlOutput]
+"""(t_s, own_pos_m, own_vel_m_s, obs_pos_m (K,3), obs_vel_m_s (K,3)) -> ControlOutput."""
 
 
 @dataclass(frozen=True)
@@ -68,20 +81,9 @@ def intruder_velocity(body: Body, velocity_m_s: NDArray, t_s: float, dt_s: float
     return v
 
 
-def default_controller(scenario: Scenario) -> LawPilot:
-    """The minimum-angle-shift pilot configured from the scenario."""
-    return LawPilot(
-        scenario.ownship.velocity_m_s,
-        scenario.protected_radius_m,
-        scenario.limits,
-        scenario.avoidance,
-        scenario.velocity_time_constant_s,
-    )
-
-
-def simulate(scenario: Scenario, controller: Controller | None = None) -> SimResult:
-    """Fly the scenario closed-loop; returns the time histories."""
-    ctrl = controller if controller is not None else default_controller(scenario)
+def simulate(scenario: Scenario, controller: Controller) -> SimResult:
+    """Fly the scenario closed-loop with ``controller``; returns the time histories."""
+    ctrl = controller
     dt = scenario.step_s
     steps = round(scenario.duration_s / dt)
     k = len(scenario.intruders)
@@ -108,10 +110,10 @@ def simulate(scenario: Scenario, controller: Controller | None = None) -> SimRes
         out = ctrl(t, own_p, own_v, obs_p, obs_v)
         pos_h[i], vel_h[i], cmd_h[i] = own_p, own_v, out.velocity_cmd_m_s
         obs_ph[i], obs_vh[i] = obs_p, obs_v
-        phases.append(out.phase.value)
-        if out.law is not None and out.phase.value == "avoiding":
-            theta_h[i] = float(out.law.theta_rad)
-            psi_h[i] = float(out.law.psi_cmd_rad)
+        phases.append(out.phase)
+        if out.sight_angle_rad is not None:
+            theta_h[i] = out.sight_angle_rad
+            psi_h[i] = out.psi_cmd_rad if out.psi_cmd_rad is not None else np.nan
         if i == steps:
             break
         new_v, accel, _ = track_velocity(

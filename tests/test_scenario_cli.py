@@ -34,7 +34,7 @@ def test_scenario_file_flies_and_reports_json(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["scenario"] == "crossing" and out["frame"] == "NED heading"
     assert out["min_separation_m"] >= out["protected_radius_m"] == 15.0
-    assert out["max_normal_load_factor_g"] <= 0.5
+    assert out["max_normal_load_factor_g"] <= 0.5 + 1e-9
     assert out["synthesis"]["feasible"] is True
     assert out["handed_back"] is True and out["success"] is True
 

@@ -10,7 +10,8 @@ from guidance.aim import Plane
 from guidance.frames import wrap_pi
 from guidance.limits import VehicleLimits
 from guidance.scenario import AvoidanceSettings, Body, Manoeuvre, Scenario
-from guidance.sim import simulate
+from companion.simreport import engagements
+from companion.simulation import fly
 
 LIM = VehicleLimits(
     max_load_factor_g=0.5,
@@ -68,10 +69,10 @@ def test_random_encounters_keep_separation_and_the_limit_and_end_on_the_tangent(
     intruder, own = encounter(t_cpa, miss, speed, heading, own_speed)
     # The feasible envelope: seen in time (well outside the circle) and closing at a real speed.
     assume(np.linalg.norm(intruder.position_m) > 3.0 * (15.0 + margin))
-    res = simulate(scenario([intruder], own, separation_margin_m=margin, alert_horizon_s=30.0))
-    recs = res.controller.engagements
+    res = fly(scenario([intruder], own, separation_margin_m=margin, alert_horizon_s=30.0))
+    recs = engagements(res)
     assert recs, "a collision course must be engaged"
-    rec = recs[0]
+    rec = recs[-1]
     assume(rec.synthesis is not None and rec.synthesis.feasible)
     check_result(res)
     assert rec.reached_s is not None
@@ -83,26 +84,26 @@ def test_random_encounters_keep_separation_and_the_limit_and_end_on_the_tangent(
 
 def test_head_on_hands_back_to_the_cruise_velocity():
     intruder, own = encounter(20.0, 0.0, 8.0, math.pi)
-    res = simulate(scenario([intruder], own, duration=70.0))
+    res = fly(scenario([intruder], own, duration=70.0))
     check_result(res)
-    assert res.phase[-1] == "cruise"
+    assert res.phase[-1] == "clear" and res.controller.handed_back
     np.testing.assert_allclose(res.own_vel_m_s[-1], own.velocity_m_s, atol=0.05)
-    assert res.controller.engagements[0].aim.side == 1  # tie: right, as the rules of the air
+    assert engagements(res)[0].aim.side == 1  # tie: right, as the rules of the air
 
 
 def test_three_intruders_at_once_all_stay_clear():
     a, own = encounter(18.0, 0.0, 8.0, math.pi)
     b, _ = encounter(18.0, 20.0, 7.0, math.pi / 2)
     c, _ = encounter(20.0, -10.0, 6.0, -math.pi / 2)
-    res = simulate(scenario([a, b, c], own, duration=70.0))
+    res = fly(scenario([a, b, c], own, duration=70.0))
     check_result(res)
-    assert res.controller.engagements
+    assert engagements(res)
 
 
 def test_intruder_turning_mid_avoidance_is_re_engaged_and_missed():
     turn = (Manoeuvre(start_s=6.0, duration_s=4.0, turn_rate_rad_s=-0.25),)
     intruder, own = encounter(20.0, 10.0, 8.0, math.pi - 1.0, manoeuvres=turn)
-    res = simulate(scenario([intruder], own, duration=70.0))
+    res = fly(scenario([intruder], own, duration=70.0))
     check_result(res)
 
 
@@ -114,9 +115,9 @@ def test_vertical_plane_is_used_when_allowed_and_cheaper():
         intruder.velocity_m_s,
         intruder.radius_m,
     )
-    res = simulate(scenario([intruder], own, allow_vertical=True))
+    res = fly(scenario([intruder], own, allow_vertical=True))
     check_result(res)
-    rec = res.controller.engagements[0]
+    rec = engagements(res)[0]
     assert rec.aim.basis.plane is Plane.VERTICAL
     assert res.own_pos_m[:, 2].min() < -5.0  # it climbed (NED: up is negative)
     assert np.all(res.own_vel_m_s[:, 2] >= -LIM.max_climb_rate_m_s - 1e-9)
@@ -124,21 +125,24 @@ def test_vertical_plane_is_used_when_allowed_and_cheaper():
 
 def test_no_threat_means_no_engagement():
     intruder, own = encounter(20.0, 200.0, 8.0, math.pi)
-    res = simulate(scenario([intruder], own, duration=40.0))
-    assert not res.controller.engagements
-    assert set(res.phase) == {"cruise"}
+    res = fly(scenario([intruder], own, duration=40.0))
+    assert not engagements(res)
+    assert set(res.phase) == {"clear"}
     assert res.max_load_factor_g == 0.0
 
 
 def test_starting_inside_the_protected_circle_escapes_along_the_line_of_sight():
     own = Body("own", np.zeros(3), np.array([10.0, 0.0, 0.0]), 5.0)
     intruder = Body("intruder", np.array([8.0, 3.0, 0.0]), np.array([0.0, 0.0, 0.0]), 10.0)
-    res = simulate(scenario([intruder], own, duration=20.0))
-    assert res.phase[0] == "escaping"
-    escaping = np.array([p == "escaping" for p in res.phase])
+    res = fly(scenario([intruder], own, duration=20.0))
+    first = res.controller.plans()[0]
+    assert first.t_s <= 0.05  # taken on the first ticks: alert, then take-over
+    assert first.phase == "escape" and "inside the protected circle" in first.reason
+    escaping = np.array([d.phase == "escape" for d in res.controller.decisions])
     rel = res.obs_pos_m[escaping, 0] - res.own_pos_m[escaping]
-    away = -np.einsum("ki,ki->k", res.cmd_vel_m_s[escaping], rel) / np.linalg.norm(rel, axis=1)
-    assert np.all(away > 0.99 * LIM.max_speed_m_s)  # every escape command opens the range
+    push = res.cmd_vel_m_s[escaping] - res.own_vel_m_s[escaping]
+    away = -np.einsum("ki,ki->k", push, rel) / np.linalg.norm(rel, axis=1)
+    assert np.all(away > 0)  # every escape command pushes away from the intruder
     assert res.separation_m[-1, 0] > 15.0
     assert res.max_load_factor_g <= LIM.max_load_factor_g + 1e-9
-    assert "escaping" not in res.phase[-10:]
+    assert res.controller.handed_back

@@ -1,0 +1,128 @@
+"""The avoider flown in ``guidance.sim``: the same decision code as the daemon, with the
+simulator standing in for the autopilot (it takes and gives back the vehicle at once)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from companion.avoider import (
+    Action,
+    AvoiderConfig,
+    AvoiderState,
+    Decision,
+    Ownship,
+    Snapshot,
+    State,
+    Track,
+    VehicleStatus,
+    step,
+)
+from guidance.scenario import Scenario
+from guidance.sim import ControlOutput, SimResult, simulate
+
+MISSION_MODE = "MISSION"
+COMPANION_MODE = "OFFBOARD"
+
+
+def avoider_config(scenario: Scenario) -> AvoiderConfig:
+    """The avoider configuration a scenario file describes."""
+    a = scenario.avoidance
+    # The implied acceleration of a setpoint is judged through the vehicle's response; a
+    # dead-beat vehicle responds within one step.
+    tau = max(scenario.velocity_time_constant_s, scenario.step_s)
+    return AvoiderConfig(
+        limits=scenario.limits,
+        ownship_radius_m=scenario.ownship.radius_m,
+        separation_margin_m=a.separation_margin_m,
+        alert_horizon_s=a.alert_horizon_s,
+        alert_confirm_s=a.alert_confirm_s,
+        allow_vertical=a.allow_vertical,
+        tie_side=a.tie_side,
+        velocity_time_constant_s=tau,
+        resume=a.resume,
+        fixed_nav_gain=a.fixed_nav_gain,
+        fixed_b1_per_s=a.fixed_b1_per_s,
+        fixed_side=a.fixed_side,
+        synthesis=a.synthesis,
+    )
+
+
+@dataclass
+class SimAutopilot:
+    """The avoider against the simulator: a vehicle flying its mission (the scenario's
+    cruise velocity) that the companion can take and give back."""
+
+    scenario: Scenario
+    config: AvoiderConfig
+    mode: str = MISSION_MODE
+    state: AvoiderState = field(default_factory=AvoiderState)
+    decisions: list[Decision] = field(default_factory=list)
+    _last_cmd: NDArray[np.float64] | None = None
+
+    def __call__(self, t_s, own_pos, own_vel, obs_pos, obs_vel) -> ControlOutput:
+        sc = self.scenario
+        snap = Snapshot(
+            t_s=t_s,
+            ownship=Ownship(t_s, own_pos.copy(), own_vel.copy()),
+            vehicle=VehicleStatus(
+                armed=True, landed=False, mode=self.mode, companion_mode=self.mode == COMPANION_MODE
+            ),
+            tracks=tuple(
+                Track(b.id, obs_pos[j].copy(), obs_vel[j].copy(), b.radius_m)
+                for j, b in enumerate(sc.intruders)
+            ),
+        )
+        decision, self.state = step(snap, self.state, self.config)
+        self.decisions.append(decision)
+        # The simulated autopilot obeys at once.
+        if decision.action is Action.TAKE_OVER:
+            self.mode = COMPANION_MODE
+        elif decision.action is Action.HAND_BACK and decision.restore_mode:
+            self.mode = decision.restore_mode
+        elif decision.action is Action.STOP:
+            self.mode = "POSCTL"
+        if self.mode == COMPANION_MODE and decision.velocity_cmd_m_s is not None:
+            cmd = decision.velocity_cmd_m_s
+        elif self.mode == COMPANION_MODE and self._last_cmd is not None:
+            cmd = self._last_cmd
+        elif self.mode == "POSCTL":
+            cmd = np.zeros(3)
+        else:
+            cmd = sc.ownship.velocity_m_s  # the mission
+        self._last_cmd = np.asarray(cmd, dtype=float)
+        return ControlOutput(
+            self._last_cmd, decision.state.value, decision.sight_angle_rad, decision.psi_cmd_rad
+        )
+
+    @property
+    def handed_back(self) -> bool:
+        return (
+            any(d.action is Action.HAND_BACK for d in self.decisions) and self.mode == MISSION_MODE
+        )
+
+    def plans(self) -> list[Decision]:
+        """The decisions that took the vehicle or re-planned, in order."""
+        return [d for d in self.decisions if d.action in (Action.TAKE_OVER, Action.REPLAN)]
+
+    def final_plan(self, first: Decision):
+        """The plan of ``first`` as it stood last (with the time B was reached)."""
+        plan = first.plan
+        for d in self.decisions:
+            if d.plan is not None and d.plan.start_s == first.plan.start_s:
+                plan = d.plan
+        return plan
+
+    def avoiding_s(self) -> float:
+        ts = [d.t_s for d in self.decisions if d.state in (State.AVOIDING, State.RECOVERING)]
+        if not ts:
+            return 0.0
+        dt = self.scenario.step_s
+        return len(ts) * dt
+
+
+def fly(scenario: Scenario) -> SimResult:
+    """Fly a scenario with the avoider in the loop."""
+    return simulate(scenario, SimAutopilot(scenario, avoider_config(scenario)))
