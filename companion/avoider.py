@@ -337,11 +337,8 @@ def step(snap: Snapshot, st: AvoiderState, cfg: AvoiderConfig) -> tuple[Decision
         command = shape_command(
             target, snap.ownship.velocity_m_s, gentle, cfg.velocity_time_constant_s
         )
-    if action is Action.HAND_BACK:
-        restore = new.restore_mode
-    if action in (Action.STOP, Action.RELEASE) or new.state in (State.CLEAR, State.YIELDED):
-        if new.state is not State.RECOVERING:
-            new = replace(new, plan=None, last_command_m_s=None)
+    if new.state in (State.CLEAR, State.YIELDED):
+        new = replace(new, plan=None, last_command_m_s=None)
     if action is Action.RELEASE:
         new = replace(new, restore_mode=None, resume_velocity_m_s=None)
     if new.state is State.RECOVERING:

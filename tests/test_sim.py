@@ -6,12 +6,12 @@ import numpy as np
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
+from companion.simreport import engagements
+from companion.simulation import fly
 from guidance.aim import Plane
 from guidance.frames import wrap_pi
 from guidance.limits import VehicleLimits
 from guidance.scenario import AvoidanceSettings, Body, Manoeuvre, Scenario
-from companion.simreport import engagements
-from companion.simulation import fly
 
 LIM = VehicleLimits(
     max_load_factor_g=0.5,
