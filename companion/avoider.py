@@ -438,7 +438,11 @@ def _event(snap: Snapshot, st: AvoiderState, cfg: AvoiderConfig):
     if best is not None:
         txt = f"{best[0]}: closest approach {best[1]:.1f} m in {best[2]:.1f} s"
         return (Event.THREAT_CONFIRMED if confirmed else Event.THREAT), txt, best
-    if st.release_since_s is not None and snap.t_s - st.release_since_s < cfg.clear_hysteresis_s:
+    if (
+        st.state in (State.ALERT, State.YIELDED)
+        and st.release_since_s is not None
+        and snap.t_s - st.release_since_s < cfg.clear_hysteresis_s
+    ):
         return Event.THREAT, "threat fading (hysteresis)", None
     return Event.NO_THREAT, "no threat", None
 

@@ -38,6 +38,71 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0 if summary["success"] else 1
 
 
+def _demo(args: argparse.Namespace) -> int:
+    import asyncio
+    from pathlib import Path
+
+    from companion.demo import run_demo, table
+    from guidance.scenario import ScenarioError
+
+    try:
+        s = asyncio.run(run_demo(args.flavour, args.scenario, args.speedup, Path(args.out)))
+    except (ScenarioError, FileNotFoundError, ValueError) as exc:
+        print(f"angleshift demo: {exc}", file=sys.stderr)
+        return 2
+    print(table(s))
+    print(f"wrote {args.out}/flight.tlog, {args.out}/summary.json, {args.out}/flight.png")
+    ok = s["separation_kept"] and s["max_load_factor_g"] <= s["load_factor_limit_g"] + 1e-9
+    return 0 if ok and (s["mission_resumed"] or not s["took_over"]) else 1
+
+
+def _check_config(args: argparse.Namespace) -> int:
+    from companion.config import ConfigError, load_config
+
+    try:
+        cfg = load_config(args.file)
+    except ConfigError as exc:
+        print(f"angleshift check-config: {exc}", file=sys.stderr)
+        return 2
+    print(
+        f"{args.file}: ok (connection {cfg.connection.url}, {cfg.vehicle.frame}, "
+        f"load factor limit {cfg.limits.max_load_factor_g:g} g)"
+    )
+    return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    import asyncio
+    import contextlib
+    import signal
+    from dataclasses import replace
+
+    from companion.config import ConfigError, load_config
+    from companion.daemon import Daemon
+    from companion.logs import setup_logging
+
+    try:
+        cfg = load_config(args.config)
+    except ConfigError as exc:
+        print(f"angleshift run: {exc}", file=sys.stderr)
+        return 2
+    if args.connect:
+        cfg = replace(cfg, connection=replace(cfg.connection, url=args.connect))
+    fmt = args.log_format or cfg.logging.format
+    setup_logging(fmt, cfg.logging.level)
+
+    async def main() -> None:
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError):
+                loop.add_signal_handler(sig, stop.set)
+        await Daemon(cfg).run(stop)
+
+    asyncio.run(main())
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="angleshift",
@@ -59,6 +124,54 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     sim.add_argument("--plot", metavar="FILE.png", help="write the paper's figures 4-9 to FILE.png")
     sim.set_defaults(func=_simulate)
+
+    run = sub.add_parser(
+        "run",
+        help="run the avoidance service against an autopilot",
+        description="Run the service: connect to the autopilot, watch the traffic, avoid.",
+    )
+    run.add_argument(
+        "--connect",
+        metavar="URL",
+        help="MAVLink URL (udpin:0.0.0.0:14540, udpout:HOST:PORT, tcp:HOST:PORT, "
+        "/dev/ttyAMA0,921600); overrides connection.url",
+    )
+    run.add_argument(
+        "--config",
+        metavar="FILE",
+        help="YAML configuration (systemd/angleshift.yaml documents every key)",
+    )
+    run.add_argument(
+        "--log-format",
+        choices=("kv", "json"),
+        help="one line per event, key=value or JSON (default: logging.format)",
+    )
+    run.set_defaults(func=_run)
+
+    demo = sub.add_parser(
+        "demo",
+        help="fly a built-in encounter against the mock autopilot",
+        description="Start the mock autopilot in-process, run the service against it over UDP "
+        "loopback faster than real time, print a summary and write OUT/flight.tlog, "
+        "OUT/summary.json and OUT/flight.png.",
+    )
+    demo.add_argument("--flavour", choices=("px4", "ardupilot"), default="px4")
+    demo.add_argument(
+        "--scenario",
+        metavar="NAME|FILE",
+        help="demo (default), demo-multi (three intruders), or a scenario file",
+    )
+    demo.add_argument("--speedup", type=float, default=10.0, help="sim time per wall second")
+    demo.add_argument("--out", default="demo-out", help="output directory (default demo-out)")
+    demo.set_defaults(func=_demo)
+
+    chk = sub.add_parser(
+        "check-config",
+        help="validate a configuration file",
+        description="Validate a configuration file without running.",
+    )
+    chk.add_argument("file", metavar="FILE")
+    chk.set_defaults(func=_check_config)
     return parser
 
 

@@ -157,6 +157,9 @@ class MockAutopilot:
         self._waiters: list[tuple[Callable[[], bool], asyncio.Future]] = []
         self._wall0 = 0.0
         self._sim0 = 0.0
+        self.on_step: Callable[[MockAutopilot], None] | None = None
+        """Called after every sim step (for recording a flight's truth)."""
+        self.reached: list[tuple[float, int]] = []
 
     # ----- life cycle ---------------------------------------------------------------------
     async def __aenter__(self) -> MockAutopilot:
@@ -269,6 +272,7 @@ class MockAutopilot:
         self.t_s = round(self.t_s + dt, 9)
         ev = self.stack.take_events()
         for seq in ev.reached:
+            self.reached.append((self.t_s, seq))
             self._send(self.codec.mission_item_reached_encode(seq))
         for severity, text in ev.texts:
             self._send(self.codec.statustext_encode(severity, text.encode()[:50]))
@@ -283,6 +287,8 @@ class MockAutopilot:
         self._own_transponder()
         self._other_heartbeats()
         self.missions.tick(time.monotonic())
+        if self.on_step is not None:
+            self.on_step(self)
         if self._waiters:
             still = []
             for check, fut in self._waiters:

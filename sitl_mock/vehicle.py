@@ -68,6 +68,7 @@ class Vehicle:
         self.pitch = 0.0
         self.rates = np.zeros(3)
         self.max_load_factor_seen_g = 0.0
+        self.load_factor_g = 0.0
         self.energy_used_s = 0.0
 
     @property
@@ -147,6 +148,7 @@ class Vehicle:
             n_g = float(np.linalg.norm(normal)) / G_M_S2
         else:
             n_g = float(np.linalg.norm(accel)) / G_M_S2
+        self.load_factor_g = n_g
         self.max_load_factor_seen_g = max(self.max_load_factor_seen_g, n_g)
         self.accel = accel
         self.vel = new_v

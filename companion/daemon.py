@@ -1,0 +1,421 @@
+"""The avoidance daemon: link -> ingest -> world -> avoider -> autopilot -> link, in asyncio.
+
+Tasks (one TaskGroup): the link reader, the vehicle-time ticker (setpoint stream, mode requests,
+COLLISION reports, all paced by the vehicle's own clock), the supervisor (which decides even
+when the link falls silent, so stale data stops the commanding), and the companion's heartbeat.
+A decision is taken on every new ownship state. SIGTERM/SIGINT: hand back, stop, exit.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import time
+from collections import deque
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from companion.autopilot import Adapter
+from companion.avoider import Action, AvoiderState, Decision, State, step
+from companion.clock import VehicleClock
+from companion.config import CompanionConfig
+from companion.ingest import (
+    AttitudeFix,
+    Heartbeat,
+    Ingest,
+    OwnshipFix,
+    VehicleClockTick,
+)
+from companion.link import Link
+from companion.logs import log_event
+from companion.world import World
+
+log = logging.getLogger("angleshift.daemon")
+
+MODE_RETRY_S = 1.0
+COLLISION_PERIOD_S = 1.0
+
+
+class _Shutdown(Exception):
+    pass
+
+
+class Daemon:
+    """The service. ``run(stop)`` until ``stop`` is set."""
+
+    def __init__(self, config: CompanionConfig, record_decisions: bool = False) -> None:
+        c = config
+        self.config = c
+        self.avoider_config = c.avoider()
+        self.clock = VehicleClock()
+        self.ingest = Ingest(
+            c.connection.target_system, c.traffic.ownship_icao, c.safety.max_track_speed_m_s
+        )
+        self.world = World(
+            c.avoidance.intruder_radius_m,
+            c.safety.track_timeout_s,
+            c.safety.max_tracks,
+            c.safety.max_track_range_m,
+            companion_mode_of=self._is_companion_mode,
+        )
+        self.link = Link(
+            c.connection.url,
+            c.connection.system_id,
+            c.connection.component_id,
+            self._on_message,
+            c.connection.reconnect_max_s,
+        )
+        self.adapter: Adapter | None = None
+        self.state = AvoiderState()
+        self.decisions: list[Decision] | None = [] if record_decisions else None
+        self.transitions: deque[dict] = deque(maxlen=1000)
+        self.ready = asyncio.Event()
+        self.streaming = False
+        self.setpoint: np.ndarray | None = None
+        self.pending_mode: str | None = None
+        self._takeover_t = 0.0
+        self._last_mode_request_t = -math.inf
+        self._next_collision_t = 0.0
+        self.last_decision_wall = 0.0
+        self.decisions_made = 0
+        self.setpoints_sent = 0
+        self.statustexts: list[str] = []
+        self._mode = ""
+
+    # ----- inputs -------------------------------------------------------------------------
+    def _is_companion_mode(self, mode: str) -> bool:
+        return self.adapter.is_companion_mode(mode) if self.adapter else False
+
+    def _on_message(self, msg) -> None:
+        events = self.ingest(msg)
+        decide = False
+        for ev in events:
+            if isinstance(ev, OwnshipFix | AttitudeFix | VehicleClockTick):
+                self.clock.update(ev.t_s)
+            self.world.update(ev, self.clock.now())
+            if isinstance(ev, Heartbeat):
+                self._on_heartbeat(ev)
+            decide = decide or isinstance(ev, OwnshipFix)
+        if (
+            msg.get_type() == "COMMAND_ACK"
+            and msg.command == mav.MAV_CMD_DO_SET_MODE
+            and msg.result not in (mav.MAV_RESULT_ACCEPTED, mav.MAV_RESULT_IN_PROGRESS)
+        ):
+            log_event(
+                log,
+                "mode_refused",
+                logging.WARNING,
+                t=self.clock.now(),
+                mode=self.pending_mode,
+                result=msg.result,
+            )
+        if decide:
+            try:
+                self.decide()
+            except Exception:  # never let one message stop the reader
+                log.exception("decision on message %s failed", msg.get_type())
+
+    def _on_heartbeat(self, hb: Heartbeat) -> None:
+        if self.adapter is None:
+            flavour = self.config.vehicle.flavour
+            if flavour == "auto":
+                flavour = hb.flavour
+            fixed = (
+                self.config.vehicle.frame == "fixed_wing" or hb.mav_type == mav.MAV_TYPE_FIXED_WING
+            )
+            self.adapter = Adapter(flavour, fixed)
+            log_event(
+                log,
+                "autopilot",
+                system=hb.system_id,
+                flavour=flavour,
+                frame="fixed_wing" if fixed else "multirotor",
+                mode=hb.mode,
+                armed=hb.armed,
+            )
+            self._request_streams()
+            self.ready.set()
+        if hb.mode != self._mode:
+            log_event(log, "vehicle_mode", t=self.clock.now(), mode=hb.mode, was=self._mode)
+            self._mode = hb.mode
+
+    def _request_streams(self) -> None:
+        c = self.config.connection
+        target = self.ingest.autopilot_system or 1
+        rates = {
+            mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: c.position_rate_hz,
+            mav.MAVLINK_MSG_ID_ATTITUDE: max(c.attitude_rate_hz, c.setpoint_rate_hz),
+            mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+            mav.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+        }
+        for msg_id, hz in rates.items():
+            self.link.send(
+                self.link.codec.command_long_encode(
+                    target,
+                    mav.MAV_COMP_ID_AUTOPILOT1,
+                    mav.MAV_CMD_SET_MESSAGE_INTERVAL,
+                    0,
+                    msg_id,
+                    1e6 / hz,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                )
+            )
+
+    # ----- deciding ----------------------------------------------------------------------
+    def decide(self) -> Decision | None:
+        """One avoider step on the world as it is now (vehicle time)."""
+        if self.clock.vehicle_s is None:
+            return None
+        t = self.clock.now()
+        snap = self.world.snapshot(t, self.config.safety.heartbeat_timeout_s)
+        try:
+            decision, self.state = step(snap, self.state, self.avoider_config)
+        except Exception:  # a bug must stop the commanding, not the service
+            log.exception("decision failed: stopping the commanding")
+            self._stop_commanding(t, "internal error in the decision step")
+            self.state = AvoiderState(state=State.YIELDED, since_s=t)
+            return None
+        self.last_decision_wall = time.monotonic()
+        self.decisions_made += 1
+        if self.decisions is not None:
+            self.decisions.append(decision)
+        self._act(decision)
+        return decision
+
+    def _act(self, d: Decision) -> None:
+        t = d.t_s
+        if d.transition:
+            fields = d.summary()
+            self.transitions.append(fields)
+            log_event(
+                log,
+                d.action.value if d.action is not Action.NONE else d.event.value,
+                **{k: v for k, v in fields.items() if k not in ("plan",)},
+            )
+        if d.action is Action.ANNOUNCE:
+            cpa = (
+                f": CPA {d.cpa_distance_m:.0f}m in {d.cpa_time_s:.0f}s"
+                if d.cpa_distance_m is not None
+                else ""
+            )
+            self._status(mav.MAV_SEVERITY_WARNING, f"ALERT {d.threat_id}{cpa}")
+        elif d.action is Action.TAKE_OVER:
+            self._takeover_t = t
+            self._last_mode_request_t = -math.inf
+            self.pending_mode = self.adapter.companion_mode if self.adapter else None
+            self.streaming = True
+            self._status(mav.MAV_SEVERITY_WARNING, d.reason[:50])
+        elif d.action is Action.REPLAN:
+            self._status(mav.MAV_SEVERITY_WARNING, d.reason[:50])
+        elif d.action is Action.HAND_BACK:
+            self.pending_mode = d.restore_mode
+            self._last_mode_request_t = -math.inf
+            self._request_mode(t)
+        elif d.action is Action.STOP:
+            self._stop_commanding(t, d.reason)
+        elif d.action is Action.RELEASE:
+            if d.event.value == "handed_back":
+                self._status(mav.MAV_SEVERITY_INFO, f"handed back to {self._mode}")
+            self.streaming = False
+            self.pending_mode = None
+        if d.velocity_cmd_m_s is not None and d.state in (State.AVOIDING, State.RECOVERING):
+            self.setpoint = d.velocity_cmd_m_s
+            if self.pending_mode == (self.adapter.companion_mode if self.adapter else None) and (
+                self._is_companion_mode(self._mode)
+            ):
+                self.pending_mode = None
+        elif d.state not in (State.AVOIDING, State.RECOVERING):
+            self.streaming = False
+            self.setpoint = None
+
+    def _stop_commanding(self, t: float, why: str) -> None:
+        self.streaming = False
+        self.setpoint = None
+        self.pending_mode = None
+        self._status(mav.MAV_SEVERITY_CRITICAL, why[:50])
+        log_event(log, "stopped_commanding", logging.WARNING, t=t, reason=why)
+
+    def _status(self, severity: int, text: str) -> None:
+        text = f"angleshift: {text}"[:50]
+        self.statustexts.append(text)
+        if self.config.logging.status_text:
+            self.link.send(self.link.codec.statustext_encode(severity, text.encode()))
+
+    def _request_mode(self, t: float) -> None:
+        if self.pending_mode is None or self.adapter is None:
+            return
+        if self._mode == self.pending_mode:
+            self.pending_mode = None
+            return
+        if t - self._last_mode_request_t < MODE_RETRY_S:
+            return
+        msg = self.adapter.set_mode(
+            self.link.codec, self.ingest.autopilot_system or 1, self.pending_mode
+        )
+        if msg is None:
+            log_event(log, "unknown_mode", logging.WARNING, mode=self.pending_mode)
+            self.pending_mode = None
+            return
+        self._last_mode_request_t = t
+        self.link.send(msg)
+        log_event(log, "mode_request", t=t, mode=self.pending_mode)
+
+    # ----- outputs paced by the vehicle's clock ------------------------------------------
+    def _send_setpoint(self, t: float) -> None:
+        if self.setpoint is None or self.adapter is None or self.world.ownship is None:
+            return
+        vc = self.config.vehicle
+        msg = self.adapter.setpoint(
+            self.link.codec,
+            self.ingest.autopilot_system or 1,
+            int(t * 1000) & 0xFFFFFFFF,
+            self.setpoint,
+            self.world.ownship.velocity_m_s,
+            self.config.limits,
+            math.radians(vc.max_bank_deg),
+            vc.velocity_time_constant_s,
+        )
+        if self.link.send(msg):
+            self.setpoints_sent += 1
+
+    def _collision(self, t: float) -> None:
+        d_state = self.state
+        if not self.config.logging.collision_messages or d_state.state not in (
+            State.ALERT,
+            State.AVOIDING,
+        ):
+            return
+        if t < self._next_collision_t:
+            return
+        self._next_collision_t = t + COLLISION_PERIOD_S
+        snap_tracks = {tr.id: tr for tr in self.world.tracks.values()}
+        own = self.world.ownship
+        for tid in d_state.threat_ids:
+            tr = snap_tracks.get(tid)
+            if tr is None or own is None:
+                continue
+            rel = tr.position_m - own.position_m
+            relv = own.velocity_m_s - tr.velocity_m_s
+            v2 = float(relv @ relv)
+            tca = max(float(rel @ relv) / v2, 0.0) if v2 > 1e-9 else 0.0
+            miss = rel - relv * tca
+            if tid.startswith("MAV"):
+                src, ident = mav.MAV_COLLISION_SRC_MAVLINK_GPS_GLOBAL_INT, int(tid[3:])
+            else:
+                src, ident = mav.MAV_COLLISION_SRC_ADSB, int(tid, 16)
+            level = (
+                mav.MAV_COLLISION_THREAT_LEVEL_HIGH
+                if d_state.state is State.AVOIDING
+                else mav.MAV_COLLISION_THREAT_LEVEL_LOW
+            )
+            action = (
+                mav.MAV_COLLISION_ACTION_MOVE_HORIZONTALLY
+                if d_state.state is State.AVOIDING
+                else mav.MAV_COLLISION_ACTION_REPORT
+            )
+            self.link.send(
+                self.link.codec.collision_encode(
+                    src,
+                    ident,
+                    action,
+                    level,
+                    tca,
+                    float(abs(miss[2])),
+                    float(math.hypot(miss[0], miss[1])),
+                )
+            )
+
+    async def _vehicle_ticker(self) -> None:
+        period = 1.0 / self.config.connection.setpoint_rate_hz
+        next_due: float | None = None
+        while True:
+            await self.clock.changed()
+            t = self.clock.now()
+            self._collision(t)
+            if self.pending_mode is not None and t - self._takeover_t >= (
+                self.adapter.prestream_s if self.adapter else 0.0
+            ):
+                self._request_mode(t)
+            if not self.streaming:
+                next_due = None
+                continue
+            if next_due is None or t >= next_due - 1e-6:
+                self._send_setpoint(t)
+                next_due = (t if next_due is None else next_due) + period
+                if next_due <= t:
+                    next_due = t + period
+
+    async def _supervisor(self) -> None:
+        # Decide even when nothing arrives: that is how stale data and a lost heartbeat are
+        # noticed (in vehicle time, extrapolated from the last message).
+        while True:
+            timeout = self.config.safety.state_timeout_s
+            await asyncio.sleep(min(self.clock.wall_seconds(timeout / 4), 0.1))
+            own = self.world.ownship
+            if own is None or self.clock.vehicle_s is None:
+                continue
+            if self.clock.now() - own.t_s > timeout or (
+                self.state.state in (State.AVOIDING, State.RECOVERING)
+                and time.monotonic() - self.last_decision_wall > self.clock.wall_seconds(timeout)
+            ):
+                self.decide()
+
+    async def _heartbeat(self) -> None:
+        period = 1.0 / self.config.connection.heartbeat_rate_hz
+        await self.link.connected.wait()
+        while True:
+            self.link.send(
+                self.link.codec.heartbeat_encode(
+                    mav.MAV_TYPE_ONBOARD_CONTROLLER,
+                    mav.MAV_AUTOPILOT_INVALID,
+                    0,
+                    0,
+                    mav.MAV_STATE_ACTIVE,
+                )
+            )
+            await asyncio.sleep(period)
+
+    # ----- life cycle ---------------------------------------------------------------------
+    async def run(self, stop: asyncio.Event) -> None:
+        """Run until ``stop`` is set; then hand back and return."""
+        log_event(log, "starting", url=self.config.connection.url)
+        with contextlib.suppress(_Shutdown):
+            try:
+                async with asyncio.TaskGroup() as tg:
+                    tg.create_task(self.link.run(), name="link")
+                    tg.create_task(self._vehicle_ticker(), name="ticker")
+                    tg.create_task(self._supervisor(), name="supervisor")
+                    tg.create_task(self._heartbeat(), name="heartbeat")
+                    tg.create_task(self._until(stop), name="stop")
+            except* _Shutdown:
+                pass
+        log_event(log, "stopped", decisions=self.decisions_made, setpoints=self.setpoints_sent)
+
+    async def _until(self, stop: asyncio.Event) -> None:
+        await stop.wait()
+        await self.shutdown()
+        raise _Shutdown
+
+    async def shutdown(self, wait_s: float = 1.0) -> None:
+        """Stop commanding; if the vehicle is ours, hand it back first."""
+        restore = self.state.restore_mode
+        if self.state.state in (State.AVOIDING, State.RECOVERING) and restore:
+            self._status(mav.MAV_SEVERITY_WARNING, f"stopping: handing back to {restore}")
+            self.pending_mode = restore
+            self._last_mode_request_t = -math.inf
+            self._request_mode(self.clock.now())
+            deadline = time.monotonic() + wait_s
+            while time.monotonic() < deadline and self._mode != restore:
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(self.clock.changed(), deadline - time.monotonic())
+        self.streaming = False
+        self.setpoint = None
+        self.state = AvoiderState(state=State.CLEAR, since_s=self.clock.now())
+        log_event(log, "stopping", mode=self._mode)

@@ -1,0 +1,161 @@
+"""``angleshift demo``: the mock autopilot, a built-in encounter, the daemon, and a summary."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from companion.live import LiveResult, fly_live
+from companion.scenario_file import builtin_scenarios
+from sitl_mock.scenarios import load_mock_config
+
+
+def resolve_scenario(name: str | None) -> Path:
+    """A built-in scenario name (demo, demo-multi, ...) or a file path."""
+    if name is None:
+        return builtin_scenarios()["demo"]
+    if Path(name).exists():
+        return Path(name)
+    if name in builtin_scenarios():
+        return builtin_scenarios()[name]
+    raise FileNotFoundError(
+        f"scenario {name!r}: no such file (built-in: {', '.join(builtin_scenarios())})"
+    )
+
+
+def summary(result: LiveResult, flavour: str) -> dict:
+    """The figures the demo prints and writes to summary.json."""
+    radius = result.protected_radius_m
+    sep = result.separation_m.min(axis=0)
+    worst = int(np.argmin(sep - radius))
+    lim = result.mock.config.scenario.limits.max_load_factor_g
+    return {
+        "flavour": flavour,
+        "scenario": result.mock.config.scenario.name,
+        "min_separation_m": float(sep.min()),
+        "protected_radius_m": float(radius[worst]),
+        "separation_kept": bool(np.all(sep >= radius)),
+        "max_load_factor_g": result.max_load_factor_g,
+        "max_load_factor_overall_g": result.max_load_factor_overall_g,
+        "load_factor_limit_g": lim,
+        "heading_shift_rad": result.heading_shift_rad(),
+        "avoiding_s": result.avoiding_s(),
+        "took_over": result.took_over,
+        "handed_back": result.handed_back,
+        "mission_resumed": result.mission_resumed(),
+        "episodes": [{"start_s": a, "end_s": b} for a, b in result.episodes()],
+        "intruders": [
+            {"id": b.id, "min_separation_m": float(sep[j]), "protected_radius_m": float(radius[j])}
+            for j, b in enumerate(result.mock.config.scenario.intruders)
+        ],
+        "vehicle_time_s": result.mock.t_s,
+        "wall_time_s": result.wall_s,
+        "setpoints_sent": result.daemon.setpoints_sent,
+        "statustext": result.daemon.statustexts,
+    }
+
+
+def table(s: dict) -> str:
+    yes = {True: "yes", False: "no"}
+    rows = [
+        ("flavour / scenario", f"{s['flavour']} / {s['scenario']}"),
+        (
+            "min separation",
+            f"{s['min_separation_m']:.1f} m (protected radius "
+            f"{s['protected_radius_m']:.0f} m) {'kept' if s['separation_kept'] else 'LOST'}",
+        ),
+        (
+            "max load factor",
+            f"{s['max_load_factor_g']:.2f} g while avoiding, "
+            f"{s['max_load_factor_overall_g']:.2f} g in the whole flight "
+            f"(limit {s['load_factor_limit_g']:.2f} g)",
+        ),
+        ("heading shift", f"{math.degrees(s['heading_shift_rad']):.1f} deg"),
+        ("time avoiding", f"{s['avoiding_s']:.1f} s"),
+        ("mission resumed", yes[s["mission_resumed"]]),
+        ("vehicle time / wall", f"{s['vehicle_time_s']:.0f} s in {s['wall_time_s']:.1f} s"),
+    ]
+    w = max(len(k) for k, _ in rows)
+    return "\n".join(f"  {k.ljust(w)}  {v}" for k, v in rows)
+
+
+def plot(result: LiveResult, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t, own, _, obs, load = result.truth.arrays()
+    radius = result.protected_radius_m
+    sep = result.separation_m
+    fig, (ax, axl) = plt.subplots(1, 2, figsize=(14, 6), gridspec_kw={"width_ratios": [1.2, 1]})
+    ax.plot(own[:, 1], own[:, 0], c="k", lw=1.2, label="ownship")
+    for start, end in result.episodes():
+        sel = (t >= start) & (t <= (end if end is not None else t[-1]))
+        ax.plot(
+            own[sel, 1],
+            own[sel, 0],
+            c="tab:red",
+            lw=2.5,
+            label="avoiding" if start == result.episodes()[0][0] else None,
+        )
+    for j, b in enumerate(result.mock.config.scenario.intruders):
+        (line,) = ax.plot(obs[:, j, 1], obs[:, j, 0], lw=1, label=b.id)
+        i = int(np.argmin(sep[:, j]))
+        ax.add_patch(
+            plt.Circle(
+                (obs[i, j, 1], obs[i, j, 0]), radius[j], fill=False, ls="--", color=line.get_color()
+            )
+        )
+        ax.plot([own[i, 1], obs[i, j, 1]], [own[i, 0], obs[i, j, 0]], c="grey", lw=0.6)
+        ax.annotate(f"{sep[i, j]:.0f} m", (own[i, 1], own[i, 0]), fontsize=8)
+    ax.set(
+        xlabel="east (m)",
+        ylabel="north (m)",
+        title="Trajectories; protected circles at closest approach",
+    )
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.legend(fontsize=8)
+    lim = result.mock.config.scenario.limits.max_load_factor_g
+    axl.plot(t, load, label="normal load factor")
+    axl.axhline(lim, c="r", ls="--", lw=0.8, label="limit")
+    for start, end in result.episodes():
+        axl.axvspan(start, end if end is not None else t[-1], color="tab:red", alpha=0.12)
+    axl.set(xlabel="vehicle time (s)", ylabel="g", title="Load factor (avoidance shaded)")
+    axl.set_ylim(0, lim * 1.25)
+    axl.legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+async def run_demo(flavour: str, scenario: str | None, speedup: float, out_dir: Path) -> dict:
+    config = load_mock_config(resolve_scenario(scenario), flavour)
+    out_dir.mkdir(parents=True, exist_ok=True)
+
+    def progress(ap, daemon) -> None:
+        own = ap.vehicle.pos
+        seps = [float(np.linalg.norm(i.position_m - own)) for i in ap.traffic.intruders]
+        print(
+            f"  t={ap.t_s:6.1f} s  mode={ap.mode:<9} companion={daemon.state.state.value:<10} "
+            f"closest={min(seps):7.1f} m",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    print(
+        f"angleshift demo: {config.scenario.name}, {flavour}, {speedup:g}x real time",
+        file=sys.stderr,
+    )
+    result = await fly_live(
+        config, speedup=speedup, record=out_dir / "flight.tlog", progress=progress
+    )
+    s = summary(result, flavour)
+    (out_dir / "summary.json").write_text(json.dumps(s, indent=2))
+    plot(result, out_dir / "flight.png")
+    return s

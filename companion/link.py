@@ -1,0 +1,139 @@
+"""The MAVLink link: a pymavlink connection from a URL, read and written without blocking the
+event loop, reopened with backoff when it fails; MAVLink 2 frames decoded by pymavlink."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+from collections.abc import Callable
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+log = logging.getLogger("angleshift.link")
+
+
+def open_connection(url: str, system_id: int, component_id: int):
+    """A pymavlink connection for ``url``: udpin:/udpout:/tcp:/tcpin: as pymavlink spells
+    them, or a serial device with its baud rate after a comma (``/dev/ttyAMA0,921600``)."""
+    kwargs = {"source_system": system_id, "source_component": component_id}
+    if url.startswith("/") and "," in url:
+        device, baud = url.rsplit(",", 1)
+        return mavutil.mavlink_connection(device, baud=int(baud), **kwargs)
+    return mavutil.mavlink_connection(url, **kwargs)
+
+
+class Link:
+    """One MAVLink link. ``on_message`` is called with each decoded message."""
+
+    def __init__(
+        self,
+        url: str,
+        system_id: int,
+        component_id: int,
+        on_message: Callable[[object], None],
+        reconnect_max_s: float = 10.0,
+    ) -> None:
+        self.url = url
+        self.codec = mav.MAVLink(None, system_id, component_id)
+        self.system_id = system_id
+        self.component_id = component_id
+        self.on_message = on_message
+        self.reconnect_max_s = reconnect_max_s
+        self.conn = None
+        self.parser = self._new_parser()
+        self.datagrams = url.startswith("udp")
+        self.bad_frames = 0
+        self.sent = 0
+        self.received = 0
+        self.connected = asyncio.Event()
+        self.on_frame_out: Callable[[bytes], None] | None = None
+        self.on_frame_in: Callable[[bytes], None] | None = None
+        self._failed = asyncio.Event()
+
+    @staticmethod
+    def _new_parser() -> mav.MAVLink:
+        p = mav.MAVLink(None, 0, 0)
+        p.robust_parsing = True
+        return p
+
+    def send(self, msg) -> bool:
+        """Encode and write one message; False if the link is down."""
+        if self.conn is None:
+            return False
+        buf = msg.pack(self.codec)
+        try:
+            self.conn.write(buf)
+        except OSError as exc:
+            log.warning("event=link_write_failed url=%s error=%r", self.url, str(exc))
+            self._failed.set()
+            return False
+        self.sent += 1
+        if self.on_frame_out:
+            self.on_frame_out(buf)
+        return True
+
+    def _readable(self) -> None:
+        for _ in range(64):
+            try:
+                data = self.conn.recv()
+            except OSError as exc:
+                log.warning("event=link_read_failed url=%s error=%r", self.url, str(exc))
+                self._failed.set()
+                return
+            if not data:
+                return
+            try:
+                msgs = self.parser.parse_buffer(bytes(data)) or []
+            except Exception:
+                self.bad_frames += 1
+                self.parser = self._new_parser()
+                continue
+            if self.datagrams and self.parser.buf_len() > 0:
+                self.bad_frames += 1  # a UDP datagram holds whole frames
+                self.parser = self._new_parser()
+            for m in msgs:
+                name = m.get_type()
+                if name == "BAD_DATA" or name.startswith("UNKNOWN_"):
+                    self.bad_frames += 1
+                    continue
+                self.received += 1
+                if self.on_frame_in:
+                    self.on_frame_in(m.get_msgbuf())
+                self.on_message(m)
+
+    async def run(self) -> None:
+        """Keep the link open until cancelled, reopening it with backoff after a failure."""
+        loop = asyncio.get_running_loop()
+        backoff = 0.5
+        while True:
+            try:
+                self.conn = open_connection(self.url, self.system_id, self.component_id)
+            except (OSError, ValueError) as exc:
+                log.warning(
+                    "event=link_open_failed url=%s error=%r retry_s=%.1f",
+                    self.url,
+                    str(exc),
+                    backoff,
+                )
+                await asyncio.sleep(backoff)
+                backoff = min(backoff * 2, self.reconnect_max_s)
+                continue
+            fd = self.conn.fd
+            loop.add_reader(fd, self._readable)
+            self._failed.clear()
+            self.connected.set()
+            log.info("event=link_up url=%s", self.url)
+            backoff = 0.5
+            try:
+                await self._failed.wait()
+            finally:
+                loop.remove_reader(fd)
+                self.connected.clear()
+                with contextlib.suppress(Exception):
+                    self.conn.close()
+                self.conn = None
+            log.warning("event=link_down url=%s retry_s=%.1f", self.url, backoff)
+            await asyncio.sleep(backoff)
+            backoff = min(backoff * 2, self.reconnect_max_s)

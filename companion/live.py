@@ -1,0 +1,215 @@
+"""Fly an encounter live: the mock autopilot and the daemon in one event loop over UDP
+loopback, faster than real time. Used by ``angleshift demo`` and the integration tests."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from companion.avoider import Action, Decision, State
+from companion.config import CompanionConfig, ConnectionConfig
+from companion.daemon import Daemon
+from sitl_mock import MockAutopilot
+from sitl_mock.config import MockConfig
+
+
+@dataclass
+class Truth:
+    """The flight as the mock flew it, sampled every sim step."""
+
+    t_s: list[float] = field(default_factory=list)
+    own_pos_m: list[np.ndarray] = field(default_factory=list)
+    own_vel_m_s: list[np.ndarray] = field(default_factory=list)
+    obs_pos_m: list[np.ndarray] = field(default_factory=list)
+    load_factor_g: list[float] = field(default_factory=list)
+    mode: list[str] = field(default_factory=list)
+
+    def arrays(self):
+        return (
+            np.array(self.t_s),
+            np.array(self.own_pos_m),
+            np.array(self.own_vel_m_s),
+            np.array(self.obs_pos_m),
+            np.array(self.load_factor_g),
+        )
+
+
+@dataclass
+class LiveResult:
+    mock: MockAutopilot
+    daemon: Daemon
+    truth: Truth
+    decisions: list[Decision]
+    wall_s: float
+
+    @property
+    def separation_m(self) -> np.ndarray:
+        _, own, _, obs, _ = self.truth.arrays()
+        return np.linalg.norm(obs - own[:, None, :], axis=-1)
+
+    @property
+    def protected_radius_m(self) -> np.ndarray:
+        sc = self.mock.config.scenario
+        return np.array([sc.ownship.radius_m + b.radius_m for b in sc.intruders])
+
+    @property
+    def min_separation_m(self) -> float:
+        return float(self.separation_m.min())
+
+    @property
+    def max_load_factor_g(self) -> float:
+        """Largest normal load factor while the companion commanded (take-over to hand-back)."""
+        t = np.array(self.truth.t_s)
+        load = np.array(self.truth.load_factor_g)
+        worst = 0.0
+        for start, end in self.episodes():
+            sel = (t >= start) & (t <= (end if end is not None else t[-1]))
+            if sel.any():
+                worst = max(worst, float(load[sel].max()))
+        return worst
+
+    @property
+    def max_load_factor_overall_g(self) -> float:
+        """Largest normal load factor of the whole flight (the autopilot's own turns too)."""
+        return float(max(self.truth.load_factor_g, default=0.0))
+
+    def episodes(self) -> list[tuple[float, float | None]]:
+        """(take-over, hand-back) vehicle times of each avoidance."""
+        out: list[tuple[float, float | None]] = []
+        for d in self.decisions:
+            if d.action is Action.TAKE_OVER and (not out or out[-1][1] is not None):
+                out.append((d.t_s, None))
+            elif d.action in (Action.RELEASE, Action.STOP) and out and out[-1][1] is None:
+                out[-1] = (out[-1][0], d.t_s)
+        return out
+
+    @property
+    def took_over(self) -> bool:
+        return any(d.action is Action.TAKE_OVER for d in self.decisions)
+
+    @property
+    def handed_back(self) -> bool:
+        return any(d.event.value == "handed_back" for d in self.decisions)
+
+    def mission_resumed(self) -> bool:
+        """Handed back to the mission, and a waypoint reached after that."""
+        back = [d.t_s for d in self.decisions if d.event.value == "handed_back"]
+        if not back:
+            return False
+        return any(t > back[-1] for t, _ in self.mock.reached) or (
+            self.mock.stack.mission_current >= len(self.mock.stack.mission)
+        )
+
+    def avoiding_s(self) -> float:
+        total = 0.0
+        for start, end in self.episodes():
+            total += (end if end is not None else self.mock.t_s) - start
+        return total
+
+    def heading_shift_rad(self) -> float:
+        """Largest heading change from the heading at take-over, during the avoidance."""
+        t, _, vel, _, _ = self.truth.arrays()
+        heading = np.arctan2(vel[:, 1], vel[:, 0])
+        worst = 0.0
+        for start, end in self.episodes():
+            sel = (t >= start) & (t <= (end if end is not None else t[-1]))
+            if not sel.any():
+                continue
+            h0 = heading[np.argmax(sel)]
+            worst = max(
+                worst, float(np.max(np.abs((heading[sel] - h0 + np.pi) % (2 * np.pi) - np.pi)))
+            )
+        return worst
+
+
+def daemon_config_for(mock: MockConfig, base: CompanionConfig | None = None) -> CompanionConfig:
+    """A daemon configuration matching the scenario's vehicle (limits, radii, margin)."""
+    sc = mock.scenario
+    base = base or CompanionConfig()
+    radius = max((b.radius_m for b in sc.intruders), default=base.avoidance.intruder_radius_m)
+    return replace(
+        base,
+        vehicle=replace(
+            base.vehicle,
+            frame=mock.airframe.frame.value,
+            radius_m=sc.ownship.radius_m,
+            velocity_time_constant_s=mock.airframe.time_constant_s,
+            max_bank_deg=math.degrees(mock.airframe.max_bank_rad),
+        ),
+        limits=sc.limits,
+        avoidance=replace(
+            base.avoidance,
+            intruder_radius_m=radius,
+            separation_margin_m=sc.avoidance.separation_margin_m,
+            alert_horizon_s=sc.avoidance.alert_horizon_s,
+            allow_vertical=sc.avoidance.allow_vertical,
+        ),
+    )
+
+
+async def fly_live(
+    mock_config: MockConfig,
+    speedup: float = 10.0,
+    config: CompanionConfig | None = None,
+    record: str | Path | None = None,
+    duration_s: float | None = None,
+    until: Callable[[MockAutopilot, Daemon], bool] | None = None,
+    during: Callable[[MockAutopilot, Daemon], None] | None = None,
+    progress: Callable[[MockAutopilot, Daemon], None] | None = None,
+) -> LiveResult:
+    """Fly ``mock_config``'s scenario with the daemon in the loop; return the truth and the
+    decisions. ``until`` ends the flight early; ``during`` is called every sim step (a test's
+    hook to interfere); ``progress`` about twice a wall-clock second."""
+    truth = Truth()
+    async with MockAutopilot(mock_config, speedup=speedup, record=record) as ap:
+        host, port = ap.address
+        cfg = daemon_config_for(mock_config, config)
+        cfg = replace(
+            cfg,
+            connection=replace(
+                cfg.connection if config else ConnectionConfig(), url=f"udpout:{host}:{port}"
+            ),
+        )
+        daemon = Daemon(cfg, record_decisions=True)
+
+        def sample(mock: MockAutopilot) -> None:
+            v = mock.vehicle
+            truth.t_s.append(mock.t_s)
+            truth.own_pos_m.append(v.pos.copy())
+            truth.own_vel_m_s.append(v.vel.copy())
+            truth.obs_pos_m.append(np.array([i.position_m for i in mock.traffic.intruders]))
+            truth.load_factor_g.append(v.load_factor_g)
+            truth.mode.append(mock.mode)
+            if during is not None:
+                during(mock, daemon)
+
+        ap.on_step = sample
+        stop = asyncio.Event()
+        task = asyncio.create_task(daemon.run(stop))
+        end = duration_s if duration_s is not None else mock_config.scenario.duration_s
+        wall0 = time.monotonic()
+        next_progress = wall0
+        try:
+            while ap.t_s < end:
+                if until is not None and until(ap, daemon):
+                    break
+                if task.done():
+                    task.result()  # the daemon died: raise its error
+                if progress is not None and time.monotonic() >= next_progress:
+                    progress(ap, daemon)
+                    next_progress += 0.5
+                await ap.run_for(0.2)
+        finally:
+            stop.set()
+            await asyncio.wait_for(task, 10)
+        return LiveResult(ap, daemon, truth, list(daemon.decisions or []), time.monotonic() - wall0)
+
+
+def state_of(daemon: Daemon) -> State:
+    return daemon.state.state
