@@ -212,6 +212,8 @@ class AvoiderState:
     last_command_m_s: NDArray[np.float64] | None = None
     companion_mode_seen: bool = False
     """The vehicle has shown the companion's mode since the take-over."""
+    yielded_ids: tuple[str, ...] = ()
+    """Tracks of the encounter the companion yielded: it is over only when they all open."""
     last_plan_s: float = -math.inf
 
 
@@ -337,6 +339,11 @@ def step(snap: Snapshot, st: AvoiderState, cfg: AvoiderConfig) -> tuple[Decision
         command = shape_command(
             target, snap.ownship.velocity_m_s, gentle, cfg.velocity_time_constant_s
         )
+    if new.state is State.YIELDED and st.state is not State.YIELDED:
+        ids = st.threat_ids + ((st.plan.track_id,) if st.plan is not None else ())
+        new = replace(new, yielded_ids=tuple(dict.fromkeys(ids)))
+    if new.state is State.CLEAR:
+        new = replace(new, yielded_ids=())
     if new.state in (State.CLEAR, State.YIELDED):
         new = replace(new, plan=None, last_command_m_s=None)
     if action is Action.RELEASE:
@@ -407,6 +414,12 @@ def _event(snap: Snapshot, st: AvoiderState, cfg: AvoiderConfig):
             return Event.OVERRIDE, f"mode changed to {v.mode} during hand-back", None
     threats = _threats(snap, st, cfg, own.velocity_m_s)
     best = min(threats, key=lambda x: x[2]) if threats else None
+    if (
+        st.state is State.YIELDED
+        and not cfg.retake_after_pilot_override
+        and _still_closing(snap, own, st.yielded_ids)
+    ):
+        return Event.THREAT, "yielded: the encounter goes on", best
     if not commanding and not _eligible(snap, cfg) and st.state is not State.ALERT:
         state = "disarmed" if not v.armed else "landed" if v.landed else f"mode {v.mode}"
         return Event.INELIGIBLE, f"{state}: never taking over", best
@@ -421,9 +434,11 @@ def _event(snap: Snapshot, st: AvoiderState, cfg: AvoiderConfig):
             > cfg.replan_velocity_tolerance_m_s
         ):
             return Event.REPLAN, f"{tr.id} manoeuvred: re-planning", best
-        # A track the plan did not clear: the same test the aim choice passed (protected
-        # radius, alert horizon), so that a re-plan is not asked for again and again.
-        on_course = _threats(snap, st, cfg, plan.aim.own_velocity_after_m_s, extra_m=0.0)
+        # A track the plan did not clear: the same test the aim choice passed (alert radius,
+        # alert horizon), so that a re-plan is not asked for again and again.
+        on_course = _threats(
+            snap, st, cfg, plan.aim.own_velocity_after_m_s, extra_m=cfg.alert_radius_extra_m
+        )
         new = [t for t in on_course if t[0] != plan.track_id]
         if new and may_replan:
             return Event.REPLAN, f"new threat {new[0][0]}: re-planning", best
@@ -445,6 +460,16 @@ def _event(snap: Snapshot, st: AvoiderState, cfg: AvoiderConfig):
     ):
         return Event.THREAT, "threat fading (hysteresis)", None
     return Event.NO_THREAT, "no threat", None
+
+
+def _still_closing(snap: Snapshot, own: Ownship, ids: tuple[str, ...]) -> bool:
+    """Whether any of the tracks ``ids`` is still there and closing on the ownship."""
+    for t in snap.tracks:
+        if t.id in ids:
+            rel = t.position_m - own.position_m
+            if float(rel @ (own.velocity_m_s - t.velocity_m_s)) > 0.0:
+                return True
+    return False
 
 
 def _radii(snap: Snapshot, cfg: AvoiderConfig) -> NDArray[np.float64]:
@@ -479,8 +504,9 @@ def _threats(
 
 
 def _conflicts(snap: Snapshot, cfg: AvoiderConfig, own_vel) -> bool:
-    """Whether flying ``own_vel`` conflicts with a track: inside its alert radius within the
-    horizon while closing."""
+    """Whether flying ``own_vel`` conflicts with a track: inside its protected radius plus the
+    whole margin within the horizon while closing (the course after the hand-back is the
+    autopilot's, so the hand-back wants room to spare)."""
     if not snap.tracks:
         return False
     own = snap.ownship
@@ -488,7 +514,7 @@ def _conflicts(snap: Snapshot, cfg: AvoiderConfig, own_vel) -> bool:
     vel = np.asarray(own_vel) - np.array([t.velocity_m_s for t in snap.tracks])
     ca = closest_approach(pos, vel)
     closing = np.einsum("ki,ki->k", pos, vel) > 0.0
-    bad = (ca.distance_m < _radii(snap, cfg) + cfg.alert_radius_extra_m) & (
+    bad = (ca.distance_m < _radii(snap, cfg) + cfg.separation_margin_m) & (
         ca.time_s <= cfg.alert_horizon_s
     )
     return bool((bad & closing).any())
@@ -542,7 +568,31 @@ def _plan(snap: Snapshot, st: AvoiderState, cfg: AvoiderConfig, restore_mode, wh
         tie_side=cfg.tie_side,
         sides=sides,
     )
+    fallback = ""
+    if choice.aim is None and threat.any():
+        # The union of the cones leaves no tangent: clear the most urgent threat, checking the
+        # others only until its closest approach (later conflicts get their own re-plan).
+        ca = closest_approach(pos - own.position_m, own.velocity_m_s - vel)
+        urgent = int(np.argmin(np.where(threat, ca.time_s, np.inf)))
+        only = np.zeros_like(threat)
+        only[urgent] = True
+        choice = choose_aim_point(
+            own.velocity_m_s,
+            pos - own.position_m,
+            vel,
+            radius,
+            only,
+            cfg.limits,
+            margin_m=cfg.separation_margin_m,
+            horizon_s=float(ca.time_s[urgent]),
+            allow_vertical=cfg.allow_vertical,
+            tie_side=cfg.tie_side,
+            sides=sides,
+        )
+        fallback = " (no tangent clears every cone: most urgent first)"
     if choice.aim is None:
+        if st.plan is not None:
+            return base, f"no better aim point: keeping the plan ({choice.reason})"[:300]
         return replace(base, plan=None), f"no flyable aim point: {choice.reason}"
     aim = choice.aim
     b0 = aim.psi0_rad - aim.theta0_rad
@@ -582,6 +632,7 @@ def _plan(snap: Snapshot, st: AvoiderState, cfg: AvoiderConfig, restore_mode, wh
     )
     if synth is not None and not synth.feasible:
         txt += f" ({synth.reason})"
+    txt += fallback
     return replace(base, plan=plan), txt
 
 

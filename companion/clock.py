@@ -53,6 +53,12 @@ class VehicleClock:
             return self.vehicle_s
         return self.vehicle_s + (time.monotonic() - self._wall_s) * self.ratio
 
+    def forgive(self, lag_wall_s: float) -> None:
+        """Our own event loop was blocked for ``lag_wall_s``: that time is not the link's
+        silence (the messages sent meanwhile are still in the socket), so do not age by it."""
+        if lag_wall_s > 0 and self.vehicle_s is not None:
+            self._wall_s = min(self._wall_s + lag_wall_s, time.monotonic())
+
     def wall_seconds(self, vehicle_seconds: float) -> float:
         """How long ``vehicle_seconds`` of vehicle time lasts on the monotonic clock."""
         return vehicle_seconds / max(self.ratio, 1e-6)

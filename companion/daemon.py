@@ -43,6 +43,17 @@ class _Shutdown(Exception):
     pass
 
 
+def _stop_text(d: Decision) -> str:
+    """The STATUSTEXT (50 characters) for a decision that stops the commanding."""
+    if d.event.value == "override":
+        return f"yielding: mode changed to {d.reason.split()[3]}"
+    if d.event.value == "takeover_failed":
+        return "stopped commanding: take-over refused"
+    if "heartbeat" in d.reason:
+        return "stopped commanding: heartbeat lost"
+    return "stopped commanding: stale state"
+
+
 class Daemon:
     """The service. ``run(stop)`` until ``stop`` is set."""
 
@@ -175,8 +186,12 @@ class Daemon:
             return None
         t = self.clock.now()
         snap = self.world.snapshot(t, self.config.safety.heartbeat_timeout_s)
+        began = time.monotonic()
         try:
             decision, self.state = step(snap, self.state, self.avoider_config)
+            # Time spent deciding (a synthesis can take tens of ms) is ours, not the link's
+            # silence: messages sent meanwhile wait in the socket.
+            self.clock.forgive(time.monotonic() - began)
         except Exception:  # a bug must stop the commanding, not the service
             log.exception("decision failed: stopping the commanding")
             self._stop_commanding(t, "internal error in the decision step")
@@ -219,7 +234,7 @@ class Daemon:
             self._last_mode_request_t = -math.inf
             self._request_mode(t)
         elif d.action is Action.STOP:
-            self._stop_commanding(t, d.reason)
+            self._stop_commanding(t, d.reason, short=_stop_text(d))
         elif d.action is Action.RELEASE:
             if d.event.value == "handed_back":
                 self._status(mav.MAV_SEVERITY_INFO, f"handed back to {self._mode}")
@@ -235,11 +250,11 @@ class Daemon:
             self.streaming = False
             self.setpoint = None
 
-    def _stop_commanding(self, t: float, why: str) -> None:
+    def _stop_commanding(self, t: float, why: str, short: str | None = None) -> None:
         self.streaming = False
         self.setpoint = None
         self.pending_mode = None
-        self._status(mav.MAV_SEVERITY_CRITICAL, why[:50])
+        self._status(mav.MAV_SEVERITY_CRITICAL, short or why)
         log_event(log, "stopped_commanding", logging.WARNING, t=t, reason=why)
 
     def _status(self, severity: int, text: str) -> None:
@@ -357,7 +372,11 @@ class Daemon:
         # noticed (in vehicle time, extrapolated from the last message).
         while True:
             timeout = self.config.safety.state_timeout_s
-            await asyncio.sleep(min(self.clock.wall_seconds(timeout / 4), 0.1))
+            period = min(self.clock.wall_seconds(timeout / 4), 0.1)
+            expected = time.monotonic() + period
+            await asyncio.sleep(period)
+            self.clock.forgive(time.monotonic() - expected)
+            self.link.poll()
             own = self.world.ownship
             if own is None or self.clock.vehicle_s is None:
                 continue

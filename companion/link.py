@@ -74,6 +74,11 @@ class Link:
             self.on_frame_out(buf)
         return True
 
+    def poll(self) -> None:
+        """Read whatever is waiting now (used before judging the link silent)."""
+        if self.conn is not None:
+            self._readable()
+
     def _readable(self) -> None:
         for _ in range(64):
             try:

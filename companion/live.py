@@ -64,15 +64,13 @@ class LiveResult:
 
     @property
     def max_load_factor_g(self) -> float:
-        """Largest normal load factor while the companion commanded (take-over to hand-back)."""
-        t = np.array(self.truth.t_s)
-        load = np.array(self.truth.load_factor_g)
-        worst = 0.0
-        for start, end in self.episodes():
-            sel = (t >= start) & (t <= (end if end is not None else t[-1]))
-            if sel.any():
-                worst = max(worst, float(load[sel].max()))
-        return worst
+        """Largest normal load factor while the vehicle flew the companion's setpoints (in
+        OFFBOARD / GUIDED); the autopilot's own turns before and after are not ours."""
+        ours = {"OFFBOARD", "GUIDED"}
+        load = [
+            g for g, m in zip(self.truth.load_factor_g, self.truth.mode, strict=True) if m in ours
+        ]
+        return float(max(load, default=0.0))
 
     @property
     def max_load_factor_overall_g(self) -> float:

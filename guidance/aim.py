@@ -219,7 +219,9 @@ def choose_aim_point(
                 new_rel = basis.from_plane(unit_vector(theta0) * speed2) + out_of_plane
                 shift = _angle_between(rel_v[k], new_rel)
                 own_after = new_rel + vo[k]
-                ok, why = _check_candidate(own_after, k, p, vo, radius, horizon_s, limits)
+                ok, why = _check_candidate(
+                    own_after, k, p, vo, radius + 0.5 * margin_m, horizon_s, limits
+                )
                 tangent_pt = basis.from_plane(cone.tangent_point_m[0, 0 if s < 0 else 1])
                 candidates.append(Candidate(int(k), plane, s, shift, ok, why))
                 if ok:

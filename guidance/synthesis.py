@@ -33,8 +33,8 @@ from guidance.limits import VehicleLimits, limit_velocity, track_velocity
 class SynthesisConfig:
     """How the parameter search runs."""
 
-    nav_gains: tuple[float, ...] = (2.5, 3.0, 3.5, 4.0, 5.0, 6.0)
-    b1_count: int = 10
+    nav_gains: tuple[float, ...] = (2.5, 3.0, 4.0, 5.0)
+    b1_count: int = 8
     """b1 values per N, log-spaced from the eq 15 lower bound upward."""
     b1_span: float = 12.0
     """The largest b1 tried is this multiple of the lowest."""
@@ -45,7 +45,7 @@ class SynthesisConfig:
     """The vehicle's velocity response, as in the simulator (0: dead-beat)."""
     window_factor: float = 1.3
     """Prediction runs for this multiple of T_reach (after B the tangent is held)."""
-    steps: int = 400
+    steps: int = 250
 
 
 @dataclass(frozen=True)
@@ -114,7 +114,17 @@ def predict(
 
     own = np.repeat(np.asarray(own_pos_m, dtype=float)[None, :], c, axis=0)
     vel = np.repeat(np.asarray(own_vel_m_s, dtype=float)[None, :], c, axis=0)
-    peak = np.zeros(c)
+    # The turn the law asks for at t0, exactly (eq 5 and the derivative of eq 13): the peak is
+    # often there, and a finite difference over a prediction step would smooth it away.
+    speed = aim.rel_speed_in_plane_m_s
+    theta_rate0 = speed * np.sin(aim.theta0_rad - aim.psi0_rad) / aim.range_to_aim_m
+    psi_rate0 = n * theta_rate0 - b0_rad * b1
+    a0 = (
+        speed
+        * psi_rate0[:, None]
+        * aim.basis.from_plane(np.array([-np.sin(aim.psi0_rad), np.cos(aim.psi0_rad)]))[None, :]
+    )
+    peak = normal_acceleration_m_s2(a0, vel) / G_M_S2
     clearance = np.full(c, np.inf)
     reach_t = np.full(c, np.nan)
     ok_limits = np.ones(c, dtype=bool)
@@ -127,6 +137,18 @@ def predict(
         ok_limits &= np.all(np.abs(limit_velocity(cmd, limits) - cmd) < 1e-6, axis=-1)
         vel_next, _, want = track_velocity(vel, cmd, dt, limits, config.time_constant_s)
         peak = np.maximum(peak, normal_acceleration_m_s2(want, vel) / G_M_S2)
+        # And the law's own turn at this instant (eq 5 for theta_dot, eq 13's derivative),
+        # which a finite difference over a step would smooth.
+        d2 = aim.basis.to_plane(obs_p[k] + obs_v[k] * t + aim.aim_offset_m - own)
+        v2 = aim.basis.to_plane(vel - obs_v[k])
+        r2 = np.maximum(np.einsum("ci,ci->c", d2, d2), 1e-9)
+        theta_rate = (d2[:, 1] * v2[:, 0] - d2[:, 0] * v2[:, 1]) / r2
+        psi_rate = np.where(st.reached, 0.0, n * theta_rate - b0_rad * b1 * np.exp(-b1 * t))
+        psi = st.psi_cmd_rad
+        a_law = (speed * psi_rate)[:, None] * aim.basis.from_plane(
+            np.stack([-np.sin(psi), np.cos(psi)], axis=-1)
+        )
+        peak = np.maximum(peak, normal_acceleration_m_s2(a_law, vel) / G_M_S2)
         vel = vel_next
         own = own + vel * dt
         tracks = obs_p + obs_v * (t + dt)

@@ -28,7 +28,7 @@ def test_eq20_alone_can_break_the_load_limit_but_the_synthesis_does_not():
     b1 = 1.6934
     assert lo < b1 < hi  # inside the eq 20 band...
     paper = predict(aim, b0, 4.0, b1, own_p, own_v, obs_p, obs_v, R, LIM)
-    assert paper.peak_load_factor_g[0] > 0.55  # ...and still 10 % over the limit
+    assert paper.peak_load_factor_g[0] > 0.53  # ...and still over the 0.5 g limit
     s = synthesize(aim, own_p, own_v, obs_p, obs_v, R, LIM)
     assert s.feasible
     assert s.predicted_peak_load_factor_g <= 0.95 * 0.5
