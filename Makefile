@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/angleshift simulate paper-2d --plot demo-out/paper-2d.png
+	$(BIN)/angleshift demo
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -1,0 +1,60 @@
+# angleshift configuration: every key, with its default. Units are in the names.
+# Validate with: angleshift check-config /etc/angleshift/angleshift.yaml
+
+connection:
+  url: udpin:0.0.0.0:14540      # udpin:HOST:PORT | udpout:HOST:PORT | tcp:HOST:PORT | /dev/ttyAMA0,921600
+  system_id: 1                  # our MAVLink system id (a companion shares the vehicle's)
+  component_id: 191             # MAV_COMP_ID_ONBOARD_COMPUTER
+  target_system: 0              # the autopilot's system id; 0 = the first autopilot heard
+  heartbeat_rate_hz: 1.0
+  setpoint_rate_hz: 20.0        # setpoints per second of vehicle time while avoiding
+  position_rate_hz: 10.0        # GLOBAL_POSITION_INT asked of the autopilot (a decision each)
+  attitude_rate_hz: 20.0
+  reconnect_max_s: 10.0         # longest wait between attempts to reopen a failed link
+
+vehicle:
+  frame: multirotor             # multirotor | fixed_wing (fixed-wing gets attitude setpoints)
+  flavour: auto                 # auto (from the heartbeat) | px4 | ardupilot
+  radius_m: 5.0                 # the ownship's protected radius
+  velocity_time_constant_s: 0.3 # the autopilot's velocity response; setpoints never imply more
+                                # than max_load_factor_g through it
+  max_bank_deg: 35.0            # fixed-wing bank limit
+
+limits:
+  max_load_factor_g: 0.5        # acceleration normal to the velocity, gravity excluded
+  max_speed_m_s: 12.0
+  min_speed_m_s: 0.0            # a fixed-wing's minimum airspeed
+  max_climb_rate_m_s: 3.0
+  max_descent_rate_m_s: 2.0
+  max_tangential_accel_m_s2: 3.0
+
+avoidance:
+  intruder_radius_m: 10.0       # protected radius given to each track (ADS-B carries none)
+  separation_margin_m: 10.0     # added to the protected radius for the tangent flown
+  alert_horizon_s: 30.0         # closest approaches further ahead are not yet threats
+  alert_confirm_s: 0.5          # a threat must last this long before the vehicle is taken
+  clear_hysteresis_s: 2.0       # a threat must be gone this long before it is released
+  replan_velocity_tolerance_m_s: 1.5   # an intruder changing velocity by more is re-planned for
+  allow_vertical: false         # also consider climbing or descending over/under
+  tie_break: right              # side when both tangents need the same shift (rules of the air)
+  recover_load_fraction: 0.5    # turning back toward the course uses this share of the limit
+
+safety:
+  state_timeout_s: 0.5          # ownship state older than this: stop commanding at once
+  heartbeat_timeout_s: 3.0      # no vehicle heartbeat for this long: stop commanding
+  track_timeout_s: 5.0          # a track without a report for this long is dropped
+  max_tracks: 100               # beyond this the farthest track is evicted
+  max_track_range_m: 20000.0    # tracks farther away are ignored
+  max_track_speed_m_s: 350.0    # a report claiming more is rejected
+  retake_after_pilot_override: false   # after a pilot or GCS mode change, keep off the vehicle
+  takeover_timeout_s: 3.0       # the vehicle must show OFFBOARD/GUIDED within this
+  excluded_modes: [LAND, TAKEOFF, RTL, QLAND, AUTOLAND, MANUAL, STABILIZE, ACRO]
+
+traffic:
+  ownship_icao: null            # the vehicle's own transponder, e.g. 0x4CA1E2 (dropped)
+
+logging:
+  format: kv                    # kv | json, one line per event on stderr
+  level: info                   # debug | info | warning | error
+  status_text: true             # STATUSTEXT to the GCS on alerts, avoidance, hand-back
+  collision_messages: true      # COLLISION for the threat while it lasts

@@ -1,0 +1,137 @@
+"""The service as a user runs it: ``angleshift run`` against ``python -m sitl_mock``, the
+configuration checks, and what ingest does with impossible input."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import signal
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from companion.config import ConfigError, config_from_dict, load_config
+from companion.ingest import Ingest, TrafficReport
+from companion.world import World
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+async def test_run_flies_the_mock_process_and_stops_cleanly_on_sigterm():
+    port = _port()
+    mock = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "sitl_mock", "--scenario", str(ROOT / "companion/scenarios/demo.yaml"),
+        "--connect", f"udpin:127.0.0.1:{port}", "--speedup", "10", "--duration", "100",
+        stderr=asyncio.subprocess.DEVNULL,
+    )
+    daemon = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "companion.cli", "run", "--connect", f"udpout:127.0.0.1:{port}",
+        "--config", str(ROOT / "systemd/angleshift.yaml"), "--log-format", "json",
+        stderr=asyncio.subprocess.PIPE,
+    )
+    events: list[dict] = []
+    try:
+        async def read_until_handed_back():
+            while True:
+                line = await daemon.stderr.readline()
+                if not line:
+                    return
+                rec = json.loads(line)
+                events.append(rec)
+                if rec.get("event") == "release" and rec.get("cause") == "handed_back":
+                    return
+
+        await asyncio.wait_for(read_until_handed_back(), 60)
+        daemon.send_signal(signal.SIGTERM)
+        _, rest = await asyncio.wait_for(daemon.communicate(), 20)
+        events += [json.loads(x) for x in rest.decode().splitlines() if x.strip()]
+    finally:
+        for p in (daemon, mock):
+            if p.returncode is None:
+                p.kill()
+            await p.wait()
+    names = [e.get("event") for e in events]
+    assert "autopilot" in names and "take_over" in names
+    take = next(e for e in events if e.get("event") == "take_over")
+    assert take["threat"] == "A00001" and "avoiding A00001" in take["reason"]
+    assert "mode_request" in names and "stopped" in names
+    assert daemon.returncode == 0
+
+
+def test_example_config_is_valid_and_bad_keys_are_named(tmp_path):
+    cfg = load_config(ROOT / "systemd/angleshift.yaml")
+    assert cfg.limits.max_load_factor_g == 0.5 and cfg.connection.component_id == 191
+    for body, message in (
+        ({"safety": {"state_timeout": 1}}, "unknown key 'safety.state_timeout'"),
+        ({"limits": {"max_load_factor_g": -2}}, "'limits.max_load_factor_g' = -2: must be > 0"),
+        ({"vehicle": {"frame": "heli"}}, "'vehicle.frame' = 'heli': must be one of"),
+        ({"connection": {"component_id": 300}}, "'connection.component_id' = 300: must be 1..255"),
+        ({"traffic": {"ownship_icao": "zz"}}, "'traffic.ownship_icao' = 'zz'"),
+        ({"radio": {}}, "unknown section 'radio'"),
+    ):
+        with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(")", r"\)")):
+            config_from_dict(body)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("limits: {max_speed_m_s: fast}\n")
+    proc = subprocess.run([sys.executable, "-m", "companion.cli", "check-config", str(bad)],
+                          capture_output=True, text=True, check=False)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert "'limits.max_speed_m_s' = 'fast': must be a finite number" in proc.stderr
+
+
+def _adsb(codec, **over):
+    f = dict(ICAO_address=0x4CA1E2, lat=473980000, lon=85460000,
+             altitude_type=mav.ADSB_ALTITUDE_TYPE_GEOMETRIC, altitude=520_000, heading=9000,
+             hor_velocity=1000, ver_velocity=0, callsign=b"TEST", emitter_type=1, tslc=1,
+             flags=(mav.ADSB_FLAGS_VALID_COORDS | mav.ADSB_FLAGS_VALID_ALTITUDE
+                    | mav.ADSB_FLAGS_VALID_HEADING | mav.ADSB_FLAGS_VALID_VELOCITY),
+             squawk=1200)
+    f.update(over)
+    msg = codec.adsb_vehicle_encode(*f.values())
+    return mav.MAVLink(None, 0, 0).parse_buffer(msg.pack(codec))[0]
+
+
+def test_impossible_adsb_values_are_rejected_counted_and_named(caplog):
+    codec = mav.MAVLink(None, 1, 1)
+    ing = Ingest(ownship_icao=0xC0FFEE)
+    good = ing(_adsb(codec))
+    assert isinstance(good[0], TrafficReport)
+    np.testing.assert_allclose(good[0].velocity_m_s, [0.0, 10.0, 0.0], atol=1e-9)  # east
+    assert good[0].alt_m == 520.0 and good[0].age_s == 1.0
+    cases = {
+        "lat": dict(lat=950_000_000),
+        "hor_velocity": dict(hor_velocity=60000),
+        "heading": dict(heading=40000),
+        "altitude": dict(altitude=90_000_000),
+        "flags": dict(flags=0),
+    }
+    for fieldname, over in cases.items():
+        assert ing(_adsb(codec, **over)) == [], fieldname
+        assert ing.stats.rejected[("ADSB_VEHICLE", fieldname)] == 1
+    assert "field=lat value=95.0" in caplog.text and "4CA1E2" in caplog.text
+    assert ing(_adsb(codec, ICAO_address=0xC0FFEE)) == [] and ing.stats.own_transponder == 1
+    # Valid coordinates without a velocity: a track whose velocity is estimated later.
+    no_vel = ing(_adsb(codec, flags=mav.ADSB_FLAGS_VALID_COORDS))
+    assert no_vel[0].velocity_m_s is None and no_vel[0].alt_m is None
+
+
+def test_track_table_is_bounded_and_evicts_the_farthest():
+    w = World(max_tracks=3, track_timeout_s=5.0)
+    w.origin = (47.0, 8.0, 500.0)
+    for i, north_m in enumerate((100, 2000, 300, 400)):
+        lat = 47.0 + north_m / 111_195.0
+        w.update(TrafficReport(f"T{i}", "adsb", lat, 8.0, 500.0, np.zeros(3), 0.0), 10.0)
+    assert set(w.tracks) == {"T0", "T2", "T3"} and w.evicted == 1
+    snap = w.snapshot(16.0, 3.0)
+    assert snap.tracks == ()  # all older than track_timeout_s
