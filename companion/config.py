@@ -12,9 +12,8 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from companion.avoider import AvoiderConfig
+from companion.yamlfile import read_yaml
 from guidance.limits import VehicleLimits
 
 
@@ -259,18 +258,7 @@ def load_config(path: str | Path | None) -> CompanionConfig:
     if path is None:
         return CompanionConfig()
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(f"config {str(p)!r}: no such file") from None
-    except OSError as exc:
-        raise ConfigError(f"config {str(p)!r}: cannot read it: {exc.strerror}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise ConfigError(f"config {str(p)!r}: not valid YAML{where}") from None
+    data = read_yaml(p, "config", ConfigError)
     try:
         return config_from_dict(data)
     except ConfigError as exc:

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import yaml
-
+from companion.yamlfile import read_yaml
 from guidance.paper import PAPER_CASES
 from guidance.scenario import Scenario, ScenarioError, scenario_from_dict
 
@@ -27,22 +26,8 @@ def load_scenario(target: str) -> Scenario:
     path = Path(target)
     if not path.exists() and target in builtin_scenarios():
         path = builtin_scenarios()[target]
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        known = ", ".join([*PAPER_CASES, *builtin_scenarios()])
-        raise ScenarioError(
-            f"scenario {target!r}: no such file (or use a built-in one: {known})"
-        ) from None
-    except OSError as exc:
-        raise ScenarioError(f"scenario {target!r}: cannot read it: {exc.strerror}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(exc, "problem", None) or str(exc)
-        raise ScenarioError(f"scenario {target!r}: not valid YAML{where}: {problem}") from None
+    known = ", ".join([*PAPER_CASES, *builtin_scenarios()])
+    data = read_yaml(path, "scenario", ScenarioError, f" (or use a built-in one: {known})")
     if not isinstance(data, dict):
         raise ScenarioError(f"scenario {target!r}: must be a YAML mapping of scenario keys")
     try:

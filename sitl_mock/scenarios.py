@@ -4,8 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import yaml
-
+from companion.yamlfile import read_yaml
 from guidance.scenario import ScenarioError
 from sitl_mock.config import MockConfig, mock_config_from_dict
 
@@ -30,16 +29,7 @@ def load_mock_config(path: str | Path | None, flavour: str | None = None) -> Moc
     if path is None:
         return mock_config_from_dict(DEFAULT_SCENARIO, flavour)
     p = Path(path)
-    try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ScenarioError(f"scenario {str(p)!r}: no such file") from None
-    except OSError as exc:
-        raise ScenarioError(f"scenario {str(p)!r}: cannot read it: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark else ""
-        raise ScenarioError(f"scenario {str(p)!r}: not valid YAML{where}") from None
+    data = read_yaml(p, "scenario", ScenarioError)
     if not isinstance(data, dict):
         raise ScenarioError(f"scenario {str(p)!r}: must be a YAML mapping of scenario keys")
     return mock_config_from_dict(data, flavour, default_name=p.stem)

@@ -31,17 +31,35 @@ def _port() -> int:
 async def test_run_flies_the_mock_process_and_stops_cleanly_on_sigterm():
     port = _port()
     mock = await asyncio.create_subprocess_exec(
-        sys.executable, "-m", "sitl_mock", "--scenario", str(ROOT / "companion/scenarios/demo.yaml"),
-        "--connect", f"udpin:127.0.0.1:{port}", "--speedup", "10", "--duration", "100",
+        sys.executable,
+        "-m",
+        "sitl_mock",
+        "--scenario",
+        str(ROOT / "companion/scenarios/demo.yaml"),
+        "--connect",
+        f"udpin:127.0.0.1:{port}",
+        "--speedup",
+        "10",
+        "--duration",
+        "100",
         stderr=asyncio.subprocess.DEVNULL,
     )
     daemon = await asyncio.create_subprocess_exec(
-        sys.executable, "-m", "companion.cli", "run", "--connect", f"udpout:127.0.0.1:{port}",
-        "--config", str(ROOT / "systemd/angleshift.yaml"), "--log-format", "json",
+        sys.executable,
+        "-m",
+        "companion.cli",
+        "run",
+        "--connect",
+        f"udpout:127.0.0.1:{port}",
+        "--config",
+        str(ROOT / "systemd/angleshift.yaml"),
+        "--log-format",
+        "json",
         stderr=asyncio.subprocess.PIPE,
     )
     events: list[dict] = []
     try:
+
         async def read_until_handed_back():
             while True:
                 line = await daemon.stderr.readline()
@@ -84,19 +102,37 @@ def test_example_config_is_valid_and_bad_keys_are_named(tmp_path):
             config_from_dict(body)
     bad = tmp_path / "bad.yaml"
     bad.write_text("limits: {max_speed_m_s: fast}\n")
-    proc = subprocess.run([sys.executable, "-m", "companion.cli", "check-config", str(bad)],
-                          capture_output=True, text=True, check=False)
+    proc = subprocess.run(
+        [sys.executable, "-m", "companion.cli", "check-config", str(bad)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert "'limits.max_speed_m_s' = 'fast': must be a finite number" in proc.stderr
 
 
 def _adsb(codec, **over):
-    f = dict(ICAO_address=0x4CA1E2, lat=473980000, lon=85460000,
-             altitude_type=mav.ADSB_ALTITUDE_TYPE_GEOMETRIC, altitude=520_000, heading=9000,
-             hor_velocity=1000, ver_velocity=0, callsign=b"TEST", emitter_type=1, tslc=1,
-             flags=(mav.ADSB_FLAGS_VALID_COORDS | mav.ADSB_FLAGS_VALID_ALTITUDE
-                    | mav.ADSB_FLAGS_VALID_HEADING | mav.ADSB_FLAGS_VALID_VELOCITY),
-             squawk=1200)
+    f = dict(
+        ICAO_address=0x4CA1E2,
+        lat=473980000,
+        lon=85460000,
+        altitude_type=mav.ADSB_ALTITUDE_TYPE_GEOMETRIC,
+        altitude=520_000,
+        heading=9000,
+        hor_velocity=1000,
+        ver_velocity=0,
+        callsign=b"TEST",
+        emitter_type=1,
+        tslc=1,
+        flags=(
+            mav.ADSB_FLAGS_VALID_COORDS
+            | mav.ADSB_FLAGS_VALID_ALTITUDE
+            | mav.ADSB_FLAGS_VALID_HEADING
+            | mav.ADSB_FLAGS_VALID_VELOCITY
+        ),
+        squawk=1200,
+    )
     f.update(over)
     msg = codec.adsb_vehicle_encode(*f.values())
     return mav.MAVLink(None, 0, 0).parse_buffer(msg.pack(codec))[0]
