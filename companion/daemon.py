@@ -18,20 +18,12 @@ from collections import deque
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from companion.autopilot import Adapter
-from companion.avoider import Action, AvoiderState, Decision, State, step
+from companion.avoider import Action, AvoiderState, Decision, State
 from companion.clock import VehicleClock
 from companion.config import CompanionConfig
-from companion.ingest import (
-    AttitudeFix,
-    Heartbeat,
-    Ingest,
-    OwnshipFix,
-    VehicleClockTick,
-)
 from companion.link import Link
 from companion.logs import log_event
-from companion.world import World
+from companion.pipeline import Pipeline
 
 log = logging.getLogger("angleshift.daemon")
 
@@ -60,18 +52,8 @@ class Daemon:
     def __init__(self, config: CompanionConfig, record_decisions: bool = False) -> None:
         c = config
         self.config = c
-        self.avoider_config = c.avoider()
         self.clock = VehicleClock()
-        self.ingest = Ingest(
-            c.connection.target_system, c.traffic.ownship_icao, c.safety.max_track_speed_m_s
-        )
-        self.world = World(
-            c.avoidance.intruder_radius_m,
-            c.safety.track_timeout_s,
-            c.safety.max_tracks,
-            c.safety.max_track_range_m,
-            companion_mode_of=self._is_companion_mode,
-        )
+        self.pipeline = Pipeline(c, self.clock)
         self.link = Link(
             c.connection.url,
             c.connection.system_id,
@@ -79,8 +61,6 @@ class Daemon:
             self._on_message,
             c.connection.reconnect_max_s,
         )
-        self.adapter: Adapter | None = None
-        self.state = AvoiderState()
         self.decisions: list[Decision] | None = [] if record_decisions else None
         self.transitions: deque[dict] = deque(maxlen=1000)
         self.ready = asyncio.Event()
@@ -94,22 +74,62 @@ class Daemon:
         self.decisions_made = 0
         self.setpoints_sent = 0
         self.statustexts: list[str] = []
-        self._mode = ""
+
+    # The pipeline's parts, as the daemon's.
+    @property
+    def world(self):
+        return self.pipeline.world
+
+    @property
+    def ingest(self):
+        return self.pipeline.ingest
+
+    @property
+    def adapter(self):
+        return self.pipeline.adapter
+
+    @property
+    def state(self):
+        return self.pipeline.state
+
+    @property
+    def _mode(self) -> str:
+        return self.pipeline.mode
 
     # ----- inputs -------------------------------------------------------------------------
     def _is_companion_mode(self, mode: str) -> bool:
-        return self.adapter.is_companion_mode(mode) if self.adapter else False
+        return self.pipeline.is_companion_mode(mode)
 
     def _on_message(self, msg) -> None:
-        events = self.ingest(msg)
-        decide = False
-        for ev in events:
-            if isinstance(ev, OwnshipFix | AttitudeFix | VehicleClockTick):
-                self.clock.update(ev.t_s)
-            self.world.update(ev, self.clock.now())
-            if isinstance(ev, Heartbeat):
-                self._on_heartbeat(ev)
-            decide = decide or isinstance(ev, OwnshipFix)
+        had_autopilot = self.adapter is not None
+        mode_before = self._mode
+        began = time.monotonic()
+        try:
+            _, decision = self.pipeline.feed(msg)
+        except Exception:  # never let one message stop the reader
+            log.exception("handling %s failed", msg.get_type())
+            return
+        if not had_autopilot and self.adapter is not None:
+            hb = self.pipeline.last_heartbeat
+            log_event(
+                log,
+                "autopilot",
+                system=hb.system_id,
+                flavour=self.adapter.flavour,
+                frame="fixed_wing" if self.adapter.fixed_wing else "multirotor",
+                mode=hb.mode,
+                armed=hb.armed,
+            )
+            self._request_streams()
+            self.ready.set()
+        if self._mode != mode_before:
+            log_event(
+                log,
+                "vehicle_mode",
+                t=self.pipeline.vehicle_time_s,
+                mode=self._mode,
+                was=mode_before,
+            )
         if (
             msg.get_type() == "COMMAND_ACK"
             and msg.command == mav.MAV_CMD_DO_SET_MODE
@@ -123,35 +143,11 @@ class Daemon:
                 mode=self.pending_mode,
                 result=msg.result,
             )
-        if decide:
-            try:
-                self.decide()
-            except Exception:  # never let one message stop the reader
-                log.exception("decision on message %s failed", msg.get_type())
-
-    def _on_heartbeat(self, hb: Heartbeat) -> None:
-        if self.adapter is None:
-            flavour = self.config.vehicle.flavour
-            if flavour == "auto":
-                flavour = hb.flavour
-            fixed = (
-                self.config.vehicle.frame == "fixed_wing" or hb.mav_type == mav.MAV_TYPE_FIXED_WING
-            )
-            self.adapter = Adapter(flavour, fixed)
-            log_event(
-                log,
-                "autopilot",
-                system=hb.system_id,
-                flavour=flavour,
-                frame="fixed_wing" if fixed else "multirotor",
-                mode=hb.mode,
-                armed=hb.armed,
-            )
-            self._request_streams()
-            self.ready.set()
-        if hb.mode != self._mode:
-            log_event(log, "vehicle_mode", t=self.clock.now(), mode=hb.mode, was=self._mode)
-            self._mode = hb.mode
+        if decision is not None:
+            # Time spent deciding (a synthesis takes tens of ms) is ours, not the link's
+            # silence: messages sent meanwhile wait in the socket.
+            self.clock.forgive(time.monotonic() - began)
+            self._decided(decision)
 
     def _request_streams(self) -> None:
         c = self.config.connection
@@ -181,28 +177,27 @@ class Daemon:
 
     # ----- deciding ----------------------------------------------------------------------
     def decide(self) -> Decision | None:
-        """One avoider step on the world as it is now (vehicle time)."""
+        """One avoider step at the vehicle time now (extrapolated when the link is silent)."""
         if self.clock.vehicle_s is None:
             return None
-        t = self.clock.now()
-        snap = self.world.snapshot(t, self.config.safety.heartbeat_timeout_s)
         began = time.monotonic()
         try:
-            decision, self.state = step(snap, self.state, self.avoider_config)
-            # Time spent deciding (a synthesis can take tens of ms) is ours, not the link's
-            # silence: messages sent meanwhile wait in the socket.
-            self.clock.forgive(time.monotonic() - began)
+            decision = self.pipeline.decide(self.clock.now())
         except Exception:  # a bug must stop the commanding, not the service
             log.exception("decision failed: stopping the commanding")
-            self._stop_commanding(t, "internal error in the decision step")
-            self.state = AvoiderState(state=State.YIELDED, since_s=t)
+            self._stop_commanding(self.clock.now(), "internal error in the decision step")
+            self.pipeline.state = AvoiderState(state=State.YIELDED, since_s=self.clock.now())
             return None
+        self.clock.forgive(time.monotonic() - began)
+        self._decided(decision)
+        return decision
+
+    def _decided(self, decision: Decision) -> None:
         self.last_decision_wall = time.monotonic()
         self.decisions_made += 1
         if self.decisions is not None:
             self.decisions.append(decision)
         self._act(decision)
-        return decision
 
     def _act(self, d: Decision) -> None:
         t = d.t_s
@@ -436,5 +431,5 @@ class Daemon:
                     await asyncio.wait_for(self.clock.changed(), deadline - time.monotonic())
         self.streaming = False
         self.setpoint = None
-        self.state = AvoiderState(state=State.CLEAR, since_s=self.clock.now())
+        self.pipeline.state = AvoiderState(state=State.CLEAR, since_s=self.clock.now())
         log_event(log, "stopping", mode=self._mode)
