@@ -103,6 +103,31 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _replay(args: argparse.Namespace) -> int:
+    import json as _json
+    from pathlib import Path
+
+    from companion.config import ConfigError, load_config
+    from companion.logs import setup_logging
+    from companion.replay import ReplayError, format_summary, plot, replay, write_csv
+
+    setup_logging("kv", "error")  # the summary counts what ingest rejected
+    try:
+        cfg = load_config(args.config)
+        report = replay(args.tlog, cfg, audit=args.audit, progress=sys.stderr.isatty())
+    except (ConfigError, ReplayError) as exc:
+        print(f"angleshift replay: {exc}", file=sys.stderr)
+        return 2
+    print(format_summary(report))
+    if args.json:
+        Path(args.json).write_text(_json.dumps(report.to_json(), indent=2, default=float))
+    if args.csv:
+        write_csv(report, Path(args.csv))
+    if args.plot:
+        plot(report, Path(args.plot), cfg.vehicle.radius_m + cfg.avoidance.intruder_radius_m)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="angleshift",
@@ -164,6 +189,25 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--speedup", type=float, default=10.0, help="sim time per wall second")
     demo.add_argument("--out", default="demo-out", help="output directory (default demo-out)")
     demo.set_defaults(func=_demo)
+
+    rep = sub.add_parser(
+        "replay",
+        help="run the service's decisions over a recorded tlog",
+        description="Feed a .tlog through the same ingest -> world -> avoider code as the live "
+        "service and report what it decides (what-if), or, with --audit, compare with what the "
+        "service recorded then.",
+    )
+    rep.add_argument("tlog", metavar="FLIGHT.tlog")
+    rep.add_argument("--config", metavar="FILE", help="configuration to decide with")
+    rep.add_argument(
+        "--audit",
+        action="store_true",
+        help="compare the recorded setpoints and STATUSTEXT with the decisions now",
+    )
+    rep.add_argument("--json", metavar="FILE", help="write the report and decision timeline")
+    rep.add_argument("--csv", metavar="FILE", help="write one row per decision tick")
+    rep.add_argument("--plot", metavar="FILE.png", help="write trajectories and traces")
+    rep.set_defaults(func=_replay)
 
     chk = sub.add_parser(
         "check-config",

@@ -62,6 +62,9 @@ class Daemon:
             c.connection.reconnect_max_s,
         )
         self.decisions: list[Decision] | None = [] if record_decisions else None
+        self.message_decisions: list[Decision] | None = [] if record_decisions else None
+        """The decisions taken on a message (a new ownship state): what a replay of the same
+        messages reproduces. The others are the supervisor's, on a silent link."""
         self.transitions: deque[dict] = deque(maxlen=1000)
         self.ready = asyncio.Event()
         self.streaming = False
@@ -147,6 +150,8 @@ class Daemon:
             # Time spent deciding (a synthesis takes tens of ms) is ours, not the link's
             # silence: messages sent meanwhile wait in the socket.
             self.clock.forgive(time.monotonic() - began)
+            if self.message_decisions is not None:
+                self.message_decisions.append(decision)
             self._decided(decision)
 
     def _request_streams(self) -> None:

@@ -66,6 +66,12 @@ class Link:
         """The local (host, port) of a UDP link (for ``udpin:127.0.0.1:0``, the port chosen)."""
         return self.conn.port.getsockname()
 
+    @property
+    def has_peer(self) -> bool:
+        """Whether what is written goes anywhere (a udpin link knows no peer until one sends)."""
+        clients = getattr(self.conn, "clients", None)
+        return not getattr(self.conn, "udp_server", False) or bool(clients)
+
     def close(self) -> None:
         self.conn.close()
 
@@ -352,11 +358,13 @@ class MockAutopilot:
         if sysid and sysid != SYSTEM_ID:
             codec = self._other_codecs.setdefault(sysid, mav.MAVLink(None, sysid, COMPONENT_ID))
         buf = msg.pack(codec)
+        delivered = False
         for link in self.links:
             link.conn.write(buf)
+            delivered = delivered or link.has_peer
         self.stats["sent"] += 1
-        if self.recorder:
-            self.recorder.write(buf)
+        if self.recorder and delivered:
+            self.recorder.write(buf)  # a frame that went nowhere is not part of the flight
 
     def _ack(self, msg, command: int, result: int) -> None:
         self._send(

@@ -1,0 +1,60 @@
+"""Replay rate: messages per second through the whole pipeline, against a bare pymavlink read
+of the same file, and as a multiple of the flight's real duration."""
+
+from __future__ import annotations
+
+import logging
+import sys
+import time
+from pathlib import Path
+
+from pymavlink import mavutil
+
+from companion.replay import replay
+
+ROOT = Path(__file__).resolve().parents[1]
+CANDIDATES = [
+    ROOT.parent / "shared" / "tlogs" / "arducopter_sitl_guided_adsb_speedup1.tlog",
+    ROOT / "demo-out" / "flight.tlog",
+]
+
+
+def bare_read(path: Path) -> tuple[int, float]:
+    t0 = time.perf_counter()
+    log = mavutil.mavlink_connection(str(path), robust_parsing=True, dialect="ardupilotmega")
+    n = 0
+    size = path.stat().st_size
+    while True:
+        m = log.recv_msg()
+        if m is None:
+            if log.f.tell() >= size:
+                break
+            continue
+        n += 1
+    return n, time.perf_counter() - t0
+
+
+def main() -> None:
+    logging.getLogger("angleshift").setLevel(logging.ERROR)
+    paths = [p for p in CANDIDATES if p.exists()] + [Path(a) for a in sys.argv[1:]]
+    if not paths:
+        print("bench_replay: no tlog found (run make demo, or pass a .tlog)")
+        return
+    print(
+        f"{'log':<48} {'messages':>9} {'bare read msg/s':>16} {'replay msg/s':>13} "
+        f"{'replay/bare':>11} {'x real time':>11}"
+    )
+    for p in paths:
+        _, bare_s = bare_read(p)
+        t0 = time.perf_counter()
+        r = replay(p)
+        rep_s = time.perf_counter() - t0
+        print(
+            f"{p.name:<48} {r.messages:>9} {r.messages / bare_s:>16.0f} "
+            f"{r.messages / rep_s:>13.0f} {bare_s / rep_s:>11.2f} "
+            f"{max(r.duration_s, r.vehicle_duration_s) / rep_s:>11.1f}"
+        )
+
+
+if __name__ == "__main__":
+    main()
