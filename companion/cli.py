@@ -128,6 +128,20 @@ def _replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _install(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from companion.install import install
+
+    try:
+        lines = install(Path(args.prefix), args.user, args.use_current_venv)
+    except (OSError, FileNotFoundError) as exc:
+        print(f"angleshift install-service: {exc}", file=sys.stderr)
+        return 2
+    print("\n".join(lines))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="angleshift",
@@ -208,6 +222,22 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--csv", metavar="FILE", help="write one row per decision tick")
     rep.add_argument("--plot", metavar="FILE.png", help="write trajectories and traces")
     rep.set_defaults(func=_replay)
+
+    ins = sub.add_parser(
+        "install-service",
+        help="install the venv, the systemd unit and the example configuration",
+        description="Install angleshift as a systemd service under PREFIX: a venv in "
+        "PREFIX/opt/angleshift/venv, the unit in PREFIX/etc/systemd/system and the example "
+        "configuration in PREFIX/etc/angleshift (kept if present).",
+    )
+    ins.add_argument("--prefix", default="/", help="installation root (default /)")
+    ins.add_argument("--user", help="run as this user instead of a dynamic one")
+    ins.add_argument(
+        "--use-current-venv",
+        action="store_true",
+        help="point the unit at the venv running this command instead of making one",
+    )
+    ins.set_defaults(func=_install)
 
     chk = sub.add_parser(
         "check-config",

@@ -104,6 +104,26 @@ class LoggingConfig:
 
 
 @dataclass(frozen=True)
+class RecordingConfig:
+    record_tlog: bool = False
+    """Write a rotating tlog of everything received and sent."""
+    directory: str = ""
+    """Where; empty: $LOGS_DIRECTORY (systemd's LogsDirectory=) or ./angleshift-logs."""
+    max_file_bytes: int = 50_000_000
+    max_files: int = 10
+
+
+@dataclass(frozen=True)
+class SigningConfig:
+    key_file: str = ""
+    """MAVLink 2 signing key: a file holding 64 hex digits (32 bytes) or a passphrase (its
+    SHA-256 is the key, as MAVProxy's "signing setup" makes it). Empty: no signing."""
+    require_signed_commands: bool = False
+    """Refuse every unsigned or wrongly signed message on our inputs (RADIO_STATUS excepted)."""
+    link_id: int = 0
+
+
+@dataclass(frozen=True)
 class CompanionConfig:
     connection: ConnectionConfig = field(default_factory=ConnectionConfig)
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
@@ -120,6 +140,8 @@ class CompanionConfig:
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     traffic: TrafficConfig = field(default_factory=TrafficConfig)
     logging: LoggingConfig = field(default_factory=LoggingConfig)
+    recording: RecordingConfig = field(default_factory=RecordingConfig)
+    signing: SigningConfig = field(default_factory=SigningConfig)
 
     def avoider(self) -> AvoiderConfig:
         """The avoider's view of this configuration."""
@@ -151,6 +173,8 @@ _SECTIONS = {
     "safety": SafetyConfig,
     "traffic": TrafficConfig,
     "logging": LoggingConfig,
+    "recording": RecordingConfig,
+    "signing": SigningConfig,
 }
 
 _CHOICES = {
@@ -161,7 +185,14 @@ _CHOICES = {
     ("logging", "level"): ("debug", "info", "warning", "error"),
 }
 
-_NON_NEGATIVE = {"min_speed_m_s", "alert_confirm_s", "clear_hysteresis_s", "target_system"}
+_NON_NEGATIVE = {
+    "min_speed_m_s",
+    "alert_confirm_s",
+    "clear_hysteresis_s",
+    "target_system",
+    "link_id",
+}
+_MAY_BE_EMPTY = {"directory", "key_file"}
 
 
 def _coerce(section: str, key: str, value: Any, default: Any) -> Any:
@@ -193,6 +224,8 @@ def _coerce(section: str, key: str, value: Any, default: Any) -> Any:
             raise ConfigError(f"config: '{where}' = {value!r}: must be a list of mode names")
         return tuple(x.upper() for x in value)
     if isinstance(default, str):
+        if key in _MAY_BE_EMPTY and (value is None or value == ""):
+            return ""
         if not isinstance(value, str) or not value:
             raise ConfigError(f"config: '{where}' = {value!r}: must be a non-empty string")
         return value
@@ -200,7 +233,7 @@ def _coerce(section: str, key: str, value: Any, default: Any) -> Any:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"config: '{where}' = {value!r}: must be an integer")
         low = 0 if key in _NON_NEGATIVE else 1
-        high = 255 if key in ("system_id", "component_id", "target_system") else None
+        high = 255 if key in ("system_id", "component_id", "target_system", "link_id") else None
         if value < low or (high is not None and value > high):
             bound = f"{low}..{high}" if high else f">= {low}"
             raise ConfigError(f"config: '{where}' = {value!r}: must be {bound}")
@@ -246,11 +279,41 @@ def config_from_dict(data: Mapping[str, Any] | None) -> CompanionConfig:
             out = replace(out, **{section: replace(current, **changes)})
         except ValueError as exc:
             raise ConfigError(f"config: {section}: {exc}") from None
+    if out.signing.key_file:
+        load_signing_key(out.signing.key_file)  # fail now, naming the key, not at first use
+    elif out.signing.require_signed_commands:
+        raise ConfigError(
+            "config: 'signing.require_signed_commands' = true needs 'signing.key_file'"
+        )
     if out.vehicle.frame == "fixed_wing" and out.limits.min_speed_m_s <= 0:
         raise ConfigError(
             "config: 'limits.min_speed_m_s' = 0: a fixed_wing needs its minimum airspeed"
         )
     return out
+
+
+def load_signing_key(path: str | Path) -> bytes:
+    """The 32-byte MAVLink 2 signing key in ``path`` (64 hex digits, or a passphrase)."""
+    import hashlib
+
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8").strip()
+    except FileNotFoundError:
+        raise ConfigError(f"config: 'signing.key_file' = {str(p)!r}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(
+            f"config: 'signing.key_file' = {str(p)!r}: cannot read it: {exc}"
+        ) from None
+    if not text:
+        raise ConfigError(f"config: 'signing.key_file' = {str(p)!r}: the file is empty")
+    try:
+        key = bytes.fromhex(text)
+        if len(key) == 32:
+            return key
+    except ValueError:
+        pass
+    return hashlib.sha256(text.encode()).digest()
 
 
 def load_config(path: str | Path | None) -> CompanionConfig:

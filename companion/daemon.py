@@ -12,6 +12,7 @@ import asyncio
 import contextlib
 import logging
 import math
+import os
 import time
 from collections import deque
 
@@ -20,10 +21,12 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from companion.avoider import Action, AvoiderState, Decision, State
 from companion.clock import VehicleClock
-from companion.config import CompanionConfig
+from companion.config import CompanionConfig, load_signing_key
 from companion.link import Link
 from companion.logs import log_event
 from companion.pipeline import Pipeline
+from companion.recorder import RotatingTlog
+from companion.sdnotify import Notifier
 
 log = logging.getLogger("angleshift.daemon")
 
@@ -49,7 +52,12 @@ def _stop_text(d: Decision) -> str:
 class Daemon:
     """The service. ``run(stop)`` until ``stop`` is set."""
 
-    def __init__(self, config: CompanionConfig, record_decisions: bool = False) -> None:
+    def __init__(
+        self,
+        config: CompanionConfig,
+        record_decisions: bool = False,
+        notifier: Notifier | None = None,
+    ) -> None:
         c = config
         self.config = c
         self.clock = VehicleClock()
@@ -61,6 +69,24 @@ class Daemon:
             self._on_message,
             c.connection.reconnect_max_s,
         )
+        if c.signing.key_file:
+            self.link.enable_signing(
+                load_signing_key(c.signing.key_file),
+                c.signing.link_id,
+                c.signing.require_signed_commands,
+            )
+        self.recorder: RotatingTlog | None = None
+        if c.recording.record_tlog:
+            where = c.recording.directory or os.environ.get("LOGS_DIRECTORY", "angleshift-logs")
+            self.recorder = RotatingTlog(
+                where.split(":")[0], c.recording.max_file_bytes, c.recording.max_files
+            )
+            self.link.on_frame_in = self.recorder.write
+            self.link.on_frame_out = self.recorder.write
+        self.notifier = notifier if notifier is not None else Notifier()
+        self._tasks: dict[str, asyncio.Task] = {}
+        self._last_fix_wall = 0.0
+        self.watchdog_pings = 0
         self.decisions: list[Decision] | None = [] if record_decisions else None
         self.message_decisions: list[Decision] | None = [] if record_decisions else None
         """The decisions taken on a message (a new ownship state): what a replay of the same
@@ -146,6 +172,8 @@ class Daemon:
                 mode=self.pending_mode,
                 result=msg.result,
             )
+        if msg.get_type() == "GLOBAL_POSITION_INT" and self.pipeline.world.ownship is not None:
+            self._last_fix_wall = time.monotonic()
         if decision is not None:
             # Time spent deciding (a synthesis takes tens of ms) is ours, not the link's
             # silence: messages sent meanwhile wait in the socket.
@@ -401,6 +429,43 @@ class Daemon:
             )
             await asyncio.sleep(period)
 
+    # ----- systemd ------------------------------------------------------------------------
+    def healthy(self) -> bool:
+        """Whether the service is doing its job: every task alive, the link open, and, while
+        ownship states arrive, decisions being taken on them."""
+        if any(t.done() for name, t in self._tasks.items() if name != "systemd"):
+            return False
+        if self.link.conn is None:
+            return False
+        now = time.monotonic()
+        fixes_recent = now - self._last_fix_wall < 2.0
+        return not (fixes_recent and now - self.last_decision_wall > 2.0)
+
+    def status_line(self) -> str:
+        """A human line for systemd's STATUS= (what ``systemctl status`` shows)."""
+        if self.adapter is None:
+            return "link up, waiting for the autopilot"
+        n = len(self.world.tracks)
+        st = self.state
+        if st.state is State.AVOIDING and st.plan is not None:
+            return f"tracking {n}, avoiding {st.plan.track_id}"
+        if st.state is State.ALERT:
+            return f"tracking {n}, alert {', '.join(st.threat_ids)}"
+        return f"tracking {n}, {st.state.value}, vehicle {self._mode}"
+
+    async def _systemd(self) -> None:
+        n = self.notifier
+        if not n.enabled:
+            return
+        await self.link.connected.wait()
+        n.ready(self.status_line())
+        period = n.watchdog_s / 2 if n.watchdog_s else 1.0
+        while True:
+            if n.watchdog_s and self.healthy() and n.watchdog():
+                self.watchdog_pings += 1
+            n.status(self.status_line())
+            await asyncio.sleep(period)
+
     # ----- life cycle ---------------------------------------------------------------------
     async def run(self, stop: asyncio.Event) -> None:
         """Run until ``stop`` is set; then hand back and return."""
@@ -408,13 +473,19 @@ class Daemon:
         with contextlib.suppress(_Shutdown):
             try:
                 async with asyncio.TaskGroup() as tg:
-                    tg.create_task(self.link.run(), name="link")
-                    tg.create_task(self._vehicle_ticker(), name="ticker")
-                    tg.create_task(self._supervisor(), name="supervisor")
-                    tg.create_task(self._heartbeat(), name="heartbeat")
+                    for name, coro in (
+                        ("link", self.link.run()),
+                        ("ticker", self._vehicle_ticker()),
+                        ("supervisor", self._supervisor()),
+                        ("heartbeat", self._heartbeat()),
+                        ("systemd", self._systemd()),
+                    ):
+                        self._tasks[name] = tg.create_task(coro, name=name)
                     tg.create_task(self._until(stop), name="stop")
             except* _Shutdown:
                 pass
+        if self.recorder is not None:
+            self.recorder.close()
         log_event(log, "stopped", decisions=self.decisions_made, setpoints=self.setpoints_sent)
 
     async def _until(self, stop: asyncio.Event) -> None:
@@ -424,6 +495,7 @@ class Daemon:
 
     async def shutdown(self, wait_s: float = 1.0) -> None:
         """Stop commanding; if the vehicle is ours, hand it back first."""
+        self.notifier.stopping()
         restore = self.state.restore_mode
         if self.state.state in (State.AVOIDING, State.RECOVERING) and restore:
             self._status(mav.MAV_SEVERITY_WARNING, f"stopping: handing back to {restore}")

@@ -51,11 +51,33 @@ class Link:
         self.on_frame_out: Callable[[bytes], None] | None = None
         self.on_frame_in: Callable[[bytes], None] | None = None
         self._failed = asyncio.Event()
+        self._key: bytes | None = None
+        self._require_signed = False
+        self.rejected_unsigned = 0
 
-    @staticmethod
-    def _new_parser() -> mav.MAVLink:
+    def enable_signing(self, key: bytes, link_id: int = 0, require_signed: bool = False) -> None:
+        """Sign every message we send with ``key``; with ``require_signed``, refuse every
+        message that arrives unsigned or wrongly signed (RADIO_STATUS, which radios send
+        unsigned, excepted)."""
+        self._key = key
+        self._require_signed = require_signed
+        self.codec.signing.secret_key = key
+        self.codec.signing.link_id = link_id
+        self.codec.signing.sign_outgoing = True
+        self.parser = self._new_parser()
+
+    def _allow_unsigned(self, _mav, msg_id: int) -> bool:
+        if not self._require_signed or msg_id == mav.MAVLINK_MSG_ID_RADIO_STATUS:
+            return True
+        self.rejected_unsigned += 1
+        return False
+
+    def _new_parser(self) -> mav.MAVLink:
         p = mav.MAVLink(None, 0, 0)
         p.robust_parsing = True
+        if getattr(self, "_key", None) is not None:
+            p.signing.secret_key = self._key
+            p.signing.allow_unsigned_callback = self._allow_unsigned
         return p
 
     def send(self, msg) -> bool:

@@ -160,6 +160,7 @@ async def fly_live(
     until: Callable[[MockAutopilot, Daemon], bool] | None = None,
     during: Callable[[MockAutopilot, Daemon], None] | None = None,
     progress: Callable[[MockAutopilot, Daemon], None] | None = None,
+    notifier=None,
 ) -> LiveResult:
     """Fly ``mock_config``'s scenario with the daemon in the loop; return the truth and the
     decisions. ``until`` ends the flight early; ``during`` is called every sim step (a test's
@@ -174,7 +175,7 @@ async def fly_live(
                 cfg.connection if config else ConnectionConfig(), url=f"udpout:{host}:{port}"
             ),
         )
-        daemon = Daemon(cfg, record_decisions=True)
+        daemon = Daemon(cfg, record_decisions=True, notifier=notifier)
 
         def sample(mock: MockAutopilot) -> None:
             v = mock.vehicle

@@ -19,6 +19,7 @@ mock:
   absent: {X1: [[20, 30]]}   # per intruder: vehicle-time windows with no reports
   params: {COM_OF_LOSS_T: 0.5}
   rates_hz: {ATTITUDE: 20}   # telemetry rates, by message name
+  signing: {key_hex: 0123...ef, require: true}   # MAVLink 2 signing (32-byte key, hex)
 ```
 """
 
@@ -54,6 +55,7 @@ DEFAULT_RATES_HZ = {
 
 _MOCK_KEYS = {
     "flavour",
+    "signing",
     "frame",
     "home",
     "start",
@@ -87,6 +89,9 @@ class MockConfig:
     params: Mapping[str, float] = field(default_factory=dict)
     rates_hz: Mapping[str, float] = field(default_factory=lambda: dict(DEFAULT_RATES_HZ))
     step_s: float = 0.02
+    signing_key: bytes | None = None
+    """MAVLink 2 signing: sign what is sent; with ``require_signed``, refuse unsigned input."""
+    require_signed: bool = False
 
 
 def _fail(key: str, value: Any, allowed: str) -> ScenarioError:
@@ -192,6 +197,17 @@ def mock_config_from_dict(
         if k not in DEFAULT_RATES_HZ:
             raise _fail("rates_hz", k, f"streams: {', '.join(DEFAULT_RATES_HZ)}")
         rates[k] = _num(m["rates_hz"], k, 1.0, low=0.0)
+    sg = m.get("signing") or {}
+    if not isinstance(sg, Mapping) or set(sg) - {"key_hex", "require"}:
+        raise _fail("signing", sg, "must be {key_hex: 64 hex digits, require: true|false}")
+    key = None
+    if "key_hex" in sg:
+        try:
+            key = bytes.fromhex(str(sg["key_hex"]))
+        except ValueError:
+            key = b""
+        if len(key) != 32:
+            raise _fail("signing", sg, "key_hex must be 64 hex digits (32 bytes)")
     icao = m.get("ownship_icao")
     if icao is not None and not (isinstance(icao, int) and 0 < icao < 1 << 24):
         raise _fail("ownship_icao", icao, "must be a 24-bit ICAO address")
@@ -210,4 +226,6 @@ def mock_config_from_dict(
         params=dict(m.get("params") or {}),
         rates_hz=rates,
         step_s=min(scenario.step_s, 0.02),
+        signing_key=key,
+        require_signed=bool(sg.get("require", False)),
     )

@@ -22,13 +22,13 @@ import numpy as np
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from companion.recorder import TlogRecorder
 from guidance.frames import ned_to_geodetic
 from sitl_mock.config import MockConfig
 from sitl_mock.flightstack import FlightStack, MissionItem, Setpoint, int_param
 from sitl_mock.mission_protocol import MissionServer
 from sitl_mock.modes import ModeTable
 from sitl_mock.params import ParamStore
-from sitl_mock.recorder import TlogRecorder
 from sitl_mock.telemetry import STREAM_IDS, STREAMS, Telemetry
 from sitl_mock.traffic import Intruder, Traffic
 from sitl_mock.vehicle import AttitudeTarget, Vehicle
@@ -47,19 +47,30 @@ YAW_IGNORE = 1024
 class Link:
     """One MAVLink link: a pymavlink connection for the transport, our own parser for bytes."""
 
-    def __init__(self, url: str) -> None:
+    def __init__(self, url: str, key: bytes | None = None, require_signed: bool = False) -> None:
         self.url = url
+        self.key = key
+        self.require_signed = require_signed
+        self.rejected = 0
         self.conn = mavutil.mavlink_connection(
             url, source_system=SYSTEM_ID, source_component=COMPONENT_ID, autoreconnect=True
         )
         self.datagrams = url.startswith(("udp", "udpin", "udpout"))
         self.parser = self.new_parser()
 
-    @staticmethod
-    def new_parser() -> mav.MAVLink:
+    def new_parser(self) -> mav.MAVLink:
         parser = mav.MAVLink(None, 0, 0)
         parser.robust_parsing = True
+        if self.key is not None:
+            parser.signing.secret_key = self.key
+            parser.signing.allow_unsigned_callback = self._allow_unsigned
         return parser
+
+    def _allow_unsigned(self, _mav, msg_id: int) -> bool:
+        if self.require_signed and msg_id != mav.MAVLINK_MSG_ID_RADIO_STATUS:
+            self.rejected += 1
+            return False
+        return True
 
     @property
     def address(self) -> tuple[str, int]:
@@ -123,7 +134,7 @@ class MockAutopilot:
         )
         if config.mission_m:
             self.stack.set_mission(self._mission_items(config.mission_m))
-        self.codec = mav.MAVLink(None, SYSTEM_ID, COMPONENT_ID)
+        self.codec = self._codec(SYSTEM_ID)
         self._other_codecs: dict[int, mav.MAVLink] = {}
         self.telemetry = Telemetry(self.stack, self.codec)
         self.missions = MissionServer(self.stack, self.codec, self._send)
@@ -167,6 +178,13 @@ class MockAutopilot:
         """Called after every sim step (for recording a flight's truth)."""
         self.reached: list[tuple[float, int]] = []
 
+    def _codec(self, sysid: int) -> mav.MAVLink:
+        codec = mav.MAVLink(None, sysid, COMPONENT_ID)
+        if self.config.signing_key is not None:
+            codec.signing.secret_key = self.config.signing_key
+            codec.signing.sign_outgoing = True
+        return codec
+
     # ----- life cycle ---------------------------------------------------------------------
     async def __aenter__(self) -> MockAutopilot:
         await self.start()
@@ -180,7 +198,7 @@ class MockAutopilot:
         if self.record_path:
             self.recorder = TlogRecorder(self.record_path)
         for url in self.urls:
-            link = Link(url)
+            link = Link(url, self.config.signing_key, self.config.require_signed)
             self.links.append(link)
             loop.add_reader(link.conn.fd, self._on_readable, link)
         self._anchor()
@@ -356,7 +374,9 @@ class MockAutopilot:
     def _send(self, msg, sysid: int = 0) -> None:
         codec = self.codec
         if sysid and sysid != SYSTEM_ID:
-            codec = self._other_codecs.setdefault(sysid, mav.MAVLink(None, sysid, COMPONENT_ID))
+            if sysid not in self._other_codecs:
+                self._other_codecs[sysid] = self._codec(sysid)
+            codec = self._other_codecs[sysid]
         buf = msg.pack(codec)
         delivered = False
         for link in self.links:

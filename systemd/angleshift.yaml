@@ -58,3 +58,14 @@ logging:
   level: info                   # debug | info | warning | error
   status_text: true             # STATUSTEXT to the GCS on alerts, avoidance, hand-back
   collision_messages: true      # COLLISION for the threat while it lasts
+
+recording:
+  record_tlog: false            # write a rotating tlog of everything received and sent
+  directory: ""                 # empty: $LOGS_DIRECTORY (systemd's LogsDirectory=) or ./angleshift-logs
+  max_file_bytes: 50000000      # each file at most this many bytes
+  max_files: 10                 # the oldest deleted beyond this many
+
+signing:
+  key_file: ""                  # MAVLink 2 signing key: 64 hex digits or a passphrase (never on the command line)
+  require_signed_commands: false  # refuse unsigned or wrongly signed input (RADIO_STATUS excepted)
+  link_id: 0

@@ -53,7 +53,7 @@ def test_bad_scenario_is_one_line_and_status_2(tmp_path):
     assert proc.stderr.strip() == (
         "sitl_mock: scenario: unknown key 'mock.flavor' (allowed: absent, cruise_speed_m_s, "
         "flavour, frame, home, max_bank_deg, mission_m, mode, ownship_icao, params, rates_hz, "
-        "report, start, time_constant_s, traffic)"
+        "report, signing, start, time_constant_s, traffic)"
     )
 
 
