@@ -41,6 +41,9 @@ class Episode:
     min_separation_m: float = math.inf
     max_load_factor_g: float = 0.0
     predicted_peak_load_factor_g: float | None = None
+    recorded_load: bool = False
+    """Whether max_load_factor_g was measured on the vehicle flying the service's setpoints
+    (else it is the planned peak)."""
 
 
 @dataclass
@@ -283,10 +286,16 @@ def _episode_step(report: ReplayReport, ep: Episode | None, d: Decision, pipe: P
             ep.min_separation_m = min(
                 ep.min_separation_m, float(np.linalg.norm(pos - own.position_m))
             )
-        if report.load_g:
+        if report.load_g and pipe.is_companion_mode(pipe.mode):
+            # The load factor the vehicle pulled while it flew the service's setpoints (the
+            # autopilot's own turns before and after are not the service's).
             ep.max_load_factor_g = max(ep.max_load_factor_g, report.load_g[-1])
+            ep.recorded_load = True
         if d.state in (State.CLEAR, State.YIELDED) or d.action is Action.STOP:
             ep.end_s = d.t_s
+            if not ep.recorded_load and ep.predicted_peak_load_factor_g is not None:
+                # Recorded without the service (what-if): what it would have pulled.
+                ep.max_load_factor_g = ep.predicted_peak_load_factor_g
             return None
     return ep
 
@@ -444,13 +453,9 @@ def plot(r: ReplayReport, path: Path, radius_m: float) -> None:
         ax3 = ax2.twinx()
         own = np.array(r.own_pos)
         vel = np.gradient(own[:, :2], t, axis=0) if len(t) > 2 else np.zeros((len(t), 2))
-        ax3.plot(
-            t,
-            np.degrees(np.arctan2(vel[:, 1], vel[:, 0])),
-            c="tab:green",
-            lw=0.8,
-            label="heading (deg)",
-        )
+        heading = np.degrees(np.arctan2(vel[:, 1], vel[:, 0]))
+        heading[np.hypot(vel[:, 0], vel[:, 1]) < 0.5] = np.nan  # no heading in a hover
+        ax3.plot(t, heading, c="tab:green", lw=0.8, label="heading (deg)")
         ax3.set_ylabel("heading (deg)")
     for e in r.episodes:
         ax2.axvspan(

@@ -94,7 +94,13 @@ async def test_encounter_keeps_separation_and_hands_back(encounter, flavour):
     check(result)
     assert result.daemon.setpoints_sent > 0
     texts = " ".join(result.daemon.statustexts)
-    assert "avoiding" in texts and "handed back" in texts
+    assert "ALERT" in texts and "avoiding" in texts and "handed back" in texts
+    mock = result.mock
+    assert mock.received_names.get("STATUSTEXT", 0) >= 3
+    assert mock.received_names.get("COLLISION", 0) >= 1  # the threat, while it lasts
+    # The streams it needs, asked for with SET_MESSAGE_INTERVAL from its own component.
+    assert (191, 511) in mock.commands_seen
+    assert mock.received_names.get("HEARTBEAT", 0) >= 3
 
 
 async def test_intruder_dropping_out_and_coming_back_is_predicted_through_the_gap():
