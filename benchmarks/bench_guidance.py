@@ -18,7 +18,7 @@ from guidance.cone import closest_approach, collision_cone
 from guidance.engagement import law_state
 from guidance.law import paper_parameters
 from guidance.limits import VehicleLimits
-from guidance.synthesis import synthesize
+from guidance.synthesis import SynthesisConfig, synthesize
 
 LIM = VehicleLimits(max_load_factor_g=0.5, max_speed_m_s=20.0)
 TRACK_COUNTS = (1, 10, 100, 1000)
@@ -94,8 +94,10 @@ def main() -> None:
     threat[0] = True
     aim = choose_aim_point(own_v, rel, vel, radius, threat, LIM, margin_m=10.0).aim
     med, p99 = _timeit(lambda: synthesize(aim, np.zeros(3), own_v, rel, vel, radius, LIM), 30)
+    cfg = SynthesisConfig()
+    cands = len(cfg.nav_gains) * cfg.b1_count
     print(
-        f"parameter synthesis (60 candidates x 400 steps, 10 tracks): "
+        f"parameter synthesis ({cands} candidates x {cfg.steps} steps, 10 tracks): "
         f"{med / 1000:.1f} ms median, {p99 / 1000:.1f} ms p99 (once per engagement)"
     )
 
