@@ -35,7 +35,14 @@ from enum import StrEnum
 import numpy as np
 from numpy.typing import NDArray
 
-from guidance.aim import AimChoice, AimPoint, Plane, choose_aim_point, escape_velocity
+from guidance.aim import (
+    HORIZONTAL_BASIS,
+    AimChoice,
+    AimPoint,
+    Plane,
+    choose_aim_point,
+    escape_velocity,
+)
 from guidance.cone import closest_approach
 from guidance.engagement import law_state
 from guidance.law import LawParameters, b1_bounds, paper_parameters
@@ -227,7 +234,6 @@ class Decision:
     action: Action
     velocity_cmd_m_s: NDArray[np.float64] | None
     """Velocity setpoint, NED m/s, or None: send nothing."""
-    yaw_rad: float | None
     restore_mode: str | None
     reason: str
     threat_id: str | None = None
@@ -357,7 +363,6 @@ def step(snap: Snapshot, st: AvoiderState, cfg: AvoiderConfig) -> tuple[Decision
         event=event,
         action=action,
         velocity_cmd_m_s=command,
-        yaw_rad=None,
         restore_mode=restore,
         reason=why,
         threat_id=None if best is None else best[0],
@@ -639,8 +644,6 @@ def _plan(snap: Snapshot, st: AvoiderState, cfg: AvoiderConfig, restore_mode, wh
 def _escape_plan(snap: Snapshot, tr: Track, cfg: AvoiderConfig) -> Plan:
     own = snap.ownship
     # An escape has no aim point; a degenerate plan keeps the record uniform.
-    from guidance.aim import HORIZONTAL_BASIS
-
     v = escape_velocity(tr.position_m - own.position_m, cfg.limits)
     aim = AimPoint(
         track_index=[t.id for t in snap.tracks].index(tr.id),

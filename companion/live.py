@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.avoider import Action, Decision, State
+from companion.avoider import Action, Decision
 from companion.config import CompanionConfig, ConnectionConfig
 from companion.daemon import Daemon
 from sitl_mock import MockAutopilot
@@ -208,7 +208,3 @@ async def fly_live(
             stop.set()
             await asyncio.wait_for(task, 10)
         return LiveResult(ap, daemon, truth, list(daemon.decisions or []), time.monotonic() - wall0)
-
-
-def state_of(daemon: Daemon) -> State:
-    return daemon.state.state

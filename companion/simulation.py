@@ -116,11 +116,9 @@ class SimAutopilot:
         return plan
 
     def avoiding_s(self) -> float:
-        ts = [d.t_s for d in self.decisions if d.state in (State.AVOIDING, State.RECOVERING)]
-        if not ts:
-            return 0.0
-        dt = self.scenario.step_s
-        return len(ts) * dt
+        """Time the companion had the vehicle (one decision per simulator step)."""
+        steps = sum(d.state in (State.AVOIDING, State.RECOVERING) for d in self.decisions)
+        return steps * self.scenario.step_s
 
 
 def fly(scenario: Scenario) -> SimResult:
