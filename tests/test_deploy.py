@@ -124,11 +124,10 @@ async def test_notify_ready_watchdog_cadence_stall_and_stopping(tmp_path):
     pings = systemd.times("WATCHDOG=1")
     before = [t for t in pings if t < stalled[0]]
     gaps = [b - a for a, b in itertools.pairwise(before[5:])]
-    assert (
-        len(before) > 10
-        and max(gaps) < 0.35
-        and sum(gaps) / len(gaps) == pytest.approx(0.2, abs=0.05)
-    )
+    # Half the watchdog interval; a synthesis (tens of ms) may delay one ping, never by the
+    # whole interval.
+    assert len(before) > 10 and max(gaps) < 0.4
+    assert sum(gaps) / len(gaps) == pytest.approx(0.2, abs=0.06)
     after = [t for t in pings if t > stalled[0] + 2.5]
     assert after == [], "pings went on with the decision loop stalled"
     assert not result.daemon.healthy()
