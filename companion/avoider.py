@@ -45,6 +45,7 @@ from guidance.aim import (
 )
 from guidance.cone import closest_approach
 from guidance.engagement import law_state
+from guidance.kinematics import normal_acceleration_m_s2
 from guidance.law import LawParameters, b1_bounds, paper_parameters
 from guidance.limits import VehicleLimits, limit_acceleration, limit_velocity
 from guidance.synthesis import Synthesis, SynthesisConfig, synthesize
@@ -715,10 +716,30 @@ def shape_command(
     """Clamp a velocity command (NED m/s) so that an autopilot tracking it with a first-order
     response of ``time_constant_s`` never pulls more than the load-factor limit, and so that it
     is within the speed and climb limits. Raises ValueError on a non-finite command."""
+    v = np.asarray(vel_m_s, dtype=float)
     cmd = limit_velocity(raw_m_s, limits)
     tau = max(time_constant_s, 1e-3)
-    accel = limit_acceleration((cmd - vel_m_s) / tau, vel_m_s, limits)
-    out = limit_velocity(vel_m_s + accel * tau, limits)
+    accel = limit_acceleration((cmd - v) / tau, v, limits)
+    out = limit_velocity(v + accel * tau, limits)
+    # The last clamp can add a normal component when the vehicle is outside its own limits
+    # (descending too fast, say). Then blend from the current velocity scaled into the limits
+    # (a change along the velocity: no normal acceleration) toward ``out``, as far as the load
+    # factor allows; both ends are within the limits, so every blend is.
+    cap = limits.max_normal_accel_m_s2 * tau
+    normal = float(normal_acceleration_m_s2(out - v, v))
+    if normal > cap:
+        scale = 1.0
+        speed = float(np.linalg.norm(v))
+        if speed > limits.max_speed_m_s:
+            scale = min(scale, limits.max_speed_m_s / speed)
+        if v[2] > limits.max_descent_rate_m_s:
+            scale = min(scale, limits.max_descent_rate_m_s / v[2])
+        if -v[2] > limits.max_climb_rate_m_s:
+            scale = min(scale, limits.max_climb_rate_m_s / -v[2])
+        scaled = v * scale
+        rest = float(normal_acceleration_m_s2(out - scaled, v))
+        lam = min(1.0, cap / rest) if rest > 0 else 1.0
+        out = scaled + lam * (out - scaled)
     if not np.all(np.isfinite(out)):
         raise ValueError(f"velocity command {out.tolist()} is not finite")
     return out
