@@ -50,30 +50,34 @@ class VehicleConfig:
     max_bank_deg: float = 35.0
 
 
+_AVOIDER = AvoiderConfig()
+"""The avoider's own defaults: the configuration's, so that they are set in one place."""
+
+
 @dataclass(frozen=True)
 class AvoidanceSection:
     intruder_radius_m: float = 10.0
     """Protected radius given to each track (ADS-B carries none)."""
-    separation_margin_m: float = 10.0
-    alert_horizon_s: float = 30.0
-    alert_confirm_s: float = 0.5
-    clear_hysteresis_s: float = 2.0
-    replan_velocity_tolerance_m_s: float = 1.5
-    allow_vertical: bool = False
-    tie_break: str = "right"
-    recover_load_fraction: float = 0.5
+    separation_margin_m: float = _AVOIDER.separation_margin_m
+    alert_horizon_s: float = _AVOIDER.alert_horizon_s
+    alert_confirm_s: float = _AVOIDER.alert_confirm_s
+    clear_hysteresis_s: float = _AVOIDER.clear_hysteresis_s
+    replan_velocity_tolerance_m_s: float = _AVOIDER.replan_velocity_tolerance_m_s
+    allow_vertical: bool = _AVOIDER.allow_vertical
+    tie_break: str = "right" if _AVOIDER.tie_side > 0 else "left"
+    recover_load_fraction: float = _AVOIDER.recover_load_fraction
 
 
 @dataclass(frozen=True)
 class SafetyConfig:
-    state_timeout_s: float = 0.5
+    state_timeout_s: float = _AVOIDER.state_timeout_s
     heartbeat_timeout_s: float = 3.0
     track_timeout_s: float = 5.0
     max_tracks: int = 100
     max_track_range_m: float = 20_000.0
     max_track_speed_m_s: float = 350.0
-    retake_after_pilot_override: bool = False
-    takeover_timeout_s: float = 3.0
+    retake_after_pilot_override: bool = _AVOIDER.retake_after_pilot_override
+    takeover_timeout_s: float = _AVOIDER.takeover_timeout_s
     excluded_modes: tuple[str, ...] = (
         "LAND",
         "TAKEOFF",

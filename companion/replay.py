@@ -97,8 +97,8 @@ class ReplayReport:
             "notes": self.notes,
             "message_counts": dict(self.by_type.most_common()),
             "audit": self.audit,
-            "decisions": [d.summary() for d in self.decisions if d.transition],
             "ticks": len(self.decisions),
+            "timeline": [d.summary() for d in self.decisions],
         }
 
 
