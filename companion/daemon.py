@@ -85,6 +85,7 @@ class Daemon:
             self.link.on_frame_out = self.recorder.write
         self.notifier = notifier if notifier is not None else Notifier()
         self._tasks: dict[str, asyncio.Task] = {}
+        self._next_setpoint_t: float | None = None
         self._last_fix_wall = 0.0
         self.watchdog_pings = 0
         self.decisions: list[Decision] | None = [] if record_decisions else None
@@ -254,6 +255,7 @@ class Daemon:
             self._last_mode_request_t = -math.inf
             self.pending_mode = self.adapter.companion_mode if self.adapter else None
             self.streaming = True
+            self._next_setpoint_t = None  # the first setpoint goes at once, below
             self._status(mav.MAV_SEVERITY_WARNING, d.reason[:50])
         elif d.action is Action.REPLAN:
             self._status(mav.MAV_SEVERITY_WARNING, d.reason[:50])
@@ -270,6 +272,8 @@ class Daemon:
             self.pending_mode = None
         if d.velocity_cmd_m_s is not None and d.state in (State.AVOIDING, State.RECOVERING):
             self.setpoint = d.velocity_cmd_m_s
+            if d.action is Action.TAKE_OVER:
+                self._stream(t)
             if self.pending_mode == (self.adapter.companion_mode if self.adapter else None) and (
                 self._is_companion_mode(self._mode)
             ):
@@ -375,9 +379,16 @@ class Daemon:
                 )
             )
 
-    async def _vehicle_ticker(self) -> None:
+    def _stream(self, t: float) -> None:
+        """Send the setpoint if one is due (the stream is paced in vehicle time)."""
         period = 1.0 / self.config.connection.setpoint_rate_hz
-        next_due: float | None = None
+        due = self._next_setpoint_t
+        if due is None or t >= due - 1e-6:
+            self._send_setpoint(t)
+            due = (t if due is None else due) + period
+            self._next_setpoint_t = due if due > t else t + period
+
+    async def _vehicle_ticker(self) -> None:
         while True:
             await self.clock.changed()
             t = self.clock.now()
@@ -387,13 +398,9 @@ class Daemon:
             ):
                 self._request_mode(t)
             if not self.streaming:
-                next_due = None
+                self._next_setpoint_t = None
                 continue
-            if next_due is None or t >= next_due - 1e-6:
-                self._send_setpoint(t)
-                next_due = (t if next_due is None else next_due) + period
-                if next_due <= t:
-                    next_due = t + period
+            self._stream(t)
 
     async def _supervisor(self) -> None:
         # Decide even when nothing arrives: that is how stale data and a lost heartbeat are

@@ -12,7 +12,14 @@ from companion.autopilot import Adapter
 from companion.avoider import AvoiderState, Decision, step
 from companion.clock import VehicleClock
 from companion.config import CompanionConfig
-from companion.ingest import AttitudeFix, Heartbeat, Ingest, OwnshipFix, VehicleClockTick
+from companion.ingest import (
+    AttitudeFix,
+    Heartbeat,
+    Ingest,
+    OwnshipFix,
+    TrafficReport,
+    VehicleClockTick,
+)
 from companion.world import World
 
 
@@ -47,16 +54,23 @@ class Pipeline:
 
     def feed(self, msg) -> tuple[list, Decision | None]:
         """One decoded message: its events, and the decision it caused (on a new ownship
-        state), if any."""
+        state or a new track), if any."""
         events = self.ingest(msg)
         decide = False
         for ev in events:
             if isinstance(ev, OwnshipFix | AttitudeFix | VehicleClockTick):
                 self.clock.update(ev.t_s)
+            new_track = isinstance(ev, TrafficReport) and ev.id not in self.world.tracks
             self.world.update(ev, self.vehicle_time_s)
             if isinstance(ev, Heartbeat):
                 self._heartbeat(ev)
-            decide = decide or isinstance(ev, OwnshipFix)
+            # Decide on every ownship state, and at once on a track never seen before (a new
+            # intruder should not wait for the next position report).
+            decide = (
+                decide
+                or isinstance(ev, OwnshipFix)
+                or (new_track and ev.id in self.world.tracks and self.world.ownship is not None)
+            )
         return events, (self.decide(self.vehicle_time_s) if decide else None)
 
     def _heartbeat(self, hb: Heartbeat) -> None:

@@ -1,0 +1,144 @@
+"""The daemon's reaction latency and CPU use.
+
+Latency: from the first ADSB_VEHICLE of a threat read off the daemon's socket to the first
+setpoint leaving it, with 0, 50 and 200 other tracks updating at 2 Hz. The mock autopilot runs
+as its own process at real time, so the CPU figure is the daemon's alone (its process time over
+wall time, before the threat appears).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import yaml
+
+from companion.config import CompanionConfig
+from companion.daemon import Daemon
+
+THREAT_AT_S = 4.0
+TRIALS = 5
+
+
+def scenario(n_background: int) -> dict:
+    intruders = [
+        {"id": "THREAT", "position_m": [160, 0.5, -30], "velocity_m_s": [-8, 0, 0], "radius_m": 10}
+    ]
+    for i in range(n_background):
+        # Far off, harmless, each reported at 2 Hz.
+        intruders.append(
+            {
+                "id": f"BG{i}",
+                "position_m": [4000 + 20 * i, -3000, -80],
+                "velocity_m_s": [0, 5, 0],
+                "radius_m": 10,
+            }
+        )
+    return {
+        "duration_s": 600,
+        "ownship": {"position_m": [0, 0, -30], "velocity_m_s": [0, 0, 0]},
+        "intruders": intruders,
+        "limits": {"max_load_factor_g": 0.5, "max_speed_m_s": 12},
+        "mock": {
+            "start": "airborne",
+            "absent": {"THREAT": [[0, THREAT_AT_S]]},
+            "traffic": {"rate_hz": 2},
+        },
+    }
+
+
+def _port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+async def trial(n_background: int, tmp: Path) -> tuple[float, float]:
+    path = tmp / f"s{n_background}.yaml"
+    path.write_text(yaml.safe_dump(scenario(n_background)))
+    port = _port()
+    mock = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sitl_mock",
+            "--scenario",
+            str(path),
+            "--connect",
+            f"udpin:127.0.0.1:{port}",
+            "--speedup",
+            "1",
+        ],
+        stderr=subprocess.DEVNULL,
+    )
+    base = CompanionConfig()
+    cfg = replace(
+        base,
+        connection=replace(base.connection, url=f"udpout:127.0.0.1:{port}"),
+        avoidance=replace(base.avoidance, alert_confirm_s=0.0),
+    )
+    daemon = Daemon(cfg)
+    marks: dict[str, float] = {}
+    on_message, send = daemon._on_message, daemon.link.send
+
+    def watch_in(msg):
+        if msg.get_type() == "ADSB_VEHICLE" and msg.ICAO_address == 0xA00001:
+            marks.setdefault("adsb", time.monotonic())
+        on_message(msg)
+
+    def watch_out(msg):
+        ok = send(msg)
+        if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+            marks.setdefault("setpoint", time.monotonic())
+        return ok
+
+    daemon.link.on_message = watch_in
+    daemon.link.send = watch_out
+    stop = asyncio.Event()
+    task = asyncio.create_task(daemon.run(stop))
+    try:
+        await asyncio.wait_for(daemon.ready.wait(), 20)
+        await asyncio.sleep(1.0)
+        cpu0, wall0 = time.process_time(), time.monotonic()
+        while "adsb" not in marks:
+            await asyncio.sleep(0.01)
+        cpu = (time.process_time() - cpu0) / (time.monotonic() - wall0)
+        while "setpoint" not in marks:
+            await asyncio.sleep(0.001)
+    finally:
+        stop.set()
+        await asyncio.wait_for(task, 10)
+        mock.terminate()
+        mock.wait()
+    return marks["setpoint"] - marks["adsb"], cpu
+
+
+async def main() -> None:
+    logging.getLogger("angleshift").setLevel(logging.ERROR)
+    print(__doc__.strip().splitlines()[0])
+    print(f"{'other tracks':>12} {'latency ms (median / p99)':>27} {'daemon CPU':>11}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in (0, 50, 200):
+            lat, cpu = [], []
+            for _ in range(TRIALS):
+                a, b = await trial(n, Path(tmp))
+                lat.append(a * 1000)
+                cpu.append(b)
+            lat.sort()
+            p99 = lat[min(len(lat) - 1, round(0.99 * (len(lat) - 1)))]
+            print(
+                f"{n:>12} {statistics.median(lat):>14.1f} / {p99:>10.1f} "
+                f"{statistics.median(cpu):>10.1%}"
+            )
+
+
+if __name__ == "__main__":
+    asyncio.run(main())
