@@ -314,7 +314,7 @@ def step(snap: Snapshot, st: AvoiderState, cfg: AvoiderConfig) -> tuple[Decision
     nxt, action = table.get((st.state, event), (st.state, Action.NONE))
     if action is Action.TAKE_OVER and not _eligible(snap, cfg):
         nxt, action = State.ALERT, Action.NONE  # a threat we may not act on: keep watching
-    new = _track_timers(snap, st, cfg, threat)
+    new = _track_timers(snap, st, cfg)
     new = replace(new, state=nxt, since_s=snap.t_s if nxt is not st.state else st.since_s)
     if action is Action.TAKE_OVER:
         new = replace(new, companion_mode_seen=snap.vehicle.companion_mode)
@@ -526,7 +526,8 @@ def _conflicts(snap: Snapshot, cfg: AvoiderConfig, own_vel) -> bool:
     return bool((bad & closing).any())
 
 
-def _track_timers(snap, st, cfg, threat) -> AvoiderState:
+def _track_timers(snap, st, cfg) -> AvoiderState:
+    """The threat set and its timers (since when a threat, since when released) after this tick."""
     own = snap.ownship
     if own is None:
         return st

@@ -14,7 +14,6 @@ import logging
 import math
 import os
 import time
-from collections import deque
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
@@ -92,7 +91,6 @@ class Daemon:
         self.message_decisions: list[Decision] | None = [] if record_decisions else None
         """The decisions taken on a message (a new ownship state): what a replay of the same
         messages reproduces. The others are the supervisor's, on a silent link."""
-        self.transitions: deque[dict] = deque(maxlen=1000)
         self.ready = asyncio.Event()
         self.streaming = False
         self.setpoint: np.ndarray | None = None
@@ -237,7 +235,6 @@ class Daemon:
         t = d.t_s
         if d.transition:
             fields = d.summary()
-            self.transitions.append(fields)
             log_event(
                 log,
                 d.action.value if d.action is not Action.NONE else d.event.value,

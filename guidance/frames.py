@@ -50,11 +50,6 @@ def enu_to_ned(vec: ArrayLike) -> NDArray[np.float64]:
     return out
 
 
-def ned_to_enu(vec: ArrayLike) -> NDArray[np.float64]:
-    """Vectors in NED -> the paper's frame (x east, y north, z up); the map is its own inverse."""
-    return enu_to_ned(vec)
-
-
 WGS84_A_M = 6378137.0
 WGS84_E2 = 6.69437999014e-3
 

@@ -114,17 +114,8 @@ def predict(
 
     own = np.repeat(np.asarray(own_pos_m, dtype=float)[None, :], c, axis=0)
     vel = np.repeat(np.asarray(own_vel_m_s, dtype=float)[None, :], c, axis=0)
-    # The turn the law asks for at t0, exactly (eq 5 and the derivative of eq 13): the peak is
-    # often there, and a finite difference over a prediction step would smooth it away.
     speed = aim.rel_speed_in_plane_m_s
-    theta_rate0 = speed * np.sin(aim.theta0_rad - aim.psi0_rad) / aim.range_to_aim_m
-    psi_rate0 = n * theta_rate0 - b0_rad * b1
-    a0 = (
-        speed
-        * psi_rate0[:, None]
-        * aim.basis.from_plane(np.array([-np.sin(aim.psi0_rad), np.cos(aim.psi0_rad)]))[None, :]
-    )
-    peak = normal_acceleration_m_s2(a0, vel) / G_M_S2
+    peak = np.zeros(c)
     clearance = np.full(c, np.inf)
     reach_t = np.full(c, np.nan)
     ok_limits = np.ones(c, dtype=bool)
@@ -137,8 +128,9 @@ def predict(
         ok_limits &= np.all(np.abs(limit_velocity(cmd, limits) - cmd) < 1e-6, axis=-1)
         vel_next, _, want = track_velocity(vel, cmd, dt, limits, config.time_constant_s)
         peak = np.maximum(peak, normal_acceleration_m_s2(want, vel) / G_M_S2)
-        # And the law's own turn at this instant (eq 5 for theta_dot, eq 13's derivative),
-        # which a finite difference over a step would smooth.
+        # And the law's own turn at this instant, exactly (eq 5 for theta_dot, eq 13's
+        # derivative): the peak is often at t0, and a finite difference over a prediction step
+        # would smooth it away.
         d2 = aim.basis.to_plane(obs_p[k] + obs_v[k] * t + aim.aim_offset_m - own)
         v2 = aim.basis.to_plane(vel - obs_v[k])
         r2 = np.maximum(np.einsum("ci,ci->c", d2, d2), 1e-9)

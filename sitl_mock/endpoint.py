@@ -55,7 +55,7 @@ class Link:
         self.conn = mavutil.mavlink_connection(
             url, source_system=SYSTEM_ID, source_component=COMPONENT_ID, autoreconnect=True
         )
-        self.datagrams = url.startswith(("udp", "udpin", "udpout"))
+        self.datagrams = url.startswith("udp")
         self.parser = self.new_parser()
 
     def new_parser(self) -> mav.MAVLink:
