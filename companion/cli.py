@@ -77,7 +77,7 @@ def _run(args: argparse.Namespace) -> int:
     import signal
     from dataclasses import replace
 
-    from companion.config import ConfigError, load_config
+    from companion.config import ConfigError, load_config, url_problem
     from companion.daemon import Daemon
     from companion.logs import setup_logging
 
@@ -87,6 +87,9 @@ def _run(args: argparse.Namespace) -> int:
         print(f"angleshift run: {exc}", file=sys.stderr)
         return 2
     if args.connect:
+        if problem := url_problem(args.connect):
+            print(f"angleshift run: --connect {args.connect!r}: {problem}", file=sys.stderr)
+            return 2
         cfg = replace(cfg, connection=replace(cfg.connection, url=args.connect))
     fmt = args.log_format or cfg.logging.format
     setup_logging(fmt, cfg.logging.level)

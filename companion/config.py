@@ -199,6 +199,26 @@ _NON_NEGATIVE = {
 _MAY_BE_EMPTY = {"directory", "key_file"}
 
 
+_URL_SCHEMES = ("udpin", "udpout", "udp", "udpbcast", "tcp", "tcpin")
+
+
+def url_problem(url: str) -> str | None:
+    """Why a connection URL cannot work, or None: SCHEME:HOST:PORT with a scheme pymavlink
+    knows, or a device path with an optional ,BAUD."""
+    if url.startswith("/"):
+        _, sep, baud = url.partition(",")
+        if sep and not (baud.isdigit() and int(baud) > 0):
+            return f"baud rate {baud!r} after the comma must be a positive integer"
+        return None
+    scheme, _, rest = url.partition(":")
+    host, _, port = rest.rpartition(":")
+    if scheme not in _URL_SCHEMES:
+        return f"scheme {scheme!r}: use one of {', '.join(_URL_SCHEMES)}, or a /dev/ path"
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        return "expected SCHEME:HOST:PORT, e.g. udpin:0.0.0.0:14540"
+    return None
+
+
 def _coerce(section: str, key: str, value: Any, default: Any) -> Any:
     where = f"{section}.{key}"
     if (section, key) in _CHOICES:
@@ -232,6 +252,8 @@ def _coerce(section: str, key: str, value: Any, default: Any) -> Any:
             return ""
         if not isinstance(value, str) or not value:
             raise ConfigError(f"config: '{where}' = {value!r}: must be a non-empty string")
+        if key == "url" and (problem := url_problem(value)):
+            raise ConfigError(f"config: '{where}' = {value!r}: {problem}")
         return value
     if isinstance(default, int) and not isinstance(default, bool):
         if isinstance(value, bool) or not isinstance(value, int):

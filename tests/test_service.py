@@ -97,6 +97,8 @@ def test_example_config_is_valid_and_bad_keys_are_named(tmp_path):
         ({"connection": {"component_id": 300}}, "'connection.component_id' = 300: must be 1..255"),
         ({"traffic": {"ownship_icao": "zz"}}, "'traffic.ownship_icao' = 'zz'"),
         ({"radio": {}}, "unknown section 'radio'"),
+        ({"connection": {"url": "udp:14540"}}, "'connection.url' = 'udp:14540': expected"),
+        ({"connection": {"url": "serial:/dev/ttyS0"}}, "scheme 'serial'"),
     ):
         with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(")", r"\)")):
             config_from_dict(body)
@@ -110,6 +112,17 @@ def test_example_config_is_valid_and_bad_keys_are_named(tmp_path):
     )
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert "'limits.max_speed_m_s' = 'fast': must be a finite number" in proc.stderr
+    run = subprocess.run(
+        [sys.executable, "-m", "companion.cli", "run", "--connect", "bogus:url"],
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=30,
+    )
+    assert run.returncode == 2 and run.stderr.strip() == (
+        "angleshift run: --connect 'bogus:url': scheme 'bogus': use one of udpin, udpout, udp, "
+        "udpbcast, tcp, tcpin, or a /dev/ path"
+    )
 
 
 def _adsb(codec, **over):
