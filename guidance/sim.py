@@ -9,7 +9,7 @@ reported is the one the vehicle actually pulled.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,6 +52,9 @@ class SimResult:
     obs_vel_m_s: NDArray[np.float64]
     load_factor_g: NDArray[np.float64]
     """Normal load factor actually applied (acceleration normal to velocity, g)."""
+    demand_load_factor_g: NDArray[np.float64]
+    """Normal load factor the command asked of the vehicle (through its response), before the
+    vehicle's own limits: what a controller demands, where ``load_factor_g`` is what it got."""
     separation_m: NDArray[np.float64]
     phase: tuple[str, ...]
     theta_rad: NDArray[np.float64]
@@ -83,66 +86,129 @@ def intruder_velocity(body: Body, velocity_m_s: NDArray, t_s: float, dt_s: float
 
 def simulate(scenario: Scenario, controller: Controller) -> SimResult:
     """Fly the scenario closed-loop with ``controller``; returns the time histories."""
-    ctrl = controller
-    dt = scenario.step_s
-    steps = round(scenario.duration_s / dt)
-    k = len(scenario.intruders)
-    own_p = scenario.ownship.position_m.astype(float).copy()
-    own_v = scenario.ownship.velocity_m_s.astype(float).copy()
-    obs_p = np.array([b.position_m for b in scenario.intruders], dtype=float)
-    obs_v = np.array([b.velocity_m_s for b in scenario.intruders], dtype=float)
+    return simulate_batch([scenario], [controller])[0]
 
-    t_hist = np.arange(steps + 1) * dt
-    pos_h = np.empty((steps + 1, 3))
-    vel_h = np.empty((steps + 1, 3))
-    acc_h = np.zeros((steps + 1, 3))
-    cmd_h = np.empty((steps + 1, 3))
-    obs_ph = np.empty((steps + 1, k, 3))
-    obs_vh = np.empty((steps + 1, k, 3))
-    load_h = np.zeros(steps + 1)
-    theta_h = np.full(steps + 1, np.nan)
-    psi_h = np.full(steps + 1, np.nan)
-    phases: list[str] = []
-    manoeuvring = [b for b in scenario.intruders if b.manoeuvres]
 
-    for i in range(steps + 1):
+def _batch_check(scenarios: Sequence[Scenario]) -> None:
+    first = scenarios[0]
+    for sc in scenarios[1:]:
+        for name in ("step_s", "limits", "velocity_time_constant_s"):
+            if getattr(sc, name) != getattr(first, name):
+                raise ValueError(
+                    f"simulate_batch: scenario '{sc.name}' has {name} = {getattr(sc, name)!r}, "
+                    f"'{first.name}' has {getattr(first, name)!r}: a batch shares its vehicle "
+                    "model; fly them in separate batches"
+                )
+
+
+def simulate_batch(
+    scenarios: Sequence[Scenario], controllers: Sequence[Controller]
+) -> list[SimResult]:
+    """Fly several scenarios side by side, each with its own controller.
+
+    The ownships' vehicle step is one vectorised call for the whole batch (the per-call cost
+    of the vehicle model dominates a single small run); each controller still sees only its
+    own encounter. The scenarios must share the step, the limits and the velocity response.
+    Results are the same as flying each one alone with :func:`simulate`.
+    """
+    if len(scenarios) != len(controllers):
+        raise ValueError(
+            f"simulate_batch: {len(scenarios)} scenarios but {len(controllers)} controllers"
+        )
+    if not scenarios:
+        return []
+    _batch_check(scenarios)
+    first = scenarios[0]
+    dt = first.step_s
+    n = len(scenarios)
+    steps = [round(sc.duration_s / dt) for sc in scenarios]
+    last = max(steps)
+    # Every intruder of the batch in one array; encounter e owns rows span[e].
+    counts = [len(sc.intruders) for sc in scenarios]
+    edges = np.concatenate([[0], np.cumsum(counts)]).astype(int)
+    span = [slice(int(edges[e]), int(edges[e + 1])) for e in range(n)]
+    bodies = [b for sc in scenarios for b in sc.intruders]
+    own_p = np.array([sc.ownship.position_m for sc in scenarios], dtype=float)
+    own_v = np.array([sc.ownship.velocity_m_s for sc in scenarios], dtype=float)
+    obs_p = np.array([b.position_m for b in bodies], dtype=float).reshape(-1, 3)
+    obs_v = np.array([b.velocity_m_s for b in bodies], dtype=float).reshape(-1, 3)
+    manoeuvring = [j for j, b in enumerate(bodies) if b.manoeuvres]
+
+    pos_h = np.empty((last + 1, n, 3))
+    vel_h = np.empty((last + 1, n, 3))
+    acc_h = np.zeros((last + 1, n, 3))
+    cmd_h = np.empty((last + 1, n, 3))
+    obs_ph = np.empty((last + 1, len(bodies), 3))
+    obs_vh = np.empty((last + 1, len(bodies), 3))
+    load_h = np.zeros((last + 1, n))
+    demand_h = np.zeros((last + 1, n))
+    theta_h = np.full((last + 1, n), np.nan)
+    psi_h = np.full((last + 1, n), np.nan)
+    phases: list[list[str]] = [[] for _ in range(n)]
+    cmd = np.empty((n, 3))
+
+    for i in range(last + 1):
         t = i * dt
-        out = ctrl(t, own_p, own_v, obs_p, obs_v)
-        pos_h[i], vel_h[i], cmd_h[i] = own_p, own_v, out.velocity_cmd_m_s
+        for e in range(n):
+            if i > steps[e]:
+                cmd[e] = own_v[e]  # finished: coast (trimmed from its result)
+                continue
+            sl = span[e]
+            out = controllers[e](t, own_p[e].copy(), own_v[e].copy(), obs_p[sl], obs_v[sl])
+            cmd[e] = out.velocity_cmd_m_s
+            phases[e].append(out.phase)
+            if out.sight_angle_rad is not None:
+                theta_h[i, e] = out.sight_angle_rad
+                psi_h[i, e] = out.psi_cmd_rad if out.psi_cmd_rad is not None else np.nan
+        pos_h[i], vel_h[i], cmd_h[i] = own_p, own_v, cmd
         obs_ph[i], obs_vh[i] = obs_p, obs_v
-        phases.append(out.phase)
-        if out.sight_angle_rad is not None:
-            theta_h[i] = out.sight_angle_rad
-            psi_h[i] = out.psi_cmd_rad if out.psi_cmd_rad is not None else np.nan
-        if i == steps:
+        if i == last:
             break
-        new_v, accel, _ = track_velocity(
-            own_v, out.velocity_cmd_m_s, dt, scenario.limits, scenario.velocity_time_constant_s
+        new_v, accel, want = track_velocity(
+            own_v, cmd, dt, first.limits, first.velocity_time_constant_s
         )
         acc_h[i] = accel
-        load_h[i] = float(normal_acceleration_m_s2(accel, own_v)) / G_M_S2
+        load_h[i] = normal_acceleration_m_s2(accel, own_v) / G_M_S2
+        demand_h[i] = normal_acceleration_m_s2(want, own_v) / G_M_S2
         own_v = new_v
         own_p = own_p + own_v * dt
         if manoeuvring:
-            obs_v = np.array(
-                [intruder_velocity(b, obs_v[j], t, dt) for j, b in enumerate(scenario.intruders)]
-            )
+            obs_v = obs_v.copy()
+            for j in manoeuvring:
+                obs_v[j] = intruder_velocity(bodies[j], obs_v[j], t, dt)
         obs_p = obs_p + obs_v * dt
 
-    sep = np.linalg.norm(obs_ph - pos_h[:, None, :], axis=-1)
-    return SimResult(
-        scenario=scenario,
-        t_s=t_hist,
-        own_pos_m=pos_h,
-        own_vel_m_s=vel_h,
-        own_accel_m_s2=acc_h,
-        cmd_vel_m_s=cmd_h,
-        obs_pos_m=obs_ph,
-        obs_vel_m_s=obs_vh,
-        load_factor_g=load_h,
-        separation_m=sep,
-        phase=tuple(phases),
-        theta_rad=theta_h,
-        psi_cmd_rad=psi_h,
-        controller=ctrl,
-    )
+    results = []
+    for e, sc in enumerate(scenarios):
+        m = steps[e] + 1
+        sl = span[e]
+        o_p, o_v = obs_ph[:m, sl], obs_vh[:m, sl]
+        sep = np.linalg.norm(o_p - pos_h[:m, e, None, :], axis=-1)
+        results.append(
+            SimResult(
+                scenario=sc,
+                t_s=np.arange(m) * dt,
+                own_pos_m=pos_h[:m, e].copy(),
+                own_vel_m_s=vel_h[:m, e].copy(),
+                own_accel_m_s2=_last_zero(acc_h[:m, e]),
+                cmd_vel_m_s=cmd_h[:m, e].copy(),
+                obs_pos_m=o_p.copy(),
+                obs_vel_m_s=o_v.copy(),
+                load_factor_g=_last_zero(load_h[:m, e]),
+                demand_load_factor_g=_last_zero(demand_h[:m, e]),
+                separation_m=sep,
+                phase=tuple(phases[e]),
+                theta_rad=theta_h[:m, e].copy(),
+                psi_cmd_rad=psi_h[:m, e].copy(),
+                controller=controllers[e],
+            )
+        )
+    return results
+
+
+def _last_zero(values: NDArray) -> NDArray[np.float64]:
+    """A per-step history whose last sample (no step taken from it) reads 0, as when flown
+    alone."""
+    out = values.copy()
+    out[-1] = 0.0
+    return out
