@@ -223,11 +223,34 @@ def scenario_from_dict(
     intruders = data["intruders"]
     if not isinstance(intruders, list) or not intruders:
         raise ScenarioError("scenario: 'intruders' must be a non-empty list of bodies")
-    limits_data = data.get("limits") or {}
+    limits = limits_from_dict(data.get("limits") or {})
+    avoidance = avoidance_from_dict(data.get("avoidance") or {})
+    duration = _number(data, "", "duration_s", low=0.0)
+    step = _number(data, "", "step_s", 0.02, low=0.0)
+    if step > duration:
+        raise ScenarioError(f"scenario: 'step_s' = {step}: must not exceed duration_s {duration}")
+    return Scenario(
+        name=str(data.get("name", default_name)),
+        duration_s=duration,
+        step_s=step,
+        ownship=_body(data["ownship"], "ownship", "ownship"),
+        intruders=tuple(
+            _body(b, f"intruders[{i}]", f"intruder{i + 1}") for i, b in enumerate(intruders)
+        ),
+        limits=limits,
+        avoidance=avoidance,
+        velocity_time_constant_s=_number(
+            data, "", "velocity_time_constant_s", 0.0, low=0.0, strict=False
+        ),
+    )
+
+
+def limits_from_dict(limits_data: Mapping[str, Any]) -> VehicleLimits:
+    """The ``limits:`` section (any key left out takes the default)."""
     _check_keys(limits_data, "limits", _LIMIT_KEYS, set())
     defaults = VehicleLimits()
     try:
-        limits = VehicleLimits(
+        return VehicleLimits(
             **{
                 key: _number(
                     limits_data,
@@ -244,7 +267,10 @@ def scenario_from_dict(
         if isinstance(exc, ScenarioError):
             raise
         raise ScenarioError(f"scenario: limits: {exc}") from None
-    av = data.get("avoidance") or {}
+
+
+def avoidance_from_dict(av: Mapping[str, Any]) -> AvoidanceSettings:
+    """The ``avoidance:`` section (any key left out takes the default)."""
     _check_keys(av, "avoidance", _AVOID_KEYS, set())
     tie = av.get("tie_break", "right")
     if tie not in _SIDES:
@@ -267,32 +293,15 @@ def scenario_from_dict(
     if fixed_n is not None:
         fixed_n = _number(av, "avoidance", "nav_gain", low=2.0)
         fixed_b1 = _number(av, "avoidance", "b1_per_s", low=0.0)
-    duration = _number(data, "", "duration_s", low=0.0)
-    step = _number(data, "", "step_s", 0.02, low=0.0)
-    if step > duration:
-        raise ScenarioError(f"scenario: 'step_s' = {step}: must not exceed duration_s {duration}")
-    return Scenario(
-        name=str(data.get("name", default_name)),
-        duration_s=duration,
-        step_s=step,
-        ownship=_body(data["ownship"], "ownship", "ownship"),
-        intruders=tuple(
-            _body(b, f"intruders[{i}]", f"intruder{i + 1}") for i, b in enumerate(intruders)
+    return AvoidanceSettings(
+        separation_margin_m=_number(
+            av, "avoidance", "separation_margin_m", 5.0, low=0.0, strict=False
         ),
-        limits=limits,
-        avoidance=AvoidanceSettings(
-            separation_margin_m=_number(
-                av, "avoidance", "separation_margin_m", 5.0, low=0.0, strict=False
-            ),
-            alert_horizon_s=_number(av, "avoidance", "alert_horizon_s", 30.0, low=0.0),
-            alert_confirm_s=_number(av, "avoidance", "alert_confirm_s", 0.0, low=0.0, strict=False),
-            allow_vertical=allow_vertical,
-            tie_side=_SIDES[tie],
-            fixed_nav_gain=fixed_n,
-            fixed_b1_per_s=fixed_b1,
-            fixed_side=None if side is None else _SIDES[side],
-        ),
-        velocity_time_constant_s=_number(
-            data, "", "velocity_time_constant_s", 0.0, low=0.0, strict=False
-        ),
+        alert_horizon_s=_number(av, "avoidance", "alert_horizon_s", 30.0, low=0.0),
+        alert_confirm_s=_number(av, "avoidance", "alert_confirm_s", 0.0, low=0.0, strict=False),
+        allow_vertical=allow_vertical,
+        tie_side=_SIDES[tie],
+        fixed_nav_gain=fixed_n,
+        fixed_b1_per_s=fixed_b1,
+        fixed_side=None if side is None else _SIDES[side],
     )
