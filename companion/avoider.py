@@ -45,9 +45,15 @@ from guidance.aim import (
 )
 from guidance.cone import closest_approach
 from guidance.engagement import law_state
-from guidance.kinematics import normal_acceleration_m_s2
-from guidance.law import LawParameters, b1_bounds, paper_parameters
-from guidance.limits import VehicleLimits, limit_acceleration, limit_velocity
+from guidance.law import (
+    PAPER_NAV_GAIN,
+    LawParameters,
+    b1_bounds,
+    paper_b1_per_s,
+    paper_parameters,
+    plain_pn_parameters,
+)
+from guidance.limits import VehicleLimits, limit_velocity, shape_command
 from guidance.synthesis import Synthesis, SynthesisConfig, synthesize
 
 
@@ -106,6 +112,25 @@ TABLE: dict[tuple[State, Event], tuple[State, Action]] = {
     (State.RECOVERING, Event.STALE): (State.CLEAR, Action.STOP),
     (State.YIELDED, Event.NO_THREAT): (State.CLEAR, Action.RELEASE),
 }
+
+
+class Logic(StrEnum):
+    """The guidance flown once the vehicle is taken. Only ``angleshift`` is for flight; the
+    others fly the same sequencing (alert, take-over, hand-back) with the logics it is compared
+    against in ``angleshift evaluate``."""
+
+    ANGLESHIFT = "angleshift"
+    """Eq 13 with synthesised parameters (or fixed ones), every threat's cone, shaped commands."""
+    PAPER = "paper"
+    """Eq 13 with the paper's rules (N = 4, b1 from the eq 20 band), the most urgent threat
+    only, commands sent as the law gives them (the paper's "offered wholly")."""
+    PLAIN_PN = "plain_pn"
+    """Proportional navigation toward the same B without eq 13's decaying term."""
+    GREEDY_VO = "greedy_vo"
+    """Turn at the load-factor limit onto the nearest edge of the most urgent threat's cone,
+    recomputed every tick."""
+
+
 RETAKE_TABLE = {(State.YIELDED, Event.THREAT_CONFIRMED): (State.AVOIDING, Action.TAKE_OVER)}
 """Added to TABLE when ``retake_after_pilot_override`` is set."""
 
@@ -138,6 +163,13 @@ class AvoiderConfig:
     fixed_b1_per_s: float | None = None
     fixed_side: int | None = None
     synthesis: SynthesisConfig = field(default_factory=SynthesisConfig)
+    logic: Logic = Logic.ANGLESHIFT
+
+    @property
+    def shapes_commands(self) -> bool:
+        """Whether setpoints are shaped to the load-factor limit through the vehicle's
+        response (the paper and plain PN send the law's velocity as it is)."""
+        return self.logic in (Logic.ANGLESHIFT, Logic.GREEDY_VO)
 
     @property
     def alert_radius_extra_m(self) -> float:
@@ -242,7 +274,8 @@ class Decision:
     cpa_time_s: float | None = None
     plan: Plan | None = None
     phase: str = ""
-    """While avoiding: "law" (eq 13 toward B), "tangent" (B reached, holding it), "escape"."""
+    """While avoiding: "law" (eq 13 toward B), "tangent" (B reached, holding it), "escape",
+    or "edge" (the greedy velocity-obstacle comparison logic)."""
     sight_angle_rad: float | None = None
     """In-plane sight angle to B while the law runs (eq 13's theta_Bu)."""
     psi_cmd_rad: float | None = None
@@ -309,12 +342,14 @@ def plan_summary(plan: Plan) -> dict:
 
 def step(snap: Snapshot, st: AvoiderState, cfg: AvoiderConfig) -> tuple[Decision, AvoiderState]:
     """One decision at vehicle time ``snap.t_s``."""
-    event, why, threat = _event(snap, st, cfg)
+    # The threats on the current velocity, once per tick (the event and the timers use them).
+    current = _threats(snap, st, cfg, snap.ownship.velocity_m_s) if snap.ownship is not None else []
+    event, why, threat = _event(snap, st, cfg, current)
     table = TABLE | RETAKE_TABLE if cfg.retake_after_pilot_override else TABLE
     nxt, action = table.get((st.state, event), (st.state, Action.NONE))
     if action is Action.TAKE_OVER and not _eligible(snap, cfg):
         nxt, action = State.ALERT, Action.NONE  # a threat we may not act on: keep watching
-    new = _track_timers(snap, st, cfg)
+    new = _track_timers(snap, st, cfg, current)
     new = replace(new, state=nxt, since_s=snap.t_s if nxt is not st.state else st.since_s)
     if action is Action.TAKE_OVER:
         new = replace(new, companion_mode_seen=snap.vehicle.companion_mode)
@@ -383,7 +418,7 @@ def _eligible(snap: Snapshot, cfg: AvoiderConfig) -> bool:
     return v.armed and not v.landed and v.mode not in cfg.excluded_modes
 
 
-def _event(snap: Snapshot, st: AvoiderState, cfg: AvoiderConfig):
+def _event(snap: Snapshot, st: AvoiderState, cfg: AvoiderConfig, threats: list):
     """The event of this tick (rules 1-7 of the module docstring), its reason, and the most
     urgent threat (id, cpa distance, cpa time) if any."""
     v = snap.vehicle
@@ -418,7 +453,6 @@ def _event(snap: Snapshot, st: AvoiderState, cfg: AvoiderConfig):
             return Event.HANDED_BACK, f"handed back to {v.mode}", None
         if not v.companion_mode and v.mode and v.mode != st.restore_mode:
             return Event.OVERRIDE, f"mode changed to {v.mode} during hand-back", None
-    threats = _threats(snap, st, cfg, own.velocity_m_s)
     best = min(threats, key=lambda x: x[2]) if threats else None
     if (
         st.state is State.YIELDED
@@ -526,12 +560,12 @@ def _conflicts(snap: Snapshot, cfg: AvoiderConfig, own_vel) -> bool:
     return bool((bad & closing).any())
 
 
-def _track_timers(snap, st, cfg) -> AvoiderState:
+def _track_timers(snap, st, cfg, current: list) -> AvoiderState:
     """The threat set and its timers (since when a threat, since when released) after this tick."""
     own = snap.ownship
     if own is None:
         return st
-    ids = tuple(t[0] for t in _threats(snap, st, cfg, own.velocity_m_s))
+    ids = tuple(t[0] for t in current)
     if st.state is State.AVOIDING and st.plan is not None:
         # While avoiding, the binding track stays a threat until the hand-back decides.
         ids = tuple(dict.fromkeys((*ids, st.plan.track_id)))
@@ -562,6 +596,11 @@ def _plan(snap: Snapshot, st: AvoiderState, cfg: AvoiderConfig, restore_mode, wh
         aim_like = _escape_plan(snap, tr, cfg)
         return replace(base, plan=aim_like), f"{tr.id} inside the protected circle: escaping"
     sides = (cfg.fixed_side,) if cfg.fixed_side is not None else (-1, 1)
+    if cfg.logic is not Logic.ANGLESHIFT and threat.any():
+        # The compared logics know one threat at a time: the most urgent.
+        ca = closest_approach(pos - own.position_m, own.velocity_m_s - vel)
+        urgent = int(np.argmin(np.where(threat, ca.time_s, np.inf)))
+        threat = np.arange(len(threat)) == urgent
     choice: AimChoice = choose_aim_point(
         own.velocity_m_s,
         pos - own.position_m,
@@ -611,7 +650,13 @@ def _plan(snap: Snapshot, st: AvoiderState, cfg: AvoiderConfig, restore_mode, wh
         cfg.synthesis.settle_epsilon_rad,
     )
     synth = None
-    if cfg.fixed_nav_gain is not None and cfg.fixed_b1_per_s is not None:
+    nav_gain = cfg.fixed_nav_gain if cfg.fixed_nav_gain is not None else PAPER_NAV_GAIN
+    if cfg.logic is Logic.PAPER:
+        b1 = paper_b1_per_s(bounds[0], bounds[1], aim.t_reach_s)
+        params = paper_parameters(aim.theta0_rad, aim.psi0_rad, nav_gain, b1)
+    elif cfg.logic in (Logic.PLAIN_PN, Logic.GREEDY_VO):
+        params = plain_pn_parameters(aim.theta0_rad, aim.psi0_rad, nav_gain)
+    elif cfg.fixed_nav_gain is not None and cfg.fixed_b1_per_s is not None:
         params = paper_parameters(
             aim.theta0_rad, aim.psi0_rad, cfg.fixed_nav_gain, cfg.fixed_b1_per_s
         )
@@ -705,42 +750,33 @@ def _command(snap: Snapshot, st: AvoiderState, cfg: AvoiderConfig):
                 plan = replace(plan, reached_s=snap.t_s)
             raw = ls.own_velocity_cmd_m_s
             phase = "tangent" if plan.reached_s is not None else "law"
-            if phase == "law":
+            if cfg.logic is Logic.GREEDY_VO:
+                raw = _cone_edge_velocity(snap, plan, tr, cfg, raw)
+                phase = "edge"
+            elif phase == "law":
                 angles = (float(ls.theta_rad), float(ls.psi_cmd_rad))
-    cmd = shape_command(raw, own.velocity_m_s, cfg.limits, cfg.velocity_time_constant_s)
+    if cfg.shapes_commands:
+        cmd = shape_command(raw, own.velocity_m_s, cfg.limits, cfg.velocity_time_constant_s)
+    else:
+        cmd = limit_velocity(raw, cfg.limits)
     return cmd, phase, angles, replace(st, plan=plan, last_command_m_s=cmd)
 
 
-def shape_command(
-    raw_m_s: NDArray, vel_m_s: NDArray, limits: VehicleLimits, time_constant_s: float
-) -> NDArray[np.float64]:
-    """Clamp a velocity command (NED m/s) so that an autopilot tracking it with a first-order
-    response of ``time_constant_s`` never pulls more than the load-factor limit, and so that it
-    is within the speed and climb limits. Raises ValueError on a non-finite command."""
-    v = np.asarray(vel_m_s, dtype=float)
-    cmd = limit_velocity(raw_m_s, limits)
-    tau = max(time_constant_s, 1e-3)
-    accel = limit_acceleration((cmd - v) / tau, v, limits)
-    out = limit_velocity(v + accel * tau, limits)
-    # The last clamp can add a normal component when the vehicle is outside its own limits
-    # (descending too fast, say). Then blend from the current velocity scaled into the limits
-    # (a change along the velocity: no normal acceleration) toward ``out``, as far as the load
-    # factor allows; both ends are within the limits, so every blend is.
-    cap = limits.max_normal_accel_m_s2 * tau
-    normal = float(normal_acceleration_m_s2(out - v, v))
-    if normal > cap:
-        scale = 1.0
-        speed = float(np.linalg.norm(v))
-        if speed > limits.max_speed_m_s:
-            scale = min(scale, limits.max_speed_m_s / speed)
-        if v[2] > limits.max_descent_rate_m_s:
-            scale = min(scale, limits.max_descent_rate_m_s / v[2])
-        if -v[2] > limits.max_climb_rate_m_s:
-            scale = min(scale, limits.max_climb_rate_m_s / -v[2])
-        scaled = v * scale
-        rest = float(normal_acceleration_m_s2(out - scaled, v))
-        lam = min(1.0, cap / rest) if rest > 0 else 1.0
-        out = scaled + lam * (out - scaled)
-    if not np.all(np.isfinite(out)):
-        raise ValueError(f"velocity command {out.tolist()} is not finite")
-    return out
+def _cone_edge_velocity(snap: Snapshot, plan: Plan, tr: Track, cfg: AvoiderConfig, default):
+    """Greedy velocity obstacle: the ownship velocity that puts the relative velocity on the
+    binding track's cone edge (the plan's side) from where the ownship is now."""
+    own = snap.ownship
+    choice = choose_aim_point(
+        own.velocity_m_s,
+        (tr.position_m - own.position_m)[None, :],
+        tr.velocity_m_s[None, :],
+        [cfg.ownship_radius_m + tr.radius_m],
+        [True],
+        cfg.limits,
+        margin_m=cfg.separation_margin_m,
+        allow_vertical=plan.aim.basis.plane is Plane.VERTICAL,
+        sides=(plan.aim.side,),
+    )
+    if choice.aim is None or choice.aim.basis.plane is not plan.aim.basis.plane:
+        return default
+    return choice.aim.own_velocity_after_m_s

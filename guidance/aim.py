@@ -183,6 +183,9 @@ def choose_aim_point(
 
     candidates: list[Candidate] = []
     valid: list[tuple[float, int, int, int, AimPoint]] = []
+    # Tangents that only fail by entering another cone, with how far in: the least bad of
+    # them is flown when the union of the cones leaves no edge at all.
+    least_bad: list[tuple[float, int, AimPoint, str]] = []
     planes = [Plane.HORIZONTAL, Plane.VERTICAL] if allow_vertical else [Plane.HORIZONTAL]
     for k in np.flatnonzero(threat):
         for plane in planes:
@@ -219,12 +222,12 @@ def choose_aim_point(
                 new_rel = basis.from_plane(unit_vector(theta0) * speed2) + out_of_plane
                 shift = _angle_between(rel_v[k], new_rel)
                 own_after = new_rel + vo[k]
-                ok, why = _check_candidate(
+                ok, why, depth = _check_candidate(
                     own_after, k, p, vo, radius + 0.5 * margin_m, horizon_s, limits
                 )
                 tangent_pt = basis.from_plane(cone.tangent_point_m[0, 0 if s < 0 else 1])
                 candidates.append(Candidate(int(k), plane, s, shift, ok, why))
-                if ok:
+                if ok or np.isfinite(depth):
                     aim = AimPoint(
                         track_index=int(k),
                         side=s,
@@ -239,6 +242,9 @@ def choose_aim_point(
                         aim_radius_m=rho,
                         own_velocity_after_m_s=own_after,
                     )
+                    if not ok:
+                        least_bad.append((depth, len(least_bad), aim, why))
+                        continue
                     # Sort key: shift (ties broken by side, then plane: horizontal first).
                     valid.append(
                         (
@@ -249,6 +255,14 @@ def choose_aim_point(
                             aim,
                         )
                     )
+    if not valid and least_bad:
+        depth, _, aim, why = min(least_bad, key=lambda item: item[:2])
+        return AimChoice(
+            aim,
+            tuple(candidates),
+            f"no tangent clears every cone: track {aim.track_index} "
+            f"{aim.basis.plane.value} side {aim.side:+d} {why} least ({depth:.1f} m inside)",
+        )
     if not valid:
         if not threat.any():
             return AimChoice(None, tuple(candidates), "no threat to avoid")
@@ -296,17 +310,20 @@ def _check_candidate(
     radius: NDArray,
     horizon_s: float,
     limits: VehicleLimits,
-) -> tuple[bool, str]:
+) -> tuple[bool, str, float]:
+    """Whether the candidate is valid, why not, and (when it only enters other cones) how far
+    inside the deepest one its closest approach falls (m; inf when it breaks a limit)."""
     if not bool(velocity_within_limits(own_after, limits)):
-        return False, (
-            f"needs ownship velocity {np.round(own_after, 2).tolist()} m/s, outside the limits"
-        )
+        why = f"needs ownship velocity {np.round(own_after, 2).tolist()} m/s, outside the limits"
+        return False, why, np.inf
     others = np.arange(p.shape[0]) != k
     if not others.any():
-        return True, "clears the only cone"
+        return True, "clears the only cone", 0.0
     ca = closest_approach(p[others], own_after[None, :] - vo[others])
     conflict = (ca.distance_m < radius[others]) & (ca.time_s <= horizon_s)
     if conflict.any():
-        j = int(np.flatnonzero(others)[np.flatnonzero(conflict)[0]])
-        return False, f"enters the cone of track {j}"
-    return True, "clears every cone"
+        inside = np.where(conflict, radius[others] - ca.distance_m, -np.inf)
+        deepest = int(np.argmax(inside))
+        j = int(np.flatnonzero(others)[deepest])
+        return False, f"enters the cone of track {j}", float(inside[deepest])
+    return True, "clears every cone", 0.0

@@ -109,3 +109,32 @@ def commanded_turn_rate_rad_s(
     return params.nav_gain * np.asarray(theta_rate_rad_s, dtype=float) - params.b1_per_s * (
         deviation_rad(params, t_s)
     )
+
+
+PAPER_NAV_GAIN = 4.0
+"""N in both of the paper's simulation cases."""
+
+
+def paper_b1_per_s(lower_per_s: float, upper_per_s: float, t_reach_s: float) -> float:
+    """The paper's rule for b1 made a number: it asks only for b1 inside the eq 20 band. Taken
+    here as the smoothest admissible value, 5 % above the eq 15 bound, capped by eq 19; when
+    the band is empty, eq 19 wins (the airframe's limit before settling); with nothing to
+    settle (lower bound 0), 1 / T_reach. 1/s."""
+    b1 = 1.05 * lower_per_s if lower_per_s > 0.0 else 1.0 / max(t_reach_s, 1e-3)
+    return float(min(b1, upper_per_s))
+
+
+def plain_pn_parameters(theta0_rad: float, psi0_rad: float, nav_gain: float) -> LawParameters:
+    """Plain proportional navigation toward B, the law the paper improves on:
+    psi_dot = N theta_dot from the current relative velocity, i.e. eq 13 with the deviation
+    b0 held (b1 = 0) instead of decaying, so nothing pre-conditions the approach to B."""
+    if not nav_gain > MIN_NAV_GAIN:
+        raise ValueError(f"nav_gain N = {nav_gain}: must be > {MIN_NAV_GAIN} (section 3.1)")
+    return LawParameters(
+        nav_gain=float(nav_gain),
+        c_rad=-(nav_gain - 1.0) * float(theta0_rad),
+        b0_rad=float(wrap_pi(psi0_rad - theta0_rad)),
+        b1_per_s=0.0,
+        theta0_rad=float(theta0_rad),
+        psi0_rad=float(psi0_rad),
+    )
