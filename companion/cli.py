@@ -145,6 +145,81 @@ def _install(args: argparse.Namespace) -> int:
     return 0
 
 
+def _evaluate(args: argparse.Namespace) -> int:
+    import time
+
+    from companion.campaign import LOGICS, CampaignError, load_campaign
+    from companion.evaluate import ProgressBar, format_table, rounded, run_dask, run_local
+    from companion.evaluate import summarise as summarise_campaign
+
+    try:
+        campaign = load_campaign(args.campaign)
+    except CampaignError as exc:
+        print(f"angleshift evaluate: {exc}", file=sys.stderr)
+        return 2
+    logics = LOGICS
+    if args.logics:
+        logics = tuple(x.strip() for x in args.logics.split(",") if x.strip())
+        unknown = [x for x in logics if x not in LOGICS]
+        if unknown:
+            print(
+                f"angleshift evaluate: --logics: unknown logic {unknown[0]!r} "
+                f"(known: {', '.join(LOGICS)})",
+                file=sys.stderr,
+            )
+            return 2
+    for name, value in (("--encounters", args.encounters), ("--batch", args.batch)):
+        if value < 1:
+            print(f"angleshift evaluate: {name} = {value}: must be at least 1", file=sys.stderr)
+            return 2
+    bar = ProgressBar(args.encounters, force=args.progress)
+    start = time.perf_counter()
+    try:
+        if args.dask:
+            cols = run_dask(
+                campaign,
+                args.seed,
+                args.encounters,
+                args.dask,
+                batch=args.batch,
+                logics=logics,
+                progress=bar,
+                local_workers=args.workers,
+            )
+            where = f"Dask {'LocalCluster' if args.dask == 'local' else args.dask}"
+        else:
+            cols = run_local(
+                campaign,
+                args.seed,
+                args.encounters,
+                workers=args.workers,
+                batch=args.batch,
+                logics=logics,
+                progress=bar,
+            )
+            where = f"{args.workers or 'all'} local worker(s)"
+    except (RuntimeError, OSError) as exc:
+        print(f"angleshift evaluate: {exc}", file=sys.stderr)
+        return 2
+    elapsed = time.perf_counter() - start
+    summary = summarise_campaign(cols, campaign, args.seed, args.bootstrap)
+    if args.plot:
+        from companion.campaign_plots import plot_campaign
+
+        for path in plot_campaign(cols, campaign, args.plot):
+            print(f"wrote {path}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(rounded(summary), indent=2))
+    else:
+        print(format_table(summary))
+    print(
+        f"{cols.encounters} encounters x {len(logics)} logics in {elapsed:.1f} s "
+        f"({cols.encounters / elapsed:.1f} encounters/s, {where})",
+        file=sys.stderr,
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="angleshift",
@@ -249,6 +324,45 @@ def build_parser() -> argparse.ArgumentParser:
     )
     chk.add_argument("file", metavar="FILE")
     chk.set_defaults(func=_check_config)
+
+    ev = sub.add_parser(
+        "evaluate",
+        help="compare avoidance logics over a Monte Carlo campaign of encounters",
+        description="Draw random encounters from a campaign (an encounter model: speeds, "
+        "headings, climb rates, miss distances, time to closest approach), fly each one "
+        "closed-loop with every logic (unequipped, perpendicular, plain_pn, greedy_vo, paper, "
+        "angleshift) and print the comparison: NMAC and loss-of-separation rates with 95 %% "
+        "bootstrap intervals, risk ratio, load factor, heading shift, smoothness, alerts and "
+        "hand-backs. The same seed gives the same result, locally or on Dask.",
+    )
+    ev.add_argument(
+        "--campaign",
+        default="small-uas",
+        metavar="NAME|FILE",
+        help="small-uas (default), fast-aircraft, or a campaign YAML",
+    )
+    ev.add_argument("--encounters", type=int, default=1000, help="how many (default 1000)")
+    ev.add_argument("--seed", type=int, default=1, help="campaign seed (default 1)")
+    ev.add_argument("--workers", type=int, help="local processes (default: every core)")
+    ev.add_argument(
+        "--dask",
+        metavar="SCHEDULER",
+        help="run on a Dask cluster at SCHEDULER (tcp://host:8786), or 'local' for a "
+        "LocalCluster here",
+    )
+    ev.add_argument(
+        "--batch", type=int, default=20, help="encounters per scheduled task (default 20)"
+    )
+    ev.add_argument("--logics", metavar="A,B,...", help="compare only these logics")
+    ev.add_argument(
+        "--bootstrap", type=int, default=1000, help="bootstrap resamples (default 1000)"
+    )
+    ev.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    ev.add_argument("--plot", metavar="DIR", help="write the campaign's figures into DIR")
+    ev.add_argument(
+        "--progress", action="store_true", help="show the progress bar even when not on a terminal"
+    )
+    ev.set_defaults(func=_evaluate)
     return parser
 
 

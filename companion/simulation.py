@@ -60,6 +60,8 @@ class SimAutopilot:
     mode: str = MISSION_MODE
     state: AvoiderState = field(default_factory=AvoiderState)
     decisions: list[Decision] = field(default_factory=list)
+    commanding: list[bool] = field(default_factory=list)
+    """Per step: the companion's setpoint was flown (not the mission's)."""
     _last_cmd: NDArray[np.float64] | None = None
 
     def __call__(self, t_s, own_pos, own_vel, obs_pos, obs_vel) -> ControlOutput:
@@ -93,6 +95,7 @@ class SimAutopilot:
         else:
             cmd = sc.ownship.velocity_m_s  # the mission
         self._last_cmd = np.asarray(cmd, dtype=float)
+        self.commanding.append(self.mode == COMPANION_MODE)
         return ControlOutput(
             self._last_cmd, decision.state.value, decision.sight_angle_rad, decision.psi_cmd_rad
         )

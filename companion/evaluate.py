@@ -1,0 +1,382 @@
+"""``angleshift evaluate``: a Monte Carlo campaign of encounters flown with every compared logic.
+
+The campaign is split into batches of consecutive encounter indices; each batch is drawn and
+flown on its own (``companion.campaign.run_chunk``), in this process, on a local process pool,
+or on a Dask cluster. Every encounter is drawn from (seed, index) alone and the batches are put
+back in index order before anything is counted, so the result is the same whichever way it
+ran, byte for byte.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from typing import Any, TextIO
+
+import numpy as np
+
+from companion.campaign import GEOMETRY_FIELDS, LOGICS, METRIC_FIELDS, Campaign, run_chunk
+from guidance.metrics import bootstrap_indices, interval95
+
+DEFAULT_BATCH = 20
+"""Encounters per batch: big enough that scheduling costs little next to flying them (about
+a second of work each), small enough to spread over the cores and show progress."""
+
+
+@dataclass(frozen=True)
+class Columns:
+    """A finished campaign: per-encounter geometry and per-logic metric arrays, index order."""
+
+    index: np.ndarray
+    geometry: dict[str, np.ndarray]
+    logics: dict[str, dict[str, np.ndarray]]
+
+    @property
+    def encounters(self) -> int:
+        return int(self.index.size)
+
+
+def batches(encounters: int, batch: int) -> list[list[int]]:
+    """Encounter indices 0..encounters-1 in consecutive batches."""
+    return [list(range(i, min(i + batch, encounters))) for i in range(0, encounters, batch)]
+
+
+def merge(chunks: Iterable[dict[str, Any]]) -> Columns:
+    """Put batches back together in index order."""
+    parts = sorted(chunks, key=lambda c: int(c["index"][0]) if c["index"].size else -1)
+    index = np.concatenate([c["index"] for c in parts])
+    geometry = {f: np.concatenate([c["geometry"][f] for c in parts]) for f in GEOMETRY_FIELDS}
+    logics = {
+        lg: {f: np.concatenate([c["logics"][lg][f] for c in parts]) for f in METRIC_FIELDS}
+        for lg in parts[0]["logics"]
+    }
+    return Columns(index, geometry, logics)
+
+
+Progress = Callable[[int], None]
+"""Called with the number of encounters just finished."""
+
+
+def run_local(
+    campaign: Campaign,
+    seed: int,
+    encounters: int,
+    *,
+    workers: int | None = None,
+    batch: int = DEFAULT_BATCH,
+    logics: Sequence[str] = LOGICS,
+    progress: Progress | None = None,
+) -> Columns:
+    """Run the campaign here: in this process with ``workers=1``, else on a process pool of
+    ``workers`` (default: every core)."""
+    workers = workers or os.cpu_count() or 1
+    jobs = batches(encounters, batch)
+    done: list[dict[str, Any]] = []
+    if workers == 1 or len(jobs) == 1:
+        for job in jobs:
+            done.append(run_chunk(campaign, seed, job, logics))
+            if progress:
+                progress(len(job))
+        return merge(done)
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
+        futures = [pool.submit(run_chunk, campaign, seed, job, logics) for job in jobs]
+        for fut in as_completed(futures):
+            chunk = fut.result()
+            done.append(chunk)
+            if progress:
+                progress(int(chunk["index"].size))
+    return merge(done)
+
+
+def run_dask(
+    campaign: Campaign,
+    seed: int,
+    encounters: int,
+    scheduler: str,
+    *,
+    batch: int = DEFAULT_BATCH,
+    logics: Sequence[str] = LOGICS,
+    progress: Progress | None = None,
+    local_workers: int | None = None,
+) -> Columns:
+    """Run the campaign on a Dask distributed cluster at ``scheduler`` (``tcp://host:8786``),
+    or on a LocalCluster started here for ``scheduler == "local"``. The workers need this
+    package installed (the same version)."""
+    try:
+        from distributed import Client, LocalCluster
+        from distributed import as_completed as dask_completed
+    except ImportError:
+        raise RuntimeError(
+            "--dask needs the Dask distributed scheduler: pip install 'angleshift[dask]'"
+        ) from None
+    cluster = None
+    if scheduler == "local":
+        cluster = LocalCluster(
+            n_workers=local_workers or os.cpu_count() or 1,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+        )
+        client = Client(cluster)
+    else:
+        client = Client(scheduler, timeout=30)
+    try:
+        jobs = batches(encounters, batch)
+        spread = client.scatter(campaign, broadcast=True)
+        futures = [
+            client.submit(run_chunk, spread, seed, job, tuple(logics), pure=False) for job in jobs
+        ]
+        done = []
+        for fut in dask_completed(futures):
+            chunk = fut.result()
+            done.append(chunk)
+            if progress:
+                progress(int(chunk["index"].size))
+        return merge(done)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+# ----- the figures ------------------------------------------------------------------------
+
+
+def _rate(values: np.ndarray, draws: np.ndarray) -> tuple[float, list[float]]:
+    v = values.astype(float)
+    boot = v[draws].mean(axis=1)
+    return float(v.mean()), list(interval95(boot))
+
+
+def _ratio(num: np.ndarray, den: np.ndarray, draws: np.ndarray):
+    n, d = num.astype(float), den.astype(float)
+    if d.sum() == 0:
+        return None, [None, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        boot = n[draws].mean(axis=1) / d[draws].mean(axis=1)
+    return float(n.mean() / d.mean()), list(interval95(boot))
+
+
+def _quantiles(values: np.ndarray) -> dict[str, float | None]:
+    if values.size == 0:
+        return {"median": None, "p95": None, "max": None}
+    return {
+        "median": float(np.median(values)),
+        "p95": float(np.percentile(values, 95)),
+        "max": float(values.max()),
+    }
+
+
+def _median(values: np.ndarray) -> float | None:
+    return float(np.median(values)) if values.size else None
+
+
+def summarise(
+    cols: Columns, campaign: Campaign, seed: int, resamples: int = 1000
+) -> dict[str, Any]:
+    """The campaign's figures per logic, with 95 % bootstrap intervals (paired over
+    encounters: the same resampled encounters for every logic)."""
+    n = cols.encounters
+    draws = bootstrap_indices(n, resamples, seed)
+    limit = campaign.model.limits.max_load_factor_g
+    ref = cols.logics.get("unequipped")
+    risk_key = "small_nmac" if campaign.risk_volume == "small_uas" else "nmac"
+    out: dict[str, Any] = {}
+    for lg, m in cols.logics.items():
+        los = m["min_clearance_m"] < 0.0
+        alerted = m["alerted"].astype(bool)
+        nmac, nmac_ci = _rate(m["nmac"], draws)
+        small, small_ci = _rate(m["small_nmac"], draws)
+        los_rate, los_ci = _rate(los, draws)
+        entry: dict[str, Any] = {
+            "nmac_rate": nmac,
+            "nmac_rate_ci95": nmac_ci,
+            "small_uas_nmac_rate": small,
+            "small_uas_nmac_rate_ci95": small_ci,
+            "los_rate": los_rate,
+            "los_rate_ci95": los_ci,
+        }
+        if ref is not None:
+            rr, rr_ci = _ratio(m[risk_key], ref[risk_key], draws)
+            lr, lr_ci = _ratio(los, ref["min_clearance_m"] < 0.0, draws)
+            ref_los = ref["min_clearance_m"] < 0.0
+            unnecessary = alerted & ~ref_los
+        else:
+            rr, rr_ci, lr, lr_ci = None, [None, None], None, [None, None]
+            unnecessary = np.zeros(n, dtype=bool)
+        load = m["max_load_factor_g"][alerted]
+        shift = m["heading_shift_rad"][alerted]
+        boot_shift = [float(np.median(shift[d])) for d in draws_within(alerted, draws) if d.size]
+        entry.update(
+            {
+                "risk_ratio": rr,
+                "risk_ratio_ci95": rr_ci,
+                "los_risk_ratio": lr,
+                "los_risk_ratio_ci95": lr_ci,
+                "min_separation_m": _quantiles(m["min_separation_m"]),
+                "max_load_factor_g": _quantiles(load),
+                "max_applied_load_factor_g": _quantiles(m["max_applied_load_factor_g"][alerted]),
+                "over_limit_fraction": float((load > limit * (1 + 1e-9)).mean())
+                if load.size
+                else 0.0,
+                "median_heading_shift_rad": _median(shift),
+                "median_heading_shift_rad_ci95": list(interval95(np.array(boot_shift)))
+                if boot_shift
+                else [None, None],
+                "median_path_length_increase_m": _median(m["path_length_increase_m"][alerted]),
+                "max_jerk_m_s3": _quantiles(m["max_jerk_m_s3"][alerted]),
+                "mean_turn_reversals": float(m["turn_reversals"][alerted].mean())
+                if alerted.any()
+                else 0.0,
+                "median_avoiding_s": _median(m["avoiding_s"][alerted]),
+                "alert_rate": float(alerted.mean()),
+                "unnecessary_alert_fraction": float(unnecessary.sum() / alerted.sum())
+                if alerted.any()
+                else 0.0,
+                "handed_back_fraction": float(m["handed_back"][alerted].mean())
+                if alerted.any()
+                else None,
+            }
+        )
+        out[lg] = entry
+    return {
+        "campaign": campaign.name,
+        "encounters": n,
+        "seed": seed,
+        "load_factor_limit_g": limit,
+        "protected_radius_m": campaign.model.protected_radius_m,
+        "risk_ratio_volume": campaign.risk_volume,
+        "bootstrap_resamples": resamples,
+        "logics": out,
+    }
+
+
+def draws_within(mask: np.ndarray, draws: np.ndarray, cap: int = 200) -> list[np.ndarray]:
+    """Bootstrap draws restricted to the encounters in ``mask``, as indices into the masked
+    array (at most ``cap`` of them: a median per draw is the slow part)."""
+    position = np.cumsum(mask) - 1
+    return [position[d[mask[d]]] for d in draws[:cap]]
+
+
+def rounded(value: Any, digits: int = 6) -> Any:
+    """The summary with floats to ``digits`` significant digits and NaN as None: what the JSON
+    carries, so that it is the same text on every machine."""
+    if isinstance(value, dict):
+        return {k: rounded(v, digits) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [rounded(v, digits) for v in value]
+    if isinstance(value, float | np.floating):
+        f = float(value)
+        if not math.isfinite(f):
+            return None
+        return float(f"{f:.{digits}g}")
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+# ----- the table --------------------------------------------------------------------------
+
+_ROWS: tuple[tuple[str, Callable[[dict], Any], str], ...] = (
+    ("NMAC rate (500 ft / 100 ft)", lambda e: e["nmac_rate"], "pct_ci:nmac_rate"),
+    ("small-UAS NMAC rate", lambda e: e["small_uas_nmac_rate"], "pct_ci:small_uas_nmac_rate"),
+    ("loss of separation rate", lambda e: e["los_rate"], "pct_ci:los_rate"),
+    ("risk ratio", lambda e: e["risk_ratio"], "num:3"),
+    ("LoS risk ratio", lambda e: e["los_risk_ratio"], "num:3"),
+    ("min separation median (m)", lambda e: e["min_separation_m"]["median"], "num:1"),
+    ("max load factor median (g)", lambda e: e["max_load_factor_g"]["median"], "num:3"),
+    ("max load factor p95 (g)", lambda e: e["max_load_factor_g"]["p95"], "num:3"),
+    ("max load factor max (g)", lambda e: e["max_load_factor_g"]["max"], "num:3"),
+    ("over the limit", lambda e: e["over_limit_fraction"], "pct"),
+    ("heading shift median (deg)", lambda e: e["median_heading_shift_rad"], "deg"),
+    ("path length increase median (m)", lambda e: e["median_path_length_increase_m"], "num:1"),
+    ("max jerk median (m/s^3)", lambda e: e["max_jerk_m_s3"]["median"], "num:1"),
+    ("turn reversals (mean)", lambda e: e["mean_turn_reversals"], "num:2"),
+    ("time avoiding median (s)", lambda e: e["median_avoiding_s"], "num:1"),
+    ("alert rate", lambda e: e["alert_rate"], "pct"),
+    ("unnecessary alerts", lambda e: e["unnecessary_alert_fraction"], "pct"),
+    ("handed back", lambda e: e["handed_back_fraction"], "pct"),
+)
+
+
+def _cell(value: Any, fmt: str, entry: dict) -> str:
+    if value is None:
+        return "-"
+    kind, _, arg = fmt.partition(":")
+    if kind == "pct":
+        return f"{100 * value:.1f}%"
+    if kind == "pct_ci":
+        lo, hi = entry[f"{arg}_ci95"]
+        if lo is None:
+            return f"{100 * value:.2f}%"
+        return f"{100 * value:.2f}% [{100 * lo:.2f},{100 * hi:.2f}]"
+    if kind == "deg":
+        return f"{math.degrees(value):.1f}"
+    return f"{value:.{int(arg)}f}"
+
+
+def format_table(summary: dict[str, Any]) -> str:
+    """The comparison as a fixed-width table: one column per logic."""
+    logics = list(summary["logics"])
+    rows = [["", *logics]]
+    for label, get, fmt in _ROWS:
+        rows.append(
+            [
+                label,
+                *(_cell(get(summary["logics"][lg]), fmt, summary["logics"][lg]) for lg in logics),
+            ]
+        )
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = [
+        f"{summary['campaign']}: {summary['encounters']} encounters, seed {summary['seed']}, "
+        f"protected radius {summary['protected_radius_m']:g} m, load-factor limit "
+        f"{summary['load_factor_limit_g']:g} g; 95 % bootstrap intervals in brackets; risk "
+        f"ratio on the {summary['risk_ratio_volume'].replace('_', '-')} NMAC volume; load "
+        "factor, shift, jerk and time over the encounters the logic acted in"
+    ]
+    for r in rows:
+        lines.append(
+            "  ".join(
+                c.ljust(w) if i == 0 else c.rjust(w)
+                for i, (c, w) in enumerate(zip(r, widths, strict=True))
+            )
+        )
+    return "\n".join(lines)
+
+
+class ProgressBar:
+    """A one-line progress bar on a terminal (nothing when ``stream`` is not one)."""
+
+    def __init__(self, total: int, stream: TextIO = sys.stderr, force: bool = False):
+        self.total = total
+        self.done = 0
+        self.stream = stream
+        self.enabled = force or stream.isatty()
+        self.start = time.perf_counter()
+
+    def __call__(self, finished: int) -> None:
+        self.done += finished
+        if not self.enabled:
+            return
+        elapsed = time.perf_counter() - self.start
+        rate = self.done / elapsed if elapsed > 0 else 0.0
+        left = (self.total - self.done) / rate if rate > 0 else 0.0
+        width = 30
+        filled = int(width * self.done / max(self.total, 1))
+        self.stream.write(
+            f"\r[{'#' * filled}{'.' * (width - filled)}] {self.done}/{self.total} encounters "
+            f"{rate:.1f}/s, {left:.0f} s left "
+        )
+        if self.done >= self.total:
+            self.stream.write("\n")
+        self.stream.flush()
+
+    @property
+    def rate_per_s(self) -> float:
+        elapsed = time.perf_counter() - self.start
+        return self.done / elapsed if elapsed > 0 else 0.0
