@@ -107,6 +107,14 @@ def predict(
     radius = np.broadcast_to(np.asarray(radius_m, dtype=float), obs_p.shape[:1])
     k = aim.track_index
     window = config.window_factor * aim.t_reach_s
+    # Tracks too far to be met within the window at any speed cannot lower a clearance: leave
+    # them out, so that the cost follows the traffic nearby, not all the traffic known.
+    start = np.asarray(own_pos_m, dtype=float)
+    reach = (limits.max_speed_m_s + np.linalg.norm(obs_v, axis=-1)) * window
+    near = np.linalg.norm(obs_p - start, axis=-1) - reach <= radius
+    near[k] = True
+    k = int(np.count_nonzero(near[:k]))
+    obs_p, obs_v, radius = obs_p[near], obs_v[near], radius[near]
     steps = config.steps
     if config.time_constant_s > 0.0:
         steps = int(min(max(steps, np.ceil(2.0 * window / config.time_constant_s)), 4000))
