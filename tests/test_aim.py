@@ -66,3 +66,16 @@ def test_no_candidate_within_the_speed_limit_says_why():
     choice = choose_aim_point(OWN_V, [[-100.0, 0.0, 0.0]], [[40.0, 0.0, 0.0]], 20.0, [True], slow)
     assert choice.aim is None
     assert "outside the limits" in choice.reason
+
+
+def test_no_edge_in_the_union_flies_the_least_conflicting_tangent():
+    # A threat dead ahead with two more tracks flanking it: both of its tangents run into a
+    # flanking track's cone, the right one less deeply (that track is further out).
+    rel = [[300.0, 0.0, 0.0], [300.0, -38.0, 0.0], [300.0, 42.0, 0.0]]
+    vel = [[-8.0, 0.0, 0.0]] * 3
+    choice = choose_aim_point(
+        OWN_V, rel, vel, 15.0, [True, False, False], LIM, margin_m=10.0, horizon_s=30.0
+    )
+    assert all(not c.valid for c in choice.candidates if c.track_index == 0)
+    assert choice.aim is not None and choice.aim.track_index == 0 and choice.aim.side == 1
+    assert "no tangent clears every cone" in choice.reason and "least" in choice.reason
