@@ -10,9 +10,20 @@ ratios between them are what carries over to another.
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 
+from companion.avoider import (
+    AvoiderConfig,
+    AvoiderState,
+    Ownship,
+    Snapshot,
+    State,
+    Track,
+    VehicleStatus,
+    step,
+)
 from guidance.aim import choose_aim_point
 from guidance.cone import closest_approach, collision_cone
 from guidance.engagement import law_state
@@ -40,6 +51,42 @@ def _tracks(k: int, rng: np.random.Generator):
     rel[0] = [300.0, 2.0, 0.0]  # one head-on threat
     vel[0] = [-8.0, 0.0, 0.0]
     return rel, vel
+
+
+def avoider_ticks(rng: np.random.Generator) -> None:
+    """The daemon's whole decision per tick, ``companion.avoider.step``: watching (no threat)
+    and avoiding (an engagement under way, the law evaluated), against k tracks."""
+    cfg = AvoiderConfig(limits=LIM, alert_confirm_s=0.0)
+    vehicle = VehicleStatus(armed=True, mode="MISSION")
+    print(
+        f"{'tracks':>7} {'avoider tick us, watching (median / p99)':>42} "
+        f"{'avoiding (median / p99)':>26} {'20 Hz budget used':>18}"
+    )
+    for k in TRACK_COUNTS:
+        rel, vel = _tracks(k, rng)
+        own = Ownship(0.0, np.zeros(3), np.array([10.0, 0.0, 0.0]))
+
+        def snap(t, rel=rel, vel=vel, with_threat=True, own=own):
+            tracks = tuple(
+                Track(f"t{i}", rel[i] + vel[i] * t, vel[i], 10.0)
+                for i in range(len(rel))
+                if with_threat or i > 0
+            )
+            o = Ownship(t, own.position_m + own.velocity_m_s * t, own.velocity_m_s)
+            return Snapshot(t, o, vehicle, tracks)
+
+        quiet = snap(0.0, with_threat=False)
+        watch = _timeit(lambda quiet=quiet: step(quiet, AvoiderState(), cfg), 300)
+        _, taken = step(snap(0.0), AvoiderState(), cfg)
+        assert taken.state is State.AVOIDING, taken.state
+        # Half a second in: the plan is flown (a re-plan waits replan_min_interval_s).
+        busy = replace(snap(0.5), vehicle=replace(vehicle, mode="OFFBOARD", companion_mode=True))
+        avoid = _timeit(lambda busy=busy, taken=taken: step(busy, taken, cfg), 300)
+        worst = max(watch[0], avoid[0])
+        print(
+            f"{k:>7} {watch[0]:>30.1f} / {watch[1]:>9.1f} {avoid[0]:>14.1f} / {avoid[1]:>9.1f} "
+            f"{worst / 50_000:>17.2%}"
+        )
 
 
 def main() -> None:
@@ -87,6 +134,8 @@ def main() -> None:
             f"{k:>7} {med:>14.1f} / {p99:>9.1f} {med / k:>13.2f} {aim_med:>14.1f} "
             f"{med / 50_000:>17.2%}   ({med / base:.1f}x the 1-track decision)"
         )
+
+    avoider_ticks(rng)
 
     rel, vel = _tracks(10, rng)
     radius = np.full(10, 15.0)
