@@ -350,11 +350,11 @@ def step(snap: Snapshot, st: AvoiderState, cfg: AvoiderConfig) -> tuple[Decision
     if action is Action.TAKE_OVER and not _eligible(snap, cfg):
         nxt, action = State.ALERT, Action.NONE  # a threat we may not act on: keep watching
     new = _track_timers(snap, st, cfg, current)
-    new = replace(new, state=nxt, since_s=snap.t_s if nxt is not st.state else st.since_s)
+    new = _update(new, state=nxt, since_s=snap.t_s if nxt is not st.state else st.since_s)
     if action is Action.TAKE_OVER:
-        new = replace(new, companion_mode_seen=snap.vehicle.companion_mode)
+        new = _update(new, companion_mode_seen=snap.vehicle.companion_mode)
     elif new.state is State.AVOIDING and snap.vehicle.companion_mode:
-        new = replace(new, companion_mode_seen=True)
+        new = _update(new, companion_mode_seen=True)
     command = None
     phase = ""
     restore = None
@@ -383,13 +383,13 @@ def step(snap: Snapshot, st: AvoiderState, cfg: AvoiderConfig) -> tuple[Decision
         )
     if new.state is State.YIELDED and st.state is not State.YIELDED:
         ids = st.threat_ids + ((st.plan.track_id,) if st.plan is not None else ())
-        new = replace(new, yielded_ids=tuple(dict.fromkeys(ids)))
+        new = _update(new, yielded_ids=tuple(dict.fromkeys(ids)))
     if new.state is State.CLEAR:
-        new = replace(new, yielded_ids=())
+        new = _update(new, yielded_ids=())
     if new.state in (State.CLEAR, State.YIELDED):
-        new = replace(new, plan=None, last_command_m_s=None)
+        new = _update(new, plan=None, last_command_m_s=None)
     if action is Action.RELEASE:
-        new = replace(new, restore_mode=None, resume_velocity_m_s=None)
+        new = _update(new, restore_mode=None, resume_velocity_m_s=None)
     if new.state is State.RECOVERING:
         restore = new.restore_mode
     best = threat
@@ -577,7 +577,20 @@ def _track_timers(snap, st, cfg, current: list) -> AvoiderState:
         release = None
     elif st.threat_ids and release is None:
         release = snap.t_s
-    return replace(st, threat_ids=ids, threat_since_s=threat_since, release_since_s=release)
+    return _update(st, threat_ids=ids, threat_since_s=threat_since, release_since_s=release)
+
+
+_PLAIN = (float, int, bool, str, tuple, State)
+
+
+def _update(st: AvoiderState, **changes) -> AvoiderState:
+    """``replace`` that returns ``st`` itself when no field changes (most ticks change
+    nothing, and a replace costs more than the rest of a quiet tick)."""
+    for key, value in changes.items():
+        old = getattr(st, key)
+        if old is not value and not (isinstance(value, _PLAIN) and old == value):
+            return replace(st, **changes)
+    return st
 
 
 def _plan(snap: Snapshot, st: AvoiderState, cfg: AvoiderConfig, restore_mode, why: str):

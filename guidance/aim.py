@@ -47,15 +47,17 @@ class PlaneBasis:
     e2: NDArray[np.float64]
     e3: NDArray[np.float64]
 
+    def __post_init__(self) -> None:
+        # (3, 2): NED -> plane by one product (the decision loop calls these every tick).
+        object.__setattr__(self, "_to", np.stack([self.e1, self.e2], axis=1))
+
     def to_plane(self, vec: ArrayLike) -> NDArray[np.float64]:
         """(..., 3) NED -> (..., 2) in-plane coordinates."""
-        v = np.asarray(vec, dtype=float)
-        return np.stack([v @ self.e1, v @ self.e2], axis=-1)
+        return np.asarray(vec, dtype=float) @ self._to
 
     def from_plane(self, vec2: ArrayLike) -> NDArray[np.float64]:
         """(..., 2) in-plane coordinates -> (..., 3) NED."""
-        v = np.asarray(vec2, dtype=float)
-        return v[..., :1] * self.e1 + v[..., 1:2] * self.e2
+        return np.asarray(vec2, dtype=float) @ self._to.T
 
 
 HORIZONTAL_BASIS = PlaneBasis(

@@ -14,7 +14,7 @@ from enum import IntEnum
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from guidance.frames import plane_angle, unit_vector, wrap_pi
+from guidance.frames import norm_last, plane_angle, unit_vector, wrap_pi
 
 COINCIDENT_RANGE_M = 1e-6
 """Below this range the line of sight has no direction."""
@@ -57,13 +57,12 @@ def closest_approach(rel_pos_m: ArrayLike, rel_vel_m_s: ArrayLike) -> ClosestApp
     """
     p = np.asarray(rel_pos_m, dtype=float)
     v = np.asarray(rel_vel_m_s, dtype=float)
-    v2 = np.einsum("...i,...i->...", v, v)
-    pv = np.einsum("...i,...i->...", p, v)
-    moving = v2 > ZERO_SPEED_M_S**2
-    t = np.where(moving, pv / np.where(moving, v2, 1.0), 0.0)
+    v2 = (v * v).sum(axis=-1)
+    pv = (p * v).sum(axis=-1)
+    # Below the zero speed t* is 0 (closest now); max() keeps the division finite there.
+    t = np.where(v2 > ZERO_SPEED_M_S**2, pv / np.maximum(v2, ZERO_SPEED_M_S**2), 0.0)
     t = np.maximum(t, 0.0)
-    d = np.linalg.norm(p - v * t[..., None], axis=-1)
-    return ClosestApproach(time_s=t, distance_m=d)
+    return ClosestApproach(time_s=t, distance_m=norm_last(p - v * t[..., None]))
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,17 @@ def plane_angle(vec: ArrayLike) -> NDArray[np.float64]:
 def unit_vector(angle_rad: ArrayLike) -> NDArray[np.float64]:
     """Unit vectors (..., 2) pointing at the given plane angles (rad)."""
     a = np.asarray(angle_rad, dtype=float)
-    return np.stack([np.cos(a), np.sin(a)], axis=-1)
+    out = np.empty((*a.shape, 2))
+    np.cos(a, out=out[..., 0])
+    np.sin(a, out=out[..., 1])
+    return out
+
+
+def norm_last(vec: ArrayLike) -> NDArray[np.float64]:
+    """Euclidean norm over the last axis. The same as ``np.linalg.norm(v, axis=-1)``, at a
+    fraction of its cost on the few-element arrays the decision loop is made of."""
+    v = np.asarray(vec, dtype=float)
+    return np.sqrt((v * v).sum(axis=-1))
 
 
 def paper_angle_from_heading(heading_rad: ArrayLike) -> NDArray[np.float64]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from guidance.frames import G_M_S2
+from guidance.frames import G_M_S2, norm_last
 
 
 def relative_kinematics(
@@ -72,11 +72,10 @@ def normal_acceleration_m_s2(accel_m_s2: ArrayLike, vel_m_s: ArrayLike) -> NDArr
     """
     a = np.asarray(accel_m_s2, dtype=float)
     v = np.asarray(vel_m_s, dtype=float)
-    speed = np.linalg.norm(v, axis=-1, keepdims=True)
-    moving = speed > 1e-9
-    vhat = np.where(moving, v / np.where(moving, speed, 1.0), 0.0)
-    along = np.einsum("...i,...i->...", a, vhat)[..., None] * vhat
-    return np.linalg.norm(a - along, axis=-1)
+    speed = norm_last(v)[..., None]
+    vhat = np.where(speed > 1e-9, v / np.maximum(speed, 1e-9), 0.0)
+    along = (a * vhat).sum(axis=-1, keepdims=True) * vhat
+    return norm_last(a - along)
 
 
 def normal_load_factor_g(accel_m_s2: ArrayLike, vel_m_s: ArrayLike) -> NDArray[np.float64]:

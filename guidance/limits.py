@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from guidance.frames import G_M_S2
+from guidance.frames import G_M_S2, norm_last
 from guidance.kinematics import normal_acceleration_m_s2
 
 
@@ -57,19 +57,21 @@ def limit_acceleration(
     whole acceleration is held to the smaller of the two limits."""
     a = np.asarray(accel_m_s2, dtype=float)
     v = np.asarray(vel_m_s, dtype=float)
-    speed = np.linalg.norm(v, axis=-1, keepdims=True)
+    speed = norm_last(v)[..., None]
     moving = speed > 1e-3
-    vhat = np.where(moving, v / np.where(moving, speed, 1.0), 0.0)
-    a_t = np.einsum("...i,...i->...", a, vhat)[..., None]
+    vhat = np.where(moving, v / np.maximum(speed, 1e-3), 0.0)
+    a_t = (a * vhat).sum(axis=-1, keepdims=True)
     a_n = a - a_t * vhat
-    n_mag = np.linalg.norm(a_n, axis=-1, keepdims=True)
+    n_mag = norm_last(a_n)[..., None]
     n_cap = limits.max_normal_accel_m_s2
-    a_n = np.where(n_mag > n_cap, a_n * (n_cap / np.where(n_mag > 0, n_mag, 1.0)), a_n)
-    a_t = np.clip(a_t, -limits.max_tangential_accel_m_s2, limits.max_tangential_accel_m_s2)
+    # min(1, cap / |a_n|): the normal part scaled down to the cap, never up.
+    a_n = a_n * np.minimum(1.0, n_cap / np.maximum(n_mag, 1e-300))
+    t_cap = limits.max_tangential_accel_m_s2
+    a_t = np.minimum(np.maximum(a_t, -t_cap), t_cap)
     out = a_n + a_t * vhat
-    rest_cap = min(n_cap, limits.max_tangential_accel_m_s2)
-    a_mag = np.linalg.norm(a, axis=-1, keepdims=True)
-    at_rest = np.where(a_mag > rest_cap, a * (rest_cap / np.where(a_mag > 0, a_mag, 1.0)), a)
+    rest_cap = min(n_cap, t_cap)
+    a_mag = norm_last(a)[..., None]
+    at_rest = a * np.minimum(1.0, rest_cap / np.maximum(a_mag, 1e-300))
     return np.where(moving, out, at_rest)
 
 
@@ -83,8 +85,10 @@ def limit_velocity(vel_m_s: ArrayLike, limits: VehicleLimits) -> NDArray[np.floa
     v = np.array(vel_m_s, dtype=float)
     if not np.all(np.isfinite(v)):
         raise ValueError(f"velocity command {v.tolist()} is not finite")
-    v[..., 2] = np.clip(v[..., 2], -limits.max_climb_rate_m_s, limits.max_descent_rate_m_s)
-    speed = np.linalg.norm(v, axis=-1, keepdims=True)
+    v[..., 2] = np.minimum(
+        np.maximum(v[..., 2], -limits.max_climb_rate_m_s), limits.max_descent_rate_m_s
+    )
+    speed = norm_last(v)[..., None]
     over = speed > limits.max_speed_m_s
     v = v * np.where(over, limits.max_speed_m_s / np.where(over, speed, 1.0), 1.0)
     if limits.min_speed_m_s > 0.0:
@@ -126,7 +130,7 @@ def track_velocity(
     want = (cmd - v) / max(time_constant_s, dt_s)
     accel = limit_acceleration(want, v, limits)
     new_v = v + accel * dt_s
-    speed = np.linalg.norm(new_v, axis=-1, keepdims=True)
+    speed = norm_last(new_v)[..., None]
     over = speed > limits.max_speed_m_s
     if np.any(over):
         new_v = np.where(over, new_v * (limits.max_speed_m_s / np.where(over, speed, 1.0)), new_v)
