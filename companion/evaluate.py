@@ -28,6 +28,10 @@ DEFAULT_BATCH = 20
 a second of work each), small enough to spread over the cores and show progress."""
 
 
+DASK_CONNECT_TIMEOUT_S = 10.0
+"""How long to try a Dask scheduler's address before giving up."""
+
+
 @dataclass(frozen=True)
 class Columns:
     """A finished campaign: per-encounter geometry and per-logic metric arrays, index order."""
@@ -124,7 +128,19 @@ def run_dask(
         )
         client = Client(cluster)
     else:
-        client = Client(scheduler, timeout=30)
+        try:
+            client = Client(scheduler, timeout=DASK_CONNECT_TIMEOUT_S)
+        except ValueError as exc:
+            raise RuntimeError(
+                f"--dask {scheduler!r}: not a scheduler address ({exc}); give "
+                "tcp://HOST:PORT (a scheduler listens on 8786 by default) or local"
+            ) from None
+        except (OSError, TimeoutError) as exc:
+            raise RuntimeError(
+                f"--dask {scheduler}: no Dask scheduler answered within "
+                f"{DASK_CONNECT_TIMEOUT_S:g} s ({type(exc).__name__}: {exc}); start one with "
+                "'dask scheduler' and workers with 'dask worker ADDRESS', or use --dask local"
+            ) from None
     try:
         jobs = batches(encounters, batch)
         spread = client.scatter(campaign, broadcast=True)

@@ -200,11 +200,38 @@ def test_campaign_is_reproducible_from_its_seed(campaign_run, small_uas):
 
 
 def test_local_and_dask_runs_agree(small_uas):
+    """A cluster reached by its scheduler's address (as a real one is) gives the same figures
+    as one process, whatever the batch size."""
+    from distributed import LocalCluster
+
     local = run_local(small_uas, SEED, 24, workers=1, batch=7)
-    dask = run_dask(small_uas, SEED, 24, "local", batch=5, local_workers=2)
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        dask = run_dask(small_uas, SEED, 24, cluster.scheduler_address, batch=5)
     a = json.dumps(rounded(summarise(local, small_uas, SEED, resamples=100)))
     b = json.dumps(rounded(summarise(dask, small_uas, SEED, resamples=100)))
     assert a == b
+
+
+def test_evaluate_cli_on_a_local_dask_cluster(capsys):
+    args = ["evaluate", "--encounters", "6", "--seed", "2", "--json", "--batch", "2"]
+    assert main([*args, "--workers", "1"]) == 0
+    here = capsys.readouterr().out
+    assert main([*args, "--dask", "local", "--workers", "2"]) == 0
+    captured = capsys.readouterr()
+    assert captured.out == here
+    assert "Dask LocalCluster" in captured.err
+
+
+def test_unreachable_dask_scheduler_is_one_line(capsys):
+    args = ["evaluate", "--encounters", "2", "--dask", "tcp://127.0.0.1:9"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("angleshift evaluate: ") and "127.0.0.1:9" in err
+    assert "no Dask scheduler answered" in err and "dask scheduler" in err
+    assert main(["evaluate", "--encounters", "2", "--dask", "bogus"]) == 2
+    assert "not a scheduler address" in capsys.readouterr().err
 
 
 def test_fast_aircraft_preset_flies(tmp_path):
