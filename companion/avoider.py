@@ -532,12 +532,18 @@ def _threats(
     pos = np.array([t.position_m for t in snap.tracks])
     vel = np.array([t.velocity_m_s for t in snap.tracks])
     radius = _radii(snap, cfg)
-    ca = closest_approach(pos - own.position_m, np.asarray(own_vel) - vel)
+    rel_p, rel_v = pos - own.position_m, np.asarray(own_vel) - vel
+    ca = closest_approach(rel_p, rel_v)
+    # A track already opening is past its closest approach: not a threat, however near (else
+    # an escape, once the intruder opens, would hand back and take over again and again).
+    opening = (rel_p * rel_v).sum(axis=-1) < 0.0
     out = []
     for i, t in enumerate(snap.tracks):
         extra = cfg.alert_radius_extra_m if extra_m is None else extra_m
         if extra_m is None and t.id in st.threat_ids:
             extra = cfg.release_radius_extra_m  # hysteresis: released only further out
+        if opening[i]:
+            continue
         if ca.distance_m[i] < radius[i] + extra and ca.time_s[i] <= cfg.alert_horizon_s:
             out.append((t.id, float(ca.distance_m[i]), float(ca.time_s[i])))
     return out
@@ -701,10 +707,18 @@ def _plan(snap: Snapshot, st: AvoiderState, cfg: AvoiderConfig, restore_mode, wh
     return replace(base, plan=plan), txt
 
 
-def _escape_plan(snap: Snapshot, tr: Track, cfg: AvoiderConfig) -> Plan:
+def _escape(snap: Snapshot, tr: Track, cfg: AvoiderConfig) -> NDArray[np.float64]:
+    """The escape velocity from here: away from ``tr`` without flying into another track."""
     own = snap.ownship
+    pos = np.array([t.position_m for t in snap.tracks]) - own.position_m
+    vel = np.array([t.velocity_m_s for t in snap.tracks])
+    nearest = [t.id for t in snap.tracks].index(tr.id)
+    return escape_velocity(pos, vel, _radii(snap, cfg), nearest, cfg.limits)
+
+
+def _escape_plan(snap: Snapshot, tr: Track, cfg: AvoiderConfig) -> Plan:
     # An escape has no aim point; a degenerate plan keeps the record uniform.
-    v = escape_velocity(tr.position_m - own.position_m, cfg.limits)
+    v = _escape(snap, tr, cfg)
     aim = AimPoint(
         track_index=[t.id for t in snap.tracks].index(tr.id),
         side=1,
@@ -740,7 +754,9 @@ def _command(snap: Snapshot, st: AvoiderState, cfg: AvoiderConfig):
     plan = st.plan
     angles: tuple[float | None, float | None] = (None, None)
     if plan.escape:
-        raw = plan.aim.own_velocity_after_m_s
+        # Re-chosen every tick: this close, the geometry changes faster than a re-plan.
+        tr = next((t for t in snap.tracks if t.id == plan.track_id), None)
+        raw = plan.aim.own_velocity_after_m_s if tr is None else _escape(snap, tr, cfg)
         phase = "escape"
     else:
         tr = next((t for t in snap.tracks if t.id == plan.track_id), None)

@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from guidance.cone import Geometry, closest_approach, collision_cone
-from guidance.frames import unit_vector
+from guidance.frames import norm_last, unit_vector
 from guidance.limits import VehicleLimits, velocity_within_limits
 
 TIE_TOLERANCE_RAD = 1e-6
@@ -283,18 +283,45 @@ def choose_aim_point(
     return AimChoice(best, tuple(candidates), why)
 
 
-def escape_velocity(rel_pos_m: ArrayLike, limits: VehicleLimits) -> NDArray[np.float64]:
-    """Inside the protected circle already: no tangent exists, escape along the line of sight.
+ESCAPE_HEADINGS = 72
+"""Headings (every 5 degrees) an escape chooses among."""
+ESCAPE_LOOK_S = np.array([0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0])
+"""Times ahead (s) at which an escape heading's separations are judged: the near field."""
 
-    The ownship flies straight away from the intruder (``rel_pos_m``, (3,) NED m, intruder seen
-    from the ownship) horizontally at its maximum speed; coincident, it escapes north. NED m/s.
+
+def escape_velocity(
+    rel_pos_m: ArrayLike,
+    obs_vel_m_s: ArrayLike,
+    radius_m: ArrayLike,
+    nearest: int,
+    limits: VehicleLimits,
+) -> NDArray[np.float64]:
+    """Inside (or at the edge of) a protected circle: no tangent exists, escape.
+
+    Among ESCAPE_HEADINGS horizontal headings at the maximum speed, the one whose straight
+    course keeps the largest least clearance (distance minus protected radius) to every track
+    over the next ESCAPE_LOOK_S, ties going to straight away from track ``nearest``. Fleeing one
+    intruder must not fly into another. ``rel_pos_m`` (K, 3) are the tracks seen from the
+    ownship, NED m; ``obs_vel_m_s`` (K, 3) NED m/s; ``radius_m`` (K,) m. Returns NED m/s.
     """
-    p = np.asarray(rel_pos_m, dtype=float)
-    h = np.array([p[0], p[1], 0.0])
+    p = np.asarray(rel_pos_m, dtype=float).reshape(-1, 3)
+    vo = np.asarray(obs_vel_m_s, dtype=float).reshape(-1, 3)
+    radius = np.broadcast_to(np.asarray(radius_m, dtype=float), p.shape[:1])
+    h = np.array([p[nearest, 0], p[nearest, 1], 0.0])
     n = float(np.linalg.norm(h))
     away = -h / n if n > 1e-6 else np.array([1.0, 0.0, 0.0])
     speed = limits.max_speed_m_s if np.isfinite(limits.max_speed_m_s) else 1.0
-    return away * speed
+    angles = np.arange(ESCAPE_HEADINGS) * (2.0 * np.pi / ESCAPE_HEADINGS)
+    cand = np.zeros((ESCAPE_HEADINGS, 3))
+    cand[:, 0], cand[:, 1] = np.cos(angles) * speed, np.sin(angles) * speed
+    # Separation from track k at time tau on heading j: p_k - (v_j - vo_k) tau.
+    rel_v = cand[:, None, :] - vo[None, :, :]
+    sep = p[None, None, :, :] - rel_v[:, None, :, :] * ESCAPE_LOOK_S[None, :, None, None]
+    clearance = norm_last(sep) - radius[None, None, :]
+    worst = clearance.min(axis=(1, 2))
+    # Clearances within a centimetre are a tie: then the heading nearest "away" wins.
+    score = np.round(worst, 2) + 1e-4 * (cand @ away) / speed
+    return cand[int(np.argmax(score))]
 
 
 def _angle_between(a: NDArray, b: NDArray) -> float:

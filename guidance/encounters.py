@@ -71,6 +71,9 @@ class EncounterModel:
     ownship_radius_m: float = 5.0
     intruder_radius_m: float = 10.0
     altitude_m: float = 100.0
+    min_start_range_m: float | None = None
+    """An intruder is redrawn if it would start closer than this (a slow overtaker can take
+    TCPA to close from inside the protected radius); default twice the protected radius."""
     limits: VehicleLimits = field(default_factory=VehicleLimits)
     avoidance: AvoidanceSettings = field(default_factory=AvoidanceSettings)
 
@@ -78,6 +81,13 @@ class EncounterModel:
     def protected_radius_m(self) -> float:
         """Combined protected radius of the ownship with one intruder, m."""
         return self.ownship_radius_m + self.intruder_radius_m
+
+    @property
+    def start_range_m(self) -> float:
+        """The least distance an intruder starts at, m."""
+        if self.min_start_range_m is not None:
+            return self.min_start_range_m
+        return 2.0 * self.protected_radius_m
 
 
 @dataclass(frozen=True)
@@ -122,26 +132,29 @@ def draw_encounter(model: EncounterModel, seed: int, index: int) -> Encounter:
                 speed, own_heading + rel_heading, model.intruder_climb_rate_m_s.draw(rng)
             )
             rel_v = obs_v - own_v  # intruder seen from the ownship
-            if math.hypot(rel_v[0], rel_v[1]) >= _RELATIVE_SPEED_MIN_M_S:
+            miss = model.horizontal_miss_m.draw(rng) * (1.0 if rng.random() < 0.5 else -1.0)
+            dz = model.vertical_miss_m.draw(rng)
+            t_cpa = model.time_to_cpa_s.draw(rng)
+            closing = math.hypot(rel_v[0], rel_v[1])
+            if closing < _RELATIVE_SPEED_MIN_M_S:
+                continue
+            # At horizontal closest approach the relative position is normal to the relative
+            # velocity; "right" is to the right of the ownship's own heading.
+            h = rel_v[:2] / closing
+            normal = np.array([-h[1], h[0]])
+            right = np.array([-math.sin(own_heading), math.cos(own_heading)])
+            if normal @ right < 0.0:
+                normal = -normal
+            rel_at_cpa = np.array([*(miss * normal), -dz])
+            rel_start = rel_at_cpa - rel_v * t_cpa
+            if float(np.linalg.norm(rel_start)) >= model.start_range_m:
                 break
         else:
             raise EncounterModelError(
                 f"encounter model '{model.name}': 100 draws in a row gave a horizontal closing "
-                f"speed under {_RELATIVE_SPEED_MIN_M_S} m/s; widen intruder_speed_m_s or "
-                "relative_heading_deg"
+                f"speed under {_RELATIVE_SPEED_MIN_M_S} m/s or a start closer than "
+                f"{model.start_range_m:g} m; widen intruder_speed_m_s or relative_heading_deg"
             )
-        miss = model.horizontal_miss_m.draw(rng) * (1.0 if rng.random() < 0.5 else -1.0)
-        dz = model.vertical_miss_m.draw(rng)
-        t_cpa = model.time_to_cpa_s.draw(rng)
-        # At horizontal closest approach the relative position is normal to the relative
-        # velocity; "right" is to the right of the ownship's own heading.
-        h = rel_v[:2] / math.hypot(rel_v[0], rel_v[1])
-        normal = np.array([-h[1], h[0]])
-        right = np.array([-math.sin(own_heading), math.cos(own_heading)])
-        if normal @ right < 0.0:
-            normal = -normal
-        rel_at_cpa = np.array([*(miss * normal), -dz])
-        rel_start = rel_at_cpa - rel_v * t_cpa
         bodies.append(
             Body(
                 id=f"intruder{k + 1}",
@@ -190,7 +203,7 @@ _RANGE_KEYS = {
     "vertical_miss_m": ("vertical_miss_m", 1.0, None),
     "time_to_cpa_s": ("time_to_cpa_s", 1.0, 0.0),
 }
-_SCALAR_KEYS = {"ownship_radius_m", "intruder_radius_m", "altitude_m"}
+_SCALAR_KEYS = {"ownship_radius_m", "intruder_radius_m", "altitude_m", "min_start_range_m"}
 _TOP_KEYS = {
     "name",
     "step_s",
