@@ -218,7 +218,10 @@ async def test_stale_ownship_state_stops_the_setpoints_at_once():
     assert cut
     stale = [d for d in result.decisions if d.event.value == "stale"]
     assert stale and stale[0].action.value == "stop"
-    assert 0.4 <= stale[0].t_s - cut[0] <= 0.8  # state_timeout_s = 0.5 s, decided in vehicle time
+    # state_timeout_s = 0.5 s, decided in vehicle time. Usually 0.50-0.62 s here; the upper
+    # bound allows for the mock and the daemon sharing one event loop at 20x real time, where
+    # 30 ms of the loop busy elsewhere is 0.6 s of vehicle time.
+    assert 0.4 <= stale[0].t_s - cut[0] <= 1.2
     assert "angleshift: stopped commanding: stale state" in result.daemon.statustexts
     assert result.daemon.streaming is False
     # The autopilot's own failsafe then applies: PX4 leaves OFFBOARD for Position.
