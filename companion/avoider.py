@@ -615,10 +615,11 @@ def _plan(snap: Snapshot, st: AvoiderState, cfg: AvoiderConfig, restore_mode, wh
         aim_like = _escape_plan(snap, tr, cfg)
         return replace(base, plan=aim_like), f"{tr.id} inside the protected circle: escaping"
     sides = (cfg.fixed_side,) if cfg.fixed_side is not None else (-1, 1)
-    if cfg.logic is not Logic.ANGLESHIFT and threat.any():
-        # The compared logics know one threat at a time: the most urgent.
+    if threat.any():
         ca = closest_approach(pos - own.position_m, own.velocity_m_s - vel)
         urgent = int(np.argmin(np.where(threat, ca.time_s, np.inf)))
+    if cfg.logic is not Logic.ANGLESHIFT and threat.any():
+        # The compared logics know one threat at a time: the most urgent.
         threat = np.arange(len(threat)) == urgent
     choice: AimChoice = choose_aim_point(
         own.velocity_m_s,
@@ -637,10 +638,7 @@ def _plan(snap: Snapshot, st: AvoiderState, cfg: AvoiderConfig, restore_mode, wh
     if choice.aim is None and threat.any():
         # The union of the cones leaves no tangent: clear the most urgent threat, checking the
         # others only until its closest approach (later conflicts get their own re-plan).
-        ca = closest_approach(pos - own.position_m, own.velocity_m_s - vel)
-        urgent = int(np.argmin(np.where(threat, ca.time_s, np.inf)))
-        only = np.zeros_like(threat)
-        only[urgent] = True
+        only = np.arange(len(threat)) == urgent
         choice = choose_aim_point(
             own.velocity_m_s,
             pos - own.position_m,

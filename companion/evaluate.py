@@ -219,8 +219,8 @@ def summarise(
         }
         if ref is not None:
             rr, rr_ci = _ratio(m[risk_key], ref[risk_key], draws)
-            lr, lr_ci = _ratio(los, ref["min_clearance_m"] < 0.0, draws)
             ref_los = ref["min_clearance_m"] < 0.0
+            lr, lr_ci = _ratio(los, ref_los, draws)
             unnecessary = alerted & ~ref_los
         else:
             rr, rr_ci, lr, lr_ci = None, [None, None], None, [None, None]
@@ -391,8 +391,3 @@ class ProgressBar:
         if self.done >= self.total:
             self.stream.write("\n")
         self.stream.flush()
-
-    @property
-    def rate_per_s(self) -> float:
-        elapsed = time.perf_counter() - self.start
-        return self.done / elapsed if elapsed > 0 else 0.0

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from guidance.cone import closest_approach
 from guidance.limits import VehicleLimits, limit_velocity, shape_command
 from guidance.sim import ControlOutput
 
@@ -32,18 +33,6 @@ class Unequipped:
 
     def __call__(self, t_s, own_pos, own_vel, obs_pos, obs_vel) -> ControlOutput:
         return ControlOutput(self.mission_velocity_m_s, "mission")
-
-
-def closest_within_horizon_m(
-    rel_pos_m: NDArray, rel_vel_m_s: NDArray, horizon_s: float
-) -> NDArray[np.float64]:
-    """Least distance (m) over [0, horizon_s] of tracks at ``rel_pos_m`` (K, D) moving at
-    ``rel_vel_m_s`` (K, D) relative to the ownship (AP_Avoidance's closest approach)."""
-    v2 = np.einsum("ki,ki->k", rel_vel_m_s, rel_vel_m_s)
-    pv = np.einsum("ki,ki->k", rel_pos_m, rel_vel_m_s)
-    t = np.where(v2 > 1e-12, -pv / np.where(v2 > 1e-12, v2, 1.0), 0.0)
-    t = np.clip(t, 0.0, horizon_s)
-    return np.linalg.norm(rel_pos_m + rel_vel_m_s * t[:, None], axis=-1)
 
 
 @dataclass
@@ -70,10 +59,11 @@ class PerpendicularEscape:
 
     def most_serious_threat(self, own_pos, own_vel, obs_pos, obs_vel) -> int | None:
         """Index of the nearest track inside both fail distances within the fail time."""
+        # AP_Avoidance judges the horizontal and the vertical closest approach apart.
         rel_p = obs_pos - own_pos
-        rel_v = obs_vel - own_vel
-        xy = closest_within_horizon_m(rel_p[:, :2], rel_v[:, :2], self.fail_time_s)
-        z = closest_within_horizon_m(rel_p[:, 2:], rel_v[:, 2:], self.fail_time_s)
+        rel_v = own_vel - obs_vel
+        xy = closest_approach(rel_p[:, :2], rel_v[:, :2], self.fail_time_s).distance_m
+        z = closest_approach(rel_p[:, 2:], rel_v[:, 2:], self.fail_time_s).distance_m
         high = (xy < self.fail_distance_xy_m) & (z < self.fail_distance_z_m)
         if not high.any():
             return None

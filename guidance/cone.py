@@ -48,12 +48,14 @@ class ClosestApproach:
     distance_m: NDArray[np.float64]
 
 
-def closest_approach(rel_pos_m: ArrayLike, rel_vel_m_s: ArrayLike) -> ClosestApproach:
-    """Closest approach for straight courses, any dimension (K, D).
+def closest_approach(
+    rel_pos_m: ArrayLike, rel_vel_m_s: ArrayLike, horizon_s: float = np.inf
+) -> ClosestApproach:
+    """Closest approach for straight courses, any dimension (K, D), within ``horizon_s``.
 
     Separation over time is ``rel_pos - rel_vel * t``; its minimum over t >= 0 is at
-    ``t* = rel_pos . rel_vel / |rel_vel|^2``. Diverging tracks (t* < 0) are closest now, and
-    so are tracks with zero relative speed.
+    ``t* = rel_pos . rel_vel / |rel_vel|^2`` (or at the horizon, if that comes first).
+    Diverging tracks (t* < 0) are closest now, and so are tracks with zero relative speed.
     """
     p = np.asarray(rel_pos_m, dtype=float)
     v = np.asarray(rel_vel_m_s, dtype=float)
@@ -61,7 +63,7 @@ def closest_approach(rel_pos_m: ArrayLike, rel_vel_m_s: ArrayLike) -> ClosestApp
     pv = (p * v).sum(axis=-1)
     # Below the zero speed t* is 0 (closest now); max() keeps the division finite there.
     t = np.where(v2 > ZERO_SPEED_M_S**2, pv / np.maximum(v2, ZERO_SPEED_M_S**2), 0.0)
-    t = np.maximum(t, 0.0)
+    t = np.minimum(np.maximum(t, 0.0), horizon_s)
     return ClosestApproach(time_s=t, distance_m=norm_last(p - v * t[..., None]))
 
 

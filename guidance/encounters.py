@@ -243,7 +243,9 @@ def _interval(value: Any, where: str, scale: float, low: float | None) -> Interv
     return Interval(a * scale, b * scale)
 
 
-def encounter_model_from_dict(data: Mapping[str, Any], default_name: str = "encounters"):
+def encounter_model_from_dict(
+    data: Mapping[str, Any], default_name: str = "encounters"
+) -> EncounterModel:
     """Validate a parsed encounter-model document (the keys a campaign file shares with it);
     raises :class:`EncounterModelError` naming the key, the value and what is allowed."""
     if not isinstance(data, Mapping):

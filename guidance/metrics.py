@@ -63,10 +63,6 @@ class RunMetrics:
     handed_back: bool
     """It took the vehicle and the mission had it back by the end."""
 
-    @property
-    def lost_separation(self) -> bool:
-        return self.min_clearance_m < 0.0
-
 
 def in_volume(result: SimResult, volume: Volume) -> bool:
     """Whether any intruder was ever inside ``volume`` around the ownship."""
