@@ -9,8 +9,8 @@ import os
 import sys
 import time
 
-from companion.campaign import load_campaign
-from companion.evaluate import DEFAULT_BATCH, rounded, run_dask, run_local, summarise
+from companion.evaluation.campaign import load_campaign
+from companion.evaluation.evaluate import DEFAULT_BATCH, rounded, run_dask, run_local, summarise
 
 ENCOUNTERS = int(os.environ.get("BENCH_EVALUATE_ENCOUNTERS", "120"))
 SEED = 1

@@ -14,7 +14,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from companion.avoider import (
+from companion.core.avoider import (
     AvoiderConfig,
     AvoiderState,
     Ownship,
@@ -54,7 +54,7 @@ def _tracks(k: int, rng: np.random.Generator):
 
 
 def avoider_ticks(rng: np.random.Generator) -> None:
-    """The daemon's whole decision per tick, ``companion.avoider.step``: watching (no threat)
+    """The daemon's whole decision per tick, ``companion.core.avoider.step``: watching (no threat)
     and avoiding (an engagement under way, the law evaluated), against k tracks."""
     cfg = AvoiderConfig(limits=LIM, alert_confirm_s=0.0)
     vehicle = VehicleStatus(armed=True, mode="MISSION")

@@ -21,8 +21,8 @@ from pathlib import Path
 
 import yaml
 
-from companion.config import CompanionConfig
-from companion.daemon import Daemon
+from companion.service.config import CompanionConfig
+from companion.service.daemon import Daemon
 
 THREAT_AT_S = 4.0
 TRIALS = 5

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from pymavlink import mavutil
 
-from companion.replay import replay
+from companion.offline.replay import replay
 
 ROOT = Path(__file__).resolve().parents[1]
 CANDIDATES = [

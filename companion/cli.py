@@ -11,9 +11,9 @@ from guidance.paper import PAPER_CASES
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from companion.scenario_file import load_scenario
-    from companion.simreport import format_table, summarise
-    from companion.simulation import fly
+    from companion.evaluation.closed_loop import fly
+    from companion.offline.scenario_file import load_scenario
+    from companion.offline.simreport import format_table, summarise
     from guidance.scenario import ScenarioError
 
     try:
@@ -25,7 +25,7 @@ def _simulate(args: argparse.Namespace) -> int:
     result = fly(scenario)
     summary = summarise(result, paper_frame=paper)
     if args.plot:
-        from companion.plots import plot_simulation
+        from companion.offline.plots import plot_simulation
 
         written = plot_simulation(result, args.plot, paper_frame=paper)
         summary["plot"] = str(written)
@@ -42,7 +42,7 @@ def _demo(args: argparse.Namespace) -> int:
     import asyncio
     from pathlib import Path
 
-    from companion.demo import run_demo, table
+    from companion.offline.demo import run_demo, table
     from guidance.scenario import ScenarioError
 
     try:
@@ -57,7 +57,7 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _check_config(args: argparse.Namespace) -> int:
-    from companion.config import ConfigError, load_config
+    from companion.service.config import ConfigError, load_config
 
     try:
         cfg = load_config(args.file)
@@ -77,9 +77,9 @@ def _run(args: argparse.Namespace) -> int:
     import signal
     from dataclasses import replace
 
-    from companion.config import ConfigError, load_config, url_problem
-    from companion.daemon import Daemon
-    from companion.logs import setup_logging
+    from companion.service.config import ConfigError, load_config, url_problem
+    from companion.service.daemon import Daemon
+    from companion.service.logs import setup_logging
 
     try:
         cfg = load_config(args.config)
@@ -110,9 +110,9 @@ def _replay(args: argparse.Namespace) -> int:
     import json as _json
     from pathlib import Path
 
-    from companion.config import ConfigError, load_config
-    from companion.logs import setup_logging
-    from companion.replay import ReplayError, format_summary, plot, replay, write_csv
+    from companion.offline.replay import ReplayError, format_summary, plot, replay, write_csv
+    from companion.service.config import ConfigError, load_config
+    from companion.service.logs import setup_logging
 
     setup_logging("kv", "error")  # the summary counts what ingest rejected
     try:
@@ -134,7 +134,7 @@ def _replay(args: argparse.Namespace) -> int:
 def _install(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from companion.install import install
+    from companion.service.install import install
 
     try:
         lines = install(Path(args.prefix), args.user, args.use_current_venv)
@@ -148,9 +148,15 @@ def _install(args: argparse.Namespace) -> int:
 def _evaluate(args: argparse.Namespace) -> int:
     import time
 
-    from companion.campaign import LOGICS, CampaignError, load_campaign
-    from companion.evaluate import ProgressBar, format_table, rounded, run_dask, run_local
-    from companion.evaluate import summarise as summarise_campaign
+    from companion.evaluation.campaign import LOGICS, CampaignError, load_campaign
+    from companion.evaluation.evaluate import (
+        ProgressBar,
+        format_table,
+        rounded,
+        run_dask,
+        run_local,
+    )
+    from companion.evaluation.evaluate import summarise as summarise_campaign
 
     try:
         campaign = load_campaign(args.campaign)
@@ -204,7 +210,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     elapsed = time.perf_counter() - start
     summary = summarise_campaign(cols, campaign, args.seed, args.bootstrap)
     if args.plot:
-        from companion.campaign_plots import plot_campaign
+        from companion.evaluation.campaign_plots import plot_campaign
 
         for path in plot_campaign(cols, campaign, args.plot):
             print(f"wrote {path}", file=sys.stderr)

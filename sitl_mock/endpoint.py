@@ -22,7 +22,7 @@ import numpy as np
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from companion.recorder import TlogRecorder
+from companion.service.recorder import TlogRecorder
 from guidance.frames import ned_to_geodetic
 from sitl_mock.config import MockConfig
 from sitl_mock.flightstack import FlightStack, MissionItem, Setpoint, int_param

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from companion.yamlfile import read_yaml
+from companion.schema.yamlfile import read_yaml
 from guidance.scenario import ScenarioError
 from sitl_mock.config import MockConfig, mock_config_from_dict
 

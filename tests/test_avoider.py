@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from companion.avoider import (
+from companion.core.avoider import (
     TABLE,
     Action,
     AvoiderConfig,

@@ -7,8 +7,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from companion.config import CompanionConfig, SafetyConfig
-from companion.live import fly_live
+from companion.offline.live import fly_live
+from companion.service.config import CompanionConfig, SafetyConfig
 from sitl_mock import mock_config_from_dict
 
 SPEEDUP = 20.0

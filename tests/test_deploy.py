@@ -15,11 +15,11 @@ from dataclasses import replace
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from companion.config import CompanionConfig, RecordingConfig, SigningConfig
-from companion.install import install
-from companion.live import fly_live
-from companion.replay import replay
-from companion.sdnotify import Notifier
+from companion.offline.live import fly_live
+from companion.offline.replay import replay
+from companion.service.config import CompanionConfig, RecordingConfig, SigningConfig
+from companion.service.install import install
+from companion.service.sdnotify import Notifier
 from tests.mavclient import Client
 from tests.test_daemon import ENCOUNTERS, mission_north
 

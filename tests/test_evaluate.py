@@ -10,7 +10,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from companion.campaign import (
+from companion.cli import main
+from companion.evaluation.campaign import (
     LOGICS,
     CampaignError,
     campaign_from_dict,
@@ -18,10 +19,9 @@ from companion.campaign import (
     load_campaign,
     run_chunk,
 )
-from companion.cli import main
-from companion.evaluate import merge, rounded, run_dask, run_local, summarise
-from guidance.encounters import EncounterModelError, draw_encounter
-from guidance.metrics import NMAC_HORIZONTAL_M
+from companion.evaluation.encounters import EncounterModelError, draw_encounter
+from companion.evaluation.evaluate import merge, rounded, run_dask, run_local, summarise
+from companion.evaluation.metrics import NMAC_HORIZONTAL_M
 from guidance.sim import simulate, simulate_batch
 
 CAMPAIGN_SIZE = 240

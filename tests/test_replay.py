@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from companion.live import fly_live
-from companion.replay import ReplayError, replay
+from companion.offline.live import fly_live
+from companion.offline.replay import ReplayError, replay
 from tests.test_daemon import ENCOUNTERS, mission_north
 
 TLOGS = Path(__file__).resolve().parents[2] / "shared" / "tlogs"

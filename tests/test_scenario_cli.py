@@ -8,7 +8,7 @@ import textwrap
 import pytest
 
 from companion.cli import main
-from companion.scenario_file import builtin_scenarios, load_scenario
+from companion.offline.scenario_file import builtin_scenarios, load_scenario
 from guidance.scenario import ScenarioError
 
 GOOD = """

@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from companion.config import ConfigError, config_from_dict, load_config
-from companion.ingest import Ingest, TrafficReport
-from companion.world import World
+from companion.core.ingest import Ingest, TrafficReport
+from companion.core.world import World
+from companion.service.config import ConfigError, config_from_dict, load_config
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -35,7 +35,7 @@ async def test_run_flies_the_mock_process_and_stops_cleanly_on_sigterm():
         "-m",
         "sitl_mock",
         "--scenario",
-        str(ROOT / "companion/scenarios/demo.yaml"),
+        str(ROOT / "companion/offline/scenarios/demo.yaml"),
         "--connect",
         f"udpin:127.0.0.1:{port}",
         "--speedup",

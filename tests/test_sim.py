@@ -6,8 +6,8 @@ import numpy as np
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from companion.simreport import engagements
-from companion.simulation import fly
+from companion.evaluation.closed_loop import fly
+from companion.offline.simreport import engagements
 from guidance.aim import Plane
 from guidance.frames import wrap_pi
 from guidance.limits import VehicleLimits

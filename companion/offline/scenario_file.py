@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from companion.yamlfile import read_yaml
+from companion.schema.yamlfile import read_yaml
 from guidance.paper import PAPER_CASES
 from guidance.scenario import Scenario, ScenarioError, scenario_from_dict
 

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from companion.avoider import Ownship, Snapshot, Track, VehicleStatus
-from companion.ingest import (
+from companion.core.avoider import Ownship, Snapshot, Track, VehicleStatus
+from companion.core.ingest import (
     AttitudeFix,
     Heartbeat,
     HomePosition,

@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from companion.simreport import engagements, relative_angle_history
+from companion.offline.simreport import engagements, relative_angle_history
 from guidance.frames import paper_angle_from_heading, plane_angle
 from guidance.sim import SimResult
 

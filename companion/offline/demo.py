@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.live import LiveResult, fly_live
-from companion.scenario_file import builtin_scenarios
+from companion.offline.live import LiveResult, fly_live
+from companion.offline.scenario_file import builtin_scenarios
 from sitl_mock.scenarios import load_mock_config
 
 

@@ -1,10 +1,10 @@
 """``angleshift evaluate``: a Monte Carlo campaign of encounters flown with every compared logic.
 
 The campaign is split into batches of consecutive encounter indices; each batch is drawn and
-flown on its own (``companion.campaign.run_chunk``), in this process, on a local process pool,
-or on a Dask cluster. Every encounter is drawn from (seed, index) alone and the batches are put
-back in index order before anything is counted, so the result is the same whichever way it
-ran, byte for byte.
+flown on its own (``companion.evaluation.campaign.run_chunk``), in this process, on a local
+process pool, or on a Dask cluster. Every encounter is drawn from (seed, index) alone and the
+batches are put back in index order before anything is counted, so the result is the same
+whichever way it ran, byte for byte.
 """
 
 from __future__ import annotations
@@ -20,8 +20,14 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from companion.campaign import GEOMETRY_FIELDS, LOGICS, METRIC_FIELDS, Campaign, run_chunk
-from guidance.metrics import bootstrap_indices, interval95
+from companion.evaluation.campaign import (
+    GEOMETRY_FIELDS,
+    LOGICS,
+    METRIC_FIELDS,
+    Campaign,
+    run_chunk,
+)
+from companion.evaluation.metrics import bootstrap_indices, interval95
 
 DEFAULT_BATCH = 20
 """Encounters per batch: big enough that scheduling costs little next to flying them (about

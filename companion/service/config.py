@@ -12,8 +12,8 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from companion.avoider import AvoiderConfig
-from companion.yamlfile import read_yaml
+from companion.core.avoider import AvoiderConfig
+from companion.schema.yamlfile import read_yaml
 from guidance.limits import VehicleLimits
 
 

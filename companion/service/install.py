@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-SOURCE = HERE.parent
+SOURCE = HERE.parents[1]
 UNIT = SOURCE / "systemd" / "angleshift.service"
 EXAMPLE = SOURCE / "systemd" / "angleshift.yaml"
 DEFAULT_VENV = "/opt/angleshift/venv"

@@ -10,7 +10,7 @@
 
 The logics built on eq 13 and on the collision cone (the paper's, plain proportional
 navigation, the greedy velocity obstacle) fly through the avoider's own sequencing instead:
-``companion.avoider.Logic``.
+``companion.core.avoider.Logic``.
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from companion.avoider import (
+from companion.core.avoider import (
     Action,
     AvoiderConfig,
     AvoiderState,

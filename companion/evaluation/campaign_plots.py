@@ -11,8 +11,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from companion.campaign import Campaign
-from companion.evaluate import Columns
+from companion.evaluation.campaign import Campaign
+from companion.evaluation.evaluate import Columns
 
 
 def _hist(ax, cols: Columns, field: str, scale: float, only_alerted: bool, bins) -> None:

@@ -18,14 +18,14 @@ import time
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from companion.avoider import Action, AvoiderState, Decision, State
-from companion.clock import VehicleClock
-from companion.config import CompanionConfig, load_signing_key
-from companion.link import Link
-from companion.logs import log_event
-from companion.pipeline import Pipeline
-from companion.recorder import RotatingTlog
-from companion.sdnotify import Notifier
+from companion.core.avoider import Action, AvoiderState, Decision, State
+from companion.core.clock import VehicleClock
+from companion.core.pipeline import Pipeline
+from companion.service.config import CompanionConfig, load_signing_key
+from companion.service.link import Link
+from companion.service.logs import log_event
+from companion.service.recorder import RotatingTlog
+from companion.service.sdnotify import Notifier
 
 log = logging.getLogger("angleshift.daemon")
 

@@ -1,7 +1,7 @@
 """``angleshift replay``: recorded tlogs through the same pipeline as the live daemon.
 
 Messages are read in file order with pymavlink (MAVLink 1 and 2, robust parsing), fed to
-``companion.pipeline.Pipeline`` (ingest -> world -> avoider: no second implementation), and the
+``companion.core.pipeline.Pipeline`` (ingest -> world -> avoider: no second implementation), and the
 decisions are reported. What-if (default): what the service would decide on that flight with
 the given configuration. Audit: also compare what the service recorded then (its setpoints and
 STATUSTEXT) with what it decides now.
@@ -20,10 +20,10 @@ import numpy as np
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from companion.avoider import Action, Decision, State, plan_summary
-from companion.config import CompanionConfig
-from companion.ingest import OwnshipFix, TrafficReport
-from companion.pipeline import Pipeline
+from companion.core.avoider import Action, Decision, State, plan_summary
+from companion.core.ingest import OwnshipFix, TrafficReport
+from companion.core.pipeline import Pipeline
+from companion.service.config import CompanionConfig
 from guidance.frames import G_M_S2
 
 

@@ -8,11 +8,10 @@ from __future__ import annotations
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from companion.autopilot import Adapter
-from companion.avoider import AvoiderState, Decision, step
-from companion.clock import VehicleClock
-from companion.config import CompanionConfig
-from companion.ingest import (
+from companion.core.autopilot import Adapter
+from companion.core.avoider import AvoiderState, Decision, step
+from companion.core.clock import VehicleClock
+from companion.core.ingest import (
     AttitudeFix,
     Heartbeat,
     Ingest,
@@ -20,7 +19,8 @@ from companion.ingest import (
     TrafficReport,
     VehicleClockTick,
 )
-from companion.world import World
+from companion.core.world import World
+from companion.service.config import CompanionConfig
 
 
 class Pipeline:

@@ -1,13 +1,14 @@
 """Evaluation campaigns: the campaign file, and flying encounters with every compared logic.
 
-A campaign file is an encounter model (``guidance.encounters``: ``encounter:``, ``limits:``,
-``avoidance:``, ``step_s``, ...) plus ``metrics:`` (the small-UAS collision volume, which volume
-the risk ratio counts) and ``baselines:`` (the settings of the logics compared against). Two
-presets are shipped: ``small-uas`` and ``fast-aircraft``.
+A campaign file is an encounter model (``companion.evaluation.encounters``: ``encounter:``,
+``limits:``, ``avoidance:``, ``step_s``, ...) plus ``metrics:`` (the small-UAS collision
+volume, which volume the risk ratio counts) and ``baselines:`` (the settings of the logics
+compared against). Two presets are shipped: ``small-uas`` and ``fast-aircraft``.
 
 The avoider logics (``paper``, ``plain_pn``, ``greedy_vo``, ``angleshift``) are the daemon's
-own decision code (``companion.avoider.step``) in ``companion.simulation.SimAutopilot``; the
-others are ``guidance.baselines``.
+own decision code (``companion.core.avoider.step``) in
+``companion.evaluation.closed_loop.SimAutopilot``; the others are in
+``companion.evaluation.baselines``.
 """
 
 from __future__ import annotations
@@ -20,18 +21,18 @@ from typing import Any
 
 import numpy as np
 
-from companion.avoider import Logic
-from companion.simulation import SimAutopilot, avoider_config
-from companion.yamlfile import read_yaml
-from guidance.baselines import PerpendicularEscape, Unequipped
-from guidance.encounters import (
+from companion.core.avoider import Logic
+from companion.evaluation.baselines import PerpendicularEscape, Unequipped
+from companion.evaluation.closed_loop import SimAutopilot, avoider_config
+from companion.evaluation.encounters import (
     Encounter,
     EncounterModel,
     EncounterModelError,
     draw_encounter,
     encounter_model_from_dict,
 )
-from guidance.metrics import RunMetrics, Volume, run_metrics
+from companion.evaluation.metrics import RunMetrics, Volume, run_metrics
+from companion.schema.yamlfile import read_yaml
 from guidance.sim import simulate_batch
 
 LOGICS = ("unequipped", "perpendicular", "plain_pn", "greedy_vo", "paper", "angleshift")

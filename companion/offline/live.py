@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.avoider import Action, Decision
-from companion.config import CompanionConfig, ConnectionConfig
-from companion.daemon import Daemon
+from companion.core.avoider import Action, Decision
+from companion.service.config import CompanionConfig, ConnectionConfig
+from companion.service.daemon import Daemon
 from sitl_mock import MockAutopilot
 from sitl_mock.config import MockConfig
 

@@ -7,8 +7,8 @@ from typing import Any
 
 import numpy as np
 
-from companion.avoider import Plan
-from companion.simulation import SimAutopilot
+from companion.core.avoider import Plan
+from companion.evaluation.closed_loop import SimAutopilot
 from guidance.aim import Plane
 from guidance.frames import paper_angle_from_heading, wrap_pi
 from guidance.sim import SimResult
