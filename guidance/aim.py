@@ -30,6 +30,16 @@ from guidance.limits import VehicleLimits, velocity_within_limits
 TIE_TOLERANCE_RAD = 1e-6
 """Two shifts closer than this are a tie, settled by the configured side."""
 
+ALERT_MARGIN_FRACTION = 0.5
+"""A track is a threat when its closest approach falls inside its protected radius plus this
+fraction of the separation margin. Converged on the tangent of R + margin, the closest approach
+sits half a margin outside that alert radius, so a flown plan does not alert again; a
+candidate tangent is checked against the other tracks' alert radii for the same reason."""
+
+RELEASE_MARGIN_FRACTION = 0.75
+"""A threat is released only outside its protected radius plus this fraction of the margin
+(hysteresis: a track on the cone's edge does not make the alert chatter)."""
+
 DOWN = np.array([0.0, 0.0, 1.0])
 
 
@@ -224,8 +234,9 @@ def choose_aim_point(
                 new_rel = basis.from_plane(unit_vector(theta0) * speed2) + out_of_plane
                 shift = _angle_between(rel_v[k], new_rel)
                 own_after = new_rel + vo[k]
+                alert_radius = radius + ALERT_MARGIN_FRACTION * margin_m
                 ok, why, depth = _check_candidate(
-                    own_after, k, p, vo, radius + 0.5 * margin_m, horizon_s, limits
+                    own_after, k, p, vo, alert_radius, horizon_s, limits
                 )
                 tangent_pt = basis.from_plane(cone.tangent_point_m[0, 0 if s < 0 else 1])
                 candidates.append(Candidate(int(k), plane, s, shift, ok, why))

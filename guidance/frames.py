@@ -39,6 +39,17 @@ def norm_last(vec: ArrayLike) -> NDArray[np.float64]:
     return np.sqrt((v * v).sum(axis=-1))
 
 
+def heading_change_rad(from_velocity: ArrayLike, to_velocity: ArrayLike) -> float:
+    """The heading shift from one velocity to another (NED m/s), rad in [-pi, pi): positive
+    clockwise seen from above (a right turn), 0 when either has no horizontal motion. Every
+    report of a heading shift (status text, summaries, replay, plots) uses this one."""
+    a = np.asarray(from_velocity, dtype=float)
+    b = np.asarray(to_velocity, dtype=float)
+    if math.hypot(a[0], a[1]) < 1e-6 or math.hypot(b[0], b[1]) < 1e-6:
+        return 0.0
+    return float(wrap_pi(math.atan2(b[1], b[0]) - math.atan2(a[1], a[0])))
+
+
 def paper_angle_from_heading(heading_rad: ArrayLike) -> NDArray[np.float64]:
     """Heading in NED (rad, clockwise from north) -> the paper's angle (rad, CCW from east)."""
     return wrap_pi(np.pi / 2.0 - np.asarray(heading_rad, dtype=float))
