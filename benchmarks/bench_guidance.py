@@ -14,16 +14,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from companion.core.avoider import (
-    AvoiderConfig,
-    AvoiderState,
-    Ownship,
-    Snapshot,
-    State,
-    Track,
-    VehicleStatus,
-    step,
-)
+from companion.core.avoider import AvoiderConfig, AvoiderState, State, step
+from companion.core.scene import Ownship, Scene, Track, VehicleStatus
 from guidance.aim import choose_aim_point
 from guidance.cone import closest_approach, collision_cone
 from guidance.engagement import law_state
@@ -67,13 +59,16 @@ def avoider_ticks(rng: np.random.Generator) -> None:
         own = Ownship(0.0, np.zeros(3), np.array([10.0, 0.0, 0.0]))
 
         def snap(t, rel=rel, vel=vel, with_threat=True, own=own):
+            # Watching: the same k tracks, the threat moved where it never comes near (so that
+            # the 1-track figure has a track in it).
+            pos = rel.copy()
+            if not with_threat:
+                pos[0] = [-1500.0, 1500.0, 0.0]
             tracks = tuple(
-                Track(f"t{i}", rel[i] + vel[i] * t, vel[i], 10.0)
-                for i in range(len(rel))
-                if with_threat or i > 0
+                Track(f"t{i}", pos[i] + vel[i] * t, vel[i], 10.0) for i in range(len(rel))
             )
             o = Ownship(t, own.position_m + own.velocity_m_s * t, own.velocity_m_s)
-            return Snapshot(t, o, vehicle, tracks)
+            return Scene.of(t, o, vehicle, tracks, ownship_radius_m=5.0)
 
         quiet = snap(0.0, with_threat=False)
         watch = _timeit(lambda quiet=quiet: step(quiet, AvoiderState(), cfg), 300)

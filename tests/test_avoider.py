@@ -1,31 +1,34 @@
-"""The avoider's decision step on its own: the command shaping, and the table's rules."""
+"""The avoider's decision step on its own, in milliseconds: command shaping, every row of the
+transition table walked with a real scene, and the fault rules (a stop is not the end)."""
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import companion.core.avoider as avoider
 from companion.core.avoider import (
+    INJECTED,
+    RULES,
     TABLE,
     Action,
     AvoiderConfig,
     AvoiderState,
     Event,
-    Ownship,
-    Snapshot,
     State,
-    Track,
-    VehicleStatus,
-    shape_command,
+    TransitionError,
+    inject,
     step,
 )
+from companion.core.scene import Ownship, Scene, Track, VehicleStatus
 from guidance.frames import G_M_S2
 from guidance.kinematics import normal_acceleration_m_s2
-from guidance.limits import VehicleLimits
+from guidance.limits import VehicleLimits, shape_command
 
 LIM = VehicleLimits(
     max_load_factor_g=0.5,
@@ -34,6 +37,7 @@ LIM = VehicleLimits(
     max_descent_rate_m_s=2,
     max_tangential_accel_m_s2=3,
 )
+CFG = AvoiderConfig(limits=LIM, alert_confirm_s=0.0)
 vec = st.lists(st.floats(-40, 40), min_size=3, max_size=3).map(np.array)
 
 
@@ -53,22 +57,313 @@ def test_a_nan_command_is_refused():
         shape_command(np.array([math.nan, 0, 0]), np.zeros(3), LIM, 0.3)
 
 
-def snap(t, own_v=(8.0, 0.0, 0.0), tracks=(), **vehicle):
-    return Snapshot(
-        t, Ownship(t, np.zeros(3), np.array(own_v)), VehicleStatus(**vehicle), tuple(tracks)
+# ----- scenes ------------------------------------------------------------------------------
+
+HEAD_ON = Track("X", np.array([300.0, 1.0, 0.0]), np.array([-8.0, 0.0, 0.0]), 10.0)
+FAR = Track("F", np.array([3000.0, 3000.0, 0.0]), np.array([0.0, 0.0, 0.0]), 10.0)
+
+
+def scene(t, tracks=(HEAD_ON,), own_t=None, own_v=(8.0, 0.0, 0.0), **vehicle):
+    vehicle.setdefault("mode", "MISSION")
+    vehicle.setdefault("setpoint_gap_s", 0.05)
+    return Scene.of(
+        t,
+        Ownship(t if own_t is None else own_t, np.zeros(3), np.array(own_v)),
+        VehicleStatus(**vehicle),
+        tuple(tracks),
+        ownship_radius_m=5.0,
     )
 
 
-HEAD_ON = Track("X", np.array([300.0, 1.0, 0.0]), np.array([-8.0, 0.0, 0.0]), 10.0)
+def ours(t, tracks=(HEAD_ON,), **kw):
+    """The vehicle in the companion's mode."""
+    kw.setdefault("mode", "OFFBOARD")
+    kw.setdefault("companion_mode", True)
+    return scene(t, tracks, **kw)
+
+
+def avoiding(cfg=CFG, seen=True):
+    """An AVOIDING state with a real plan against HEAD_ON (taken at t = 0)."""
+    d, s = step(scene(0.0), AvoiderState(), cfg)
+    assert (d.state, d.action) == (State.AVOIDING, Action.TAKE_OVER)
+    if seen:
+        d, s = step(ours(0.1), s, cfg)
+        assert s.companion_mode_seen
+    return s
+
+
+def recovering():
+    return replace(avoiding(), state=State.RECOVERING, since_s=0.2)
+
+
+def suspended(**kw):
+    d, s = step(ours(0.3, own_t=-1.0), avoiding(), CFG)
+    assert (d.state, d.action) == (State.SUSPENDED, Action.STOP)
+    return replace(s, **kw)
+
+
+def yielded():
+    d, s = step(ours(0.3, mode="POSCTL", companion_mode=False), avoiding(), CFG)
+    assert d.state is State.YIELDED
+    return s
+
+
+def alert():
+    d, s = step(scene(0.0), AvoiderState(), replace(CFG, alert_confirm_s=5.0))
+    assert d.state is State.ALERT
+    return s
+
+
+def no_plan(monkeypatch):
+    monkeypatch.setattr(avoider, "plan_avoidance", lambda *a: (None, "nothing flyable"))
+
+
+def then_no_plan(monkeypatch, built):
+    """``built`` (state, scene, config), and from now on a planner that finds nothing."""
+    no_plan(monkeypatch)
+    return built
+
+
+# ----- the table ---------------------------------------------------------------------------
+
+
+def test_the_table_lists_exactly_the_pairs_the_rules_can_produce():
+    produced = {(s, e) for rule in RULES for s in rule.states for e in rule.events}
+    produced |= {(s, e) for s in State for e in INJECTED}
+    assert set(TABLE) == produced
+
+
+def test_a_pair_outside_the_table_raises(monkeypatch):
+    monkeypatch.setitem(avoider.TABLE, (State.CLEAR, Event.NO_THREAT), None)
+    del avoider.TABLE[(State.CLEAR, Event.NO_THREAT)]
+    with pytest.raises(TransitionError, match="no transition"):
+        step(scene(0.0, tracks=()), AvoiderState(), CFG)
+
+
+# Each row: (name, builder of (state, scene, config) or an injected event), expected event.
+# The builders take pytest's monkeypatch for the rows that need a planner that finds nothing.
+def _rows():
+    cfg_slow = replace(CFG, alert_confirm_s=5.0)
+    disarmed = {"armed": False}
+    rows = {
+        # CLEAR
+        (State.CLEAR, Event.STALE): lambda mp: (AvoiderState(), scene(1.0, own_t=0.0), CFG),
+        (State.CLEAR, Event.INELIGIBLE): lambda mp: (AvoiderState(), scene(0, **disarmed), CFG),
+        (State.CLEAR, Event.NO_FLYABLE_PLAN): lambda mp: then_no_plan(
+            mp, (AvoiderState(), scene(0.0), CFG)
+        ),
+        (State.CLEAR, Event.THREAT_CONFIRMED): lambda mp: (AvoiderState(), scene(0.0), CFG),
+        (State.CLEAR, Event.THREAT): lambda mp: (AvoiderState(), scene(0.0), cfg_slow),
+        (State.CLEAR, Event.NO_THREAT): lambda mp: (AvoiderState(), scene(0.0, (FAR,)), CFG),
+        # ALERT
+        (State.ALERT, Event.STALE): lambda mp: (alert(), scene(2.0, own_t=0.0), CFG),
+        (State.ALERT, Event.INELIGIBLE): lambda mp: (alert(), scene(0.1, **disarmed), CFG),
+        (State.ALERT, Event.NO_FLYABLE_PLAN): lambda mp: then_no_plan(
+            mp, (alert(), scene(0.1), CFG)
+        ),
+        (State.ALERT, Event.THREAT_CONFIRMED): lambda mp: (alert(), scene(0.1), CFG),
+        (State.ALERT, Event.THREAT): lambda mp: (alert(), scene(0.1), cfg_slow),
+        (State.ALERT, Event.FADING): lambda mp: (
+            replace(alert(), threat_ids=(), release_since_s=0.5),
+            scene(1.0, (FAR,)),
+            CFG,
+        ),
+        (State.ALERT, Event.NO_THREAT): lambda mp: (alert(), scene(0.1, (FAR,)), CFG),
+        # AVOIDING
+        (State.AVOIDING, Event.STALE): lambda mp: (avoiding(), ours(0.3, own_t=-1.0), CFG),
+        (State.AVOIDING, Event.OVERRIDE): lambda mp: (
+            avoiding(),
+            ours(0.3, mode="POSCTL", companion_mode=False, failsafe_gap_s=1.0),
+            CFG,
+        ),
+        (State.AVOIDING, Event.AUTOPILOT_FAILSAFE): lambda mp: (
+            avoiding(),
+            ours(0.3, mode="POSCTL", companion_mode=False, failsafe_gap_s=1.0, setpoint_gap_s=1.2),
+            CFG,
+        ),
+        (State.AVOIDING, Event.TAKEOVER_FAILED): lambda mp: (
+            avoiding(seen=False),
+            scene(3.5),
+            CFG,
+        ),
+        (State.AVOIDING, Event.REPLAN): lambda mp: (
+            avoiding(),
+            ours(1.5, (replace(HEAD_ON, velocity_m_s=np.array([-8.0, 3.0, 0.0])),)),
+            CFG,
+        ),
+        (State.AVOIDING, Event.NO_BETTER_PLAN): lambda mp: then_no_plan(
+            mp,
+            (
+                avoiding(),
+                ours(1.5, (replace(HEAD_ON, velocity_m_s=np.array([-8.0, 3.0, 0.0])),)),
+                CFG,
+            ),
+        ),
+        (State.AVOIDING, Event.CLEAR_TO_RESUME): lambda mp: (avoiding(), ours(0.3, ()), CFG),
+        (State.AVOIDING, Event.THREAT_CONFIRMED): lambda mp: (avoiding(), ours(0.3), CFG),
+        (State.AVOIDING, Event.THREAT): lambda mp: (
+            replace(avoiding(), threat_since_s=0.25),
+            ours(0.3),
+            replace(CFG, alert_confirm_s=0.5),
+        ),
+        (State.AVOIDING, Event.NO_THREAT): lambda mp: (
+            replace(avoiding(), threat_ids=()),
+            ours(0.3, (FAR, HEAD_ON), own_v=(8.0, 40.0, 0.0)),
+            CFG,
+        ),
+        # RECOVERING
+        (State.RECOVERING, Event.STALE): lambda mp: (recovering(), ours(1.0, own_t=0.0), CFG),
+        (State.RECOVERING, Event.OVERRIDE): lambda mp: (
+            recovering(),
+            ours(0.3, mode="POSCTL", companion_mode=False, failsafe_gap_s=1.0),
+            CFG,
+        ),
+        (State.RECOVERING, Event.AUTOPILOT_FAILSAFE): lambda mp: (
+            recovering(),
+            ours(0.3, mode="POSCTL", companion_mode=False, failsafe_gap_s=1.0, setpoint_gap_s=2.0),
+            CFG,
+        ),
+        (State.RECOVERING, Event.HANDED_BACK): lambda mp: (recovering(), scene(0.3, ()), CFG),
+        (State.RECOVERING, Event.INELIGIBLE): lambda mp: (
+            recovering(),
+            ours(0.3, **disarmed),
+            CFG,
+        ),
+        (State.RECOVERING, Event.NO_FLYABLE_PLAN): lambda mp: then_no_plan(
+            mp, (recovering(), ours(0.3), CFG)
+        ),
+        (State.RECOVERING, Event.THREAT_CONFIRMED): lambda mp: (recovering(), ours(0.3), CFG),
+        (State.RECOVERING, Event.THREAT): lambda mp: (
+            replace(recovering(), threat_since_s=0.25),
+            ours(0.3),
+            replace(CFG, alert_confirm_s=0.5),
+        ),
+        (State.RECOVERING, Event.NO_THREAT): lambda mp: (recovering(), ours(0.3, (FAR,)), CFG),
+        # SUSPENDED
+        (State.SUSPENDED, Event.STALE): lambda mp: (suspended(), ours(0.5, own_t=-1.0), CFG),
+        (State.SUSPENDED, Event.OVERRIDE): lambda mp: (
+            suspended(),
+            scene(0.5, mode="ALTCTL", failsafe_gap_s=1.0, setpoint_gap_s=0.4),
+            CFG,
+        ),
+        (State.SUSPENDED, Event.AUTOPILOT_FAILSAFE): lambda mp: (
+            suspended(),
+            scene(1.5, mode="POSCTL", failsafe_gap_s=1.0, setpoint_gap_s=1.3),
+            CFG,
+        ),
+        (State.SUSPENDED, Event.HOLD_OFF): lambda mp: (
+            suspended(resume_after_s=5.0),
+            ours(0.5),
+            CFG,
+        ),
+        (State.SUSPENDED, Event.CLEAR_TO_RESUME): lambda mp: (suspended(), ours(0.5, ()), CFG),
+        (State.SUSPENDED, Event.FADING): lambda mp: (
+            suspended(release_since_s=0.4, suspended_ours=False),
+            scene(0.5, (), mode="MISSION"),
+            CFG,
+        ),
+        (State.SUSPENDED, Event.INELIGIBLE): lambda mp: (suspended(), ours(0.5, **disarmed), CFG),
+        (State.SUSPENDED, Event.NO_FLYABLE_PLAN): lambda mp: then_no_plan(
+            mp, (suspended(), ours(0.5), CFG)
+        ),
+        (State.SUSPENDED, Event.THREAT_CONFIRMED): lambda mp: (suspended(), ours(0.5), CFG),
+        (State.SUSPENDED, Event.THREAT): lambda mp: (
+            suspended(threat_since_s=0.45),
+            ours(0.5),
+            replace(CFG, alert_confirm_s=0.5),
+        ),
+        (State.SUSPENDED, Event.NO_THREAT): lambda mp: (
+            suspended(threat_ids=(), suspended_ours=False),
+            scene(0.5, (FAR,), mode="MISSION"),
+            CFG,
+        ),
+        # YIELDED
+        (State.YIELDED, Event.STALE): lambda mp: (yielded(), scene(2.0, own_t=0.0), CFG),
+        (State.YIELDED, Event.STILL_YIELDED): lambda mp: (yielded(), scene(0.5), CFG),
+        (State.YIELDED, Event.FADING): lambda mp: (
+            replace(yielded(), release_since_s=0.4, threat_ids=()),
+            scene(0.5, (FAR,)),
+            CFG,
+        ),
+        (State.YIELDED, Event.INELIGIBLE): lambda mp: (
+            replace(yielded(), yielded_ids=()),
+            scene(0.5, **disarmed),
+            CFG,
+        ),
+        (State.YIELDED, Event.NO_FLYABLE_PLAN): lambda mp: then_no_plan(
+            mp, (replace(yielded(), yielded_ids=()), scene(0.5), CFG)
+        ),
+        (State.YIELDED, Event.THREAT_CONFIRMED): lambda mp: (
+            replace(yielded(), yielded_ids=()),
+            scene(0.5),
+            CFG,
+        ),
+        (State.YIELDED, Event.THREAT): lambda mp: (
+            replace(yielded(), yielded_ids=(), threat_since_s=0.45),
+            scene(0.5),
+            replace(CFG, alert_confirm_s=0.5),
+        ),
+        (State.YIELDED, Event.NO_THREAT): lambda mp: (
+            replace(yielded(), threat_ids=()),
+            scene(0.5, (FAR,)),
+            CFG,
+        ),
+    }
+    for s in State:
+        for e in INJECTED:
+            rows[(s, e)] = e
+    return rows
+
+
+ROWS = _rows()
+
+
+def _start(s: State) -> AvoiderState:
+    return {
+        State.CLEAR: AvoiderState,
+        State.ALERT: alert,
+        State.AVOIDING: avoiding,
+        State.RECOVERING: recovering,
+        State.SUSPENDED: suspended,
+        State.YIELDED: yielded,
+    }[s]()
+
+
+def test_every_row_has_a_walk():
+    assert set(ROWS) == set(TABLE)
+
+
+@pytest.mark.parametrize("pair", sorted(TABLE, key=lambda p: (p[0].value, p[1].value)), ids=str)
+def test_walk_the_row(pair, monkeypatch):
+    state, event = pair
+    how = ROWS[pair]
+    if isinstance(how, Event):
+        start = _start(state)
+        d, after = inject(how, scene(5.0, ()), start, CFG, "from outside")
+    else:
+        start, sc, cfg = how(monkeypatch)
+        assert start.state is state
+        d, after = step(sc, start, cfg)
+    assert d.event is event, d.reason
+    assert (d.state, d.action) == TABLE[pair]
+    assert after.state is d.state
+    if d.velocity_cmd_m_s is not None:
+        assert d.state in (State.AVOIDING, State.RECOVERING)
+        assert np.all(np.isfinite(d.velocity_cmd_m_s))
+    if d.state not in (State.AVOIDING, State.RECOVERING):
+        assert d.velocity_cmd_m_s is None
+
+
+# ----- behaviour ---------------------------------------------------------------------------
 
 
 def test_alert_then_take_over_after_the_confirmation_time():
-    cfg = AvoiderConfig(limits=LIM, alert_confirm_s=0.5)
-    d1, s1 = step(snap(0.0, tracks=[HEAD_ON], mode="MISSION"), AvoiderState(), cfg)
+    cfg = replace(CFG, alert_confirm_s=0.5)
+    d1, s1 = step(scene(0.0), AvoiderState(), cfg)
     assert (d1.state, d1.action) == (State.ALERT, Action.ANNOUNCE) and d1.threat_id == "X"
-    d2, s2 = step(snap(0.3, tracks=[HEAD_ON], mode="MISSION"), s1, cfg)
+    d2, s2 = step(scene(0.3), s1, cfg)
     assert d2.state is State.ALERT and d2.action is Action.NONE
-    d3, s3 = step(snap(0.6, tracks=[HEAD_ON], mode="MISSION"), s2, cfg)
+    d3, s3 = step(scene(0.6), s2, cfg)
     assert (d3.state, d3.action) == (State.AVOIDING, Action.TAKE_OVER)
     assert d3.restore_mode is None and s3.restore_mode == "MISSION"
     assert d3.velocity_cmd_m_s is not None and d3.plan.track_id == "X"
@@ -80,33 +375,179 @@ def test_alert_then_take_over_after_the_confirmation_time():
     [({"armed": False}, "disarmed"), ({"landed": True}, "landed"), ({"mode": "LAND"}, "mode LAND")],
 )
 def test_never_takes_over_an_ineligible_vehicle(vehicle, why):
-    cfg = AvoiderConfig(limits=LIM, alert_confirm_s=0.0)
     state = AvoiderState()
     for t in (0.0, 0.1, 0.2):
-        d, state = step(snap(t, tracks=[HEAD_ON], **vehicle), state, cfg)
+        d, state = step(scene(t, **vehicle), state, CFG)
         assert d.action is not Action.TAKE_OVER and d.velocity_cmd_m_s is None
     assert d.event is Event.INELIGIBLE and why in d.reason
 
 
-def test_stale_state_while_avoiding_stops_at_once():
-    cfg = AvoiderConfig(limits=LIM, alert_confirm_s=0.0, state_timeout_s=0.5)
-    _, st1 = step(snap(0.0, tracks=[HEAD_ON], mode="MISSION"), AvoiderState(), cfg)
-    assert st1.state is State.AVOIDING
-    stale = Snapshot(
-        0.7,
-        Ownship(0.1, np.zeros(3), np.array([8.0, 0, 0])),
-        VehicleStatus(mode="OFFBOARD", companion_mode=True),
-        (HEAD_ON,),
-    )
-    d, _ = step(stale, st1, cfg)
-    assert (d.event, d.action, d.state) == (Event.STALE, Action.STOP, State.YIELDED)
+def test_stale_state_stops_at_once_and_fresh_data_plans_again_from_where_the_vehicle_is():
+    s = avoiding()
+    d, s = step(ours(0.7, own_t=0.1), s, CFG)
+    assert (d.event, d.action, d.state) == (Event.STALE, Action.STOP, State.SUSPENDED)
     assert d.velocity_cmd_m_s is None and "0.60 s old" in d.reason
+    assert s.restore_mode == "MISSION"
+    # Data is fresh again and the threat is still there: a new plan, the vehicle taken again.
+    d, s = step(ours(1.0), s, CFG)
+    assert (d.event, d.action, d.state) == (
+        Event.THREAT_CONFIRMED,
+        Action.TAKE_OVER,
+        State.AVOIDING,
+    )
+    assert d.previous is State.SUSPENDED and d.velocity_cmd_m_s is not None
+    assert s.restore_mode == "MISSION"  # still the mission's, not the mode of the stop
 
 
-def test_the_table_is_the_only_place_transitions_are_listed():
-    # Every state is reachable from CLEAR and every commanding state can stop.
-    assert TABLE[(State.CLEAR, Event.THREAT)] == (State.ALERT, Action.ANNOUNCE)
-    for s in (State.AVOIDING,):
-        assert TABLE[(s, Event.STALE)][1] is Action.STOP
-        assert TABLE[(s, Event.OVERRIDE)][1] is Action.STOP
-    assert (State.YIELDED, Event.THREAT_CONFIRMED) not in TABLE  # no retake by default
+@pytest.mark.parametrize(
+    ("gap_s", "failsafe_s", "event", "state"),
+    [
+        (1.2, 1.0, Event.AUTOPILOT_FAILSAFE, State.SUSPENDED),  # PX4, setpoints stopped 1.2 s
+        (0.05, 1.0, Event.OVERRIDE, State.YIELDED),  # PX4, setpoints flowing: a pilot
+        (5.0, None, Event.OVERRIDE, State.YIELDED),  # ArduPilot: GUIDED never fails safe itself
+    ],
+)
+def test_the_failsafe_rule_tells_the_autopilot_from_a_pilot(gap_s, failsafe_s, event, state):
+    d, _s = step(
+        ours(
+            0.5,
+            mode="POSCTL",
+            companion_mode=False,
+            setpoint_gap_s=gap_s,
+            failsafe_gap_s=failsafe_s,
+        ),
+        avoiding(),
+        CFG,
+    )
+    assert (d.event, d.state, d.action) == (event, state, Action.STOP)
+    assert d.setpoint_gap_s == gap_s
+
+
+def test_after_the_autopilot_failsafe_the_vehicle_is_taken_again_and_handed_back_to_the_mission():
+    _, s = step(
+        ours(0.5, mode="POSCTL", companion_mode=False, setpoint_gap_s=1.2, failsafe_gap_s=1.0),
+        avoiding(),
+        CFG,
+    )
+    assert s.state is State.SUSPENDED and s.fallback_mode == "POSCTL"
+    d, s = step(scene(0.6, mode="POSCTL", failsafe_gap_s=1.0, setpoint_gap_s=1.3), s, CFG)
+    assert (d.action, d.state) == (Action.TAKE_OVER, State.AVOIDING)
+    assert s.restore_mode == "MISSION"
+
+
+def test_a_pilot_changing_mode_while_suspended_after_a_failsafe_is_a_pilot():
+    _, s = step(
+        ours(0.5, mode="POSCTL", companion_mode=False, setpoint_gap_s=1.2, failsafe_gap_s=1.0),
+        avoiding(),
+        CFG,
+    )
+    d, s = step(
+        scene(0.6, (), own_t=-5, mode="ALTCTL", setpoint_gap_s=9.0, failsafe_gap_s=1.0), s, CFG
+    )
+    assert d.event is Event.STALE  # stale first...
+    d, s = step(scene(0.7, (), mode="ALTCTL", setpoint_gap_s=9.0, failsafe_gap_s=1.0), s, CFG)
+    assert (d.event, d.state) == (Event.OVERRIDE, State.YIELDED)  # ... then the pilot's choice
+
+
+def test_a_refused_take_over_is_tried_again_after_the_retry_delay():
+    s = avoiding(seen=False)
+    d, s = step(scene(3.5), s, CFG)
+    assert (d.event, d.state) == (Event.TAKEOVER_FAILED, State.SUSPENDED)
+    d, s = step(scene(4.0), s, CFG)
+    assert d.event is Event.HOLD_OFF and d.velocity_cmd_m_s is None
+    d, s = step(scene(4.6), s, CFG)
+    assert (d.action, d.state) == (Action.TAKE_OVER, State.AVOIDING)
+
+
+def test_the_threat_passing_while_suspended_hands_the_vehicle_back():
+    d, _s = step(ours(0.5, ()), suspended(), CFG)
+    assert (d.event, d.state, d.action) == (
+        Event.CLEAR_TO_RESUME,
+        State.RECOVERING,
+        Action.HAND_BACK,
+    )
+    assert d.restore_mode == "MISSION"
+
+
+def test_shutdown_while_avoiding_relinquishes_with_the_mode_to_restore():
+    d, s = inject(Event.SHUTDOWN, ours(1.0), avoiding(), CFG, "stopping")
+    assert (d.state, d.action, d.restore_mode) == (State.CLEAR, Action.RELINQUISH, "MISSION")
+    assert s.restore_mode is None and s.plan is None
+
+
+def test_an_internal_error_suspends_and_planning_resumes_after_the_delay():
+    d, s = inject(Event.INTERNAL_ERROR, ours(1.0), avoiding(), CFG, "boom")
+    assert (d.state, d.action) == (State.SUSPENDED, Action.STOP)
+    d, s = step(ours(1.5), s, CFG)
+    assert d.event is Event.HOLD_OFF
+    d, s = step(ours(2.1), s, CFG)
+    assert d.action is Action.TAKE_OVER
+
+
+def test_no_better_plan_is_not_asked_for_again_every_tick(monkeypatch):
+    start = avoiding()
+    no_plan(monkeypatch)
+    turned = (replace(HEAD_ON, velocity_m_s=np.array([-8.0, 3.0, 0.0])),)
+    d, s = step(ours(1.5, turned), start, CFG)
+    assert d.event is Event.NO_BETTER_PLAN
+    d, s = step(ours(1.6, turned), s, CFG)
+    assert d.event is not Event.NO_BETTER_PLAN  # the next try waits replan_min_interval_s
+
+
+def test_the_plan_says_which_way_the_vehicle_itself_turns():
+    s = avoiding()
+    plan = s.plan
+    v0 = np.array([8.0, 0.0, 0.0])
+    after = plan.aim.own_velocity_after_m_s
+    cross = v0[0] * after[1] - v0[1] * after[0]  # > 0: a right turn in NED
+    assert plan.turn_word == ("right" if cross > 0 else "left")
+    assert math.copysign(1.0, plan.heading_shift_rad) == math.copysign(1.0, cross)
+
+
+# ----- no sequence of scenes breaks it -----------------------------------------------------
+
+tick = st.fixed_dictionaries(
+    {
+        "dt": st.floats(0.02, 1.5),
+        "stale": st.booleans(),
+        "mode": st.sampled_from(["MISSION", "OFFBOARD", "POSCTL", "LAND", ""]),
+        "armed": st.booleans(),
+        "heartbeat": st.booleans(),
+        "gap": st.floats(0.0, 3.0),
+        "track_dx": st.floats(-200, 400),
+        "track_dy": st.floats(-50, 50),
+        "track": st.booleans(),
+    }
+)
+
+
+@settings(max_examples=60)
+@given(st.lists(tick, min_size=1, max_size=40))
+def test_no_sequence_of_scenes_reaches_a_pair_outside_the_table(ticks):
+    s, t = AvoiderState(), 0.0
+    for k in ticks:
+        t += k["dt"]
+        tracks = (
+            (Track("X", np.array([k["track_dx"], k["track_dy"], 0.0]), np.array([-8.0, 0, 0]), 10),)
+            if k["track"]
+            else ()
+        )
+        sc = Scene.of(
+            t,
+            Ownship(t - (1.0 if k["stale"] else 0.0), np.zeros(3), np.array([8.0, 0, 0])),
+            VehicleStatus(
+                armed=k["armed"],
+                mode=k["mode"],
+                companion_mode=k["mode"] == "OFFBOARD",
+                heartbeat_ok=k["heartbeat"],
+                setpoint_gap_s=k["gap"],
+                failsafe_gap_s=1.0,
+            ),
+            tracks,
+            ownship_radius_m=5.0,
+        )
+        d, s = step(sc, s, CFG)
+        assert (d.previous, d.event) in TABLE
+        if d.velocity_cmd_m_s is not None:
+            v = d.velocity_cmd_m_s
+            assert np.all(np.isfinite(v)) and np.linalg.norm(v) <= LIM.max_speed_m_s + 1e-9

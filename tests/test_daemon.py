@@ -109,7 +109,7 @@ async def test_intruder_dropping_out_and_coming_back_is_predicted_through_the_ga
     )
     result = await fly_live(config, speedup=SPEEDUP, duration_s=90)
     check(result)
-    assert result.daemon.world.seen_ids == {"A00001"}
+    assert set(result.daemon.world.seen_ids) == {"A00001"}
 
 
 @pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
@@ -183,7 +183,7 @@ async def test_pilot_takeover_while_avoiding_is_obeyed_and_not_fought(flavour):
     assert set(after) == {"POSCTL" if flavour == "px4" else "LOITER"}  # never retaken
     yielded = [d for d in result.decisions if d.event.value == "override"]
     assert yielded and yielded[0].t_s - fired[0] < 0.5
-    assert any("yielding: mode changed to" in t for t in result.daemon.statustexts)
+    assert any("chosen by a pilot or GCS" in t for t in result.daemon.statustexts)
     # No setpoint after the yield: the mock saw none once the vehicle was the pilot's.
     assert result.daemon.streaming is False
 
@@ -222,7 +222,7 @@ async def test_stale_ownship_state_stops_the_setpoints_at_once():
     # bound allows for the mock and the daemon sharing one event loop at 20x real time, where
     # 30 ms of the loop busy elsewhere is 0.6 s of vehicle time.
     assert 0.4 <= stale[0].t_s - cut[0] <= 1.2
-    assert "angleshift: stopped commanding: stale state" in result.daemon.statustexts
+    assert any(t.startswith("angleshift: stopped: position") for t in result.daemon.statustexts)
     assert result.daemon.streaming is False
     # The autopilot's own failsafe then applies: PX4 leaves OFFBOARD for Position.
     assert result.truth.mode[-1] == "POSCTL"
@@ -245,11 +245,13 @@ async def test_lost_heartbeat_stops_the_setpoints():
 
 
 @pytest.mark.parametrize(
-    ("mock", "why"),
-    [({"start": "landed"}, "disarmed"), ({"mode": "RTL"}, "mode RTL")],
+    ("mock", "altitude_m", "why"),
+    [({"start": "landed"}, 0, "disarmed"), ({"mode": "MANUAL"}, 30, "mode MANUAL")],
 )
-async def test_never_takes_over_when_disarmed_landed_or_in_an_excluded_mode(mock, why):
-    config = mission_north([body("HEADON", [300, 1, -30], [-8, 0, 0])], duration=30, mock=mock)
+async def test_never_takes_over_when_disarmed_landed_or_in_an_excluded_mode(mock, altitude_m, why):
+    # An intruder straight at the vehicle, wherever it is: a threat it may not act on.
+    intruder = body("HEADON", [200, 1, -altitude_m], [-8, 0, 0])
+    config = mission_north([intruder], duration=30, mock=mock)
     result = await fly_live(config, speedup=SPEEDUP)
     assert not result.took_over and result.daemon.setpoints_sent == 0
     assert any(why in d.reason for d in result.decisions if d.event.value == "ineligible")

@@ -15,6 +15,7 @@ from dataclasses import replace
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from companion.core.pipeline import Output
 from companion.offline.live import fly_live
 from companion.offline.replay import replay
 from companion.service.config import CompanionConfig, RecordingConfig, SigningConfig
@@ -112,7 +113,7 @@ async def test_notify_ready_watchdog_cadence_stall_and_stopping(tmp_path):
                 raise RuntimeError("stalled decision loop")
 
             daemon.pipeline.decide = broken  # the reader goes on, decisions stop
-            daemon.pipeline.feed = lambda msg: ([], None)
+            daemon.pipeline.feed = lambda msg, wall_s=None: Output()
             stalled.append(time.monotonic())
 
     config = mission_north(ENCOUNTERS["head_on"])

@@ -15,8 +15,9 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from companion.core.ingest import Ingest, TrafficReport
-from companion.core.world import World
+from companion.core.ingest import Ingest, IngestSettings, TrafficReport
+from companion.core.scene import TrackSource
+from companion.core.world import World, WorldSettings
 from companion.service.config import ConfigError, config_from_dict, load_config
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -153,7 +154,7 @@ def _adsb(codec, **over):
 
 def test_impossible_adsb_values_are_rejected_counted_and_named(caplog):
     codec = mav.MAVLink(None, 1, 1)
-    ing = Ingest(ownship_icao=0xC0FFEE)
+    ing = Ingest(IngestSettings(ownship_icao=0xC0FFEE))
     good = ing(_adsb(codec))
     assert isinstance(good[0], TrafficReport)
     np.testing.assert_allclose(good[0].velocity_m_s, [0.0, 10.0, 0.0], atol=1e-9)  # east
@@ -176,11 +177,10 @@ def test_impossible_adsb_values_are_rejected_counted_and_named(caplog):
 
 
 def test_track_table_is_bounded_and_evicts_the_farthest():
-    w = World(max_tracks=3, track_timeout_s=5.0)
+    w = World(WorldSettings(max_tracks=3, track_timeout_s=5.0))
     w.origin = (47.0, 8.0, 500.0)
     for i, north_m in enumerate((100, 2000, 300, 400)):
         lat = 47.0 + north_m / 111_195.0
-        w.update(TrafficReport(f"T{i}", "adsb", lat, 8.0, 500.0, np.zeros(3), 0.0), 10.0)
+        w.update(TrafficReport(f"T{i}", TrackSource.ADSB, lat, 8.0, 500.0, np.zeros(3), 0.0), 10.0)
     assert set(w.tracks) == {"T0", "T2", "T3"} and w.evicted == 1
-    snap = w.snapshot(16.0, 3.0)
-    assert snap.tracks == ()  # all older than track_timeout_s
+    assert w.scene(16.0).ids == ()  # all older than track_timeout_s

@@ -8,13 +8,20 @@
   setpoints (SET_ATTITUDE_TARGET): a bank angle for the turn the velocity command needs, held
   within the bank and load-factor limits, pitch for the climb, thrust for the speed.
 
-Mode numbers come from pymavlink's tables.
+Mode numbers come from pymavlink's tables. The adapters build message objects; the link packs
+and signs them.
+
+The autopilots differ in how they end a companion's control by themselves, which is how the
+avoider tells their failsafe from a pilot (``failsafe_gap_s``): PX4 leaves OFFBOARD for its
+COM_OBL_RC_ACT mode once no setpoint has arrived for COM_OF_LOSS_T (1 s by default; read from
+the vehicle at connection); ArduPilot's GUIDED stops obeying a velocity or attitude target
+after GUID_TIMEOUT but keeps the mode, so every change out of GUIDED is someone else's.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -30,11 +37,30 @@ VELOCITY_TYPE_MASK = 0b0000_1101_1100_0111
 ATTITUDE_TYPE_MASK = 0b0000_0111
 
 
-@dataclass(frozen=True)
+PX4_OFFBOARD_LOSS_DEFAULT_S = 1.0
+"""PX4's COM_OF_LOSS_T default, used until the vehicle's own value is read."""
+
+
+@dataclass
 class Adapter:
     flavour: str
     """px4 or ardupilot."""
     fixed_wing: bool
+    params: dict[str, float] = field(default_factory=dict)
+    """Parameters read from the vehicle (PARAM_VALUE), by name."""
+
+    @property
+    def failsafe_gap_s(self) -> float | None:
+        """Seconds without setpoints after which the autopilot leaves the companion's mode by
+        itself; None if it never does."""
+        if self.flavour != "px4":
+            return None
+        return self.params.get("COM_OF_LOSS_T", PX4_OFFBOARD_LOSS_DEFAULT_S)
+
+    @property
+    def params_wanted(self) -> tuple[str, ...]:
+        """The parameters the companion reads at connection."""
+        return ("COM_OF_LOSS_T",) if self.flavour == "px4" else ("GUID_TIMEOUT",)
 
     @property
     def companion_mode(self) -> str:
@@ -60,18 +86,17 @@ class Adapter:
         number = next((n for n, name in table.items() if name == mode), None)
         return None if number is None else (float(base), float(number), 0.0)
 
-    def set_mode(self, codec, target_system: int, mode: str):
+    def set_mode(self, target_system: int, mode: str):
         """COMMAND_LONG DO_SET_MODE for ``mode`` (None if unknown)."""
         p = self.mode_params(mode)
         if p is None:
             return None
-        return codec.command_long_encode(
+        return mav.MAVLink_command_long_message(
             target_system, mav.MAV_COMP_ID_AUTOPILOT1, mav.MAV_CMD_DO_SET_MODE, 0, *p, 0, 0, 0, 0
         )
 
     def setpoint(
         self,
-        codec,
         target_system: int,
         time_boot_ms: int,
         velocity_m_s: NDArray,
@@ -88,7 +113,7 @@ class Adapter:
             roll, pitch, yaw, thrust = velocity_to_attitude(
                 v, own_velocity_m_s, limits, max_bank_rad, time_constant_s
             )
-            return codec.set_attitude_target_encode(
+            return mav.MAVLink_set_attitude_target_message(
                 time_boot_ms,
                 target_system,
                 mav.MAV_COMP_ID_AUTOPILOT1,
@@ -99,7 +124,7 @@ class Adapter:
                 0.0,
                 thrust,
             )
-        return codec.set_position_target_local_ned_encode(
+        return mav.MAVLink_set_position_target_local_ned_message(
             time_boot_ms,
             target_system,
             mav.MAV_COMP_ID_AUTOPILOT1,

@@ -1,60 +1,82 @@
-"""The avoider: one pure decision step, ``step(snapshot, state, config) -> (decision, state)``.
+"""The avoider: one pure decision step, ``step(scene, state, config) -> (decision, state)``.
 
-Rules (each tick, in this order, the first that applies names the event):
+Read it in this order: the states, the events, the actions; the rules, which name the event
+of a tick (the first that fires, in order); the table, which maps (state, event) to (next
+state, action); and ``step()``, which consults the table and does what the action says. Nothing
+else moves the state: a shutdown and an internal error are events too (``inject``), and a pair
+that is not in the table raises ``TransitionError``.
 
-1. STALE: the ownship state is older than ``state_timeout_s``, or the vehicle's heartbeat is
-   lost. While commanding, stop at once and say so (the autopilot's own failsafe then applies).
-2. OVERRIDE: while the companion commands, the vehicle leaves the companion's mode without the
-   companion asking (a pilot, a GCS, or an autopilot failsafe): yield at once, and do not retake
-   the vehicle for that encounter unless ``retake_after_pilot_override``.
-   TAKEOVER_FAILED: the vehicle has not shown the companion's mode ``takeover_timeout_s`` after
-   the take-over began (the autopilot refused it): stop and say so.
-3. HANDED_BACK: while recovering, the vehicle shows the mode it was handed back to.
-4. INELIGIBLE: the vehicle is disarmed, landed, or in an excluded mode (takeoff, landing, ...):
-   never take over.
-5. REPLAN: while avoiding, the binding intruder's velocity has changed by more than
-   ``replan_velocity_tolerance_m_s``, or a new threat conflicts with the current manoeuvre.
-6. CLEAR_TO_RESUME: while avoiding, the aim point is reached (or passed) and the velocity the
-   vehicle had when taken over conflicts with no track within the horizon.
-7. THREAT_CONFIRMED / THREAT / NO_THREAT: a track's closest approach falls inside the alert
-   radius within the alert horizon (a threat), for ``alert_confirm_s`` (confirmed). A threat
-   ends only when its closest approach is outside the wider release radius for
-   ``clear_hysteresis_s`` (hysteresis: a track on the cone's edge does not make it chatter).
+The rules, in order:
 
-The table below maps (state, event) to (next state, action); ``step`` consults it and decides
-nothing else. The guidance maths (cone, aim point, parameter synthesis, eq 13) is in
-``guidance``; this module only sequences it.
+1. STALE: no ownship state, the ownship state is older than ``state_timeout_s``, or the
+   vehicle's heartbeat is lost. While commanding: stop at once (the autopilot's own failsafe
+   then applies) and SUSPEND: a stop is not the end of the encounter.
+2. OVERRIDE / AUTOPILOT_FAILSAFE: the vehicle left the companion's mode without the companion
+   asking. It was the autopilot's own setpoint-loss failsafe when the autopilot is one that
+   leaves the mode by itself (PX4: OFFBOARD is left after COM_OF_LOSS_T without setpoints) and
+   the companion's setpoints had stopped for at least that long: then suspend and plan again
+   once the data is fresh. Otherwise (ArduPilot, whose GUIDED timeout keeps the mode, or PX4
+   while the setpoints flowed) a pilot or a GCS took the vehicle: yield, and do not take it
+   again for that encounter unless ``retake_after_pilot_override``.
+3. TAKEOVER_FAILED: the vehicle has not shown the companion's mode ``takeover_timeout_s``
+   after the take-over began (the autopilot refused it): stop, suspend, try again after
+   ``takeover_retry_s`` while the threat lasts.
+4. HANDED_BACK: while recovering, the vehicle shows the mode it was handed back to.
+5. HOLD_OFF: suspended, and the retry delay has not passed.
+6. STILL_YIELDED: yielded to a pilot, and a track of that encounter is still closing.
+7. REPLAN / NO_BETTER_PLAN: while avoiding, the binding intruder's velocity changed by more
+   than ``replan_velocity_tolerance_m_s``, or a new threat conflicts with the manoeuvre; at
+   most every ``replan_min_interval_s``.
+8. CLEAR_TO_RESUME: avoiding with the aim point reached (or escaping, or the track gone), or
+   suspended with no threat left and the vehicle still the companion's (or in the mode the
+   autopilot's failsafe put it in), and the course to resume conflicts with no track.
+9. INELIGIBLE / NO_FLYABLE_PLAN / THREAT_CONFIRMED / THREAT / FADING / NO_THREAT: a track's
+   closest approach falls inside its alert radius within the alert horizon (a threat), for
+   ``alert_confirm_s`` (confirmed); a confirmed threat is acted on only when the vehicle is
+   eligible (armed, airborne, not in an excluded mode) and a plan is flyable. A threat ends
+   only when its closest approach is outside the wider release radius for
+   ``clear_hysteresis_s`` (FADING meanwhile).
+
+The guidance maths (cone, aim point, parameter synthesis, eq 13) is in ``guidance``, the
+planning over a scene in ``companion.core.planning``; this module only sequences them.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from enum import StrEnum
 
 import numpy as np
 from numpy.typing import NDArray
 
-from guidance.aim import (
-    HORIZONTAL_BASIS,
-    AimChoice,
-    AimPoint,
-    Plane,
-    choose_aim_point,
-    escape_velocity,
+from companion.core.planning import (
+    Plan,
+    avoidance_command,
+    plan_avoidance,
+    plan_summary,
+    recovery_command,
 )
-from guidance.cone import closest_approach
-from guidance.engagement import law_state
-from guidance.law import (
-    PAPER_NAV_GAIN,
-    LawParameters,
-    b1_bounds,
-    paper_b1_per_s,
-    paper_parameters,
-    plain_pn_parameters,
-)
-from guidance.limits import VehicleLimits, limit_velocity, shape_command
-from guidance.synthesis import Synthesis, SynthesisConfig, synthesize
+from companion.core.scene import Scene, TrackSource
+from companion.core.settings import AvoiderConfig, Logic
+from companion.core.threats import Threat, conflicts, find_threats, most_urgent, still_closing
+
+__all__ = [
+    "TABLE",
+    "Action",
+    "AvoiderConfig",
+    "AvoiderState",
+    "Cause",
+    "Decision",
+    "Event",
+    "Logic",
+    "State",
+    "TransitionError",
+    "inject",
+    "plan_summary",
+    "step",
+]
 
 
 class State(StrEnum):
@@ -62,181 +84,136 @@ class State(StrEnum):
     ALERT = "alert"
     AVOIDING = "avoiding"
     RECOVERING = "recovering"
+    SUSPENDED = "suspended"
+    """Stopped by a fault (stale data, a lost heartbeat, the autopilot's failsafe, a refused
+    take-over, an internal error) in the middle of an encounter: planning again when it can."""
     YIELDED = "yielded"
+    """A pilot or a GCS took the vehicle: hands off for the rest of that encounter."""
 
 
 class Event(StrEnum):
+    SHUTDOWN = "shutdown"
+    INTERNAL_ERROR = "internal_error"
     STALE = "stale"
     OVERRIDE = "override"
+    AUTOPILOT_FAILSAFE = "autopilot_failsafe"
     TAKEOVER_FAILED = "takeover_failed"
     HANDED_BACK = "handed_back"
-    INELIGIBLE = "ineligible"
+    HOLD_OFF = "hold_off"
+    STILL_YIELDED = "still_yielded"
     REPLAN = "replan"
+    NO_BETTER_PLAN = "no_better_plan"
     CLEAR_TO_RESUME = "clear_to_resume"
+    INELIGIBLE = "ineligible"
+    NO_FLYABLE_PLAN = "no_flyable_plan"
     THREAT_CONFIRMED = "threat_confirmed"
     THREAT = "threat"
+    FADING = "fading"
     NO_THREAT = "no_threat"
 
 
 class Action(StrEnum):
     NONE = "none"
     ANNOUNCE = "announce"  # an alert starts: tell the GCS
-    TAKE_OVER = "take_over"  # plan, take the vehicle, command
+    TAKE_OVER = "take_over"  # plan, take the vehicle (again), command
     COMMAND = "command"  # keep commanding the plan
-    REPLAN = "replan"  # plan again from here, keep commanding
-    HAND_BACK = "hand_back"  # restore the previous mode
+    REPLAN = "replan"  # a new plan from here, keep commanding
+    HAND_BACK = "hand_back"  # restore the mode the vehicle was taken from
     STOP = "stop"  # stop commanding at once (and say why)
-    RELEASE = "release"  # forget the encounter
+    RELEASE = "release"  # the encounter is over: forget it
+    RELINQUISH = "relinquish"  # the service stops: stop commanding, restore the mode if ours
 
 
-# The transition table: (state, event) -> (next state, action). Pairs not listed keep the state
-# with no action.
+class Cause(StrEnum):
+    """Why the data was judged stale."""
+
+    NO_OWNSHIP = "no_ownship"
+    STATE_TIMEOUT = "state_timeout"
+    HEARTBEAT_LOST = "heartbeat_lost"
+
+
+class TransitionError(RuntimeError):
+    """A (state, event) pair the table does not list: a bug in the rules or the table."""
+
+
+# ----- the table ---------------------------------------------------------------------------
+
+_S, _E, _A = State, Event, Action
+
 TABLE: dict[tuple[State, Event], tuple[State, Action]] = {
-    (State.CLEAR, Event.THREAT): (State.ALERT, Action.ANNOUNCE),
-    (State.CLEAR, Event.THREAT_CONFIRMED): (State.AVOIDING, Action.TAKE_OVER),
-    (State.ALERT, Event.THREAT_CONFIRMED): (State.AVOIDING, Action.TAKE_OVER),
-    (State.ALERT, Event.NO_THREAT): (State.CLEAR, Action.RELEASE),
-    (State.ALERT, Event.STALE): (State.ALERT, Action.NONE),
-    (State.AVOIDING, Event.THREAT): (State.AVOIDING, Action.COMMAND),
-    (State.AVOIDING, Event.THREAT_CONFIRMED): (State.AVOIDING, Action.COMMAND),
-    (State.AVOIDING, Event.NO_THREAT): (State.AVOIDING, Action.COMMAND),
-    (State.AVOIDING, Event.INELIGIBLE): (State.AVOIDING, Action.COMMAND),
-    (State.AVOIDING, Event.REPLAN): (State.AVOIDING, Action.REPLAN),
-    (State.AVOIDING, Event.CLEAR_TO_RESUME): (State.RECOVERING, Action.HAND_BACK),
-    (State.AVOIDING, Event.OVERRIDE): (State.YIELDED, Action.STOP),
-    (State.AVOIDING, Event.STALE): (State.YIELDED, Action.STOP),
-    (State.AVOIDING, Event.TAKEOVER_FAILED): (State.YIELDED, Action.STOP),
-    (State.RECOVERING, Event.HANDED_BACK): (State.CLEAR, Action.RELEASE),
-    (State.RECOVERING, Event.THREAT_CONFIRMED): (State.AVOIDING, Action.TAKE_OVER),
-    (State.RECOVERING, Event.OVERRIDE): (State.CLEAR, Action.RELEASE),
-    (State.RECOVERING, Event.STALE): (State.CLEAR, Action.STOP),
-    (State.YIELDED, Event.NO_THREAT): (State.CLEAR, Action.RELEASE),
+    # CLEAR: watching.
+    (_S.CLEAR, _E.SHUTDOWN): (_S.CLEAR, _A.NONE),
+    (_S.CLEAR, _E.INTERNAL_ERROR): (_S.CLEAR, _A.NONE),
+    (_S.CLEAR, _E.STALE): (_S.CLEAR, _A.NONE),
+    (_S.CLEAR, _E.INELIGIBLE): (_S.CLEAR, _A.NONE),
+    (_S.CLEAR, _E.NO_FLYABLE_PLAN): (_S.ALERT, _A.ANNOUNCE),
+    (_S.CLEAR, _E.THREAT_CONFIRMED): (_S.AVOIDING, _A.TAKE_OVER),
+    (_S.CLEAR, _E.THREAT): (_S.ALERT, _A.ANNOUNCE),
+    (_S.CLEAR, _E.NO_THREAT): (_S.CLEAR, _A.NONE),
+    # ALERT: a threat, not (yet) acted on.
+    (_S.ALERT, _E.SHUTDOWN): (_S.CLEAR, _A.RELEASE),
+    (_S.ALERT, _E.INTERNAL_ERROR): (_S.ALERT, _A.NONE),
+    (_S.ALERT, _E.STALE): (_S.ALERT, _A.NONE),
+    (_S.ALERT, _E.INELIGIBLE): (_S.ALERT, _A.NONE),
+    (_S.ALERT, _E.NO_FLYABLE_PLAN): (_S.ALERT, _A.NONE),
+    (_S.ALERT, _E.THREAT_CONFIRMED): (_S.AVOIDING, _A.TAKE_OVER),
+    (_S.ALERT, _E.THREAT): (_S.ALERT, _A.NONE),
+    (_S.ALERT, _E.FADING): (_S.ALERT, _A.NONE),
+    (_S.ALERT, _E.NO_THREAT): (_S.CLEAR, _A.RELEASE),
+    # AVOIDING: the vehicle is the companion's (or being taken).
+    (_S.AVOIDING, _E.SHUTDOWN): (_S.CLEAR, _A.RELINQUISH),
+    (_S.AVOIDING, _E.INTERNAL_ERROR): (_S.SUSPENDED, _A.STOP),
+    (_S.AVOIDING, _E.STALE): (_S.SUSPENDED, _A.STOP),
+    (_S.AVOIDING, _E.OVERRIDE): (_S.YIELDED, _A.STOP),
+    (_S.AVOIDING, _E.AUTOPILOT_FAILSAFE): (_S.SUSPENDED, _A.STOP),
+    (_S.AVOIDING, _E.TAKEOVER_FAILED): (_S.SUSPENDED, _A.STOP),
+    (_S.AVOIDING, _E.REPLAN): (_S.AVOIDING, _A.REPLAN),
+    (_S.AVOIDING, _E.NO_BETTER_PLAN): (_S.AVOIDING, _A.COMMAND),
+    (_S.AVOIDING, _E.CLEAR_TO_RESUME): (_S.RECOVERING, _A.HAND_BACK),
+    (_S.AVOIDING, _E.THREAT_CONFIRMED): (_S.AVOIDING, _A.COMMAND),
+    (_S.AVOIDING, _E.THREAT): (_S.AVOIDING, _A.COMMAND),
+    (_S.AVOIDING, _E.NO_THREAT): (_S.AVOIDING, _A.COMMAND),
+    # RECOVERING: handing back, streaming toward the course until the mode shows.
+    (_S.RECOVERING, _E.SHUTDOWN): (_S.CLEAR, _A.RELINQUISH),
+    (_S.RECOVERING, _E.INTERNAL_ERROR): (_S.SUSPENDED, _A.STOP),
+    (_S.RECOVERING, _E.STALE): (_S.SUSPENDED, _A.STOP),
+    (_S.RECOVERING, _E.OVERRIDE): (_S.CLEAR, _A.RELEASE),
+    (_S.RECOVERING, _E.AUTOPILOT_FAILSAFE): (_S.SUSPENDED, _A.STOP),
+    (_S.RECOVERING, _E.HANDED_BACK): (_S.CLEAR, _A.RELEASE),
+    (_S.RECOVERING, _E.INELIGIBLE): (_S.RECOVERING, _A.COMMAND),
+    (_S.RECOVERING, _E.NO_FLYABLE_PLAN): (_S.RECOVERING, _A.COMMAND),
+    (_S.RECOVERING, _E.THREAT_CONFIRMED): (_S.AVOIDING, _A.TAKE_OVER),
+    (_S.RECOVERING, _E.THREAT): (_S.RECOVERING, _A.COMMAND),
+    (_S.RECOVERING, _E.NO_THREAT): (_S.RECOVERING, _A.COMMAND),
+    # SUSPENDED: stopped by a fault, the encounter goes on.
+    (_S.SUSPENDED, _E.SHUTDOWN): (_S.CLEAR, _A.RELINQUISH),
+    (_S.SUSPENDED, _E.INTERNAL_ERROR): (_S.SUSPENDED, _A.NONE),
+    (_S.SUSPENDED, _E.STALE): (_S.SUSPENDED, _A.NONE),
+    (_S.SUSPENDED, _E.OVERRIDE): (_S.YIELDED, _A.NONE),
+    (_S.SUSPENDED, _E.AUTOPILOT_FAILSAFE): (_S.SUSPENDED, _A.NONE),
+    (_S.SUSPENDED, _E.HOLD_OFF): (_S.SUSPENDED, _A.NONE),
+    (_S.SUSPENDED, _E.CLEAR_TO_RESUME): (_S.RECOVERING, _A.HAND_BACK),
+    (_S.SUSPENDED, _E.INELIGIBLE): (_S.SUSPENDED, _A.NONE),
+    (_S.SUSPENDED, _E.NO_FLYABLE_PLAN): (_S.SUSPENDED, _A.NONE),
+    (_S.SUSPENDED, _E.THREAT_CONFIRMED): (_S.AVOIDING, _A.TAKE_OVER),
+    (_S.SUSPENDED, _E.THREAT): (_S.SUSPENDED, _A.NONE),
+    (_S.SUSPENDED, _E.FADING): (_S.SUSPENDED, _A.NONE),
+    (_S.SUSPENDED, _E.NO_THREAT): (_S.CLEAR, _A.RELEASE),
+    # YIELDED: a pilot or a GCS has the vehicle.
+    (_S.YIELDED, _E.SHUTDOWN): (_S.CLEAR, _A.RELEASE),
+    (_S.YIELDED, _E.INTERNAL_ERROR): (_S.YIELDED, _A.NONE),
+    (_S.YIELDED, _E.STALE): (_S.YIELDED, _A.NONE),
+    (_S.YIELDED, _E.STILL_YIELDED): (_S.YIELDED, _A.NONE),
+    (_S.YIELDED, _E.INELIGIBLE): (_S.YIELDED, _A.NONE),
+    (_S.YIELDED, _E.NO_FLYABLE_PLAN): (_S.YIELDED, _A.NONE),
+    (_S.YIELDED, _E.THREAT_CONFIRMED): (_S.AVOIDING, _A.TAKE_OVER),
+    (_S.YIELDED, _E.THREAT): (_S.YIELDED, _A.NONE),
+    (_S.YIELDED, _E.FADING): (_S.YIELDED, _A.NONE),
+    (_S.YIELDED, _E.NO_THREAT): (_S.CLEAR, _A.RELEASE),
 }
 
 
-class Logic(StrEnum):
-    """The guidance flown once the vehicle is taken. Only ``angleshift`` is for flight; the
-    others fly the same sequencing (alert, take-over, hand-back) with the logics it is compared
-    against in ``angleshift evaluate``."""
-
-    ANGLESHIFT = "angleshift"
-    """Eq 13 with synthesised parameters (or fixed ones), every threat's cone, shaped commands."""
-    PAPER = "paper"
-    """Eq 13 with the paper's rules (N = 4, b1 from the eq 20 band), the most urgent threat
-    only, commands sent as the law gives them (the paper's "offered wholly")."""
-    PLAIN_PN = "plain_pn"
-    """Proportional navigation toward the same B without eq 13's decaying term."""
-    GREEDY_VO = "greedy_vo"
-    """Turn at the load-factor limit onto the nearest edge of the most urgent threat's cone,
-    recomputed every tick."""
-
-
-RETAKE_TABLE = {(State.YIELDED, Event.THREAT_CONFIRMED): (State.AVOIDING, Action.TAKE_OVER)}
-"""Added to TABLE when ``retake_after_pilot_override`` is set."""
-
-
-@dataclass(frozen=True)
-class AvoiderConfig:
-    """Everything the avoider decides with. Units in the names."""
-
-    limits: VehicleLimits = field(default_factory=VehicleLimits)
-    ownship_radius_m: float = 5.0
-    separation_margin_m: float = 10.0
-    alert_horizon_s: float = 30.0
-    alert_confirm_s: float = 0.5
-    clear_hysteresis_s: float = 2.0
-    replan_velocity_tolerance_m_s: float = 1.5
-    allow_vertical: bool = False
-    tie_side: int = 1
-    velocity_time_constant_s: float = 0.3
-    """The autopilot's velocity response: a setpoint never implies more than the load factor
-    through it."""
-    state_timeout_s: float = 0.5
-    takeover_timeout_s: float = 3.0
-    recover_load_fraction: float = 0.5
-    """Turning back toward the course is flown at this fraction of the load-factor limit."""
-    replan_min_interval_s: float = 1.0
-    retake_after_pilot_override: bool = False
-    excluded_modes: tuple[str, ...] = ("LAND", "TAKEOFF", "RTL", "QLAND", "AUTOLAND")
-    resume: bool = True
-    fixed_nav_gain: float | None = None
-    fixed_b1_per_s: float | None = None
-    fixed_side: int | None = None
-    synthesis: SynthesisConfig = field(default_factory=SynthesisConfig)
-    logic: Logic = Logic.ANGLESHIFT
-
-    @property
-    def shapes_commands(self) -> bool:
-        """Whether setpoints are shaped to the load-factor limit through the vehicle's
-        response (the paper and plain PN send the law's velocity as it is)."""
-        return self.logic in (Logic.ANGLESHIFT, Logic.GREEDY_VO)
-
-    @property
-    def alert_radius_extra_m(self) -> float:
-        """Half the margin: converged on the tangent of R + margin, the closest approach sits
-        half a margin outside the alert radius."""
-        return 0.5 * self.separation_margin_m
-
-    @property
-    def release_radius_extra_m(self) -> float:
-        return 0.75 * self.separation_margin_m
-
-
-@dataclass(frozen=True)
-class Ownship:
-    """Ownship state at vehicle time t_s: NED m, m/s, yaw rad."""
-
-    t_s: float
-    position_m: NDArray[np.float64]
-    velocity_m_s: NDArray[np.float64]
-    yaw_rad: float | None = None
-
-
-@dataclass(frozen=True)
-class Track:
-    """A track predicted to the snapshot time: NED m, m/s; radius its own protected radius."""
-
-    id: str
-    position_m: NDArray[np.float64]
-    velocity_m_s: NDArray[np.float64]
-    radius_m: float
-    source: str = "adsb"
-
-
-@dataclass(frozen=True)
-class VehicleStatus:
-    armed: bool = True
-    landed: bool = False
-    mode: str = ""
-    companion_mode: bool = False
-    """The vehicle shows the companion's own mode (PX4 OFFBOARD, ArduPilot GUIDED)."""
-    heartbeat_ok: bool = True
-
-
-@dataclass(frozen=True)
-class Snapshot:
-    """The world at one vehicle time."""
-
-    t_s: float
-    ownship: Ownship | None
-    vehicle: VehicleStatus
-    tracks: tuple[Track, ...] = ()
-
-
-@dataclass(frozen=True)
-class Plan:
-    """An engagement: eq 13 toward the aim point, and what it was chosen from."""
-
-    aim: AimPoint
-    choice_reason: str
-    params: LawParameters
-    b1_bounds: tuple[float, float]
-    synthesis: Synthesis | None
-    start_s: float
-    track_id: str
-    track_velocity_m_s: NDArray[np.float64]
-    reached_s: float | None = None
-    escape: bool = False
+# ----- values ------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -248,6 +225,7 @@ class AvoiderState:
     threat_ids: tuple[str, ...] = ()
     plan: Plan | None = None
     restore_mode: str | None = None
+    """The mode the vehicle was taken from: the hand-back restores it (kept across stops)."""
     resume_velocity_m_s: NDArray[np.float64] | None = None
     last_command_m_s: NDArray[np.float64] | None = None
     companion_mode_seen: bool = False
@@ -255,36 +233,67 @@ class AvoiderState:
     yielded_ids: tuple[str, ...] = ()
     """Tracks of the encounter the companion yielded: it is over only when they all open."""
     last_plan_s: float = -math.inf
+    resume_after_s: float = -math.inf
+    """Suspended: no new take-over before this vehicle time."""
+    suspended_ours: bool = False
+    """Suspended while the vehicle showed the companion's mode."""
+    fallback_mode: str | None = None
+    """The mode the autopilot's own failsafe put the vehicle in after the companion stopped."""
 
 
 @dataclass(frozen=True)
 class Decision:
-    """What one tick decided, and why (for logs, the GCS and replay)."""
+    """What one tick decided, and why: structured fields for the session, the logs, the GCS
+    and the replay; ``reason`` is prose for people."""
 
     t_s: float
     state: State
+    previous: State
     event: Event
     action: Action
-    velocity_cmd_m_s: NDArray[np.float64] | None
-    """Velocity setpoint, NED m/s, or None: send nothing."""
-    restore_mode: str | None
     reason: str
-    threat_id: str | None = None
-    cpa_distance_m: float | None = None
-    cpa_time_s: float | None = None
+    velocity_cmd_m_s: NDArray[np.float64] | None = None
+    """Velocity setpoint, NED m/s, or None: send nothing."""
+    restore_mode: str | None = None
+    """While recovering, or when the service relinquishes: the mode to ask for."""
+    vehicle_mode: str = ""
+    """The mode the vehicle showed at this tick."""
+    cause: Cause | None = None
+    """For STALE: what was stale."""
+    state_age_s: float | None = None
+    setpoint_gap_s: float | None = None
+    """For AUTOPILOT_FAILSAFE and OVERRIDE: how long the companion's setpoints had stopped."""
+    threat: Threat | None = None
+    threat_source: TrackSource | None = None
+    threat_number: int = 0
     plan: Plan | None = None
     phase: str = ""
-    """While avoiding: "law" (eq 13 toward B), "tangent" (B reached, holding it), "escape",
-    or "edge" (the greedy velocity-obstacle comparison logic)."""
+    """While commanding: "law", "tangent", "escape", "edge" or "recover"."""
     sight_angle_rad: float | None = None
     """In-plane sight angle to B while the law runs (eq 13's theta_Bu)."""
     psi_cmd_rad: float | None = None
     """The relative-velocity angle eq 13 commands."""
-    transition: bool = False
+
+    @property
+    def transition(self) -> bool:
+        """Whether this tick changed the state or did more than keep commanding."""
+        return self.state is not self.previous or self.action not in (Action.NONE, Action.COMMAND)
+
+    @property
+    def threat_id(self) -> str | None:
+        return None if self.threat is None else self.threat.id
+
+    @property
+    def cpa_distance_m(self) -> float | None:
+        return None if self.threat is None else self.threat.cpa_distance_m
+
+    @property
+    def cpa_time_s(self) -> float | None:
+        return None if self.threat is None else self.threat.cpa_time_s
 
     def summary(self) -> dict:
         """A flat, JSON-ready view of the decision."""
-        out = {
+        out: dict = {
             "t_s": round(self.t_s, 3),
             "state": self.state.value,
             "event": self.event.value,
@@ -293,300 +302,450 @@ class Decision:
         }
         if self.velocity_cmd_m_s is not None:
             out["velocity_cmd_m_s"] = [round(float(x), 4) for x in self.velocity_cmd_m_s]
-        if self.threat_id is not None:
-            out["threat"] = self.threat_id
-        if self.cpa_distance_m is not None:
-            out["cpa_distance_m"] = round(self.cpa_distance_m, 2)
-            out["cpa_time_s"] = round(self.cpa_time_s or 0.0, 2)
+        if self.threat is not None:
+            out["threat"] = self.threat.id
+            out["cpa_distance_m"] = round(self.threat.cpa_distance_m, 2)
+            out["cpa_time_s"] = round(self.threat.cpa_time_s, 2)
         if self.phase:
             out["phase"] = self.phase
         if self.plan is not None and self.action in (Action.TAKE_OVER, Action.REPLAN):
             out["plan"] = plan_summary(self.plan)
         if self.restore_mode:
             out["restore_mode"] = self.restore_mode
+        if self.cause is not None:
+            out["cause"] = self.cause.value
         return out
 
 
-def plan_summary(plan: Plan) -> dict:
-    """The plan as the reports show it: aim point, side, shift, law parameters."""
-    p = plan.params
-    side = (
-        {1: "right", -1: "left"}
-        if plan.aim.basis.plane is Plane.HORIZONTAL
-        else {1: "down", -1: "up"}
+# ----- the rules ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Fired:
+    event: Event
+    reason: str
+    threat: Threat | None = None
+    plan: Plan | None = None
+    cause: Cause | None = None
+    state_age_s: float | None = None
+
+
+class _Tick:
+    """What the rules of one tick share: the scene, the state, the config and the threats on
+    the current velocity (computed once)."""
+
+    def __init__(self, scene: Scene, st: AvoiderState, cfg: AvoiderConfig) -> None:
+        self.scene, self.st, self.cfg = scene, st, cfg
+        self.threats: list[Threat] = []
+        if scene.ownship is not None and scene.count:
+            # Hysteresis: a track already a threat is released only outside the release radius.
+            extra = np.array(
+                [
+                    cfg.release_radius_extra_m if i in st.threat_ids else cfg.alert_radius_extra_m
+                    for i in scene.ids
+                ]
+            )
+            self.threats = find_threats(scene, extra, cfg.alert_horizon_s)
+        self.best = most_urgent(self.threats)
+        ids = tuple(t.id for t in self.threats)
+        if st.state is State.AVOIDING and st.plan is not None:
+            # While avoiding, the binding track stays a threat until the hand-back decides.
+            ids = tuple(dict.fromkeys((*ids, st.plan.track_id)))
+        self.threat_ids = ids
+
+    @property
+    def eligible(self) -> bool:
+        v = self.scene.vehicle
+        return v.armed and not v.landed and v.mode not in self.cfg.excluded_modes
+
+    def ineligible_why(self) -> str:
+        v = self.scene.vehicle
+        return "disarmed" if not v.armed else "landed" if v.landed else f"mode {v.mode}"
+
+
+def _stale(k: _Tick) -> _Fired | None:
+    own, v, t = k.scene.ownship, k.scene.vehicle, k.scene.t_s
+    commanding = k.st.state in (State.AVOIDING, State.RECOVERING)
+    tail = ": stopped commanding" if commanding else ""
+    if own is None:
+        return _Fired(Event.STALE, "no ownship state" + tail, cause=Cause.NO_OWNSHIP)
+    if not v.heartbeat_ok:
+        return _Fired(Event.STALE, "vehicle heartbeat lost" + tail, cause=Cause.HEARTBEAT_LOST)
+    age = t - own.t_s
+    if age > k.cfg.state_timeout_s:
+        why = f"ownship state {age:.2f} s old (> {k.cfg.state_timeout_s} s)"
+        return _Fired(Event.STALE, why + tail, cause=Cause.STATE_TIMEOUT, state_age_s=age)
+    return None
+
+
+def _failsafe_or_pilot(k: _Tick, what: str) -> _Fired:
+    """Who took the companion's mode away: the autopilot's own setpoint-loss failsafe, or a
+    pilot or GCS (see rule 2)."""
+    v = k.scene.vehicle
+    gap = v.setpoint_gap_s
+    if v.failsafe_gap_s is not None and gap >= v.failsafe_gap_s:
+        why = (
+            f"{what}: {v.mode} after {gap:.1f} s without setpoints (autopilot failsafe at "
+            f"{v.failsafe_gap_s:g} s): will plan again"
+        )
+        return _Fired(Event.AUTOPILOT_FAILSAFE, why)
+    return _Fired(Event.OVERRIDE, f"{what}: mode changed to {v.mode} by a pilot or GCS")
+
+
+def _mode_lost(k: _Tick) -> _Fired | None:
+    st, v = k.st, k.scene.vehicle
+    if v.companion_mode or not v.mode:
+        return None
+    if st.state is State.AVOIDING and st.companion_mode_seen:
+        return _failsafe_or_pilot(k, "left the companion's mode")
+    if st.state is State.RECOVERING and v.mode not in (st.restore_mode, st.fallback_mode):
+        return _failsafe_or_pilot(k, "during the hand-back")
+    if st.state is State.SUSPENDED and v.mode != st.fallback_mode:
+        if st.fallback_mode is not None:
+            return _Fired(Event.OVERRIDE, f"mode changed to {v.mode} by a pilot or GCS")
+        if st.suspended_ours:
+            return _failsafe_or_pilot(k, "while suspended")
+    return None
+
+
+def _takeover_failed(k: _Tick) -> _Fired | None:
+    st, v, cfg = k.st, k.scene.vehicle, k.cfg
+    if st.companion_mode_seen or v.companion_mode:
+        return None
+    if k.scene.t_s - st.since_s <= cfg.takeover_timeout_s:
+        return None
+    return _Fired(
+        Event.TAKEOVER_FAILED,
+        f"vehicle still in {v.mode} {cfg.takeover_timeout_s:g} s after the take-over: "
+        f"stopped commanding, trying again in {cfg.takeover_retry_s:g} s",
     )
-    out = {
-        "track": plan.track_id,
-        "plane": plan.aim.basis.plane.value,
-        "side": side[plan.aim.side] if not plan.escape else "away",
-        "angle_shift_rad": round(plan.aim.angle_shift_rad, 5),
-        "theta0_rad": round(p.theta0_rad, 5),
-        "psi0_rad": round(p.psi0_rad, 5),
-        "N": p.nav_gain,
-        "c": round(p.c_rad, 5),
-        "b0": round(p.b0_rad, 5),
-        "b1": round(p.b1_per_s, 5),
-        "b1_bounds": [round(b, 5) if math.isfinite(b) else None for b in plan.b1_bounds],
-        "t_reach_s": round(plan.aim.t_reach_s, 3),
-        "aim_choice": plan.choice_reason,
-    }
-    if plan.synthesis is not None:
-        out["synthesis"] = plan.synthesis.reason
-        out["predicted_peak_load_factor_g"] = round(plan.synthesis.predicted_peak_load_factor_g, 4)
-        out["feasible"] = plan.synthesis.feasible
-    return out
 
 
-# ----- the step --------------------------------------------------------------------------
+def _handed_back(k: _Tick) -> _Fired | None:
+    if k.scene.vehicle.mode == k.st.restore_mode:
+        return _Fired(Event.HANDED_BACK, f"handed back to {k.scene.vehicle.mode}")
+    return None
 
 
-def step(snap: Snapshot, st: AvoiderState, cfg: AvoiderConfig) -> tuple[Decision, AvoiderState]:
-    """One decision at vehicle time ``snap.t_s``."""
-    # The threats on the current velocity, once per tick (the event and the timers use them).
-    current = _threats(snap, st, cfg, snap.ownship.velocity_m_s) if snap.ownship is not None else []
-    event, why, threat = _event(snap, st, cfg, current)
-    table = TABLE | RETAKE_TABLE if cfg.retake_after_pilot_override else TABLE
-    nxt, action = table.get((st.state, event), (st.state, Action.NONE))
-    if action is Action.TAKE_OVER and not _eligible(snap, cfg):
-        nxt, action = State.ALERT, Action.NONE  # a threat we may not act on: keep watching
-    new = _track_timers(snap, st, cfg, current)
-    new = _update(new, state=nxt, since_s=snap.t_s if nxt is not st.state else st.since_s)
+def _hold_off(k: _Tick) -> _Fired | None:
+    if k.scene.t_s < k.st.resume_after_s:
+        return _Fired(Event.HOLD_OFF, "suspended: waiting before trying again", k.best)
+    return None
+
+
+def _still_yielded(k: _Tick) -> _Fired | None:
+    if k.cfg.retake_after_pilot_override or not still_closing(k.scene, k.st.yielded_ids):
+        return None
+    return _Fired(Event.STILL_YIELDED, "yielded: the encounter goes on", k.best)
+
+
+def _replan(k: _Tick) -> _Fired | None:
+    st, scene, cfg = k.st, k.scene, k.cfg
+    plan = st.plan
+    if plan is None or plan.escape or scene.t_s - st.last_plan_s < cfg.replan_min_interval_s:
+        return None
+    row = scene.index(plan.track_id)
+    why = None
+    if row is not None:
+        change = scene.velocity_m_s[row] - plan.track_velocity_m_s
+        if float(np.sqrt(change @ change)) > cfg.replan_velocity_tolerance_m_s:
+            why = f"{plan.track_id} manoeuvred: re-planning"
+    if why is None:
+        # A track the plan did not clear: the same test the aim choice passed (alert radius,
+        # alert horizon), so that a re-plan is not asked for again and again.
+        on_course = find_threats(
+            scene,
+            cfg.alert_radius_extra_m,
+            cfg.alert_horizon_s,
+            plan.aim.own_velocity_after_m_s,
+        )
+        new = [t for t in on_course if t.id != plan.track_id]
+        if not new:
+            return None
+        why = f"new threat {new[0].id}: re-planning"
+    fresh, how = plan_avoidance(scene, k.threat_ids, cfg)
+    if fresh is None:
+        return _Fired(Event.NO_BETTER_PLAN, f"{why}; no better aim point: keeping the plan")
+    return _Fired(Event.REPLAN, f"{why}; {how}", k.best, plan=fresh)
+
+
+def _clear_to_resume(k: _Tick) -> _Fired | None:
+    st, scene, cfg, v = k.st, k.scene, k.cfg, k.scene.vehicle
+    if not cfg.resume:
+        return None
+    resume = st.resume_velocity_m_s
+    if resume is None:
+        resume = scene.ownship.velocity_m_s
+    if st.state is State.AVOIDING:
+        plan = st.plan
+        done = plan is None or plan.reached_s is not None or plan.escape
+        if not (done or scene.index(plan.track_id) is None):
+            return None
+    else:  # suspended: the threat has passed while the companion was stopped
+        ours = v.companion_mode or (st.fallback_mode is not None and v.mode == st.fallback_mode)
+        if k.threats or st.restore_mode is None or not ours or not k.eligible:
+            return None
+    if conflicts(scene, resume, cfg.separation_margin_m, cfg.alert_horizon_s):
+        return None
+    return _Fired(Event.CLEAR_TO_RESUME, "clear of conflict: handing back")
+
+
+def _threat_text(best: Threat) -> str:
+    return f"{best.id}: closest approach {best.cpa_distance_m:.1f} m in {best.cpa_time_s:.1f} s"
+
+
+def _confirmed(k: _Tick) -> bool:
+    since = k.st.threat_since_s if k.st.threat_since_s is not None else k.scene.t_s
+    return k.best is not None and k.scene.t_s - since >= k.cfg.alert_confirm_s - 1e-9
+
+
+def _threat_while_avoiding(k: _Tick) -> _Fired:
+    if k.best is None:
+        return _Fired(Event.NO_THREAT, "no threat")
+    event = Event.THREAT_CONFIRMED if _confirmed(k) else Event.THREAT
+    return _Fired(event, _threat_text(k.best), k.best)
+
+
+def _fading(k: _Tick) -> _Fired | None:
+    st = k.st
+    if k.best is not None or st.release_since_s is None:
+        return None
+    if k.scene.t_s - st.release_since_s >= k.cfg.clear_hysteresis_s:
+        return None
+    return _Fired(Event.FADING, "threat fading (hysteresis)")
+
+
+def _threat(k: _Tick) -> _Fired:
+    best = k.best
+    if best is None:
+        return _Fired(Event.NO_THREAT, "no threat")
+    if not _confirmed(k):
+        return _Fired(Event.THREAT, _threat_text(best), best)
+    if not k.eligible:
+        return _Fired(Event.INELIGIBLE, f"{k.ineligible_why()}: never taking over", best)
+    plan, how = plan_avoidance(k.scene, k.threat_ids, k.cfg)
+    if plan is None:
+        return _Fired(Event.NO_FLYABLE_PLAN, f"no flyable aim point: {how}", best)
+    return _Fired(Event.THREAT_CONFIRMED, how, best, plan=plan)
+
+
+@dataclass(frozen=True)
+class Rule:
+    """One rule: the states it applies in, the events it can name, and the test."""
+
+    name: str
+    states: frozenset[State]
+    events: frozenset[Event]
+    fire: Callable[[_Tick], _Fired | None]
+
+
+_ALL = frozenset(State)
+
+RULES: tuple[Rule, ...] = (
+    Rule("stale", _ALL, frozenset({Event.STALE}), _stale),
+    Rule(
+        "mode_lost",
+        frozenset({State.AVOIDING, State.RECOVERING, State.SUSPENDED}),
+        frozenset({Event.OVERRIDE, Event.AUTOPILOT_FAILSAFE}),
+        _mode_lost,
+    ),
+    Rule(
+        "takeover_failed",
+        frozenset({State.AVOIDING}),
+        frozenset({Event.TAKEOVER_FAILED}),
+        _takeover_failed,
+    ),
+    Rule(
+        "handed_back", frozenset({State.RECOVERING}), frozenset({Event.HANDED_BACK}), _handed_back
+    ),
+    Rule("hold_off", frozenset({State.SUSPENDED}), frozenset({Event.HOLD_OFF}), _hold_off),
+    Rule(
+        "still_yielded",
+        frozenset({State.YIELDED}),
+        frozenset({Event.STILL_YIELDED}),
+        _still_yielded,
+    ),
+    Rule(
+        "replan",
+        frozenset({State.AVOIDING}),
+        frozenset({Event.REPLAN, Event.NO_BETTER_PLAN}),
+        _replan,
+    ),
+    Rule(
+        "clear_to_resume",
+        frozenset({State.AVOIDING, State.SUSPENDED}),
+        frozenset({Event.CLEAR_TO_RESUME}),
+        _clear_to_resume,
+    ),
+    Rule(
+        "threat_while_avoiding",
+        frozenset({State.AVOIDING}),
+        frozenset({Event.THREAT_CONFIRMED, Event.THREAT, Event.NO_THREAT}),
+        _threat_while_avoiding,
+    ),
+    Rule(
+        "fading",
+        frozenset({State.ALERT, State.YIELDED, State.SUSPENDED}),
+        frozenset({Event.FADING}),
+        _fading,
+    ),
+    Rule(
+        "threat",
+        _ALL - {State.AVOIDING},
+        frozenset(
+            {
+                Event.INELIGIBLE,
+                Event.NO_FLYABLE_PLAN,
+                Event.THREAT_CONFIRMED,
+                Event.THREAT,
+                Event.NO_THREAT,
+            }
+        ),
+        _threat,
+    ),
+)
+"""In order: the first that fires names the tick's event (in every state one of the last
+two always fires)."""
+
+INJECTED = frozenset({Event.SHUTDOWN, Event.INTERNAL_ERROR})
+"""Events that come from outside a tick (``inject``)."""
+
+
+# ----- the step ----------------------------------------------------------------------------
+
+
+def step(scene: Scene, st: AvoiderState, cfg: AvoiderConfig) -> tuple[Decision, AvoiderState]:
+    """One decision at vehicle time ``scene.t_s``."""
+    k = _Tick(scene, st, cfg)
+    fired = None
+    for rule in RULES:
+        if st.state in rule.states:
+            fired = rule.fire(k)
+            if fired is not None:
+                break
+    assert fired is not None  # the last rule always fires
+    return _transition(k, fired)
+
+
+def inject(
+    event: Event, scene: Scene, st: AvoiderState, cfg: AvoiderConfig, reason: str
+) -> tuple[Decision, AvoiderState]:
+    """A decision on an event from outside the tick: SHUTDOWN or INTERNAL_ERROR."""
+    if event not in INJECTED:
+        raise ValueError(f"{event} is a tick's event, not one to inject")
+    k = _Tick(scene, st, cfg)
+    return _transition(k, _Fired(event, reason))
+
+
+def _transition(k: _Tick, fired: _Fired) -> tuple[Decision, AvoiderState]:
+    scene, st, cfg = k.scene, k.st, k.cfg
+    t = scene.t_s
+    try:
+        nxt, action = TABLE[(st.state, fired.event)]
+    except KeyError:
+        raise TransitionError(f"no transition for ({st.state}, {fired.event})") from None
+    new = _timers(k) if scene.ownship is not None else st
+    changes: dict = {}
+    if nxt is not st.state:
+        changes["since_s"] = t
+    vehicle = scene.vehicle
     if action is Action.TAKE_OVER:
-        new = _update(new, companion_mode_seen=snap.vehicle.companion_mode)
-    elif new.state is State.AVOIDING and snap.vehicle.companion_mode:
-        new = _update(new, companion_mode_seen=True)
-    command = None
-    phase = ""
-    restore = None
-    if action is Action.TAKE_OVER:
-        new, why = _plan(snap, new, cfg, restore_mode=snap.vehicle.mode, why=why)
-        if new.plan is None:
-            # Nothing flyable: keep the alert up, do not take the vehicle.
-            new = replace(new, state=State.ALERT, since_s=snap.t_s)
-            action = Action.NONE
+        own = scene.ownship
+        changes.update(
+            plan=fired.plan,
+            last_plan_s=t,
+            companion_mode_seen=vehicle.companion_mode,
+            restore_mode=st.restore_mode or vehicle.mode or None,
+            resume_velocity_m_s=(
+                st.resume_velocity_m_s
+                if st.resume_velocity_m_s is not None
+                else own.velocity_m_s.copy()
+            ),
+            resume_after_s=-math.inf,
+        )
     elif action is Action.REPLAN:
-        new, why = _plan(snap, new, cfg, restore_mode=st.restore_mode, why=why)
-    law_angles: tuple[float | None, float | None] = (None, None)
-    if new.state is State.AVOIDING and new.plan is not None and snap.ownship is not None:
-        command, phase, law_angles, new = _command(snap, new, cfg)
-    elif new.state is State.RECOVERING and snap.ownship is not None:
-        # Until the vehicle shows the restored mode, keep streaming (PX4 would otherwise fail
-        # safe out of OFFBOARD): head back toward the course it was taken from.
-        target = new.resume_velocity_m_s
-        if target is None:
-            target = snap.ownship.velocity_m_s
-        gentle = replace(
-            cfg.limits, max_load_factor_g=cfg.recover_load_fraction * cfg.limits.max_load_factor_g
+        changes.update(plan=fired.plan, last_plan_s=t)
+    elif fired.event is Event.NO_BETTER_PLAN:
+        changes["last_plan_s"] = t  # try again after the interval, not every tick
+    if nxt in (State.AVOIDING, State.RECOVERING) and vehicle.companion_mode:
+        changes.setdefault("companion_mode_seen", True)
+    if nxt is State.SUSPENDED and st.state is not State.SUSPENDED:
+        delay = {
+            Event.TAKEOVER_FAILED: cfg.takeover_retry_s,
+            Event.INTERNAL_ERROR: cfg.error_retry_s,
+        }.get(fired.event, 0.0)
+        changes.update(
+            resume_after_s=t + delay,
+            suspended_ours=vehicle.companion_mode,
+            plan=None,
+            last_command_m_s=None,
         )
-        command = shape_command(
-            target, snap.ownship.velocity_m_s, gentle, cfg.velocity_time_constant_s
-        )
-    if new.state is State.YIELDED and st.state is not State.YIELDED:
+    if fired.event is Event.AUTOPILOT_FAILSAFE:
+        changes.update(fallback_mode=vehicle.mode, suspended_ours=True)
+    if nxt is State.YIELDED and st.state is not State.YIELDED:
+        # The pilot's mode is now the one to come back to, should a retake be configured.
         ids = st.threat_ids + ((st.plan.track_id,) if st.plan is not None else ())
-        new = _update(new, yielded_ids=tuple(dict.fromkeys(ids)))
-    if new.state is State.CLEAR:
-        new = _update(new, yielded_ids=())
-    if new.state in (State.CLEAR, State.YIELDED):
-        new = _update(new, plan=None, last_command_m_s=None)
-    if action is Action.RELEASE:
-        new = _update(new, restore_mode=None, resume_velocity_m_s=None)
-    if new.state is State.RECOVERING:
+        changes.update(
+            yielded_ids=tuple(dict.fromkeys(ids)),
+            plan=None,
+            last_command_m_s=None,
+            restore_mode=None,
+            resume_velocity_m_s=None,
+            fallback_mode=None,
+        )
+    if action in (Action.RELEASE, Action.RELINQUISH):
+        changes.update(
+            restore_mode=None,
+            resume_velocity_m_s=None,
+            fallback_mode=None,
+            plan=None,
+            last_command_m_s=None,
+            yielded_ids=(),
+            suspended_ours=False,
+        )
+    new = _update(new, state=nxt, **changes)
+    command = None
+    if nxt is State.AVOIDING and new.plan is not None and scene.ownship is not None:
+        command = avoidance_command(scene, new.plan, new.last_command_m_s, cfg)
+        new = replace(new, plan=command.plan, last_command_m_s=command.velocity_m_s)
+    elif nxt is State.RECOVERING and scene.ownship is not None:
+        command = recovery_command(scene, new.resume_velocity_m_s, cfg)
+    restore = None
+    if nxt is State.RECOVERING:
         restore = new.restore_mode
-    best = threat
+    elif action is Action.RELINQUISH:
+        restore = st.restore_mode
+    threat = fired.threat if fired.threat is not None else k.best
+    row = scene.index(threat.id) if threat is not None else None
     decision = Decision(
-        t_s=snap.t_s,
-        state=new.state,
-        event=event,
+        t_s=t,
+        state=nxt,
+        previous=st.state,
+        event=fired.event,
         action=action,
-        velocity_cmd_m_s=command,
+        reason=fired.reason,
+        velocity_cmd_m_s=None if command is None else command.velocity_m_s,
         restore_mode=restore,
-        reason=why,
-        threat_id=None if best is None else best[0],
-        cpa_distance_m=None if best is None else best[1],
-        cpa_time_s=None if best is None else best[2],
+        vehicle_mode=vehicle.mode,
+        cause=fired.cause,
+        state_age_s=fired.state_age_s,
+        setpoint_gap_s=(
+            vehicle.setpoint_gap_s
+            if fired.event in (Event.AUTOPILOT_FAILSAFE, Event.OVERRIDE)
+            else None
+        ),
+        threat=threat,
+        threat_source=None if row is None else scene.sources[row],
+        threat_number=0 if row is None else scene.numbers[row],
         plan=new.plan,
-        phase=phase,
-        sight_angle_rad=law_angles[0],
-        psi_cmd_rad=law_angles[1],
-        transition=nxt is not st.state or action not in (Action.NONE, Action.COMMAND),
+        phase="" if command is None else command.phase,
+        sight_angle_rad=None if command is None else command.sight_angle_rad,
+        psi_cmd_rad=None if command is None else command.psi_cmd_rad,
     )
     return decision, new
 
 
-def _eligible(snap: Snapshot, cfg: AvoiderConfig) -> bool:
-    v = snap.vehicle
-    return v.armed and not v.landed and v.mode not in cfg.excluded_modes
-
-
-def _event(snap: Snapshot, st: AvoiderState, cfg: AvoiderConfig, threats: list):
-    """The event of this tick (rules 1-7 of the module docstring), its reason, and the most
-    urgent threat (id, cpa distance, cpa time) if any."""
-    v = snap.vehicle
-    commanding = st.state is State.AVOIDING
-    own = snap.ownship
-    if own is None or snap.t_s - own.t_s > cfg.state_timeout_s or not v.heartbeat_ok:
-        if own is None:
-            why = "no ownship state"
-        elif not v.heartbeat_ok:
-            why = "vehicle heartbeat lost"
-        else:
-            why = f"ownship state {snap.t_s - own.t_s:.2f} s old (> {cfg.state_timeout_s} s)"
-        return Event.STALE, why + (": stopped commanding" if commanding else ""), None
-    if commanding and st.companion_mode_seen and not v.companion_mode:
-        return Event.OVERRIDE, f"mode changed to {v.mode} by someone else: yielding", None
-    if (
-        commanding
-        and not st.companion_mode_seen
-        and not v.companion_mode
-        and snap.t_s - st.since_s > cfg.takeover_timeout_s
-    ):
-        return (
-            Event.TAKEOVER_FAILED,
-            (
-                f"vehicle still in {v.mode} {cfg.takeover_timeout_s} s after the take-over: "
-                "stopped commanding"
-            ),
-            None,
-        )
-    if st.state is State.RECOVERING:
-        if v.mode == st.restore_mode:
-            return Event.HANDED_BACK, f"handed back to {v.mode}", None
-        if not v.companion_mode and v.mode and v.mode != st.restore_mode:
-            return Event.OVERRIDE, f"mode changed to {v.mode} during hand-back", None
-    best = min(threats, key=lambda x: x[2]) if threats else None
-    if (
-        st.state is State.YIELDED
-        and not cfg.retake_after_pilot_override
-        and _still_closing(snap, own, st.yielded_ids)
-    ):
-        return Event.THREAT, "yielded: the encounter goes on", best
-    if not commanding and not _eligible(snap, cfg) and st.state is not State.ALERT:
-        state = "disarmed" if not v.armed else "landed" if v.landed else f"mode {v.mode}"
-        return Event.INELIGIBLE, f"{state}: never taking over", best
-    if commanding and st.plan is not None:
-        plan = st.plan
-        tr = next((t for t in snap.tracks if t.id == plan.track_id), None)
-        may_replan = snap.t_s - st.last_plan_s >= cfg.replan_min_interval_s and not plan.escape
-        if (
-            may_replan
-            and tr is not None
-            and np.linalg.norm(tr.velocity_m_s - plan.track_velocity_m_s)
-            > cfg.replan_velocity_tolerance_m_s
-        ):
-            return Event.REPLAN, f"{tr.id} manoeuvred: re-planning", best
-        # A track the plan did not clear: the same test the aim choice passed (alert radius,
-        # alert horizon), so that a re-plan is not asked for again and again.
-        on_course = _threats(
-            snap, st, cfg, plan.aim.own_velocity_after_m_s, extra_m=cfg.alert_radius_extra_m
-        )
-        new = [t for t in on_course if t[0] != plan.track_id]
-        if new and may_replan:
-            return Event.REPLAN, f"new threat {new[0][0]}: re-planning", best
-        if (plan.reached_s is not None or plan.escape or tr is None) and cfg.resume:
-            resume = (
-                st.resume_velocity_m_s if st.resume_velocity_m_s is not None else own.velocity_m_s
-            )
-            if not _conflicts(snap, cfg, resume):
-                return Event.CLEAR_TO_RESUME, "clear of conflict: handing back", best
-    since = st.threat_since_s if st.threat_since_s is not None else snap.t_s
-    confirmed = best is not None and snap.t_s - since >= cfg.alert_confirm_s - 1e-9
-    if best is not None:
-        txt = f"{best[0]}: closest approach {best[1]:.1f} m in {best[2]:.1f} s"
-        return (Event.THREAT_CONFIRMED if confirmed else Event.THREAT), txt, best
-    if (
-        st.state in (State.ALERT, State.YIELDED)
-        and st.release_since_s is not None
-        and snap.t_s - st.release_since_s < cfg.clear_hysteresis_s
-    ):
-        return Event.THREAT, "threat fading (hysteresis)", None
-    return Event.NO_THREAT, "no threat", None
-
-
-def _still_closing(snap: Snapshot, own: Ownship, ids: tuple[str, ...]) -> bool:
-    """Whether any of the tracks ``ids`` is still there and closing on the ownship."""
-    for t in snap.tracks:
-        if t.id in ids:
-            rel = t.position_m - own.position_m
-            if float(rel @ (own.velocity_m_s - t.velocity_m_s)) > 0.0:
-                return True
-    return False
-
-
-def _radii(snap: Snapshot, cfg: AvoiderConfig) -> NDArray[np.float64]:
-    return np.array([cfg.ownship_radius_m + t.radius_m for t in snap.tracks])
-
-
-def _threats(
-    snap: Snapshot,
-    st: AvoiderState,
-    cfg: AvoiderConfig,
-    own_vel,
-    extra_m: float | None = None,
-) -> list[tuple[str, float, float]]:
-    """(id, cpa distance m, cpa time s) of each threat on the given ownship velocity: inside
-    the protected radius plus ``extra_m`` (default: the alert radius, or the release radius
-    for a track already a threat) within the alert horizon."""
-    if not snap.tracks or snap.ownship is None:
-        return []
-    own = snap.ownship
-    pos = np.array([t.position_m for t in snap.tracks])
-    vel = np.array([t.velocity_m_s for t in snap.tracks])
-    radius = _radii(snap, cfg)
-    rel_p, rel_v = pos - own.position_m, np.asarray(own_vel) - vel
-    ca = closest_approach(rel_p, rel_v)
-    # A track already opening is past its closest approach: not a threat, however near (else
-    # an escape, once the intruder opens, would hand back and take over again and again).
-    opening = (rel_p * rel_v).sum(axis=-1) < 0.0
-    out = []
-    for i, t in enumerate(snap.tracks):
-        extra = cfg.alert_radius_extra_m if extra_m is None else extra_m
-        if extra_m is None and t.id in st.threat_ids:
-            extra = cfg.release_radius_extra_m  # hysteresis: released only further out
-        if opening[i]:
-            continue
-        if ca.distance_m[i] < radius[i] + extra and ca.time_s[i] <= cfg.alert_horizon_s:
-            out.append((t.id, float(ca.distance_m[i]), float(ca.time_s[i])))
-    return out
-
-
-def _conflicts(snap: Snapshot, cfg: AvoiderConfig, own_vel) -> bool:
-    """Whether flying ``own_vel`` conflicts with a track: inside its protected radius plus the
-    whole margin within the horizon while closing (the course after the hand-back is the
-    autopilot's, so the hand-back wants room to spare)."""
-    if not snap.tracks:
-        return False
-    own = snap.ownship
-    pos = np.array([t.position_m for t in snap.tracks]) - own.position_m
-    vel = np.asarray(own_vel) - np.array([t.velocity_m_s for t in snap.tracks])
-    ca = closest_approach(pos, vel)
-    closing = np.einsum("ki,ki->k", pos, vel) > 0.0
-    bad = (ca.distance_m < _radii(snap, cfg) + cfg.separation_margin_m) & (
-        ca.time_s <= cfg.alert_horizon_s
-    )
-    return bool((bad & closing).any())
-
-
-def _track_timers(snap, st, cfg, current: list) -> AvoiderState:
-    """The threat set and its timers (since when a threat, since when released) after this tick."""
-    own = snap.ownship
-    if own is None:
-        return st
-    ids = tuple(t[0] for t in current)
-    if st.state is State.AVOIDING and st.plan is not None:
-        # While avoiding, the binding track stays a threat until the hand-back decides.
-        ids = tuple(dict.fromkeys((*ids, st.plan.track_id)))
-    threat_since = st.threat_since_s if ids else None
-    if ids and threat_since is None:
-        threat_since = snap.t_s
-    release = st.release_since_s
-    if ids:
-        release = None
-    elif st.threat_ids and release is None:
-        release = snap.t_s
-    return _update(st, threat_ids=ids, threat_since_s=threat_since, release_since_s=release)
-
-
-_PLAIN = (float, int, bool, str, tuple, State)
+_PLAIN = (float, int, bool, str, tuple, State, type(None))
 
 
 def _update(st: AvoiderState, **changes) -> AvoiderState:
@@ -599,211 +758,18 @@ def _update(st: AvoiderState, **changes) -> AvoiderState:
     return st
 
 
-def _plan(snap: Snapshot, st: AvoiderState, cfg: AvoiderConfig, restore_mode, why: str):
-    """Choose the aim point and the law's parameters from here."""
-    own = snap.ownship
-    pos = np.array([t.position_m for t in snap.tracks])
-    vel = np.array([t.velocity_m_s for t in snap.tracks])
-    radius = _radii(snap, cfg)
-    threat = np.array([t.id in st.threat_ids for t in snap.tracks])
-    resume = st.resume_velocity_m_s if st.resume_velocity_m_s is not None else own.velocity_m_s
-    base = replace(st, restore_mode=restore_mode, resume_velocity_m_s=resume)
-    inside = np.linalg.norm(pos - own.position_m, axis=1) < radius + cfg.alert_radius_extra_m
-    if inside.any():
-        j = int(np.argmax(inside))
-        tr = snap.tracks[j]
-        aim_like = _escape_plan(snap, tr, cfg)
-        return replace(base, plan=aim_like), f"{tr.id} inside the protected circle: escaping"
-    sides = (cfg.fixed_side,) if cfg.fixed_side is not None else (-1, 1)
-    if threat.any():
-        ca = closest_approach(pos - own.position_m, own.velocity_m_s - vel)
-        urgent = int(np.argmin(np.where(threat, ca.time_s, np.inf)))
-    if cfg.logic is not Logic.ANGLESHIFT and threat.any():
-        # The compared logics know one threat at a time: the most urgent.
-        threat = np.arange(len(threat)) == urgent
-    choice: AimChoice = choose_aim_point(
-        own.velocity_m_s,
-        pos - own.position_m,
-        vel,
-        radius,
-        threat,
-        cfg.limits,
-        margin_m=cfg.separation_margin_m,
-        horizon_s=cfg.alert_horizon_s,
-        allow_vertical=cfg.allow_vertical,
-        tie_side=cfg.tie_side,
-        sides=sides,
-    )
-    fallback = ""
-    if choice.aim is None and threat.any():
-        # The union of the cones leaves no tangent: clear the most urgent threat, checking the
-        # others only until its closest approach (later conflicts get their own re-plan).
-        only = np.arange(len(threat)) == urgent
-        choice = choose_aim_point(
-            own.velocity_m_s,
-            pos - own.position_m,
-            vel,
-            radius,
-            only,
-            cfg.limits,
-            margin_m=cfg.separation_margin_m,
-            horizon_s=float(ca.time_s[urgent]),
-            allow_vertical=cfg.allow_vertical,
-            tie_side=cfg.tie_side,
-            sides=sides,
-        )
-        fallback = " (no tangent clears every cone: most urgent first)"
-    if choice.aim is None:
-        if st.plan is not None:
-            return base, f"no better aim point: keeping the plan ({choice.reason})"[:300]
-        return replace(base, plan=None), f"no flyable aim point: {choice.reason}"
-    aim = choice.aim
-    b0 = aim.psi0_rad - aim.theta0_rad
-    bounds = b1_bounds(
-        b0,
-        aim.t_reach_s,
-        aim.rel_speed_in_plane_m_s,
-        cfg.limits.max_load_factor_g,
-        cfg.synthesis.settle_epsilon_rad,
-    )
-    synth = None
-    nav_gain = cfg.fixed_nav_gain if cfg.fixed_nav_gain is not None else PAPER_NAV_GAIN
-    if cfg.logic is Logic.PAPER:
-        b1 = paper_b1_per_s(bounds[0], bounds[1], aim.t_reach_s)
-        params = paper_parameters(aim.theta0_rad, aim.psi0_rad, nav_gain, b1)
-    elif cfg.logic in (Logic.PLAIN_PN, Logic.GREEDY_VO):
-        params = plain_pn_parameters(aim.theta0_rad, aim.psi0_rad, nav_gain)
-    elif cfg.fixed_nav_gain is not None and cfg.fixed_b1_per_s is not None:
-        params = paper_parameters(
-            aim.theta0_rad, aim.psi0_rad, cfg.fixed_nav_gain, cfg.fixed_b1_per_s
-        )
-    else:
-        synth = synthesize(
-            aim,
-            own.position_m,
-            own.velocity_m_s,
-            pos,
-            vel,
-            radius,
-            cfg.limits,
-            replace(cfg.synthesis, time_constant_s=cfg.velocity_time_constant_s),
-        )
-        params = synth.params
-    tr = snap.tracks[aim.track_index]
-    plan = Plan(aim, choice.reason, params, bounds, synth, snap.t_s, tr.id, tr.velocity_m_s.copy())
-    base = replace(base, last_plan_s=snap.t_s)
-    side = "right" if aim.side > 0 else "left"
-    if aim.basis.plane is Plane.VERTICAL:
-        side = "down" if aim.side > 0 else "up"
-    txt = (
-        f"avoiding {tr.id}: {side} {math.degrees(aim.angle_shift_rad):.0f} deg, "
-        f"B in {aim.t_reach_s:.1f} s"
-    )
-    if synth is not None and not synth.feasible:
-        txt += f" ({synth.reason})"
-    txt += fallback
-    return replace(base, plan=plan), txt
-
-
-def _escape(snap: Snapshot, tr: Track, cfg: AvoiderConfig) -> NDArray[np.float64]:
-    """The escape velocity from here: away from ``tr`` without flying into another track."""
-    own = snap.ownship
-    pos = np.array([t.position_m for t in snap.tracks]) - own.position_m
-    vel = np.array([t.velocity_m_s for t in snap.tracks])
-    nearest = [t.id for t in snap.tracks].index(tr.id)
-    return escape_velocity(pos, vel, _radii(snap, cfg), nearest, cfg.limits)
-
-
-def _escape_plan(snap: Snapshot, tr: Track, cfg: AvoiderConfig) -> Plan:
-    # An escape has no aim point; a degenerate plan keeps the record uniform.
-    v = _escape(snap, tr, cfg)
-    aim = AimPoint(
-        track_index=[t.id for t in snap.tracks].index(tr.id),
-        side=1,
-        basis=HORIZONTAL_BASIS,
-        theta0_rad=float(math.atan2(v[1], v[0])),
-        psi0_rad=0.0,
-        angle_shift_rad=0.0,
-        aim_offset_m=np.zeros(3),
-        range_to_aim_m=1.0,
-        rel_speed_in_plane_m_s=1.0,
-        rel_vel_out_of_plane_m_s=np.zeros(3),
-        aim_radius_m=0.0,
-        own_velocity_after_m_s=v,
-    )
-    params = LawParameters(3.0, 0.0, 0.0, 1.0, aim.theta0_rad, 0.0)
-    return Plan(
-        aim,
-        "inside the protected circle",
-        params,
-        (0.0, math.inf),
-        None,
-        snap.t_s,
-        tr.id,
-        tr.velocity_m_s.copy(),
-        escape=True,
-    )
-
-
-def _command(snap: Snapshot, st: AvoiderState, cfg: AvoiderConfig):
-    """The velocity setpoint of this tick, shaped so that it never implies more than the
-    load-factor limit through the autopilot's response, within speed and climb limits."""
-    own = snap.ownship
-    plan = st.plan
-    angles: tuple[float | None, float | None] = (None, None)
-    if plan.escape:
-        # Re-chosen every tick: this close, the geometry changes faster than a re-plan.
-        tr = next((t for t in snap.tracks if t.id == plan.track_id), None)
-        raw = plan.aim.own_velocity_after_m_s if tr is None else _escape(snap, tr, cfg)
-        phase = "escape"
-    else:
-        tr = next((t for t in snap.tracks if t.id == plan.track_id), None)
-        if tr is None:
-            # The binding track is gone (timed out): keep the last command.
-            raw = st.last_command_m_s if st.last_command_m_s is not None else own.velocity_m_s
-            phase = "tangent" if plan.reached_s is not None else "law"
-        else:
-            ls = law_state(
-                plan.aim,
-                plan.params.nav_gain,
-                plan.params.b0_rad,
-                plan.params.b1_per_s,
-                snap.t_s - plan.start_s,
-                own.position_m,
-                tr.position_m,
-                tr.velocity_m_s,
-            )
-            if bool(ls.reached) and plan.reached_s is None:
-                plan = replace(plan, reached_s=snap.t_s)
-            raw = ls.own_velocity_cmd_m_s
-            phase = "tangent" if plan.reached_s is not None else "law"
-            if cfg.logic is Logic.GREEDY_VO:
-                raw = _cone_edge_velocity(snap, plan, tr, cfg, raw)
-                phase = "edge"
-            elif phase == "law":
-                angles = (float(ls.theta_rad), float(ls.psi_cmd_rad))
-    if cfg.shapes_commands:
-        cmd = shape_command(raw, own.velocity_m_s, cfg.limits, cfg.velocity_time_constant_s)
-    else:
-        cmd = limit_velocity(raw, cfg.limits)
-    return cmd, phase, angles, replace(st, plan=plan, last_command_m_s=cmd)
-
-
-def _cone_edge_velocity(snap: Snapshot, plan: Plan, tr: Track, cfg: AvoiderConfig, default):
-    """Greedy velocity obstacle: the ownship velocity that puts the relative velocity on the
-    binding track's cone edge (the plan's side) from where the ownship is now."""
-    own = snap.ownship
-    choice = choose_aim_point(
-        own.velocity_m_s,
-        (tr.position_m - own.position_m)[None, :],
-        tr.velocity_m_s[None, :],
-        [cfg.ownship_radius_m + tr.radius_m],
-        [True],
-        cfg.limits,
-        margin_m=cfg.separation_margin_m,
-        allow_vertical=plan.aim.basis.plane is Plane.VERTICAL,
-        sides=(plan.aim.side,),
-    )
-    if choice.aim is None or choice.aim.basis.plane is not plan.aim.basis.plane:
-        return default
-    return choice.aim.own_velocity_after_m_s
+def _timers(k: _Tick) -> AvoiderState:
+    """The threat set and its timers (since when a threat, since when released) after this tick."""
+    st, t = k.st, k.scene.t_s
+    ids = k.threat_ids
+    threat_since = st.threat_since_s if ids else None
+    if ids and threat_since is None:
+        threat_since = t
+    release = st.release_since_s
+    if ids:
+        release = None
+    elif st.threat_ids and release is None:
+        release = t
+    if (ids, threat_since, release) == (st.threat_ids, st.threat_since_s, st.release_since_s):
+        return st
+    return replace(st, threat_ids=ids, threat_since_s=threat_since, release_since_s=release)

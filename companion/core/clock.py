@@ -1,69 +1,166 @@
-"""The vehicle's clock, as the companion knows it: the autopilot's time_boot_ms.
+"""The vehicle's clock as the companion keeps it: one continuous time out of ``time_boot_ms``.
 
-Between messages it is extrapolated with the observed ratio of vehicle time to the monotonic
-clock (1 on a real vehicle, N against a simulator N times faster than real time), so that a
-silent link still ages the data. A replay feeds the log's own times and does not extrapolate.
+The autopilot stamps its messages with its boot time. The companion keeps a continuous
+vehicle time ``t = boot + offset`` that survives reboots, and every timer of the core (track
+ages, the avoider's timers, the setpoint schedule) runs on it; only outgoing messages carry the
+autopilot's own boot time again (``boot_ms``).
+
+The clock is defended:
+
+* only the ownship position stream moves it (``observe``); the other messages' stamps are
+  mapped onto it and dropped when implausible (``map``);
+* a single position claiming a jump (forward by more than ``jump_s`` beyond what the wall clock
+  allows, or backward) is an outlier: dropped and counted, unless the next one confirms the new
+  time base;
+* a confirmed jump back, or one after the heartbeat said the autopilot is booting, is a reboot:
+  the offset is re-anchored so that the continuous time goes on from where it was.
+
+Between messages it is extrapolated with the observed ratio of vehicle time to the wall clock
+(1 on a real vehicle, N against a simulator N times faster), so that a silent link still ages
+the data. Every wall time is passed in (the core reads no clock): live it is the monotonic
+clock, in a replay the tlog's own timestamps.
 """
 
 from __future__ import annotations
 
-import asyncio
-import time
+from dataclasses import dataclass
+from enum import StrEnum
+
+
+class Verdict(StrEnum):
+    ACCEPTED = "accepted"
+    LATE = "late"
+    """Older than the last position: reordered on the way, dropped (time does not go back)."""
+    OUTLIER = "outlier"
+    """A jump nothing confirms (yet): dropped and counted."""
+    REBOOT = "reboot"
+    """The autopilot's clock restarted: re-anchored, accepted."""
+    JUMP = "jump"
+    """A forward jump confirmed by the next position (a link gap): accepted."""
+
+
+@dataclass(frozen=True)
+class ClockSettings:
+    jump_s: float = 2.0
+    """A position stamp further than this from where the clock expects it needs confirming."""
+    ratio_window_s: float = 5.0
+    """Wall seconds over which the vehicle/wall ratio is estimated."""
 
 
 class VehicleClock:
-    REBOOT_JUMP_S = 1.0
+    """The continuous vehicle time, s, built from the autopilot's boot time."""
 
-    def __init__(self, extrapolate: bool = True) -> None:
-        self.extrapolate = extrapolate
-        self.vehicle_s: float | None = None
-        self._wall_s = 0.0
+    def __init__(self, settings: ClockSettings = ClockSettings()) -> None:
+        self.settings = settings
+        self.offset_s = 0.0
+        self.t_s: float | None = None
+        """Continuous vehicle time of the last accepted position, s."""
+        self._boot_s: float | None = None
+        self._wall_s: float | None = None
         self._anchor: tuple[float, float] | None = None
         self.ratio = 1.0
+        self._candidate: tuple[float, float | None] | None = None
+        self._booting = False
         self.reboots = 0
-        self._changed = asyncio.Event() if extrapolate else None
+        self.outliers = 0
+        self.jumps = 0
 
-    def update(self, vehicle_s: float, wall_s: float | None = None) -> None:
-        """A message stamped ``vehicle_s`` arrived (at monotonic ``wall_s``)."""
-        wall = time.monotonic() if wall_s is None else wall_s
-        if self.vehicle_s is not None and vehicle_s < self.vehicle_s - self.REBOOT_JUMP_S:
-            self.reboots += 1  # the autopilot rebooted: its clock starts again
-            self._anchor = None
-        elif self.vehicle_s is not None and vehicle_s < self.vehicle_s:
-            return  # a late message: time does not go back
+    # ----- the position stream moves it ---------------------------------------------------
+    def observe(self, boot_s: float, wall_s: float | None = None) -> Verdict:
+        """A position stamped ``boot_s`` (the autopilot's boot time, s) arrived at ``wall_s``."""
+        if self._boot_s is None or self.t_s is None:
+            self._accept(boot_s, wall_s, offset=0.0)
+            return Verdict.ACCEPTED
+        d = boot_s - self._boot_s
+        if self._booting and d < 0:
+            return self._reboot(boot_s, wall_s)
+        if 0.0 <= d <= self._allowed_forward_s(wall_s):
+            self._candidate = None
+            self._booting = False
+            self._accept(boot_s, wall_s, self.offset_s)
+            return Verdict.ACCEPTED
+        if -self.settings.jump_s <= d < 0.0:
+            return Verdict.LATE
+        cand = self._candidate
+        if cand is not None and 0.0 <= boot_s - cand[0] <= self.settings.jump_s:
+            # Two positions agree on the new time base: it is real.
+            self._candidate = None
+            if boot_s < self._boot_s:
+                return self._reboot(boot_s, wall_s)
+            self.jumps += 1
+            self._accept(boot_s, wall_s, self.offset_s)
+            return Verdict.JUMP
+        if cand is not None:
+            self.outliers += 1  # the previous candidate was not confirmed either
+        self._candidate = (boot_s, wall_s)
+        self.outliers += 1
+        return Verdict.OUTLIER
+
+    def note_booting(self) -> None:
+        """The heartbeat said the autopilot is booting (MAV_STATE_BOOT): the next position may
+        start a new time base at once."""
+        self._booting = True
+
+    def _allowed_forward_s(self, wall_s: float | None) -> float:
+        allowed = self.settings.jump_s
+        if wall_s is not None and self._wall_s is not None:
+            allowed += 1.5 * max(wall_s - self._wall_s, 0.0) * self.ratio
+        return allowed
+
+    def _reboot(self, boot_s: float, wall_s: float | None) -> Verdict:
+        assert self.t_s is not None
+        gap = 0.0
+        if wall_s is not None and self._wall_s is not None:
+            gap = max(wall_s - self._wall_s, 0.0) * self.ratio
+        # The continuous time goes on from where it was: nothing that waits on it jumps.
+        self.reboots += 1
+        self._booting = False
+        self._candidate = None
+        self._anchor = None
+        self._accept(boot_s, wall_s, offset=self.t_s + gap - boot_s)
+        return Verdict.REBOOT
+
+    def _accept(self, boot_s: float, wall_s: float | None, offset: float) -> None:
+        self.offset_s = offset
+        self._boot_s = boot_s
+        self.t_s = boot_s + offset
+        if wall_s is not None:
+            self._estimate_ratio(self.t_s, wall_s)
+            self._wall_s = wall_s
+
+    def _estimate_ratio(self, t_s: float, wall_s: float) -> None:
         if self._anchor is None:
-            self._anchor = (vehicle_s, wall)
-        else:
-            dv, dw = vehicle_s - self._anchor[0], wall - self._anchor[1]
-            if dw > 0.5 and dv > 0:
-                self.ratio = dv / dw
-            if dw > 5.0:  # keep the estimate recent: a speed-up can change
-                self._anchor = (self._anchor[0] + 0.5 * dv, self._anchor[1] + 0.5 * dw)
-        self.vehicle_s = vehicle_s
-        self._wall_s = wall
-        if self._changed is not None:
-            self._changed.set()
-            self._changed = asyncio.Event()
+            self._anchor = (t_s, wall_s)
+            return
+        dv, dw = t_s - self._anchor[0], wall_s - self._anchor[1]
+        if dw > 0.2 and dv > 0:
+            self.ratio = dv / dw
+        if dw > self.settings.ratio_window_s:  # keep the estimate recent: a speed-up can change
+            self._anchor = (self._anchor[0] + 0.5 * dv, self._anchor[1] + 0.5 * dw)
 
-    def now(self) -> float:
-        """Vehicle time now, s (0 before any message)."""
-        if self.vehicle_s is None:
+    # ----- reading it ---------------------------------------------------------------------
+    def map(self, boot_s: float) -> float | None:
+        """The continuous time of another message's stamp, or None when it is implausible
+        (further than ``jump_s`` from the position stream's time base)."""
+        if self._boot_s is None:
+            return None
+        if abs(boot_s - self._boot_s) > self.settings.jump_s:
+            return None
+        return boot_s + self.offset_s
+
+    def now(self, wall_s: float | None = None) -> float:
+        """Vehicle time now, s: the last position's, extrapolated to ``wall_s`` if given (0
+        before any position)."""
+        if self.t_s is None:
             return 0.0
-        if not self.extrapolate:
-            return self.vehicle_s
-        return self.vehicle_s + (time.monotonic() - self._wall_s) * self.ratio
+        if wall_s is None or self._wall_s is None:
+            return self.t_s
+        return self.t_s + max(wall_s - self._wall_s, 0.0) * self.ratio
 
-    def forgive(self, lag_wall_s: float) -> None:
-        """Our own event loop was blocked for ``lag_wall_s``: that time is not the link's
-        silence (the messages sent meanwhile are still in the socket), so do not age by it."""
-        if lag_wall_s > 0 and self.vehicle_s is not None:
-            self._wall_s = min(self._wall_s + lag_wall_s, time.monotonic())
+    def boot_ms(self, t_s: float) -> int:
+        """The autopilot's time_boot_ms for continuous time ``t_s`` (uint32)."""
+        return round((t_s - self.offset_s) * 1000.0) & 0xFFFFFFFF
 
     def wall_seconds(self, vehicle_seconds: float) -> float:
-        """How long ``vehicle_seconds`` of vehicle time lasts on the monotonic clock."""
+        """How long ``vehicle_seconds`` of vehicle time lasts on the wall clock."""
         return vehicle_seconds / max(self.ratio, 1e-6)
-
-    async def changed(self) -> None:
-        """Wait for the next message stamp."""
-        if self._changed is not None:
-            await self._changed.wait()

@@ -3,6 +3,13 @@
 degE7 -> degrees, mm -> m, cm/s -> m/s, cdeg -> rad happen here and nowhere else. A value that
 cannot be true is rejected: counted by (message, field), and logged at most once per
 ``LOG_EVERY_S`` per field with the field, the value and why. Nothing here raises on what arrives.
+
+Ingest also decides who the autopilot is, once: the system named by ``target_system``, or else
+the first (system, component) whose autopilot HEARTBEAT and GLOBAL_POSITION_INT stream agree.
+From then on it is the autopilot; another system claiming to be one is reported once
+(``ForeignAutopilot``) and ignored, and its positions are traffic like any other system's.
+Times in the events are the autopilot's boot time (s); the pipeline maps them onto the
+continuous vehicle clock.
 """
 
 from __future__ import annotations
@@ -17,9 +24,14 @@ from numpy.typing import NDArray
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from companion.core.scene import TrackSource
+
 log = logging.getLogger("angleshift.ingest")
 
 LOG_EVERY_S = 10.0
+MAX_CANDIDATES = 32
+"""Systems remembered while looking for the autopilot (bounded: anyone can send a heartbeat)."""
+ICAO_MAX = (1 << 24) - 1
 
 NOT_AUTOPILOTS = {
     mav.MAV_TYPE_GCS,
@@ -52,8 +64,8 @@ class AttitudeFix:
 
 
 @dataclass(frozen=True)
-class VehicleClockTick:
-    """Any message of the autopilot carrying time_boot_ms."""
+class PositionStamp:
+    """A position of the autopilot with nothing usable in it: its time still counts."""
 
     t_s: float
 
@@ -68,6 +80,28 @@ class Heartbeat:
     mode: str
     flavour: str
     """px4 or ardupilot."""
+    system_status: int = mav.MAV_STATE_ACTIVE
+
+    @property
+    def booting(self) -> bool:
+        return self.system_status == mav.MAV_STATE_BOOT
+
+
+@dataclass(frozen=True)
+class AutopilotLocked:
+    """The autopilot is known from now on: (system, component)."""
+
+    system_id: int
+    component_id: int
+
+
+@dataclass(frozen=True)
+class ForeignAutopilot:
+    """Another system claims to be an autopilot (reported once per system, then ignored)."""
+
+    system_id: int
+    component_id: int
+    mav_type: int
 
 
 @dataclass(frozen=True)
@@ -87,13 +121,15 @@ class TrafficReport:
     """A track report: deg, m AMSL (None: unknown), NED m/s (None: unknown), age s."""
 
     id: str
-    source: str
+    source: TrackSource
     lat_deg: float
     lon_deg: float
     alt_m: float | None
     velocity_m_s: NDArray[np.float64] | None
     age_s: float
     callsign: str = ""
+    number: int = 0
+    """The ICAO address or the system id the id spells."""
 
 
 @dataclass
@@ -103,21 +139,35 @@ class IngestStats:
     own_transponder: int = 0
 
 
-class Ingest:
-    """Turns decoded messages into events; ``autopilot_system`` is learnt from the heartbeat."""
+@dataclass(frozen=True)
+class IngestSettings:
+    target_system: int = 0
+    """The autopilot's system id; 0: the first whose heartbeat and position stream agree."""
+    ownship_icao: int | None = None
+    """The vehicle's own transponder (its ADSB_VEHICLE reports are dropped)."""
+    max_track_speed_m_s: float = 350.0
 
-    def __init__(
-        self,
-        target_system: int = 0,
-        ownship_icao: int | None = None,
-        max_track_speed_m_s: float = 350.0,
-    ) -> None:
-        self.autopilot_system = target_system or None
+
+class Ingest:
+    """Turns decoded messages into events, and decides once who the autopilot is."""
+
+    def __init__(self, settings: IngestSettings = IngestSettings()) -> None:
+        self.settings = settings
+        self.target_system = settings.target_system or None
+        self.autopilot_system: int | None = None
         self.autopilot_component = mav.MAV_COMP_ID_AUTOPILOT1
-        self.ownship_icao = ownship_icao
-        self.max_track_speed_m_s = max_track_speed_m_s
+        self.ownship_icao = settings.ownship_icao
+        self.max_track_speed_m_s = settings.max_track_speed_m_s
         self.stats = IngestStats()
         self._last_log: dict[tuple[str, str], float] = {}
+        self._heartbeats: dict[tuple[int, int], Heartbeat] = {}
+        self._positions: set[tuple[int, int]] = set()
+        self._foreign: set[int] = set()
+
+    @property
+    def locked(self) -> bool:
+        """Whether the autopilot is known."""
+        return self.autopilot_system is not None
 
     def reject(self, msg_type: str, fieldname: str, value, why: str, who: str = "") -> None:
         """Count a rejected value and log it, rate-limited per (message, field)."""
@@ -153,6 +203,13 @@ class Ingest:
             and msg.get_srcComponent() == self.autopilot_component
         )
 
+    def _lock(self, key: tuple[int, int]) -> list:
+        self.autopilot_system, self.autopilot_component = key
+        hb = self._heartbeats.get(key)
+        self._heartbeats.clear()
+        self._positions.clear()
+        return [AutopilotLocked(*key), *([hb] if hb is not None else [])]
+
     def _events(self, msg) -> list:
         name = msg.get_type()
         if name == "HEARTBEAT":
@@ -161,9 +218,16 @@ class Ingest:
             ev = self._adsb(msg)
             return [ev] if ev else []
         if name == "GLOBAL_POSITION_INT":
+            key = (msg.get_srcSystem(), msg.get_srcComponent())
+            if not self.locked:
+                if key in self._heartbeats and self.target_system in (None, key[0]):
+                    return [*self._lock(key), *self._ownship(msg)]
+                if len(self._positions) < MAX_CANDIDATES:
+                    self._positions.add(key)
+                return []
             if self._from_autopilot(msg):
                 return self._ownship(msg)
-            if self.autopilot_system is not None and msg.get_srcSystem() != self.autopilot_system:
+            if msg.get_srcSystem() != self.autopilot_system:
                 ev = self._other_system(msg)
                 return [ev] if ev else []
             return []
@@ -173,10 +237,8 @@ class Ingest:
             vals = (msg.roll, msg.pitch, msg.yaw)
             if not all(math.isfinite(v) for v in vals):
                 self.reject(name, "roll/pitch/yaw", vals, "not finite")
-                return [VehicleClockTick(msg.time_boot_ms / 1000.0)]
+                return []
             return [AttitudeFix(msg.time_boot_ms / 1000.0, *vals)]
-        if name in ("LOCAL_POSITION_NED", "SYS_STATUS") and hasattr(msg, "time_boot_ms"):
-            return [VehicleClockTick(msg.time_boot_ms / 1000.0)]
         if name == "EXTENDED_SYS_STATE":
             return [LandedState(msg.landed_state == mav.MAV_LANDED_STATE_ON_GROUND)]
         if name == "HOME_POSITION":
@@ -192,24 +254,33 @@ class Ingest:
             return []
         if msg.get_srcComponent() != mav.MAV_COMP_ID_AUTOPILOT1:
             return []
-        if self.autopilot_system is None:
-            self.autopilot_system = msg.get_srcSystem()
-        if msg.get_srcSystem() != self.autopilot_system:
-            return []
+        key = (msg.get_srcSystem(), msg.get_srcComponent())
         flavour = "px4" if msg.autopilot == mav.MAV_AUTOPILOT_PX4 else "ardupilot"
-        mode = mavutil.mode_string_v10(msg)
-        armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
-        return [
-            Heartbeat(
-                msg.get_srcSystem(),
-                msg.get_srcComponent(),
-                msg.type,
-                msg.autopilot,
-                armed,
-                mode,
-                flavour,
-            )
-        ]
+        hb = Heartbeat(
+            key[0],
+            key[1],
+            msg.type,
+            msg.autopilot,
+            bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED),
+            mavutil.mode_string_v10(msg),
+            flavour,
+            msg.system_status,
+        )
+        if not self.locked:
+            if self.target_system is not None:
+                return self._lock(key) if key[0] == self.target_system else []
+            if key in self._positions:
+                self._heartbeats[key] = hb
+                return self._lock(key)
+            if key in self._heartbeats or len(self._heartbeats) < MAX_CANDIDATES:
+                self._heartbeats[key] = hb
+            return []
+        if key == (self.autopilot_system, self.autopilot_component):
+            return [hb]
+        if key[0] not in self._foreign and len(self._foreign) < MAX_CANDIDATES:
+            self._foreign.add(key[0])
+            return [ForeignAutopilot(key[0], key[1], msg.type)]
+        return []
 
     def _latlon(self, name: str, lat_e7: int, lon_e7: int, who: str) -> tuple[float, float] | None:
         lat, lon = lat_e7 / 1e7, lon_e7 / 1e7
@@ -228,13 +299,13 @@ class Ingest:
         t = msg.time_boot_ms / 1000.0
         ll = self._latlon("GLOBAL_POSITION_INT", msg.lat, msg.lon, "ownship")
         if ll is None:
-            return [VehicleClockTick(t)]
+            return [PositionStamp(t)]
         vel = np.array([msg.vx, msg.vy, msg.vz], dtype=float) / 100.0
         if float(np.linalg.norm(vel)) > 150.0:
             self.reject(
                 "GLOBAL_POSITION_INT", "vx/vy/vz", vel.tolist(), "speed over 150 m/s", "ownship"
             )
-            return [VehicleClockTick(t)]
+            return [PositionStamp(t)]
         heading = None if msg.hdg == 65535 else math.radians(msg.hdg / 100.0)
         return [OwnshipFix(t, ll[0], ll[1], msg.alt / 1000.0, vel, heading)]
 
@@ -253,11 +324,23 @@ class Ingest:
                 who,
             )
             return None
-        return TrafficReport(who, "mavlink", ll[0], ll[1], msg.alt / 1000.0, vel, 0.0)
+        return TrafficReport(
+            who,
+            TrackSource.MAVLINK,
+            ll[0],
+            ll[1],
+            msg.alt / 1000.0,
+            vel,
+            0.0,
+            number=msg.get_srcSystem(),
+        )
 
     def _adsb(self, msg):
         name = "ADSB_VEHICLE"
         icao = msg.ICAO_address
+        if not 0 < icao <= ICAO_MAX:
+            self.reject(name, "ICAO_address", icao, "not a 24-bit ICAO address (1..0xFFFFFF)")
+            return None
         who = f"{icao:06X}"
         if self.ownship_icao is not None and icao == self.ownship_icao:
             self.stats.own_transponder += 1
@@ -298,5 +381,13 @@ class Ingest:
             else msg.callsign.decode("ascii", "replace")
         )
         return TrafficReport(
-            who, "adsb", ll[0], ll[1], alt, vel, float(msg.tslc), callsign.strip("\x00 ")
+            who,
+            TrackSource.ADSB,
+            ll[0],
+            ll[1],
+            alt,
+            vel,
+            float(msg.tslc),
+            callsign.strip("\x00 "),
+            number=icao,
         )

@@ -1,80 +1,266 @@
-"""ingest -> world -> avoider, with no I/O: the one path the live daemon and the replay share.
+"""Messages in, messages out, with no I/O: ingest -> world -> avoider -> session.
 
-Every time in it is the vehicle's, taken from the messages themselves (the last time_boot_ms
-seen), so that the same messages in the same order give the same decisions, live or replayed.
+The one path the live daemon and the replay share. ``feed(msg)`` takes one decoded message
+and returns what it caused (decisions, messages to send, notices for the log); ``tick(t_s)``
+lets vehicle time pass (the daemon's clock between messages) so that stale data is noticed and
+setpoints stay paced. Every time here is the continuous vehicle time of
+``companion.core.clock``, moved only by the ownship position stream, so the same messages in
+the same order give the same decisions, live or replayed.
+
+Under overload ``order_batch`` puts the autopilot's own messages before the traffic and sheds
+traffic beyond a budget (older reports of the same track first, then the farthest and the
+opening tracks), so that the ownship state never goes stale behind an ADS-B flood.
 """
 
 from __future__ import annotations
 
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from companion.core.autopilot import Adapter
-from companion.core.avoider import AvoiderState, Decision, step
-from companion.core.clock import VehicleClock
+from companion.core.avoider import AvoiderState, Decision, Event, inject, step
+from companion.core.clock import ClockSettings, VehicleClock, Verdict
 from companion.core.ingest import (
     AttitudeFix,
+    AutopilotLocked,
+    ForeignAutopilot,
     Heartbeat,
     Ingest,
+    IngestSettings,
     OwnshipFix,
+    PositionStamp,
     TrafficReport,
-    VehicleClockTick,
 )
-from companion.core.world import World
-from companion.service.config import CompanionConfig
+from companion.core.session import Session, SessionSettings
+from companion.core.settings import AvoiderConfig
+from companion.core.world import OwnTransponder, World, WorldSettings
+
+log = logging.getLogger("angleshift.pipeline")
+
+
+@dataclass(frozen=True)
+class VehicleSettings:
+    frame: str = "multirotor"
+    """multirotor or fixed_wing (a fixed-wing heartbeat makes it fixed_wing either way)."""
+    flavour: str = "auto"
+    """auto (from the heartbeat), px4 or ardupilot."""
+
+
+@dataclass(frozen=True)
+class CoreConfig:
+    """Everything the core runs with."""
+
+    avoider: AvoiderConfig = field(default_factory=AvoiderConfig)
+    world: WorldSettings = field(default_factory=WorldSettings)
+    ingest: IngestSettings = field(default_factory=IngestSettings)
+    session: SessionSettings = field(default_factory=SessionSettings)
+    clock: ClockSettings = field(default_factory=ClockSettings)
+    vehicle: VehicleSettings = field(default_factory=VehicleSettings)
+    traffic_budget: int = 200
+    """Traffic messages handled per batch under overload; the rest are shed."""
+
+
+@dataclass(frozen=True)
+class Notice:
+    """Something worth one log line: a name and its fields."""
+
+    name: str
+    level: int
+    fields: dict
+
+
+@dataclass
+class Output:
+    """What one input caused."""
+
+    decisions: list[Decision] = field(default_factory=list)
+    messages: list = field(default_factory=list)
+    notices: list[Notice] = field(default_factory=list)
+
+    def extend(self, other: Output) -> None:
+        self.decisions += other.decisions
+        self.messages += other.messages
+        self.notices += other.notices
+
+
+TRAFFIC = ("ADSB_VEHICLE",)
 
 
 class Pipeline:
-    def __init__(self, config: CompanionConfig, clock: VehicleClock | None = None) -> None:
-        c = config
-        self.config = c
-        self.avoider_config = c.avoider()
-        self.clock = clock if clock is not None else VehicleClock(extrapolate=False)
-        self.ingest = Ingest(
-            c.connection.target_system, c.traffic.ownship_icao, c.safety.max_track_speed_m_s
-        )
-        self.world = World(
-            c.avoidance.intruder_radius_m,
-            c.safety.track_timeout_s,
-            c.safety.max_tracks,
-            c.safety.max_track_range_m,
-            companion_mode_of=self.is_companion_mode,
-        )
+    """The core, fed messages and time."""
+
+    def __init__(self, config: CoreConfig = CoreConfig()) -> None:
+        self.config = config
+        self.clock = VehicleClock(config.clock)
+        self.ingest = Ingest(config.ingest)
+        self.world = World(config.world, companion_mode_of=self.is_companion_mode)
+        self.session = Session(config.session, self.clock)
         self.adapter: Adapter | None = None
         self.state = AvoiderState()
         self.mode = ""
         self.last_heartbeat: Heartbeat | None = None
+        self.last_decision_s = -math.inf
+        self.shed = 0
+        self.dropped_stamps = 0
+        self.stopped = False
+        """Set by ``shutdown``: messages are still read (the mode, for the hand-back), nothing
+        is decided any more."""
 
     def is_companion_mode(self, mode: str) -> bool:
         return self.adapter.is_companion_mode(mode) if self.adapter else False
 
     @property
     def vehicle_time_s(self) -> float:
-        """The last vehicle time seen in a message (s), 0 before any."""
-        return self.clock.vehicle_s if self.clock.vehicle_s is not None else 0.0
+        """The continuous vehicle time of the last accepted position (s), 0 before any."""
+        return self.clock.now()
 
-    def feed(self, msg) -> tuple[list, Decision | None]:
-        """One decoded message: its events, and the decision it caused (on a new ownship
-        state or a new track), if any."""
+    # ----- input --------------------------------------------------------------------------
+    def order_batch(self, msgs: Sequence) -> tuple[list, int]:
+        """The messages of one read in the order to handle them, and how many were shed.
+
+        Within the budget: arrival order. Over it: the autopilot's messages first, then the
+        newest report of each track, nearest and closing first, up to the budget."""
+        budget = self.config.traffic_budget
+        if len(msgs) <= budget:
+            return list(msgs), 0
+        own, latest = [], {}
+        for m in msgs:
+            if self._is_traffic(m):
+                latest[self._traffic_key(m)] = m
+            else:
+                own.append(m)
+        traffic = sorted(latest.values(), key=self._traffic_priority)
+        kept = traffic[:budget]
+        return own + kept, len(msgs) - len(own) - len(kept)
+
+    def _is_traffic(self, m) -> bool:
+        name = m.get_type()
+        if name in TRAFFIC:
+            return True
+        return (
+            name == "GLOBAL_POSITION_INT"
+            and self.ingest.locked
+            and m.get_srcSystem() != self.ingest.autopilot_system
+        )
+
+    @staticmethod
+    def _traffic_key(m) -> tuple:
+        if m.get_type() == "ADSB_VEHICLE":
+            return ("adsb", m.ICAO_address)
+        return ("mav", m.get_srcSystem())
+
+    def _traffic_priority(self, m) -> tuple:
+        key = self._traffic_key(m)
+        tid = f"{key[1]:06X}" if key[0] == "adsb" else f"MAV{key[1]}"
+        if tid in self.state.threat_ids:
+            return (0, 0.0)
+        entry = self.world.tracks.get(tid)
+        own = self.world.ownship
+        if entry is None or own is None:
+            return (1, 0.0)  # a new track may be a new threat: keep it
+        rel = entry.position_m - own.position_m
+        opening = float(rel @ (own.velocity_m_s - entry.velocity_m_s)) < 0.0
+        return (2 + int(opening), float(rel @ rel))
+
+    def feed(self, msg, wall_s: float | None = None) -> Output:
+        """One decoded message (received at ``wall_s``, if known): what it caused."""
+        out = Output()
         events = self.ingest(msg)
         decide = False
         for ev in events:
-            if isinstance(ev, OwnshipFix | AttitudeFix | VehicleClockTick):
-                self.clock.update(ev.t_s)
-            new_track = isinstance(ev, TrafficReport) and ev.id not in self.world.tracks
-            self.world.update(ev, self.vehicle_time_s)
+            if isinstance(ev, OwnshipFix | PositionStamp):
+                verdict = self.clock.observe(ev.t_s, wall_s)
+                if verdict in (Verdict.LATE, Verdict.OUTLIER):
+                    self.dropped_stamps += 1
+                    if verdict is Verdict.OUTLIER:
+                        out.notices.append(
+                            Notice(
+                                "clock_outlier",
+                                logging.WARNING,
+                                {"time_boot_s": ev.t_s, "outliers": self.clock.outliers},
+                            )
+                        )
+                    continue
+                if verdict is Verdict.REBOOT:
+                    out.notices.append(
+                        Notice(
+                            "autopilot_rebooted",
+                            logging.WARNING,
+                            {"t": round(self.clock.t_s, 3), "reboots": self.clock.reboots},
+                        )
+                    )
+                    if self.adapter is not None:
+                        out.messages += self.session.connected(
+                            self.adapter, self.ingest.autopilot_system or 1
+                        )
+                if isinstance(ev, PositionStamp):
+                    continue
+                self.world.update(ev, self.clock.t_s)
+                decide = True
+                continue
+            if isinstance(ev, AttitudeFix) and self.clock.map(ev.t_s) is None:
+                self.dropped_stamps += 1
+                continue
+            if isinstance(ev, AutopilotLocked):
+                out.notices.append(
+                    Notice("autopilot_locked", logging.INFO, {"system": ev.system_id})
+                )
+                continue
+            if isinstance(ev, ForeignAutopilot):
+                out.notices.append(
+                    Notice(
+                        "foreign_autopilot",
+                        logging.WARNING,
+                        {"system": ev.system_id, "component": ev.component_id, "ignored": True},
+                    )
+                )
+                continue
             if isinstance(ev, Heartbeat):
-                self._heartbeat(ev)
-            # Decide on every ownship state, and at once on a track never seen before (a new
-            # intruder should not wait for the next position report).
-            decide = (
-                decide
-                or isinstance(ev, OwnshipFix)
-                or (new_track and ev.id in self.world.tracks and self.world.ownship is not None)
+                out.extend(self._heartbeat(ev))
+            new_track = isinstance(ev, TrafficReport) and ev.id not in self.world.tracks
+            notice = self.world.update(ev, self.clock.now())
+            if isinstance(notice, OwnTransponder):
+                out.notices.append(
+                    Notice(
+                        "own_transponder",
+                        logging.WARNING,
+                        {
+                            "track": notice.id,
+                            "fix": f"set traffic.ownship_icao: 0x{notice.number:06X}",
+                        },
+                    )
+                )
+            # Decide at once on a track never seen before: a new intruder should not wait for
+            # the next position report.
+            if new_track and ev.id in self.world.tracks and self.world.ownship is not None:
+                decide = True
+        if self._is_mode_refusal(msg):
+            out.notices.append(
+                Notice(
+                    "mode_refused",
+                    logging.WARNING,
+                    {"mode": self.session.pending_mode, "result": msg.result},
+                )
             )
-        return events, (self.decide(self.vehicle_time_s) if decide else None)
+        if msg.get_type() == "PARAM_VALUE" and self.adapter is not None:
+            self._param(msg)
+        if decide and not self.stopped:
+            out.extend(self.decide(self.clock.now()))
+        return self._with_session_notes(out)
 
-    def _heartbeat(self, hb: Heartbeat) -> None:
+    def _with_session_notes(self, out: Output) -> Output:
+        out.notices += [Notice(n, logging.INFO, f) for n, f in self.session.take_notes()]
+        return out
+
+    def _heartbeat(self, hb: Heartbeat) -> Output:
+        out = Output()
         self.last_heartbeat = hb
+        if hb.booting:
+            self.clock.note_booting()
         if self.adapter is None:
             flavour = self.config.vehicle.flavour
             if flavour == "auto":
@@ -83,10 +269,100 @@ class Pipeline:
                 self.config.vehicle.frame == "fixed_wing" or hb.mav_type == mav.MAV_TYPE_FIXED_WING
             )
             self.adapter = Adapter(flavour, fixed)
-        self.mode = hb.mode
+            out.notices.append(
+                Notice(
+                    "autopilot",
+                    logging.INFO,
+                    {
+                        "system": hb.system_id,
+                        "flavour": flavour,
+                        "frame": "fixed_wing" if fixed else "multirotor",
+                        "mode": hb.mode,
+                        "armed": hb.armed,
+                    },
+                )
+            )
+            out.messages += self.session.connected(self.adapter, hb.system_id)
+        if hb.mode != self.mode:
+            if self.mode:
+                out.notices.append(
+                    Notice(
+                        "vehicle_mode",
+                        logging.INFO,
+                        {"t": round(self.clock.now(), 3), "mode": hb.mode, "was": self.mode},
+                    )
+                )
+            self.mode = hb.mode
+        self.session.mode_seen(hb.mode)
+        return out
 
-    def decide(self, t_s: float) -> Decision:
-        """One avoider step on the world predicted to vehicle time ``t_s``."""
-        snap = self.world.snapshot(t_s, self.config.safety.heartbeat_timeout_s)
-        decision, self.state = step(snap, self.state, self.avoider_config)
-        return decision
+    def _param(self, msg) -> None:
+        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
+        name = name.split("\x00", 1)[0]
+        if name in self.adapter.params_wanted and math.isfinite(msg.param_value):
+            self.adapter.params[name] = float(msg.param_value)
+
+    @staticmethod
+    def _is_mode_refusal(msg) -> bool:
+        return (
+            msg.get_type() == "COMMAND_ACK"
+            and msg.command == mav.MAV_CMD_DO_SET_MODE
+            and msg.result not in (mav.MAV_RESULT_ACCEPTED, mav.MAV_RESULT_IN_PROGRESS)
+        )
+
+    # ----- deciding -----------------------------------------------------------------------
+    def scene(self, t_s: float):
+        """The scene at vehicle time ``t_s``, with the companion's own setpoint gap."""
+        last = self.session.last_setpoint_s
+        gap = math.inf if last is None else max(t_s - last, 0.0)
+        failsafe = self.adapter.failsafe_gap_s if self.adapter else None
+        return self.world.scene(t_s, gap, failsafe)
+
+    def decide(self, t_s: float) -> Output:
+        """One avoider step at vehicle time ``t_s``, and what the session sends on it."""
+        scene = self.scene(t_s)
+        try:
+            decision, self.state = step(scene, self.state, self.config.avoider)
+        except Exception:  # a bug must stop the commanding, not the service
+            log.exception("decision failed at t=%.3f: stopping the commanding", t_s)
+            decision, self.state = inject(
+                Event.INTERNAL_ERROR,
+                scene,
+                self.state,
+                self.config.avoider,
+                "internal error in the decision step: stopped commanding",
+            )
+        self.last_decision_s = t_s
+        return self._with_session_notes(Output([decision], self.session.decided(decision, scene)))
+
+    def tick(self, t_s: float) -> Output:
+        """Vehicle time ``t_s`` has come (between messages): notice stale data, pace the
+        session."""
+        out = Output()
+        own = self.world.ownship
+        if self.stopped:
+            out.messages += self.session.tick(t_s)
+            return self._with_session_notes(out)
+        if own is not None and t_s - self.last_decision_s >= self._decide_interval_s():
+            hb_t = self.world.heartbeat_t_s
+            stale = t_s - own.t_s > self.config.avoider.state_timeout_s or (
+                hb_t is not None and t_s - hb_t > self.config.world.heartbeat_timeout_s
+            )
+            # Only a fault is decided between messages: on healthy data every decision is
+            # taken on a position, so that a replay of the same messages gives the same ones.
+            if stale:
+                out.extend(self.decide(t_s))
+        out.messages += self.session.tick(t_s)
+        return self._with_session_notes(out)
+
+    def _decide_interval_s(self) -> float:
+        return self.config.avoider.state_timeout_s / 4.0
+
+    def shutdown(self, t_s: float) -> Output:
+        """The service stops: hand the vehicle back if it is the companion's."""
+        self.stopped = True
+        scene = self.scene(t_s)
+        decision, self.state = inject(
+            Event.SHUTDOWN, scene, self.state, self.config.avoider, "service stopping"
+        )
+        return self._with_session_notes(Output([decision], self.session.decided(decision, scene)))

@@ -8,18 +8,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from companion.core.avoider import (
-    Action,
-    AvoiderConfig,
-    AvoiderState,
-    Decision,
-    Ownship,
-    Snapshot,
-    State,
-    Track,
-    VehicleStatus,
-    step,
-)
+from companion.core.avoider import Action, AvoiderState, Decision, State, step
+from companion.core.scene import Ownship, Scene, TrackSource, VehicleStatus
+from companion.core.settings import AvoiderConfig
 from guidance.scenario import Scenario
 from guidance.sim import ControlOutput, SimResult, simulate
 
@@ -35,7 +26,6 @@ def avoider_config(scenario: Scenario) -> AvoiderConfig:
     tau = max(scenario.velocity_time_constant_s, scenario.step_s)
     return AvoiderConfig(
         limits=scenario.limits,
-        ownship_radius_m=scenario.ownship.radius_m,
         separation_margin_m=a.separation_margin_m,
         alert_horizon_s=a.alert_horizon_s,
         alert_confirm_s=a.alert_confirm_s,
@@ -64,20 +54,34 @@ class SimAutopilot:
     """Per step: the companion's setpoint was flown (not the mission's)."""
     _last_cmd: NDArray[np.float64] | None = None
 
+    def __post_init__(self) -> None:
+        sc = self.scenario
+        self._ids = tuple(b.id for b in sc.intruders)
+        self._radius = np.array([sc.ownship.radius_m + b.radius_m for b in sc.intruders])
+        self._sources = (TrackSource.SIMULATED,) * len(self._ids)
+        self._numbers = tuple(range(1, len(self._ids) + 1))
+
     def __call__(self, t_s, own_pos, own_vel, obs_pos, obs_vel) -> ControlOutput:
         sc = self.scenario
-        snap = Snapshot(
+        # The simulator replaces (never mutates) its arrays between steps: no copies needed.
+        scene = Scene(
             t_s=t_s,
-            ownship=Ownship(t_s, own_pos.copy(), own_vel.copy()),
+            ownship=Ownship(t_s, own_pos, own_vel),
             vehicle=VehicleStatus(
-                armed=True, landed=False, mode=self.mode, companion_mode=self.mode == COMPANION_MODE
+                armed=True,
+                landed=False,
+                mode=self.mode,
+                companion_mode=self.mode == COMPANION_MODE,
+                setpoint_gap_s=0.0,
             ),
-            tracks=tuple(
-                Track(b.id, obs_pos[j].copy(), obs_vel[j].copy(), b.radius_m)
-                for j, b in enumerate(sc.intruders)
-            ),
+            ids=self._ids,
+            position_m=obs_pos,
+            velocity_m_s=obs_vel,
+            radius_m=self._radius,
+            sources=self._sources,
+            numbers=self._numbers,
         )
-        decision, self.state = step(snap, self.state, self.config)
+        decision, self.state = step(scene, self.state, self.config)
         self.decisions.append(decision)
         # The simulated autopilot obeys at once.
         if decision.action is Action.TAKE_OVER:

@@ -1,8 +1,8 @@
 """``angleshift replay``: recorded tlogs through the same pipeline as the live daemon.
 
 Messages are read in file order with pymavlink (MAVLink 1 and 2, robust parsing), fed to
-``companion.core.pipeline.Pipeline`` (ingest -> world -> avoider: no second implementation), and the
-decisions are reported. What-if (default): what the service would decide on that flight with
+``companion.core.pipeline.Pipeline`` (ingest -> world -> avoider: no second implementation),
+and the decisions are reported. What-if (default): what the service would decide on that flight with
 the given configuration. Audit: also compare what the service recorded then (its setpoints and
 STATUSTEXT) with what it decides now.
 """
@@ -20,10 +20,9 @@ import numpy as np
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from companion.core.avoider import Action, Decision, State, plan_summary
-from companion.core.ingest import OwnshipFix, TrafficReport
+from companion.core.avoider import Action, Decision, State
 from companion.core.pipeline import Pipeline
-from companion.service.config import CompanionConfig
+from companion.service.config import CompanionConfig, core_config
 from guidance.frames import G_M_S2
 
 
@@ -132,10 +131,11 @@ def replay(
     log = _open(path)
     size = max(path.stat().st_size, 1)
     report = ReplayReport(str(path), "audit" if audit else "what-if")
-    pipe = Pipeline(cfg)
+    pipe = Pipeline(core_config(cfg))
     t_first = t_last = None
     backwards = 0
     vt_spans: list[list[float]] = []
+    reboots = 0
     recorded_setpoints: list[tuple[float, tuple]] = []
     recorded_texts: list[tuple[float, str]] = []
     episode: Episode | None = None
@@ -166,37 +166,43 @@ def replay(
             t_last = ts if t_last is None else max(t_last, ts)
         if audit and msg.get_srcComponent() == cfg.connection.component_id:
             if name in ("SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET"):
-                recorded_setpoints.append((pipe.vehicle_time_s, (name,)))
+                recorded_setpoints.append((pipe.clock.now(ts), (name,)))
             elif name == "STATUSTEXT":
-                recorded_texts.append((pipe.vehicle_time_s, msg.text))
-        before = pipe.clock.vehicle_s
-        events, decision = pipe.feed(msg)
-        now_v = pipe.clock.vehicle_s
-        if now_v is not None and (before is None or now_v < before - 1.0 or not vt_spans):
+                recorded_texts.append((pipe.clock.now(ts), msg.text))
+        before = pipe.clock.t_s
+        own_before = pipe.world.ownship
+        if ts is not None and pipe.clock.t_s is not None:
+            # Time passes between messages as it did live: a gap in the log is a silence.
+            for decision in pipe.tick(pipe.clock.now(ts)).decisions:
+                report.decisions.append(decision)
+                episode = _episode_step(report, episode, decision, pipe)
+        out = pipe.feed(msg, ts)
+        now_v = pipe.clock.t_s
+        if now_v is not None and (before is None or pipe.clock.reboots > reboots or not vt_spans):
             vt_spans.append([now_v, now_v])
+            reboots = pipe.clock.reboots
         elif now_v is not None:
             vt_spans[-1][1] = now_v
-        for ev in events:
-            if isinstance(ev, TrafficReport):
-                report.tracks_seen.add(ev.id)
-            if isinstance(ev, OwnshipFix) and pipe.world.ownship is not None:
-                own = pipe.world.ownship
-                report.own_t.append(own.t_s)
-                report.own_pos.append(own.position_m.copy())
-                g = 0.0
-                if last_vel is not None and own.t_s - last_vel[0] > 1e-3:
-                    acc = (own.velocity_m_s - last_vel[1]) / (own.t_s - last_vel[0])
-                    v = own.velocity_m_s
-                    sp = float(np.linalg.norm(v))
-                    n = acc - (acc @ v) / sp**2 * v if sp > 0.5 else acc
-                    g = float(np.linalg.norm(n)) / G_M_S2
-                last_vel = (own.t_s, own.velocity_m_s.copy())
-                report.load_g.append(g)
-                for tid, tr in pipe.world.tracks.items():
-                    report.track_pos.setdefault(tid, []).append(
-                        (own.t_s, tr.position_m + tr.velocity_m_s * max(own.t_s - tr.t_s, 0))
-                    )
-        if decision is not None:
+        if name in ("ADSB_VEHICLE", "GLOBAL_POSITION_INT"):
+            report.tracks_seen.update(pipe.world.tracks)
+        own = pipe.world.ownship
+        if own is not None and own is not own_before:
+            report.own_t.append(own.t_s)
+            report.own_pos.append(own.position_m.copy())
+            g = 0.0
+            if last_vel is not None and own.t_s - last_vel[0] > 1e-3:
+                acc = (own.velocity_m_s - last_vel[1]) / (own.t_s - last_vel[0])
+                v = own.velocity_m_s
+                sp = float(np.linalg.norm(v))
+                n = acc - (acc @ v) / sp**2 * v if sp > 0.5 else acc
+                g = float(np.linalg.norm(n)) / G_M_S2
+            last_vel = (own.t_s, own.velocity_m_s.copy())
+            report.load_g.append(g)
+            for tid, tr in pipe.world.tracks.items():
+                report.track_pos.setdefault(tid, []).append(
+                    (own.t_s, tr.position_m + tr.velocity_m_s * max(own.t_s - tr.t_s, 0))
+                )
+        for decision in out.decisions:
             report.decisions.append(decision)
             episode = _episode_step(report, episode, decision, pipe)
         if progress and time.monotonic() > next_progress:
@@ -262,19 +268,7 @@ def _episode_step(report: ReplayReport, ep: Episode | None, d: Decision, pipe: P
     if d.action is Action.ANNOUNCE:
         report.alerts += 1
     if d.action is Action.TAKE_OVER and d.plan is not None:
-        p = plan_summary(d.plan)
-        own = pipe.world.ownship
-        after = d.plan.aim.own_velocity_after_m_s
-        shift = 0.0
-        if own is not None and np.linalg.norm(own.velocity_m_s[:2]) > 0.1:
-            shift = abs(
-                math.remainder(
-                    math.atan2(after[1], after[0])
-                    - math.atan2(own.velocity_m_s[1], own.velocity_m_s[0]),
-                    2 * math.pi,
-                )
-            )
-        ep = Episode(d.t_s, d.plan.track_id, p["side"], shift)
+        ep = Episode(d.t_s, d.plan.track_id, d.plan.turn_word, abs(d.plan.heading_shift_rad))
         if d.plan.synthesis is not None:
             ep.predicted_peak_load_factor_g = d.plan.synthesis.predicted_peak_load_factor_g
         report.episodes.append(ep)
@@ -291,7 +285,7 @@ def _episode_step(report: ReplayReport, ep: Episode | None, d: Decision, pipe: P
             # autopilot's own turns before and after are not the service's).
             ep.max_load_factor_g = max(ep.max_load_factor_g, report.load_g[-1])
             ep.recorded_load = True
-        if d.state in (State.CLEAR, State.YIELDED) or d.action is Action.STOP:
+        if d.state in (State.CLEAR, State.YIELDED, State.SUSPENDED) or d.action is Action.STOP:
             ep.end_s = d.t_s
             if not ep.recorded_load and ep.predicted_peak_load_factor_g is not None:
                 # Recorded without the service (what-if): what it would have pulled.

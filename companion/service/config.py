@@ -12,7 +12,12 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from companion.core.avoider import AvoiderConfig
+from companion.core.clock import ClockSettings
+from companion.core.ingest import IngestSettings
+from companion.core.pipeline import CoreConfig, VehicleSettings
+from companion.core.session import SessionSettings
+from companion.core.settings import AvoiderConfig
+from companion.core.world import WorldSettings
 from companion.schema.yamlfile import read_yaml
 from guidance.limits import VehicleLimits
 
@@ -147,26 +152,59 @@ class CompanionConfig:
     recording: RecordingConfig = field(default_factory=RecordingConfig)
     signing: SigningConfig = field(default_factory=SigningConfig)
 
-    def avoider(self) -> AvoiderConfig:
-        """The avoider's view of this configuration."""
-        a, s = self.avoidance, self.safety
-        return AvoiderConfig(
-            limits=self.limits,
-            ownship_radius_m=self.vehicle.radius_m,
-            separation_margin_m=a.separation_margin_m,
-            alert_horizon_s=a.alert_horizon_s,
-            alert_confirm_s=a.alert_confirm_s,
-            clear_hysteresis_s=a.clear_hysteresis_s,
-            replan_velocity_tolerance_m_s=a.replan_velocity_tolerance_m_s,
-            allow_vertical=a.allow_vertical,
-            tie_side=1 if a.tie_break == "right" else -1,
-            velocity_time_constant_s=self.vehicle.velocity_time_constant_s,
-            state_timeout_s=s.state_timeout_s,
-            retake_after_pilot_override=s.retake_after_pilot_override,
-            excluded_modes=tuple(s.excluded_modes),
-            takeover_timeout_s=s.takeover_timeout_s,
-            recover_load_fraction=a.recover_load_fraction,
-        )
+
+def avoider_config(cfg: CompanionConfig) -> AvoiderConfig:
+    """The avoider's view of a service configuration."""
+    a, s = cfg.avoidance, cfg.safety
+    return AvoiderConfig(
+        limits=cfg.limits,
+        separation_margin_m=a.separation_margin_m,
+        alert_horizon_s=a.alert_horizon_s,
+        alert_confirm_s=a.alert_confirm_s,
+        clear_hysteresis_s=a.clear_hysteresis_s,
+        replan_velocity_tolerance_m_s=a.replan_velocity_tolerance_m_s,
+        allow_vertical=a.allow_vertical,
+        tie_side=1 if a.tie_break == "right" else -1,
+        velocity_time_constant_s=cfg.vehicle.velocity_time_constant_s,
+        state_timeout_s=s.state_timeout_s,
+        retake_after_pilot_override=s.retake_after_pilot_override,
+        excluded_modes=tuple(s.excluded_modes),
+        takeover_timeout_s=s.takeover_timeout_s,
+        recover_load_fraction=a.recover_load_fraction,
+    )
+
+
+def core_config(cfg: CompanionConfig) -> CoreConfig:
+    """The sans-I/O core's settings from a service configuration (the one mapping)."""
+    c, v, s = cfg.connection, cfg.vehicle, cfg.safety
+    return CoreConfig(
+        avoider=avoider_config(cfg),
+        world=WorldSettings(
+            ownship_radius_m=v.radius_m,
+            intruder_radius_m=cfg.avoidance.intruder_radius_m,
+            track_timeout_s=s.track_timeout_s,
+            heartbeat_timeout_s=s.heartbeat_timeout_s,
+            max_tracks=s.max_tracks,
+            max_track_range_m=s.max_track_range_m,
+        ),
+        ingest=IngestSettings(
+            target_system=c.target_system,
+            ownship_icao=cfg.traffic.ownship_icao,
+            max_track_speed_m_s=s.max_track_speed_m_s,
+        ),
+        session=SessionSettings(
+            setpoint_rate_hz=c.setpoint_rate_hz,
+            status_text=cfg.logging.status_text,
+            collision_messages=cfg.logging.collision_messages,
+            position_rate_hz=c.position_rate_hz,
+            attitude_rate_hz=c.attitude_rate_hz,
+            limits=cfg.limits,
+            max_bank_rad=math.radians(v.max_bank_deg),
+            velocity_time_constant_s=v.velocity_time_constant_s,
+        ),
+        clock=ClockSettings(),
+        vehicle=VehicleSettings(frame=v.frame, flavour=v.flavour),
+    )
 
 
 _SECTIONS = {

@@ -96,21 +96,25 @@ class Link:
             self.on_frame_out(buf)
         return True
 
-    def poll(self) -> None:
-        """Read whatever is waiting now (used before judging the link silent)."""
-        if self.conn is not None:
-            self._readable()
+    def poll(self, max_reads: int = 64) -> int:
+        """Read whatever is waiting now, at most ``max_reads`` datagrams (used before judging
+        the link silent); how many were read."""
+        if self.conn is None:
+            return 0
+        return self._readable(max_reads)
 
-    def _readable(self) -> None:
-        for _ in range(64):
+    def _readable(self, max_reads: int = 64) -> int:
+        reads = 0
+        for _ in range(max_reads):
             try:
                 data = self.conn.recv()
             except OSError as exc:
                 log.warning("event=link_read_failed url=%s error=%r", self.url, str(exc))
                 self._failed.set()
-                return
+                return reads
             if not data:
-                return
+                return reads
+            reads += 1
             try:
                 msgs = self.parser.parse_buffer(bytes(data)) or []
             except Exception:
@@ -129,6 +133,7 @@ class Link:
                 if self.on_frame_in:
                     self.on_frame_in(m.get_msgbuf())
                 self.on_message(m)
+        return reads
 
     async def run(self) -> None:
         """Keep the link open until cancelled, reopening it with backoff after a failure."""

@@ -1,0 +1,328 @@
+"""Planning and flying one avoidance over a Scene: the aim point, the law's parameters, the
+escape, and the velocity command of each tick. The maths is ``guidance``'s; this module only
+chooses which of it applies (the avoider's table decides when).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from companion.core.scene import Scene
+from companion.core.settings import AvoiderConfig, Logic
+from guidance.aim import (
+    HORIZONTAL_BASIS,
+    AimChoice,
+    AimPoint,
+    Plane,
+    choose_aim_point,
+    escape_velocity,
+)
+from guidance.engagement import law_state
+from guidance.frames import heading_change_rad, norm_last
+from guidance.law import (
+    PAPER_NAV_GAIN,
+    LawParameters,
+    b1_bounds,
+    paper_b1_per_s,
+    paper_parameters,
+    plain_pn_parameters,
+)
+from guidance.limits import limit_velocity, shape_command
+from guidance.synthesis import Synthesis, synthesize
+
+
+@dataclass(frozen=True)
+class Plan:
+    """An engagement: eq 13 toward the aim point, and what it was chosen from."""
+
+    aim: AimPoint
+    choice_reason: str
+    params: LawParameters
+    b1_bounds: tuple[float, float]
+    synthesis: Synthesis | None
+    start_s: float
+    track_id: str
+    track_velocity_m_s: NDArray[np.float64]
+    heading_shift_rad: float
+    """The ownship's planned heading change, rad: from its course when planned to the course
+    once converged on the tangent, positive clockwise seen from above (a right turn)."""
+    climb_change_m_s: float = 0.0
+    """The planned change of vertical speed, m/s, positive up (vertical-plane resolutions)."""
+    reached_s: float | None = None
+    escape: bool = False
+
+    @property
+    def turn_word(self) -> str:
+        """What the vehicle itself does, in a word: right, left, climb, descend, escape."""
+        if self.escape:
+            return "escape"
+        if self.aim.basis.plane is Plane.VERTICAL:
+            return "climb" if self.climb_change_m_s > 0 else "descend"
+        return "right" if self.heading_shift_rad > 0 else "left"
+
+
+def plan_summary(plan: Plan) -> dict:
+    """The plan as the reports show it: aim point, the vehicle's turn, law parameters."""
+    p = plan.params
+    out = {
+        "track": plan.track_id,
+        "plane": plan.aim.basis.plane.value,
+        "turn": plan.turn_word,
+        "heading_shift_deg": round(math.degrees(plan.heading_shift_rad), 2),
+        "tangent_side": plan.aim.side,
+        "angle_shift_rad": round(plan.aim.angle_shift_rad, 5),
+        "theta0_rad": round(p.theta0_rad, 5),
+        "psi0_rad": round(p.psi0_rad, 5),
+        "N": p.nav_gain,
+        "c": round(p.c_rad, 5),
+        "b0": round(p.b0_rad, 5),
+        "b1": round(p.b1_per_s, 5),
+        "b1_bounds": [round(b, 5) if math.isfinite(b) else None for b in plan.b1_bounds],
+        "t_reach_s": round(plan.aim.t_reach_s, 3),
+        "aim_choice": plan.choice_reason,
+    }
+    if plan.synthesis is not None:
+        out["synthesis"] = plan.synthesis.reason
+        out["predicted_peak_load_factor_g"] = round(plan.synthesis.predicted_peak_load_factor_g, 4)
+        out["feasible"] = plan.synthesis.feasible
+    return out
+
+
+def _new_plan(scene: Scene, aim: AimPoint, reason: str, params, bounds, synth) -> Plan:
+    own = scene.ownship
+    row = aim.track_index
+    after = aim.own_velocity_after_m_s
+    return Plan(
+        aim=aim,
+        choice_reason=reason,
+        params=params,
+        b1_bounds=bounds,
+        synthesis=synth,
+        start_s=scene.t_s,
+        track_id=scene.ids[row],
+        track_velocity_m_s=scene.velocity_m_s[row].copy(),
+        heading_shift_rad=heading_change_rad(own.velocity_m_s, after),
+        climb_change_m_s=float(own.velocity_m_s[2] - after[2]),
+    )
+
+
+def plan_avoidance(
+    scene: Scene, threat_ids: tuple[str, ...], cfg: AvoiderConfig
+) -> tuple[Plan | None, str]:
+    """Choose the aim point and the law's parameters from here; (None, why) if nothing is
+    flyable. A track already inside its alert radius is escaped from instead."""
+    own = scene.ownship
+    rel = scene.rel_position_m
+    vel = scene.velocity_m_s
+    radius = scene.radius_m
+    inside = norm_last(rel) < radius + cfg.alert_radius_extra_m
+    if inside.any():
+        j = int(np.argmax(inside))
+        return escape_plan(scene, j, cfg), f"{scene.ids[j]} inside the protected circle: escaping"
+    threat = np.array([i in threat_ids for i in scene.ids], dtype=bool)
+    sides = (cfg.fixed_side,) if cfg.fixed_side is not None else (-1, 1)
+    urgent = -1
+    if threat.any():
+        ca = scene.closest
+        urgent = int(np.argmin(np.where(threat, ca.time_s, np.inf)))
+        if cfg.logic is not Logic.ANGLESHIFT:
+            # The compared logics know one threat at a time: the most urgent.
+            threat = np.arange(len(threat)) == urgent
+    choice: AimChoice = choose_aim_point(
+        own.velocity_m_s,
+        rel,
+        vel,
+        radius,
+        threat,
+        cfg.limits,
+        margin_m=cfg.separation_margin_m,
+        horizon_s=cfg.alert_horizon_s,
+        allow_vertical=cfg.allow_vertical,
+        tie_side=cfg.tie_side,
+        sides=sides,
+    )
+    fallback = ""
+    if choice.aim is None and urgent >= 0:
+        # The union of the cones leaves no tangent: clear the most urgent threat, checking the
+        # others only until its closest approach (later conflicts get their own re-plan).
+        choice = choose_aim_point(
+            own.velocity_m_s,
+            rel,
+            vel,
+            radius,
+            np.arange(len(threat)) == urgent,
+            cfg.limits,
+            margin_m=cfg.separation_margin_m,
+            horizon_s=float(scene.closest.time_s[urgent]),
+            allow_vertical=cfg.allow_vertical,
+            tie_side=cfg.tie_side,
+            sides=sides,
+        )
+        fallback = " (no tangent clears every cone: most urgent first)"
+    if choice.aim is None:
+        return None, choice.reason[:300]
+    aim = choice.aim
+    b0 = aim.psi0_rad - aim.theta0_rad
+    bounds = b1_bounds(
+        b0,
+        aim.t_reach_s,
+        aim.rel_speed_in_plane_m_s,
+        cfg.limits.max_load_factor_g,
+        cfg.synthesis.settle_epsilon_rad,
+    )
+    synth = None
+    nav_gain = cfg.fixed_nav_gain if cfg.fixed_nav_gain is not None else PAPER_NAV_GAIN
+    if cfg.logic is Logic.PAPER:
+        b1 = paper_b1_per_s(bounds[0], bounds[1], aim.t_reach_s)
+        params = paper_parameters(aim.theta0_rad, aim.psi0_rad, nav_gain, b1)
+    elif cfg.logic in (Logic.PLAIN_PN, Logic.GREEDY_VO):
+        params = plain_pn_parameters(aim.theta0_rad, aim.psi0_rad, nav_gain)
+    elif cfg.fixed_nav_gain is not None and cfg.fixed_b1_per_s is not None:
+        params = paper_parameters(
+            aim.theta0_rad, aim.psi0_rad, cfg.fixed_nav_gain, cfg.fixed_b1_per_s
+        )
+    else:
+        synth = synthesize(
+            aim,
+            own.position_m,
+            own.velocity_m_s,
+            scene.position_m,
+            vel,
+            radius,
+            cfg.limits,
+            replace(cfg.synthesis, time_constant_s=cfg.velocity_time_constant_s),
+        )
+        params = synth.params
+    plan = _new_plan(scene, aim, choice.reason, params, bounds, synth)
+    txt = (
+        f"avoiding {plan.track_id}: {plan.turn_word} "
+        f"{abs(math.degrees(plan.heading_shift_rad)):.0f} deg, B in {aim.t_reach_s:.1f} s"
+    )
+    if synth is not None and not synth.feasible:
+        txt += f" ({synth.reason})"
+    return plan, txt + fallback
+
+
+def escape_command(scene: Scene, row: int, cfg: AvoiderConfig) -> NDArray[np.float64]:
+    """The escape velocity from here: away from track ``row`` without flying into another."""
+    return escape_velocity(
+        scene.rel_position_m, scene.velocity_m_s, scene.radius_m, row, cfg.limits
+    )
+
+
+def escape_plan(scene: Scene, row: int, cfg: AvoiderConfig) -> Plan:
+    """A plan with no aim point: flee track ``row`` (re-chosen every tick)."""
+    v = escape_command(scene, row, cfg)
+    aim = AimPoint(
+        track_index=row,
+        side=1,
+        basis=HORIZONTAL_BASIS,
+        theta0_rad=float(math.atan2(v[1], v[0])),
+        psi0_rad=0.0,
+        angle_shift_rad=0.0,
+        aim_offset_m=np.zeros(3),
+        range_to_aim_m=1.0,
+        rel_speed_in_plane_m_s=1.0,
+        rel_vel_out_of_plane_m_s=np.zeros(3),
+        aim_radius_m=0.0,
+        own_velocity_after_m_s=v,
+    )
+    params = LawParameters(3.0, 0.0, 0.0, 1.0, aim.theta0_rad, 0.0)
+    plan = _new_plan(scene, aim, "inside the protected circle", params, (0.0, math.inf), None)
+    return replace(plan, escape=True)
+
+
+@dataclass(frozen=True)
+class Command:
+    """One tick's velocity setpoint (NED m/s) and what produced it."""
+
+    velocity_m_s: NDArray[np.float64]
+    phase: str
+    """"law" (eq 13 toward B), "tangent" (B reached, holding it), "escape", "edge" (greedy
+    velocity obstacle) or "recover" (back toward the course before the hand-back)."""
+    plan: Plan | None
+    sight_angle_rad: float | None = None
+    psi_cmd_rad: float | None = None
+
+
+def avoidance_command(
+    scene: Scene, plan: Plan, last_command_m_s: NDArray | None, cfg: AvoiderConfig
+) -> Command:
+    """The velocity setpoint of this tick, shaped so that it never implies more than the
+    load-factor limit through the autopilot's response, within speed and climb limits."""
+    own = scene.ownship
+    row = scene.index(plan.track_id)
+    angles: tuple[float | None, float | None] = (None, None)
+    if plan.escape:
+        # Re-chosen every tick: this close, the geometry changes faster than a re-plan.
+        raw = plan.aim.own_velocity_after_m_s if row is None else escape_command(scene, row, cfg)
+        phase = "escape"
+    elif row is None:
+        # The binding track is gone (timed out): keep the last command.
+        raw = last_command_m_s if last_command_m_s is not None else own.velocity_m_s
+        phase = "tangent" if plan.reached_s is not None else "law"
+    else:
+        ls = law_state(
+            plan.aim,
+            plan.params.nav_gain,
+            plan.params.b0_rad,
+            plan.params.b1_per_s,
+            scene.t_s - plan.start_s,
+            own.position_m,
+            scene.position_m[row],
+            scene.velocity_m_s[row],
+        )
+        if bool(ls.reached) and plan.reached_s is None:
+            plan = replace(plan, reached_s=scene.t_s)
+        raw = ls.own_velocity_cmd_m_s
+        phase = "tangent" if plan.reached_s is not None else "law"
+        if cfg.logic is Logic.GREEDY_VO:
+            raw = _cone_edge_velocity(scene, plan, row, cfg, raw)
+            phase = "edge"
+        elif phase == "law":
+            angles = (float(ls.theta_rad), float(ls.psi_cmd_rad))
+    if cfg.shapes_commands:
+        cmd = shape_command(raw, own.velocity_m_s, cfg.limits, cfg.velocity_time_constant_s)
+    else:
+        cmd = limit_velocity(raw, cfg.limits)
+    return Command(cmd, phase, plan, *angles)
+
+
+def recovery_command(
+    scene: Scene, resume_velocity_m_s: NDArray | None, cfg: AvoiderConfig
+) -> Command:
+    """Back toward the course the vehicle was taken from, gently (a fraction of the load
+    factor), until the autopilot shows the restored mode (PX4 would fail safe out of OFFBOARD
+    without setpoints meanwhile)."""
+    own = scene.ownship
+    target = resume_velocity_m_s if resume_velocity_m_s is not None else own.velocity_m_s
+    gentle = replace(
+        cfg.limits, max_load_factor_g=cfg.recover_load_fraction * cfg.limits.max_load_factor_g
+    )
+    cmd = shape_command(target, own.velocity_m_s, gentle, cfg.velocity_time_constant_s)
+    return Command(cmd, "recover", None)
+
+
+def _cone_edge_velocity(
+    scene: Scene, plan: Plan, row: int, cfg: AvoiderConfig, default: NDArray
+) -> NDArray:
+    """Greedy velocity obstacle: the ownship velocity that puts the relative velocity on the
+    binding track's cone edge (the plan's side) from where the ownship is now."""
+    choice = choose_aim_point(
+        scene.ownship.velocity_m_s,
+        scene.rel_position_m[row][None, :],
+        scene.velocity_m_s[row][None, :],
+        scene.radius_m[row : row + 1],
+        [True],
+        cfg.limits,
+        margin_m=cfg.separation_margin_m,
+        allow_vertical=plan.aim.basis.plane is Plane.VERTICAL,
+        sides=(plan.aim.side,),
+    )
+    if choice.aim is None or choice.aim.basis.plane is not plan.aim.basis.plane:
+        return default
+    return choice.aim.own_velocity_after_m_s

@@ -1,0 +1,148 @@
+"""The world at one vehicle time, as every decision sees it: one immutable ``Scene`` per tick.
+
+The scene holds the ownship, the vehicle's status and the tracks as arrays (a leading track
+axis K), with each pair's combined protected radius and the closest approach on the current
+velocity computed once, so that the avoider and the guidance maths it calls never rebuild them.
+Positions are local NED metres, velocities NED m/s, times the companion's continuous vehicle
+time in seconds (``companion.core.clock``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from enum import StrEnum
+from functools import cached_property
+
+import numpy as np
+from numpy.typing import NDArray
+
+from guidance.cone import ClosestApproach, closest_approach
+
+
+class TrackSource(StrEnum):
+    """Where a track comes from (the COLLISION message reports it)."""
+
+    ADSB = "adsb"
+    """ADSB_VEHICLE: the id is the 24-bit ICAO address in hex."""
+    MAVLINK = "mavlink"
+    """Another MAVLink system's GLOBAL_POSITION_INT: the id is ``MAV<system id>``."""
+    SIMULATED = "simulated"
+    """A body of a simulated encounter."""
+
+
+@dataclass(frozen=True)
+class Ownship:
+    """Ownship state at vehicle time ``t_s``: NED m, m/s, yaw rad (None: unknown)."""
+
+    t_s: float
+    position_m: NDArray[np.float64]
+    velocity_m_s: NDArray[np.float64]
+    yaw_rad: float | None = None
+
+
+@dataclass(frozen=True)
+class Track:
+    """One track predicted to the scene's time: NED m, m/s, its own protected radius m."""
+
+    id: str
+    position_m: NDArray[np.float64]
+    velocity_m_s: NDArray[np.float64]
+    radius_m: float
+    source: TrackSource = TrackSource.ADSB
+    number: int = 0
+    """The number the id encodes (ICAO address, system id), for the COLLISION message."""
+
+
+@dataclass(frozen=True)
+class VehicleStatus:
+    """What the autopilot says of itself, and how the companion's own stream stands."""
+
+    armed: bool = True
+    landed: bool = False
+    mode: str = ""
+    companion_mode: bool = False
+    """The vehicle shows the companion's own mode (PX4 OFFBOARD, ArduPilot GUIDED)."""
+    heartbeat_ok: bool = True
+    setpoint_gap_s: float = math.inf
+    """Vehicle seconds since the companion's last setpoint (inf: none sent)."""
+    failsafe_gap_s: float | None = None
+    """The setpoint gap after which this autopilot leaves the companion's mode by itself (PX4:
+    COM_OF_LOSS_T); None when it never does (ArduPilot: a GUIDED timeout keeps the mode)."""
+
+
+@dataclass(frozen=True)
+class Scene:
+    """The world at vehicle time ``t_s``. Track arrays share the leading axis K."""
+
+    t_s: float
+    ownship: Ownship | None
+    vehicle: VehicleStatus
+    ids: tuple[str, ...] = ()
+    position_m: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)))
+    velocity_m_s: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)))
+    radius_m: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    """Combined protected radius of the ownship with each track, m."""
+    sources: tuple[TrackSource, ...] = ()
+    numbers: tuple[int, ...] = ()
+
+    @property
+    def count(self) -> int:
+        """How many tracks (K)."""
+        return len(self.ids)
+
+    def index(self, track_id: str) -> int | None:
+        """The row of track ``track_id``, or None."""
+        try:
+            return self.ids.index(track_id)
+        except ValueError:
+            return None
+
+    @cached_property
+    def rel_position_m(self) -> NDArray[np.float64]:
+        """(K, 3) each track seen from the ownship (track - ownship), NED m."""
+        if self.ownship is None:
+            return np.zeros((self.count, 3))
+        return self.position_m - self.ownship.position_m
+
+    def rel_velocity_m_s(self, own_velocity_m_s: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(K, 3) the paper's relative velocity v_own - v_track for an ownship velocity, m/s."""
+        return np.asarray(own_velocity_m_s, dtype=float) - self.velocity_m_s
+
+    @cached_property
+    def closest(self) -> ClosestApproach:
+        """Closest approach of each track on the ownship's current velocity."""
+        own = self.ownship
+        vel = own.velocity_m_s if own is not None else np.zeros(3)
+        return closest_approach(self.rel_position_m, self.rel_velocity_m_s(vel))
+
+    @cached_property
+    def closing_product(self) -> NDArray[np.float64]:
+        """(K,) rel_pos . rel_vel on the current velocity: > 0 closing, < 0 opening, m^2/s."""
+        own = self.ownship
+        vel = own.velocity_m_s if own is not None else np.zeros(3)
+        return (self.rel_position_m * self.rel_velocity_m_s(vel)).sum(axis=-1)
+
+    @classmethod
+    def of(
+        cls,
+        t_s: float,
+        ownship: Ownship | None,
+        vehicle: VehicleStatus,
+        tracks: Sequence[Track] = (),
+        ownship_radius_m: float = 0.0,
+    ) -> Scene:
+        """A scene from a list of tracks (tests, benchmarks, the simulator)."""
+        k = len(tracks)
+        return cls(
+            t_s=t_s,
+            ownship=ownship,
+            vehicle=vehicle,
+            ids=tuple(t.id for t in tracks),
+            position_m=np.array([t.position_m for t in tracks], dtype=float).reshape(k, 3),
+            velocity_m_s=np.array([t.velocity_m_s for t in tracks], dtype=float).reshape(k, 3),
+            radius_m=np.array([ownship_radius_m + t.radius_m for t in tracks], dtype=float),
+            sources=tuple(t.source for t in tracks),
+            numbers=tuple(t.number for t in tracks),
+        )

@@ -1,0 +1,360 @@
+"""The companion's side of the conversation with the autopilot: decisions -> messages.
+
+Sans-I/O: ``decided(decision, scene)`` and ``tick(t_s)`` return the MAVLink messages to send
+now, all paced in vehicle time (the continuous clock of ``companion.core.clock``), so that every
+handshake and every fault can be tested without a socket and a replay reproduces them.
+
+* The take-over: setpoints start at once; the companion's mode (PX4 OFFBOARD, ArduPilot GUIDED)
+  is asked for after the flavour's prestream (PX4 enters OFFBOARD only while setpoints flow) and
+  again every ``mode_retry_s`` until the vehicle shows it.
+* Setpoints: every ``1 / setpoint_rate_hz`` of vehicle time while avoiding or recovering; they
+  stop at once on a STOP. ``last_setpoint_s`` is what the avoider's failsafe rule measures.
+* The hand-back: the restored mode is asked for at once and again every ``mode_retry_s`` while
+  the recovery setpoints keep PX4 from failing safe meanwhile.
+* STATUSTEXT to the GCS, built from the decision's fields (never parsed back from prose), split
+  into MAVLink 2 chunks when longer than 50 characters, at most one per kind every
+  ``status_min_interval_s`` (a stop is always said); COLLISION for each threat every
+  ``collision_period_s`` while it lasts.
+* At connection: the streams the companion needs (SET_MESSAGE_INTERVAL) and the parameters
+  that set the autopilot's failsafe (PARAM_REQUEST_READ).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from companion.core.autopilot import Adapter
+from companion.core.avoider import Action, Cause, Decision, Event, State
+from companion.core.clock import VehicleClock
+from companion.core.scene import Scene, TrackSource
+from guidance.limits import VehicleLimits
+
+STATUS_PREFIX = "angleshift: "
+STATUSTEXT_CHUNK = 50
+"""Characters per STATUSTEXT (MAVLink 2 chains longer texts by ``id`` and ``chunk_seq``)."""
+
+
+@dataclass(frozen=True)
+class SessionSettings:
+    setpoint_rate_hz: float = 20.0
+    """Setpoints per second of vehicle time while avoiding."""
+    mode_retry_s: float = 1.0
+    collision_period_s: float = 1.0
+    status_text: bool = True
+    collision_messages: bool = True
+    status_min_interval_s: float = 2.0
+    """At most one STATUSTEXT of a kind (alert, plan, hand-back) this often; stops always."""
+    position_rate_hz: float = 10.0
+    attitude_rate_hz: float = 20.0
+    limits: VehicleLimits = field(default_factory=VehicleLimits)
+    max_bank_rad: float = math.radians(35.0)
+    velocity_time_constant_s: float = 0.3
+
+
+class Session:
+    """The handshake and the pacing of everything the companion sends."""
+
+    def __init__(self, settings: SessionSettings, clock: VehicleClock) -> None:
+        self.settings = settings
+        self.clock = clock
+        self.adapter: Adapter | None = None
+        self.target_system = 1
+        self.vehicle_mode = ""
+        self.streaming = False
+        self.setpoint: NDArray[np.float64] | None = None
+        self.pending_mode: str | None = None
+        self.last_setpoint_s: float | None = None
+        self.setpoints_sent = 0
+        self.texts: deque[str] = deque(maxlen=200)
+        """The STATUSTEXT sent (whole texts), most recent last."""
+        self.notes: list[tuple[str, dict]] = []
+        """What is worth a log line (mode requests), until ``take_notes``."""
+        self._own_velocity = np.zeros(3)
+        self._takeover_s = -math.inf
+        self._last_mode_request_s = -math.inf
+        self._next_setpoint_s: float | None = None
+        self._next_collision_s = -math.inf
+        self._last_status: dict[str, float] = {}
+        self._status_id = 0
+        self._scene: Scene | None = None
+        self._avoiding = False
+        self._threat_ids: tuple[str, ...] = ()
+
+    # ----- the autopilot ------------------------------------------------------------------
+    def connected(self, adapter: Adapter, target_system: int) -> list:
+        """The autopilot is known: ask for the streams and the parameters the companion needs."""
+        self.adapter = adapter
+        self.target_system = target_system
+        s = self.settings
+        rates = {
+            mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: s.position_rate_hz,
+            mav.MAVLINK_MSG_ID_ATTITUDE: max(s.attitude_rate_hz, s.setpoint_rate_hz),
+            mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+            mav.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+        }
+        out: list = [
+            mav.MAVLink_command_long_message(
+                target_system,
+                mav.MAV_COMP_ID_AUTOPILOT1,
+                mav.MAV_CMD_SET_MESSAGE_INTERVAL,
+                0,
+                msg_id,
+                1e6 / hz,
+                0,
+                0,
+                0,
+                0,
+                0,
+            )
+            for msg_id, hz in rates.items()
+        ]
+        out += [
+            mav.MAVLink_param_request_read_message(
+                target_system, mav.MAV_COMP_ID_AUTOPILOT1, name.encode(), -1
+            )
+            for name in adapter.params_wanted
+        ]
+        return out
+
+    def mode_seen(self, mode: str) -> None:
+        """The vehicle's mode, from its heartbeat."""
+        self.vehicle_mode = mode
+        if self.pending_mode == mode:
+            self.pending_mode = None
+
+    # ----- decisions ----------------------------------------------------------------------
+    def decided(self, d: Decision, scene: Scene) -> list:
+        """What to send on decision ``d`` (taken on ``scene``)."""
+        t = d.t_s
+        out: list = []
+        self._scene = scene
+        self._avoiding = d.state is State.AVOIDING
+        self._threat_ids = tuple(
+            i for i in (d.threat_id,) if i is not None and d.state in (State.ALERT, State.AVOIDING)
+        )
+        if scene.ownship is not None:
+            self._own_velocity = scene.ownship.velocity_m_s
+        a = d.action
+        if a is Action.ANNOUNCE and d.threat is not None:
+            cpa = f": CPA {d.threat.cpa_distance_m:.0f} m in {d.threat.cpa_time_s:.0f} s"
+            out += self._status(t, "alert", mav.MAV_SEVERITY_WARNING, f"ALERT {d.threat.id}{cpa}")
+        elif a is Action.TAKE_OVER:
+            self._takeover_s = t
+            self._last_mode_request_s = -math.inf
+            self.pending_mode = self.adapter.companion_mode if self.adapter else None
+            if self.pending_mode == self.vehicle_mode:
+                self.pending_mode = None  # still ours (suspended in GUIDED, say)
+            self.streaming = True
+            self._next_setpoint_s = None  # the first setpoint goes at once, below
+            word = "resuming" if d.previous is State.SUSPENDED else "avoiding"
+            out += self._status(t, "plan", mav.MAV_SEVERITY_WARNING, self._plan_text(d, word))
+        elif a is Action.REPLAN:
+            out += self._status(t, "plan", mav.MAV_SEVERITY_WARNING, self._plan_text(d, "replan"))
+        elif a is Action.HAND_BACK:
+            self.pending_mode = d.restore_mode
+            self._last_mode_request_s = -math.inf
+            out += self._request_mode(t)
+        elif a is Action.STOP:
+            self._stop()
+            out += self._status(t, "stop", mav.MAV_SEVERITY_CRITICAL, stop_text(d), force=True)
+        elif a is Action.RELEASE:
+            if d.event is Event.HANDED_BACK:
+                out += self._status(
+                    t, "handback", mav.MAV_SEVERITY_INFO, f"handed back to {d.vehicle_mode}"
+                )
+            self._stop()
+        elif a is Action.RELINQUISH:
+            self._stop()
+            if d.restore_mode and self.adapter and self.adapter.is_companion_mode(d.vehicle_mode):
+                self.pending_mode = d.restore_mode
+                self._last_mode_request_s = -math.inf
+                text = f"stopping: handing back to {d.restore_mode}"
+                out += self._status(t, "stop", mav.MAV_SEVERITY_WARNING, text, force=True)
+                out += self._request_mode(t)
+        if d.velocity_cmd_m_s is not None and d.state in (State.AVOIDING, State.RECOVERING):
+            self.setpoint = d.velocity_cmd_m_s
+            if a is Action.TAKE_OVER:
+                out += self._stream(t)
+        elif d.state not in (State.AVOIDING, State.RECOVERING):
+            self.streaming = False
+            self.setpoint = None
+        return out
+
+    def _stop(self) -> None:
+        self.streaming = False
+        self.setpoint = None
+        self.pending_mode = None
+        self._next_setpoint_s = None
+
+    @staticmethod
+    def _plan_text(d: Decision, word: str) -> str:
+        plan = d.plan
+        if plan is None:
+            return f"{word}: {d.reason}"
+        if plan.escape:
+            return f"{word} {plan.track_id}: escaping"
+        deg = abs(math.degrees(plan.heading_shift_rad))
+        return f"{word} {plan.track_id}: {plan.turn_word} {deg:.0f} deg"
+
+    def take_notes(self) -> list[tuple[str, dict]]:
+        """The notes since the last call."""
+        notes, self.notes = self.notes, []
+        return notes
+
+    # ----- time passing -------------------------------------------------------------------
+    def tick(self, t_s: float) -> list:
+        """What is due at vehicle time ``t_s``: setpoints, mode requests, COLLISION."""
+        out = self._collision(t_s)
+        if self.pending_mode is not None:
+            prestream = self.adapter.prestream_s if self.adapter else 0.0
+            handing_back = not self._avoiding
+            if handing_back or t_s - self._takeover_s >= prestream:
+                out += self._request_mode(t_s)
+        if self.streaming:
+            out += self._stream(t_s)
+        else:
+            self._next_setpoint_s = None
+        return out
+
+    def _request_mode(self, t_s: float) -> list:
+        if self.pending_mode is None or self.adapter is None:
+            return []
+        if self.vehicle_mode == self.pending_mode:
+            self.pending_mode = None
+            return []
+        if t_s - self._last_mode_request_s < self.settings.mode_retry_s:
+            return []
+        msg = self.adapter.set_mode(self.target_system, self.pending_mode)
+        if msg is None:
+            self.pending_mode = None
+            return []
+        self._last_mode_request_s = t_s
+        self.notes.append(("mode_request", {"t": round(t_s, 3), "mode": self.pending_mode}))
+        return [msg]
+
+    def _stream(self, t_s: float) -> list:
+        """The setpoint, if one is due (the stream is paced in vehicle time)."""
+        period = 1.0 / self.settings.setpoint_rate_hz
+        due = self._next_setpoint_s
+        if due is not None and t_s < due - 1e-6:
+            return []
+        msg = self._setpoint_message(t_s)
+        nxt = (t_s if due is None else due) + period
+        self._next_setpoint_s = nxt if nxt > t_s else t_s + period
+        if msg is None:
+            return []
+        self.last_setpoint_s = t_s
+        self.setpoints_sent += 1
+        return [msg]
+
+    def _setpoint_message(self, t_s: float):
+        if self.setpoint is None or self.adapter is None:
+            return None
+        s = self.settings
+        return self.adapter.setpoint(
+            self.target_system,
+            self.clock.boot_ms(t_s),
+            self.setpoint,
+            self._own_velocity,
+            s.limits,
+            s.max_bank_rad,
+            s.velocity_time_constant_s,
+        )
+
+    def _collision(self, t_s: float) -> list:
+        s = self.settings
+        scene = self._scene
+        if not s.collision_messages or not self._threat_ids or scene is None:
+            return []
+        if scene.ownship is None or t_s < self._next_collision_s:
+            return []
+        self._next_collision_s = t_s + s.collision_period_s
+        out = []
+        for tid in self._threat_ids:
+            row = scene.index(tid)
+            if row is None:
+                continue
+            rel = scene.rel_position_m[row]
+            relv = scene.ownship.velocity_m_s - scene.velocity_m_s[row]
+            v2 = float(relv @ relv)
+            tca = max(float(rel @ relv) / v2, 0.0) if v2 > 1e-9 else 0.0
+            miss = rel - relv * tca
+            src = (
+                mav.MAV_COLLISION_SRC_ADSB
+                if scene.sources[row] is TrackSource.ADSB
+                else mav.MAV_COLLISION_SRC_MAVLINK_GPS_GLOBAL_INT
+            )
+            level, action = (
+                (mav.MAV_COLLISION_THREAT_LEVEL_HIGH, mav.MAV_COLLISION_ACTION_MOVE_HORIZONTALLY)
+                if self._avoiding
+                else (mav.MAV_COLLISION_THREAT_LEVEL_LOW, mav.MAV_COLLISION_ACTION_REPORT)
+            )
+            out.append(
+                mav.MAVLink_collision_message(
+                    src,
+                    scene.numbers[row],
+                    action,
+                    level,
+                    tca,
+                    float(abs(miss[2])),
+                    float(math.hypot(miss[0], miss[1])),
+                )
+            )
+        return out
+
+    # ----- status text --------------------------------------------------------------------
+    def _status(self, t_s: float, kind: str, severity: int, text: str, force: bool = False) -> list:
+        if not force and t_s - self._last_status.get(kind, -math.inf) < (
+            self.settings.status_min_interval_s
+        ):
+            return []
+        self._last_status[kind] = t_s
+        whole = STATUS_PREFIX + text
+        self.texts.append(whole)
+        if not self.settings.status_text:
+            return []
+        return statustext_chunks(severity, whole, self._next_status_id())
+
+    def _next_status_id(self) -> int:
+        self._status_id = self._status_id % 0xFFFF + 1
+        return self._status_id
+
+
+def statustext_chunks(severity: int, text: str, status_id: int) -> list:
+    """STATUSTEXT messages carrying ``text``: one if it fits in 50 characters (id 0), else
+    MAVLink 2 chunks sharing ``status_id`` (1..65535), the last one shorter than 50 (an empty
+    one follows a text that fills its last chunk exactly, so that the end is known)."""
+    data = text.encode("utf-8", "replace")
+    if len(data) <= STATUSTEXT_CHUNK:
+        return [mav.MAVLink_statustext_message(severity, data, 0, 0)]
+    parts = [data[i : i + STATUSTEXT_CHUNK] for i in range(0, len(data), STATUSTEXT_CHUNK)]
+    if len(parts[-1]) == STATUSTEXT_CHUNK:
+        parts.append(b"")
+    return [
+        mav.MAVLink_statustext_message(severity, part, status_id, seq)
+        for seq, part in enumerate(parts[:256])
+    ]
+
+
+def stop_text(d: Decision) -> str:
+    """The GCS's line for a decision that stops the commanding, from its fields."""
+    if d.event is Event.OVERRIDE:
+        return f"yielding: {d.vehicle_mode} chosen by a pilot or GCS"
+    if d.event is Event.AUTOPILOT_FAILSAFE:
+        gap = d.setpoint_gap_s if d.setpoint_gap_s is not None else math.nan
+        return f"stopped: autopilot failsafe to {d.vehicle_mode} ({gap:.1f} s gap): will resume"
+    if d.event is Event.TAKEOVER_FAILED:
+        return f"stopped: take-over refused, vehicle in {d.vehicle_mode}: will retry"
+    if d.event is Event.INTERNAL_ERROR:
+        return "stopped: internal error: will retry"
+    if d.cause is Cause.HEARTBEAT_LOST:
+        return "stopped: heartbeat lost: will resume"
+    if d.cause is Cause.STATE_TIMEOUT and d.state_age_s is not None:
+        return f"stopped: position {d.state_age_s:.1f} s old: will resume"
+    return "stopped: no position: will resume"

@@ -1,0 +1,82 @@
+"""What the sans-I/O core decides with: plain values, SI units in every name.
+
+The files that set them (the service configuration, scenarios, campaigns) are read and bounded
+by ``companion.schema``, which maps each file onto these in one place; the defaults here are
+the ones every file kind starts from.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+from guidance.aim import ALERT_MARGIN_FRACTION, RELEASE_MARGIN_FRACTION
+from guidance.limits import VehicleLimits
+from guidance.synthesis import SynthesisConfig
+
+
+class Logic(StrEnum):
+    """The guidance flown once the vehicle is taken. Only ``angleshift`` is for flight; the
+    others fly the same sequencing (alert, take-over, hand-back) with the logics it is compared
+    against in ``angleshift evaluate``."""
+
+    ANGLESHIFT = "angleshift"
+    """Eq 13 with synthesised parameters (or fixed ones), every threat's cone, shaped commands."""
+    PAPER = "paper"
+    """Eq 13 with the paper's rules (N = 4, b1 from the eq 20 band), the most urgent threat
+    only, commands sent as the law gives them (the paper's "offered wholly")."""
+    PLAIN_PN = "plain_pn"
+    """Proportional navigation toward the same B without eq 13's decaying term."""
+    GREEDY_VO = "greedy_vo"
+    """Turn at the load-factor limit onto the nearest edge of the most urgent threat's cone,
+    recomputed every tick."""
+
+
+@dataclass(frozen=True)
+class AvoiderConfig:
+    """Everything the avoider decides with. Units in the names."""
+
+    limits: VehicleLimits = field(default_factory=VehicleLimits)
+    separation_margin_m: float = 10.0
+    alert_horizon_s: float = 30.0
+    alert_confirm_s: float = 0.5
+    clear_hysteresis_s: float = 2.0
+    replan_velocity_tolerance_m_s: float = 1.5
+    allow_vertical: bool = False
+    tie_side: int = 1
+    velocity_time_constant_s: float = 0.3
+    """The autopilot's velocity response: a setpoint never implies more than the load factor
+    through it."""
+    state_timeout_s: float = 0.5
+    takeover_timeout_s: float = 3.0
+    takeover_retry_s: float = 1.0
+    """After a refused take-over, wait this long before trying again (the threat permitting)."""
+    error_retry_s: float = 1.0
+    """After an internal error stopped the commanding, wait this long before planning again."""
+    recover_load_fraction: float = 0.5
+    """Turning back toward the course is flown at this fraction of the load-factor limit."""
+    replan_min_interval_s: float = 1.0
+    retake_after_pilot_override: bool = False
+    excluded_modes: tuple[str, ...] = ("LAND", "TAKEOFF", "RTL", "QLAND", "AUTOLAND")
+    resume: bool = True
+    fixed_nav_gain: float | None = None
+    fixed_b1_per_s: float | None = None
+    fixed_side: int | None = None
+    synthesis: SynthesisConfig = field(default_factory=SynthesisConfig)
+    logic: Logic = Logic.ANGLESHIFT
+
+    @property
+    def shapes_commands(self) -> bool:
+        """Whether setpoints are shaped to the load-factor limit through the vehicle's
+        response (the paper and plain PN send the law's velocity as it is)."""
+        return self.logic in (Logic.ANGLESHIFT, Logic.GREEDY_VO)
+
+    @property
+    def alert_radius_extra_m(self) -> float:
+        """Added to a pair's protected radius to give its alert radius, m."""
+        return ALERT_MARGIN_FRACTION * self.separation_margin_m
+
+    @property
+    def release_radius_extra_m(self) -> float:
+        """Added to a pair's protected radius to give its release radius, m."""
+        return RELEASE_MARGIN_FRACTION * self.separation_margin_m

@@ -1,0 +1,83 @@
+"""Which tracks threaten the ownship: closest approach against the alert volume, over a Scene.
+
+A threat is a track whose closest approach on a straight course falls inside its alert radius
+(protected radius plus part of the margin) within the alert horizon while the range is still
+closing: a track already opening is past its closest approach, however near.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from companion.core.scene import Scene
+from guidance.cone import ClosestApproach, closest_approach
+
+
+@dataclass(frozen=True)
+class Threat:
+    """One threatening track: its id and row, closest approach distance m and time s."""
+
+    id: str
+    index: int
+    cpa_distance_m: float
+    cpa_time_s: float
+
+
+def _approach(
+    scene: Scene, own_velocity_m_s: ArrayLike | None
+) -> tuple[ClosestApproach, NDArray[np.float64]]:
+    """Closest approach and the range-closing product rel_pos . rel_vel (> 0: closing)."""
+    if own_velocity_m_s is None:
+        return scene.closest, scene.closing_product
+    rel_v = scene.rel_velocity_m_s(np.asarray(own_velocity_m_s, dtype=float))
+    rel_p = scene.rel_position_m
+    return closest_approach(rel_p, rel_v), (rel_p * rel_v).sum(axis=-1)
+
+
+def find_threats(
+    scene: Scene,
+    extra_m: ArrayLike,
+    horizon_s: float,
+    own_velocity_m_s: ArrayLike | None = None,
+    *,
+    strictly_closing: bool = False,
+) -> list[Threat]:
+    """The threats on ``own_velocity_m_s`` (default: the current velocity), in track order.
+
+    ``extra_m`` (scalar or (K,)) is added to each pair's protected radius: the alert radius, or
+    per track the wider release radius of a track already a threat. A track already opening is
+    never one; with ``strictly_closing`` neither is one at constant range.
+    """
+    if scene.count == 0 or scene.ownship is None:
+        return []
+    ca, product = _approach(scene, own_velocity_m_s)
+    inside = (ca.distance_m < scene.radius_m + np.asarray(extra_m, dtype=float)) & (
+        ca.time_s <= horizon_s
+    )
+    approaching = product > 0.0 if strictly_closing else product >= 0.0
+    rows = np.flatnonzero(inside & approaching)
+    return [
+        Threat(scene.ids[i], int(i), float(ca.distance_m[i]), float(ca.time_s[i])) for i in rows
+    ]
+
+
+def most_urgent(threats: list[Threat]) -> Threat | None:
+    """The threat whose closest approach comes first."""
+    return min(threats, key=lambda t: t.cpa_time_s) if threats else None
+
+
+def conflicts(scene: Scene, own_velocity_m_s: ArrayLike, extra_m: float, horizon_s: float) -> bool:
+    """Whether flying ``own_velocity_m_s`` brings any closing track inside its protected
+    radius plus ``extra_m`` within the horizon."""
+    return bool(find_threats(scene, extra_m, horizon_s, own_velocity_m_s, strictly_closing=True))
+
+
+def still_closing(scene: Scene, ids: tuple[str, ...]) -> bool:
+    """Whether any of the tracks ``ids`` is still there and closing on the ownship."""
+    if scene.ownship is None:
+        return False
+    wanted = np.array([i in ids for i in scene.ids], dtype=bool)
+    return bool((wanted & (scene.closing_product > 0.0)).any())
