@@ -1,5 +1,6 @@
 """The MAVLink link: a pymavlink connection from a URL, read and written without blocking the
-event loop, reopened with backoff when it fails; MAVLink 2 frames decoded by pymavlink."""
+event loop, reopened with backoff when it fails; MAVLink 2 frames decoded by one parser that
+lives as long as the link (so that signing's per-stream history is never thrown away)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,8 @@ from collections.abc import Callable
 
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from companion.service.signing import SigningParser
 
 log = logging.getLogger("angleshift.link")
 
@@ -22,6 +25,15 @@ def open_connection(url: str, system_id: int, component_id: int):
         device, baud = url.rsplit(",", 1)
         return mavutil.mavlink_connection(device, baud=int(baud), **kwargs)
     return mavutil.mavlink_connection(url, **kwargs)
+
+
+def discard_buffered(parser: mav.MAVLink) -> None:
+    """Drop the bytes a parser holds (a partial or broken frame), keeping everything else,
+    signing's per-stream timestamps above all."""
+    parser.buf = bytearray()
+    parser.buf_index = 0
+    parser.expected_length = mav.HEADER_LEN_V1 + 2
+    parser.have_prefix_error = False
 
 
 class Link:
@@ -42,7 +54,7 @@ class Link:
         self.on_message = on_message
         self.reconnect_max_s = reconnect_max_s
         self.conn = None
-        self.parser = self._new_parser()
+        self.parser = SigningParser()
         self.datagrams = url.startswith("udp")
         self.bad_frames = 0
         self.sent = 0
@@ -64,21 +76,15 @@ class Link:
         self.codec.signing.secret_key = key
         self.codec.signing.link_id = link_id
         self.codec.signing.sign_outgoing = True
-        self.parser = self._new_parser()
+        # The same parser as before: enabling signing must not forget anything either.
+        self.parser.signing.secret_key = key
+        self.parser.signing.allow_unsigned_callback = self._allow_unsigned
 
     def _allow_unsigned(self, _mav, msg_id: int) -> bool:
         if not self._require_signed or msg_id == mav.MAVLINK_MSG_ID_RADIO_STATUS:
             return True
         self.rejected_unsigned += 1
         return False
-
-    def _new_parser(self) -> mav.MAVLink:
-        p = mav.MAVLink(None, 0, 0)
-        p.robust_parsing = True
-        if getattr(self, "_key", None) is not None:
-            p.signing.secret_key = self._key
-            p.signing.allow_unsigned_callback = self._allow_unsigned
-        return p
 
     def send(self, msg) -> bool:
         """Encode and write one message; False if the link is down."""
@@ -111,15 +117,12 @@ class Link:
                 return
             if not data:
                 return
-            try:
-                msgs = self.parser.parse_buffer(bytes(data)) or []
-            except Exception:
+            msgs, broken = self._decode(bytes(data))
+            # A datagram holds whole frames: what is left at its end is a broken frame, and it
+            # must not be glued to the next datagram. Only the bytes go, never the parser.
+            if broken or (self.datagrams and self.parser.buf_len() > 0):
                 self.bad_frames += 1
-                self.parser = self._new_parser()
-                continue
-            if self.datagrams and self.parser.buf_len() > 0:
-                self.bad_frames += 1  # a UDP datagram holds whole frames
-                self.parser = self._new_parser()
+                discard_buffered(self.parser)
             for m in msgs:
                 name = m.get_type()
                 if name == "BAD_DATA" or name.startswith("UNKNOWN_"):
@@ -129,6 +132,19 @@ class Link:
                 if self.on_frame_in:
                     self.on_frame_in(m.get_msgbuf())
                 self.on_message(m)
+
+    def _decode(self, data: bytes) -> tuple[list, bool]:
+        """The messages in ``data`` and whether the parser raised on it (pymavlink raises
+        more than MAVError on hostile bytes; the messages before the failure are kept)."""
+        msgs = []
+        try:
+            m = self.parser.parse_char(data)
+            while m is not None:
+                msgs.append(m)
+                m = self.parser.parse_char(b"")
+        except Exception:
+            return msgs, True
+        return msgs, False
 
     async def run(self) -> None:
         """Keep the link open until cancelled, reopening it with backoff after a failure."""
