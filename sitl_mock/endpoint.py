@@ -183,6 +183,9 @@ class MockAutopilot:
         if self.config.signing_key is not None:
             codec.signing.secret_key = self.config.signing_key
             codec.signing.sign_outgoing = True
+            # As an autopilot signs: 10 µs ticks since 2015-01-01 UTC (pymavlink starts at 0,
+            # which a peer refuses as a new stream far behind its own time).
+            codec.signing.timestamp = int((time.time() - 1_420_070_400) * 100_000)
         return codec
 
     # ----- life cycle ---------------------------------------------------------------------

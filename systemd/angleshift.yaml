@@ -69,3 +69,5 @@ signing:
   key_file: ""                  # MAVLink 2 signing key: 64 hex digits or a passphrase (never on the command line)
   require_signed_commands: false  # refuse unsigned or wrongly signed input (RADIO_STATUS excepted)
   link_id: 0
+  state_file: ""                # the last signing timestamp, kept across restarts;
+                                # empty: $STATE_DIRECTORY/signing-timestamp (StateDirectory=)

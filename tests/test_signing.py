@@ -1,10 +1,26 @@
-"""MAVLink 2 signing: a signature counts before its timestamp does."""
+"""MAVLink 2 signing: a signature counts before its timestamp does, and our own timestamps are
+in MAVLink's units and never repeat across restarts."""
 
 from __future__ import annotations
 
+import logging
+import stat
+from pathlib import Path
+
+import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from companion.service.signing import NEW_STREAM_MAX_LAG_TICKS, TICKS_PER_S, SigningParser
+from companion.service import signing
+from companion.service.config import CompanionConfig, ConfigError, config_from_dict
+from companion.service.signing import (
+    NEW_STREAM_MAX_LAG_TICKS,
+    TICKS_PER_S,
+    SigningClock,
+    SigningParser,
+    mavlink_timestamp,
+    read_state,
+    state_path,
+)
 
 KEY = bytes(range(32))
 WRONG_KEY = b"\x01" * 32
@@ -117,3 +133,109 @@ def test_verified_timestamps_are_told_and_wrong_ones_are_not():
     accepted(p, signed(NOW + 10**9, key=WRONG_KEY))
     accepted(p, signed(NOW + 7))
     assert seen == [NOW + 7]
+
+
+# ----- our timestamps ---------------------------------------------------------------------------
+def test_timestamps_are_10_microsecond_ticks_since_2015():
+    assert mavlink_timestamp(1_420_070_400.0) == 0
+    assert mavlink_timestamp(1_420_070_401.5) == 150_000
+    assert mavlink_timestamp(1_704_067_200.0) == 28_399_680_000_000  # 2024-01-01 UTC
+    assert mavlink_timestamp(0.0) == 0  # a board whose clock still reads 1970
+
+
+class Wall:
+    """A wall clock the test moves (Unix seconds)."""
+
+    def __init__(self, t: float = 1_704_067_200.0) -> None:
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_timestamps_start_after_the_stored_one_or_at_now(tmp_path):
+    state = tmp_path / "signing-timestamp"
+    wall = Wall()
+    now = mavlink_timestamp(wall.t)
+    state.write_text(f"{now + 5_000}\n")
+    assert SigningClock(state, wall).next() == now + 5_001  # the clock was set back
+    state.write_text(f"{now - 5_000}\n")
+    c = SigningClock(state, wall)
+    assert c.next() == now and c.next() == now + 1  # strictly increasing within a tick
+
+
+def test_every_timestamp_handed_out_is_covered_by_the_state_file(tmp_path, monkeypatch):
+    state = tmp_path / "signing-timestamp"
+    writes = []
+    real_write = signing.write_state
+    monkeypatch.setattr(signing, "write_state", lambda p, v: (writes.append(v), real_write(p, v)))
+    wall = Wall()
+    clock = SigningClock(state, wall, reserve_ahead_s=10.0)
+    last = 0
+    for _ in range(4000):  # 200 s at 20 frames a second
+        wall.t += 0.05
+        ts = clock.next()
+        assert ts > last
+        assert read_state(state) >= ts  # never beyond what is on disk
+        last = ts
+    clock.flush()
+    assert 15 <= len(writes) <= 45  # about one write per 5 s, not one per frame
+    # A crash now, and a restart on a board whose clock went back an hour:
+    restarted = SigningClock(state, Wall(wall.t - 3600.0))
+    assert restarted.next() > last
+
+
+def test_shutdown_saves_the_last_timestamp_so_a_restart_does_not_jump(tmp_path):
+    state = tmp_path / "signing-timestamp"
+    wall = Wall()
+    clock = SigningClock(state, wall)
+    for _ in range(10):
+        last = clock.next()
+    assert read_state(state) > last  # the reservation ahead
+    clock.save()
+    assert read_state(state) == last
+    assert SigningClock(state, wall).next() == last + 1
+    assert stat.S_IMODE(state.stat().st_mode) == 0o600
+
+
+def test_a_peer_timestamp_ahead_of_ours_moves_ours_on(tmp_path):
+    wall = Wall()
+    clock = SigningClock(tmp_path / "s", wall)
+    peer = mavlink_timestamp(wall.t) + 30 * TICKS_PER_S
+    clock.observe(peer)
+    assert clock.next() == peer + 1
+    assert read_state(tmp_path / "s") > peer
+
+
+def test_an_unwritable_state_file_is_logged_and_signing_goes_on(tmp_path, caplog):
+    caplog.set_level(logging.WARNING, "angleshift.signing")
+    clock = SigningClock(tmp_path / "missing-dir" / "s", Wall())
+    a, b = clock.next(), clock.next()
+    clock.flush()
+    assert b == a + 1 and clock.write_failures >= 1
+    assert "event=signing_state_write_failed" in caplog.text
+
+
+def test_a_corrupt_state_file_is_logged_and_the_wall_clock_used(tmp_path, caplog):
+    caplog.set_level(logging.WARNING, "angleshift.signing")
+    state = tmp_path / "s"
+    state.write_text("garbage\n")
+    wall = Wall()
+    assert SigningClock(state, wall).next() == mavlink_timestamp(wall.t)
+    assert "event=signing_state_unreadable" in caplog.text
+
+
+def test_the_state_file_is_the_configured_one_or_in_the_state_directory(monkeypatch, tmp_path):
+    monkeypatch.setenv("STATE_DIRECTORY", f"{tmp_path}/a:{tmp_path}/b")
+    assert state_path("/x/y") == Path("/x/y")
+    assert state_path("") == tmp_path / "a" / "signing-timestamp"
+    monkeypatch.delenv("STATE_DIRECTORY")
+    assert state_path(None) is None
+
+
+def test_the_state_file_is_a_configuration_key(tmp_path):
+    cfg = config_from_dict({"signing": {"state_file": str(tmp_path / "ts")}})
+    assert cfg.signing.state_file == str(tmp_path / "ts")
+    assert CompanionConfig().signing.state_file == ""
+    with pytest.raises(ConfigError, match=r"'signing.state_file' = .*: its directory does not"):
+        config_from_dict({"signing": {"state_file": str(tmp_path / "no" / "ts")}})

@@ -125,6 +125,9 @@ class SigningConfig:
     require_signed_commands: bool = False
     """Refuse every unsigned or wrongly signed message on our inputs (RADIO_STATUS excepted)."""
     link_id: int = 0
+    state_file: str = ""
+    """Where the last signing timestamp is kept across restarts. Empty:
+    $STATE_DIRECTORY/signing-timestamp (systemd's StateDirectory=), else not kept."""
 
 
 @dataclass(frozen=True)
@@ -196,7 +199,7 @@ _NON_NEGATIVE = {
     "target_system",
     "link_id",
 }
-_MAY_BE_EMPTY = {"directory", "key_file"}
+_MAY_BE_EMPTY = {"directory", "key_file", "state_file"}
 
 
 _URL_SCHEMES = ("udpin", "udpout", "udp", "udpbcast", "tcp", "tcpin")
@@ -310,6 +313,11 @@ def config_from_dict(data: Mapping[str, Any] | None) -> CompanionConfig:
     elif out.signing.require_signed_commands:
         raise ConfigError(
             "config: 'signing.require_signed_commands' = true needs 'signing.key_file'"
+        )
+    state_file = out.signing.state_file
+    if state_file and not Path(state_file).parent.is_dir():
+        raise ConfigError(
+            f"config: 'signing.state_file' = {state_file!r}: its directory does not exist"
         )
     if out.vehicle.frame == "fixed_wing" and out.limits.min_speed_m_s <= 0:
         raise ConfigError(

@@ -8,11 +8,12 @@ import asyncio
 import contextlib
 import logging
 from collections.abc import Callable
+from pathlib import Path
 
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from companion.service.signing import SigningParser
+from companion.service.signing import SigningClock, SigningParser, state_path
 
 log = logging.getLogger("angleshift.link")
 
@@ -62,23 +63,33 @@ class Link:
         self.connected = asyncio.Event()
         self.on_frame_out: Callable[[bytes], None] | None = None
         self.on_frame_in: Callable[[bytes], None] | None = None
+        self.signing_clock: SigningClock | None = None
         self._failed = asyncio.Event()
-        self._key: bytes | None = None
         self._require_signed = False
         self.rejected_unsigned = 0
 
-    def enable_signing(self, key: bytes, link_id: int = 0, require_signed: bool = False) -> None:
+    def enable_signing(
+        self,
+        key: bytes,
+        link_id: int = 0,
+        require_signed: bool = False,
+        state_file: str | Path | None = None,
+    ) -> None:
         """Sign every message we send with ``key``; with ``require_signed``, refuse every
-        message that arrives unsigned or wrongly signed (RADIO_STATUS, which radios send
-        unsigned, excepted)."""
-        self._key = key
+        message that arrives unsigned, wrongly signed or replayed (RADIO_STATUS, which radios
+        send unsigned, excepted). Our timestamps are kept in ``state_file`` (None or "":
+        $STATE_DIRECTORY/signing-timestamp, or not kept outside systemd)."""
         self._require_signed = require_signed
+        self.signing_clock = SigningClock(state_path(state_file))
         self.codec.signing.secret_key = key
         self.codec.signing.link_id = link_id
         self.codec.signing.sign_outgoing = True
+        self.codec.signing.timestamp = self.signing_clock.current()
         # The same parser as before: enabling signing must not forget anything either.
         self.parser.signing.secret_key = key
         self.parser.signing.allow_unsigned_callback = self._allow_unsigned
+        self.parser.own_timestamp = self.signing_clock.current
+        self.parser.on_verified = self.signing_clock.observe
 
     def _allow_unsigned(self, _mav, msg_id: int) -> bool:
         if not self._require_signed or msg_id == mav.MAVLINK_MSG_ID_RADIO_STATUS:
@@ -90,7 +101,10 @@ class Link:
         """Encode and write one message; False if the link is down."""
         if self.conn is None:
             return False
+        if self.signing_clock is not None:
+            self.codec.signing.timestamp = self.signing_clock.next()
         buf = msg.pack(self.codec)
+        self.codec.seq = (self.codec.seq + 1) % 256  # pack() leaves the sequence to the sender
         try:
             self.conn.write(buf)
         except OSError as exc:
@@ -147,7 +161,15 @@ class Link:
         return msgs, False
 
     async def run(self) -> None:
-        """Keep the link open until cancelled, reopening it with backoff after a failure."""
+        """Keep the link open until cancelled, reopening it with backoff after a failure;
+        on the way out, the last signing timestamp is saved."""
+        try:
+            await self._run()
+        finally:
+            if self.signing_clock is not None:
+                self.signing_clock.save()
+
+    async def _run(self) -> None:
         loop = asyncio.get_running_loop()
         backoff = 0.5
         while True:

@@ -1,26 +1,197 @@
-"""MAVLink 2 signing: the check of incoming signatures.
+"""MAVLink 2 signing: the check of incoming signatures, and the timestamps we sign with.
 
 pymavlink 2.4.50 records a frame's timestamp before it has checked the frame's signature, so
 one frame signed with the wrong key can make every genuine frame after it look old (see
 docs/signing.md). ``SigningParser`` checks the signature first and lets only a verified frame
-move a stream's timestamp.
+move a stream's timestamp. ``SigningClock`` gives outgoing timestamps in MAVLink's units (10 µs
+since 2015-01-01 00:00:00 UTC) that never repeat, not even across a crash: it writes a value
+ahead to a state file and never signs beyond what is written.
 """
 
 from __future__ import annotations
 
 import hashlib
 import hmac
+import logging
+import os
+import threading
+import time
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
+from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+log = logging.getLogger("angleshift.signing")
+
+MAVLINK_EPOCH_UNIX_S = 1_420_070_400
+"""2015-01-01 00:00:00 UTC, the zero of MAVLink 2 signing timestamps, in Unix seconds."""
 TICKS_PER_S = 100_000
 """Signing timestamps count 10 µs ticks."""
+MAX_TIMESTAMP = (1 << 48) - 1
+"""The timestamp field is 48 bits wide."""
 NEW_STREAM_MAX_LAG_TICKS = 60 * TICKS_PER_S
 """A stream not seen before may start at most one minute behind our own timestamp (the
 MAVLink 2 signing rules)."""
+RESERVE_AHEAD_S = 20.0
+"""How far ahead of the last timestamp used the state file is written: a crash then costs at
+most this jump forward (well inside the one-minute window peers allow a new stream), and
+the file is written about every RESERVE_AHEAD_S / 2 seconds while we sign."""
+STATE_FILE_NAME = "signing-timestamp"
 SIGNATURE_BLOCK_LEN = 13
 """link id (1 byte), timestamp (6), signature (6), at the end of a signed frame."""
+
+
+# ----- timestamps -----------------------------------------------------------------------------
+def mavlink_timestamp(unix_s: float) -> int:
+    """A Unix time (s) as a signing timestamp (10 µs ticks since 2015-01-01 UTC), clamped to
+    the field's range (a board whose clock reads 1970 gives 0)."""
+    ticks = int((unix_s - MAVLINK_EPOCH_UNIX_S) * TICKS_PER_S)
+    return min(max(ticks, 0), MAX_TIMESTAMP)
+
+
+def state_path(configured: str | Path | None) -> Path | None:
+    """Where the last signing timestamp is kept: ``configured`` if given, else
+    $STATE_DIRECTORY/signing-timestamp (systemd's ``StateDirectory=``), else None (not kept)."""
+    if configured:
+        return Path(configured)
+    directory = os.environ.get("STATE_DIRECTORY", "")
+    if directory:
+        return Path(directory.split(":")[0]) / STATE_FILE_NAME
+    return None
+
+
+def read_state(path: Path) -> int | None:
+    """The timestamp stored in ``path``, or None if there is none (or it is unreadable)."""
+    try:
+        text = path.read_text(encoding="ascii").strip()
+    except FileNotFoundError:
+        return None
+    except (OSError, UnicodeDecodeError) as exc:
+        log.warning("event=signing_state_unreadable path=%s error=%r", path, str(exc))
+        return None
+    if not text.isdigit() or int(text) > MAX_TIMESTAMP:
+        log.warning("event=signing_state_unreadable path=%s error=%r", path, "not a timestamp")
+        return None
+    return int(text)
+
+
+def write_state(path: Path, value: int) -> None:
+    """Store ``value`` in ``path`` durably: a temporary file, fsync, rename, fsync of the
+    directory, so that a power cut leaves the old value or the new one, never neither."""
+    tmp = path.with_name(path.name + ".tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC, 0o600)
+    try:
+        os.write(fd, f"{value}\n".encode("ascii"))
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+    os.replace(tmp, path)
+    dfd = os.open(path.parent, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
+    try:
+        os.fsync(dfd)
+    finally:
+        os.close(dfd)
+
+
+class SigningClock:
+    """The timestamps we sign with: strictly increasing, in MAVLink ticks, never behind the
+    wall clock, and never reused after a restart or a crash.
+
+    pymavlink signs with ``signing.timestamp`` and adds one per frame; it never reads a
+    clock. The link sets ``signing.timestamp = clock.next()`` before each frame instead.
+    With a state file, every timestamp handed out is at most the value written to the file
+    (``reserved``); the next reservation (last + RESERVE_AHEAD_S) is written in a worker thread
+    when half of the current one is used, so the event loop does not wait on an fsync.
+    """
+
+    def __init__(
+        self,
+        state_file: Path | None,
+        wall_s: Callable[[], float] = time.time,
+        reserve_ahead_s: float = RESERVE_AHEAD_S,
+    ) -> None:
+        self.state_file = state_file
+        self._wall_s = wall_s
+        self._ahead = int(reserve_ahead_s * TICKS_PER_S)
+        stored = read_state(state_file) if state_file is not None else None
+        self._last = stored if stored is not None else 0
+        """The last timestamp handed out (or the stored one: the next is above it)."""
+        self._reserved = stored if stored is not None else -1
+        """The highest timestamp known to be in the state file."""
+        self._pending: Future | None = None
+        self._executor: ThreadPoolExecutor | None = None
+        self._lock = threading.Lock()
+        self.write_failures = 0
+        if state_file is None:
+            log.warning(
+                "event=signing_timestamps_not_kept hint=%r",
+                "set signing.state_file (or run under systemd with StateDirectory=) so that "
+                "a restart cannot sign behind what the autopilot has seen",
+            )
+
+    def current(self) -> int:
+        """Our own timestamp now (ticks): what a new incoming stream is compared with."""
+        return max(mavlink_timestamp(self._wall_s()), self._last)
+
+    def next(self) -> int:
+        """The timestamp for the next frame (ticks): max(now, last + 1), reserved first."""
+        ts = min(max(mavlink_timestamp(self._wall_s()), self._last + 1), MAX_TIMESTAMP)
+        if self.state_file is not None:
+            self._reserve_for(ts)
+        self._last = ts
+        return ts
+
+    def observe(self, peer_ts: int) -> None:
+        """A verified incoming frame's timestamp: we next sign above it (the signing rules)."""
+        self._last = max(self._last, min(peer_ts, MAX_TIMESTAMP))
+
+    def flush(self) -> None:
+        """Wait for a reservation being written."""
+        pending = self._pending
+        if pending is not None:
+            pending.result()
+            self._pending = None
+
+    def save(self) -> None:
+        """At shutdown: write the last timestamp used (not the reservation), so that the next
+        start does not jump ahead; the worker thread is stopped."""
+        self.flush()
+        if self._executor is not None:
+            self._executor.shutdown(wait=True)
+            self._executor = None
+        if self.state_file is not None and self._last > 0:
+            self._write(self._last)
+            self._reserved = self._last
+
+    def _reserve_for(self, ts: int) -> None:
+        if self._pending is not None and self._pending.done():
+            self._pending = None
+        if ts > self._reserved:
+            # The reservation written in the background is late (or this is the first frame,
+            # or a peer moved us ahead): write one now, before signing beyond the file.
+            self.flush()
+            if ts > self._reserved:
+                self._write(ts + self._ahead)
+        if ts > self._reserved - self._ahead // 2 and self._pending is None:
+            if self._executor is None:
+                self._executor = ThreadPoolExecutor(1, thread_name_prefix="signing-state")
+            self._pending = self._executor.submit(self._write, ts + self._ahead)
+
+    def _write(self, value: int) -> None:
+        with self._lock:
+            try:
+                write_state(self.state_file, value)
+            except OSError as exc:
+                # Keep signing: the wall clock still moves the timestamps on; a restart after
+                # a crash may then sign behind what a peer has seen, and is refused by it.
+                self.write_failures += 1
+                log.warning(
+                    "event=signing_state_write_failed path=%s error=%r",
+                    self.state_file,
+                    str(exc),
+                )
+            self._reserved = max(self._reserved, value)
 
 
 # ----- incoming signatures ---------------------------------------------------------------------
