@@ -66,7 +66,8 @@ recording:
   max_files: 10                 # the oldest deleted beyond this many
 
 signing:
-  key_file: ""                  # MAVLink 2 signing key: 64 hex digits or a passphrase (never on the command line)
+  key_file: ""                  # MAVLink 2 signing key: 64 hex digits or a passphrase (never on the command line);
+                                # a regular file, mode 600 (see docs/signing.md)
   require_signed_commands: false  # refuse unsigned or wrongly signed input (RADIO_STATUS excepted)
   link_id: 0
   state_file: ""                # the last signing timestamp, kept across restarts;

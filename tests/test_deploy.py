@@ -141,6 +141,7 @@ def _signed(cfg: CompanionConfig, key_file, require) -> CompanionConfig:
 async def test_signed_link_between_the_daemon_and_the_mock_flies(tmp_path):
     key_file = tmp_path / "signing.key"
     key_file.write_text(KEY.hex())
+    key_file.chmod(0o600)  # a key open to group or others is refused
     config = mission_north(
         ENCOUNTERS["head_on"], mock={"signing": {"key_hex": KEY.hex(), "require": True}}
     )

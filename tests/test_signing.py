@@ -1,9 +1,12 @@
-"""MAVLink 2 signing: a signature counts before its timestamp does, and our own timestamps are
-in MAVLink's units and never repeat across restarts."""
+"""MAVLink 2 signing: a signature counts before its timestamp does, our own timestamps are in
+MAVLink's units and never repeat across restarts, and a key file that is not private is
+refused in one line."""
 
 from __future__ import annotations
 
+import hashlib
 import logging
+import os
 import stat
 from pathlib import Path
 
@@ -15,8 +18,10 @@ from companion.service.config import CompanionConfig, ConfigError, config_from_d
 from companion.service.signing import (
     NEW_STREAM_MAX_LAG_TICKS,
     TICKS_PER_S,
+    KeyFileError,
     SigningClock,
     SigningParser,
+    load_signing_key,
     mavlink_timestamp,
     read_state,
     state_path,
@@ -239,3 +244,91 @@ def test_the_state_file_is_a_configuration_key(tmp_path):
     assert CompanionConfig().signing.state_file == ""
     with pytest.raises(ConfigError, match=r"'signing.state_file' = .*: its directory does not"):
         config_from_dict({"signing": {"state_file": str(tmp_path / "no" / "ts")}})
+
+
+# ----- the key file -----------------------------------------------------------------------------
+def key_file(tmp_path: Path, text: str = KEY.hex(), mode: int = 0o600) -> Path:
+    p = tmp_path / "signing.key"
+    p.write_text(text)
+    p.chmod(mode)
+    return p
+
+
+def test_a_private_key_file_gives_the_key_in_either_format(tmp_path):
+    assert load_signing_key(key_file(tmp_path)) == KEY
+    assert load_signing_key(key_file(tmp_path, "correct horse\n", 0o400)) == (
+        hashlib.sha256(b"correct horse").digest()
+    )
+
+
+def refusal(path) -> str:
+    with pytest.raises(KeyFileError) as err:
+        load_signing_key(path)
+    message = str(err.value)
+    assert "\n" not in message
+    assert message.startswith(f"config: 'signing.key_file' = '{path}': ")
+    return message
+
+
+@pytest.mark.parametrize("mode", [0o644, 0o640, 0o604, 0o620, 0o602, 0o660])
+def test_a_key_file_open_to_group_or_others_is_refused(tmp_path, mode):
+    p = key_file(tmp_path, mode=mode)
+    assert refusal(p).endswith(
+        f"is readable or writable by group or others (mode {mode:04o}): chmod 600 {p}"
+    )
+
+
+def test_a_key_file_larger_than_a_key_is_refused(tmp_path):
+    p = key_file(tmp_path, "x" * 2000)
+    assert "is 2000 bytes, more than a key needs (at most 1024)" in refusal(p)
+
+
+def test_a_fifo_is_refused_without_waiting_for_a_writer(tmp_path):
+    p = tmp_path / "fifo"
+    os.mkfifo(p, 0o600)
+    assert "is a FIFO, not a regular file: point it at the file holding the key" in refusal(p)
+
+
+def test_a_device_is_refused():
+    assert "is a character device, not a regular file" in refusal("/dev/zero")
+
+
+def test_a_directory_or_a_symlink_to_one_is_refused(tmp_path):
+    d = tmp_path / "keys"
+    d.mkdir(mode=0o700)
+    link = tmp_path / "link"
+    link.symlink_to(d)
+    assert "is a directory, not a regular file" in refusal(d)
+    assert "is a directory, not a regular file" in refusal(link)
+
+
+def test_an_unreadable_key_file_is_refused(tmp_path, monkeypatch):
+    p = key_file(tmp_path)
+
+    def denied(*_args, **_kw):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(signing.os, "open", denied)  # root reads anything: pretend we are not
+    message = refusal(p)
+    monkeypatch.undo()
+    assert message.endswith(
+        f"cannot be read (Permission denied): make it readable by the service's user only "
+        f"(chown, then chmod 600 {p})"
+    )
+
+
+def test_an_empty_or_missing_key_file_is_refused(tmp_path):
+    assert refusal(key_file(tmp_path, "\n")).endswith(
+        "the file is empty: write 64 hex digits or a passphrase"
+    )
+    assert refusal(tmp_path / "nope").endswith("no such file")
+
+
+def test_the_configuration_refuses_a_key_file_in_one_line(tmp_path):
+    p = key_file(tmp_path, mode=0o644)
+    with pytest.raises(ConfigError) as err:
+        config_from_dict({"signing": {"key_file": str(p)}})
+    assert str(err.value) == (
+        f"config: 'signing.key_file' = '{p}': is readable or writable by group or others "
+        f"(mode 0644): chmod 600 {p}"
+    )

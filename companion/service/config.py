@@ -14,6 +14,7 @@ from typing import Any
 
 from companion.core.avoider import AvoiderConfig
 from companion.schema.yamlfile import read_yaml
+from companion.service.signing import KeyFileError, load_signing_key
 from guidance.limits import VehicleLimits
 
 
@@ -309,7 +310,10 @@ def config_from_dict(data: Mapping[str, Any] | None) -> CompanionConfig:
         except ValueError as exc:
             raise ConfigError(f"config: {section}: {exc}") from None
     if out.signing.key_file:
-        load_signing_key(out.signing.key_file)  # fail now, naming the key, not at first use
+        try:
+            load_signing_key(out.signing.key_file)  # fail now, naming the key, not at first use
+        except KeyFileError as exc:
+            raise ConfigError(str(exc)) from None
     elif out.signing.require_signed_commands:
         raise ConfigError(
             "config: 'signing.require_signed_commands' = true needs 'signing.key_file'"
@@ -324,30 +328,6 @@ def config_from_dict(data: Mapping[str, Any] | None) -> CompanionConfig:
             "config: 'limits.min_speed_m_s' = 0: a fixed_wing needs its minimum airspeed"
         )
     return out
-
-
-def load_signing_key(path: str | Path) -> bytes:
-    """The 32-byte MAVLink 2 signing key in ``path`` (64 hex digits, or a passphrase)."""
-    import hashlib
-
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8").strip()
-    except FileNotFoundError:
-        raise ConfigError(f"config: 'signing.key_file' = {str(p)!r}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(
-            f"config: 'signing.key_file' = {str(p)!r}: cannot read it: {exc}"
-        ) from None
-    if not text:
-        raise ConfigError(f"config: 'signing.key_file' = {str(p)!r}: the file is empty")
-    try:
-        key = bytes.fromhex(text)
-        if len(key) == 32:
-            return key
-    except ValueError:
-        pass
-    return hashlib.sha256(text.encode()).digest()
 
 
 def load_config(path: str | Path | None) -> CompanionConfig:

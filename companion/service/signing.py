@@ -1,4 +1,5 @@
-"""MAVLink 2 signing: the check of incoming signatures, and the timestamps we sign with.
+"""MAVLink 2 signing: the key file, the check of incoming signatures, and the timestamps we sign
+with.
 
 pymavlink 2.4.50 records a frame's timestamp before it has checked the frame's signature, so
 one frame signed with the wrong key can make every genuine frame after it look old (see
@@ -10,10 +11,12 @@ ahead to a state file and never signs beyond what is written.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import hmac
 import logging
 import os
+import stat
 import threading
 import time
 from collections.abc import Callable
@@ -38,8 +41,79 @@ RESERVE_AHEAD_S = 20.0
 most this jump forward (well inside the one-minute window peers allow a new stream), and
 the file is written about every RESERVE_AHEAD_S / 2 seconds while we sign."""
 STATE_FILE_NAME = "signing-timestamp"
+MAX_KEY_FILE_BYTES = 1024
+"""A key is 64 hex digits or a passphrase; a larger file is not a key file."""
 SIGNATURE_BLOCK_LEN = 13
 """link id (1 byte), timestamp (6), signature (6), at the end of a signed frame."""
+
+
+# ----- the key file ---------------------------------------------------------------------------
+class KeyFileError(ValueError):
+    """A key file that is refused; the one-line message names ``signing.key_file``, the path,
+    what is wrong and the fix."""
+
+
+_KINDS = (
+    (stat.S_ISDIR, "a directory"),
+    (stat.S_ISFIFO, "a FIFO"),
+    (stat.S_ISCHR, "a character device"),
+    (stat.S_ISBLK, "a block device"),
+    (stat.S_ISSOCK, "a socket"),
+)
+
+
+def load_signing_key(path: str | Path) -> bytes:
+    """The 32-byte MAVLink 2 signing key in ``path``: 64 hex digits, or a passphrase whose
+    SHA-256 is the key (as MAVProxy's ``signing setup`` makes it). Refused (``KeyFileError``)
+    unless it is a regular file, readable, at most MAX_KEY_FILE_BYTES bytes, and neither
+    readable nor writable by group or others."""
+    p = str(path)
+    where = f"config: 'signing.key_file' = {p!r}"
+    try:
+        # O_NONBLOCK: opening a FIFO must not wait for a writer; the type is checked next.
+        fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK | os.O_NOCTTY | os.O_CLOEXEC)
+    except FileNotFoundError:
+        raise KeyFileError(f"{where}: no such file") from None
+    except OSError as exc:
+        raise KeyFileError(
+            f"{where}: cannot be read ({exc.strerror}): make it readable by the service's user "
+            f"only (chown, then chmod 600 {p})"
+        ) from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            kind = next((name for test, name in _KINDS if test(st.st_mode)), "not a regular file")
+            raise KeyFileError(
+                f"{where}: is {kind}, not a regular file: point it at the file holding the key"
+            )
+        if st.st_mode & 0o077:
+            raise KeyFileError(
+                f"{where}: is readable or writable by group or others "
+                f"(mode {stat.S_IMODE(st.st_mode):04o}): chmod 600 {p}"
+            )
+        if st.st_size > MAX_KEY_FILE_BYTES:
+            raise KeyFileError(
+                f"{where}: is {st.st_size} bytes, more than a key needs "
+                f"(at most {MAX_KEY_FILE_BYTES}): point it at the file holding the key"
+            )
+        raw = os.read(fd, MAX_KEY_FILE_BYTES + 1)
+    except OSError as exc:
+        raise KeyFileError(f"{where}: cannot be read ({exc.strerror})") from None
+    finally:
+        os.close(fd)
+    try:
+        text = raw.decode("utf-8").strip()
+    except UnicodeDecodeError:
+        raise KeyFileError(
+            f"{where}: is not text: write 64 hex digits or a passphrase in it"
+        ) from None
+    if not text:
+        raise KeyFileError(f"{where}: the file is empty: write 64 hex digits or a passphrase")
+    with contextlib.suppress(ValueError):
+        key = bytes.fromhex(text)
+        if len(key) == 32:
+            return key
+    return hashlib.sha256(text.encode()).digest()
 
 
 # ----- timestamps -----------------------------------------------------------------------------
