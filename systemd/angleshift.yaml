@@ -2,7 +2,9 @@
 # Validate with: angleshift check-config /etc/angleshift/angleshift.yaml
 
 connection:
-  url: udpin:0.0.0.0:14540      # udpin:HOST:PORT | udpout:HOST:PORT | tcp:HOST:PORT | /dev/ttyAMA0,921600
+  url: udpin:127.0.0.1:14540    # udpin:HOST:PORT | udpout:HOST:PORT | tcp:HOST:PORT | /dev/ttyAMA0,921600
+                                # loopback: mavlink-router's endpoint on this board; udpin answers
+                                # only the autopilot it locked onto, udpout only hears its peer
   system_id: 1                  # our MAVLink system id (a companion shares the vehicle's)
   component_id: 191             # MAV_COMP_ID_ONBOARD_COMPUTER
   target_system: 0              # the autopilot's system id; 0 = the first autopilot heard

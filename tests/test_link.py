@@ -9,13 +9,16 @@ import contextlib
 import itertools
 import socket
 import time
+from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from companion.service.config import CompanionConfig, load_config
 from companion.service.link import MAX_PEERS, MAX_READS_PER_WAKEUP, Link
 from companion.service.signing import SigningParser, mavlink_timestamp
 
+ROOT = Path(__file__).resolve().parents[1]
 KEY = bytes(range(32))
 WRONG_KEY = b"\x01" * 32
 TIMEOUT_S = 20.0
@@ -98,6 +101,11 @@ def address(link: Link) -> tuple[str, int]:
 
 
 # ----- who is answered ---------------------------------------------------------------------
+def test_the_default_and_example_connection_listen_on_loopback_only():
+    assert CompanionConfig().connection.url == "udpin:127.0.0.1:14540"
+    assert load_config(ROOT / "systemd/angleshift.yaml").connection.url == "udpin:127.0.0.1:14540"
+
+
 async def test_udpin_sends_setpoints_only_to_the_autopilot_it_locked_onto():
     link = udpin()
     autopilot = udp_socket()

@@ -24,8 +24,9 @@ class ConfigError(ValueError):
 
 @dataclass(frozen=True)
 class ConnectionConfig:
-    url: str = "udpin:0.0.0.0:14540"
-    """pymavlink connection: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, /dev/ttyX,BAUD."""
+    url: str = "udpin:127.0.0.1:14540"
+    """pymavlink connection: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, /dev/ttyX,BAUD.
+    Loopback by default: the mavlink-router endpoint on the same board, no other host."""
     system_id: int = 1
     """Our own MAVLink system id (a companion shares the vehicle's)."""
     component_id: int = 191
@@ -219,7 +220,7 @@ def url_problem(url: str) -> str | None:
     if scheme not in _URL_SCHEMES:
         return f"scheme {scheme!r}: use one of {', '.join(_URL_SCHEMES)}, or a /dev/ path"
     if not host or not port.isdigit() or not 0 < int(port) < 65536:
-        return "expected SCHEME:HOST:PORT, e.g. udpin:0.0.0.0:14540"
+        return "expected SCHEME:HOST:PORT, e.g. udpin:127.0.0.1:14540"
     return None
 
 
