@@ -2,7 +2,9 @@
 # Validate with: angleshift check-config /etc/angleshift/angleshift.yaml
 
 connection:
-  url: udpin:0.0.0.0:14540      # udpin:HOST:PORT | udpout:HOST:PORT | tcp:HOST:PORT | /dev/ttyAMA0,921600
+  url: udpin:127.0.0.1:14540    # udpin:HOST:PORT | udpout:HOST:PORT | tcp:HOST:PORT | /dev/ttyAMA0,921600
+                                # loopback: mavlink-router's endpoint on this board; udpin answers
+                                # only the autopilot it locked onto, udpout only hears its peer
   system_id: 1                  # our MAVLink system id (a companion shares the vehicle's)
   component_id: 191             # MAV_COMP_ID_ONBOARD_COMPUTER
   target_system: 0              # the autopilot's system id; 0 = the first autopilot heard
@@ -66,6 +68,9 @@ recording:
   max_files: 10                 # the oldest deleted beyond this many
 
 signing:
-  key_file: ""                  # MAVLink 2 signing key: 64 hex digits or a passphrase (never on the command line)
+  key_file: ""                  # MAVLink 2 signing key: 64 hex digits or a passphrase (never on the command line);
+                                # a regular file, mode 600 (see docs/signing.md)
   require_signed_commands: false  # refuse unsigned or wrongly signed input (RADIO_STATUS excepted)
   link_id: 0
+  state_file: ""                # the last signing timestamp, kept across restarts;
+                                # empty: $STATE_DIRECTORY/signing-timestamp (StateDirectory=)

@@ -19,6 +19,7 @@ from companion.core.session import SessionSettings
 from companion.core.settings import AvoiderConfig
 from companion.core.world import WorldSettings
 from companion.schema.yamlfile import read_yaml
+from companion.service.signing import KeyFileError, load_signing_key
 from guidance.limits import VehicleLimits
 
 
@@ -28,8 +29,9 @@ class ConfigError(ValueError):
 
 @dataclass(frozen=True)
 class ConnectionConfig:
-    url: str = "udpin:0.0.0.0:14540"
-    """pymavlink connection: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, /dev/ttyX,BAUD."""
+    url: str = "udpin:127.0.0.1:14540"
+    """pymavlink connection: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, /dev/ttyX,BAUD.
+    Loopback by default: the mavlink-router endpoint on the same board, no other host."""
     system_id: int = 1
     """Our own MAVLink system id (a companion shares the vehicle's)."""
     component_id: int = 191
@@ -130,6 +132,9 @@ class SigningConfig:
     require_signed_commands: bool = False
     """Refuse every unsigned or wrongly signed message on our inputs (RADIO_STATUS excepted)."""
     link_id: int = 0
+    state_file: str = ""
+    """Where the last signing timestamp is kept across restarts. Empty:
+    $STATE_DIRECTORY/signing-timestamp (systemd's StateDirectory=), else not kept."""
 
 
 @dataclass(frozen=True)
@@ -234,7 +239,7 @@ _NON_NEGATIVE = {
     "target_system",
     "link_id",
 }
-_MAY_BE_EMPTY = {"directory", "key_file"}
+_MAY_BE_EMPTY = {"directory", "key_file", "state_file"}
 
 
 _URL_SCHEMES = ("udpin", "udpout", "udp", "udpbcast", "tcp", "tcpin")
@@ -253,7 +258,7 @@ def url_problem(url: str) -> str | None:
     if scheme not in _URL_SCHEMES:
         return f"scheme {scheme!r}: use one of {', '.join(_URL_SCHEMES)}, or a /dev/ path"
     if not host or not port.isdigit() or not 0 < int(port) < 65536:
-        return "expected SCHEME:HOST:PORT, e.g. udpin:0.0.0.0:14540"
+        return "expected SCHEME:HOST:PORT, e.g. udpin:127.0.0.1:14540"
     return None
 
 
@@ -344,40 +349,24 @@ def config_from_dict(data: Mapping[str, Any] | None) -> CompanionConfig:
         except ValueError as exc:
             raise ConfigError(f"config: {section}: {exc}") from None
     if out.signing.key_file:
-        load_signing_key(out.signing.key_file)  # fail now, naming the key, not at first use
+        try:
+            load_signing_key(out.signing.key_file)  # fail now, naming the key, not at first use
+        except KeyFileError as exc:
+            raise ConfigError(str(exc)) from None
     elif out.signing.require_signed_commands:
         raise ConfigError(
             "config: 'signing.require_signed_commands' = true needs 'signing.key_file'"
+        )
+    state_file = out.signing.state_file
+    if state_file and not Path(state_file).parent.is_dir():
+        raise ConfigError(
+            f"config: 'signing.state_file' = {state_file!r}: its directory does not exist"
         )
     if out.vehicle.frame == "fixed_wing" and out.limits.min_speed_m_s <= 0:
         raise ConfigError(
             "config: 'limits.min_speed_m_s' = 0: a fixed_wing needs its minimum airspeed"
         )
     return out
-
-
-def load_signing_key(path: str | Path) -> bytes:
-    """The 32-byte MAVLink 2 signing key in ``path`` (64 hex digits, or a passphrase)."""
-    import hashlib
-
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8").strip()
-    except FileNotFoundError:
-        raise ConfigError(f"config: 'signing.key_file' = {str(p)!r}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(
-            f"config: 'signing.key_file' = {str(p)!r}: cannot read it: {exc}"
-        ) from None
-    if not text:
-        raise ConfigError(f"config: 'signing.key_file' = {str(p)!r}: the file is empty")
-    try:
-        key = bytes.fromhex(text)
-        if len(key) == 32:
-            return key
-    except ValueError:
-        pass
-    return hashlib.sha256(text.encode()).digest()
 
 
 def load_config(path: str | Path | None) -> CompanionConfig:

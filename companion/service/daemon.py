@@ -30,6 +30,9 @@ from companion.service.sdnotify import Notifier
 log = logging.getLogger("angleshift.daemon")
 
 
+SHED_SAY_EVERY_S = 10.0
+"""Traffic shed under overload is said at most this often (and counted always)."""
+
 ESSENTIAL_TASKS = ("link", "ticker", "heartbeat")
 """The tasks the service is dead without (the watchdog stops when one ends)."""
 
@@ -54,14 +57,16 @@ class Daemon:
             c.connection.url,
             c.connection.system_id,
             c.connection.component_id,
-            self._on_message,
+            None,
             c.connection.reconnect_max_s,
+            on_batch=self._feed,
         )
         if c.signing.key_file:
             self.link.enable_signing(
                 load_signing_key(c.signing.key_file),
                 c.signing.link_id,
                 c.signing.require_signed_commands,
+                c.signing.state_file,
             )
         self.recorder: RotatingTlog | None = None
         if c.recording.record_tlog:
@@ -81,6 +86,7 @@ class Daemon:
         self.ready = asyncio.Event()
         self.last_decision_wall = 0.0
         self.decisions_made = 0
+        self._shed_said_at = -math.inf
         self._busy_s = 0.0
         """Wall seconds spent in the daemon's own work (deciding, planning)."""
 
@@ -128,16 +134,22 @@ class Daemon:
         return list(self.session.texts)
 
     # ----- inputs -------------------------------------------------------------------------
-    def _on_message(self, msg) -> None:
-        self._feed([msg])
-
     def _feed(self, msgs: list) -> None:
         began = time.monotonic()
         wall = began - self._busy_s
         ordered, shed = self.pipeline.order_batch(msgs)
         if shed:
-            log_event(log, "traffic_shed", logging.WARNING, count=shed, total=self.pipeline.shed)
             self.pipeline.shed += shed
+            if began - self._shed_said_at >= SHED_SAY_EVERY_S:
+                self._shed_said_at = began
+                log_event(
+                    log,
+                    "traffic_shed",
+                    logging.WARNING,
+                    count=shed,
+                    total=self.pipeline.shed,
+                    why="overloaded: traffic beyond the budget dropped, the ownship kept",
+                )
         for msg in ordered:
             if self.recorder is not None:
                 self.recorder.write(msg.get_msgbuf())  # in the order handled: replays the same
@@ -148,9 +160,14 @@ class Daemon:
                 log.exception("handling %s failed", msg.get_type())
                 continue
             if msg.get_type() == "GLOBAL_POSITION_INT" and self.world.ownship is not None:
-                self._last_fix_wall = wall
+                self._last_fix_wall = began
+            found = not had_autopilot and self.adapter is not None
+            if found:
+                # Answer the autopilot only, at the address it speaks from (udpin), from its
+                # first stream request on.
+                self.link.lock_to(self.ingest.autopilot_system, self.ingest.autopilot_component)
             self._handle(out, on_message=True)
-            if not had_autopilot and self.adapter is not None:
+            if found:
                 self.ready.set()
         if self.clock.t_s is not None:
             # What has come due by now goes out with what the messages caused.
@@ -195,7 +212,7 @@ class Daemon:
             # Everything that has arrived counts before the link is judged silent (our own work
             # may have kept the loop from reading for a while).
             for _ in range(64):
-                if self.link.poll() < 64:
+                if self.link.poll() < self.link.max_reads:
                     break
             if self.clock.t_s is None:
                 continue
