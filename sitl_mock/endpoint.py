@@ -23,9 +23,9 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from companion.service.recorder import TlogRecorder
-from guidance.frames import ned_to_geodetic
 from sitl_mock.config import MockConfig
 from sitl_mock.flightstack import FlightStack, MissionItem, Setpoint, int_param
+from sitl_mock.geodesy import ned_to_geodetic
 from sitl_mock.mission_protocol import MissionServer
 from sitl_mock.modes import ModeTable
 from sitl_mock.params import ParamStore

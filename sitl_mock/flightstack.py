@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from guidance.frames import geodetic_to_ned
+from sitl_mock.geodesy import geodetic_to_ned
 from sitl_mock.modes import Behaviour, Flavour, Frame, ModeTable
 from sitl_mock.params import ParamStore
 from sitl_mock.vehicle import AttitudeTarget, Vehicle

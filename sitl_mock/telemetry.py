@@ -6,8 +6,8 @@ import math
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from guidance.frames import ned_to_geodetic
 from sitl_mock.flightstack import FlightStack
+from sitl_mock.geodesy import ned_to_geodetic
 from sitl_mock.modes import Flavour
 
 SENSORS = (
@@ -47,10 +47,17 @@ class Telemetry:
     def __init__(self, stack: FlightStack, codec) -> None:
         self.stack = stack
         self.codec = codec
+        self._geo_cache: tuple[tuple[float, ...], tuple[int, int, float]] | None = None
 
-    def _geo(self):
-        lat, lon, alt = ned_to_geodetic(self.stack.vehicle.pos, self.stack.home)
-        return round(float(lat) * 1e7), round(float(lon) * 1e7), float(alt)
+    def _geo(self) -> tuple[int, int, float]:
+        """The vehicle's (lat degE7, lon degE7, altitude m), converted once per position: the
+        streams due in one step share it."""
+        pos = tuple(float(x) for x in self.stack.vehicle.pos)
+        if self._geo_cache is None or self._geo_cache[0] != pos:
+            lat, lon, alt = ned_to_geodetic(self.stack.vehicle.pos, self.stack.home)
+            geo = (round(float(lat) * 1e7), round(float(lon) * 1e7), float(alt))
+            self._geo_cache = (pos, geo)
+        return self._geo_cache[1]
 
     def heartbeat(self, t_s: float):
         s = self.stack

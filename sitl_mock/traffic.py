@@ -10,9 +10,9 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from guidance.frames import ned_to_geodetic
 from guidance.scenario import Body
 from guidance.sim import intruder_velocity
+from sitl_mock.geodesy import ned_to_geodetic
 
 ADSB_VALID_FLAGS = (
     mav.ADSB_FLAGS_VALID_COORDS
