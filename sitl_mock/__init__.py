@@ -5,7 +5,7 @@ async with MockAutopilot(config, connect=["udpin:127.0.0.1:0"], speedup=10) as a
     await ap.wait_for(lambda: ap.mode == "OFFBOARD", timeout_s=10)
 """
 
-from sitl_mock.config import MockConfig, mock_config_from_dict
+from sitl_mock.config import MockConfig, MockConfigError, mock_config_from_dict
 from sitl_mock.endpoint import MockAutopilot
 
-__all__ = ["MockAutopilot", "MockConfig", "mock_config_from_dict"]
+__all__ = ["MockAutopilot", "MockConfig", "MockConfigError", "mock_config_from_dict"]

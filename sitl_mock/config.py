@@ -1,4 +1,4 @@
-"""The mock's configuration: the shared scenario format plus its ``mock:`` section.
+"""The mock's configuration: the shared scenario format plus its own ``mock:`` section.
 
 ```yaml
 mock:
@@ -21,6 +21,10 @@ mock:
   rates_hz: {ATTITUDE: 20}   # telemetry rates, by message name
   signing: {key_hex: 0123...ef, require: true}   # MAVLink 2 signing (32-byte key, hex)
 ```
+
+The keys, defaults and ranges are declared in :mod:`sitl_mock.schema`; what one key cannot say
+about another (a window that ends before it starts, a mode the flavour does not have) is
+checked here, with the same one-line errors.
 """
 
 from __future__ import annotations
@@ -32,50 +36,41 @@ from typing import Any
 
 import numpy as np
 
-from guidance.scenario import Scenario, ScenarioError, scenario_from_dict
-from sitl_mock.modes import Flavour, Frame
+from sitl_mock.airframe import Airframe, MockLimits
+from sitl_mock.encounter import Body, Encounter, Manoeuvre
+from sitl_mock.modes import Flavour, Frame, ModeTable
+from sitl_mock.params import ParamStore
+from sitl_mock.schema import (
+    COMPANION_SECTIONS,
+    DEFAULT_HOME,
+    DEFAULT_RATES_HZ,
+    BodyIn,
+    HomeIn,
+    LimitsIn,
+    MockConfigError,
+    MockIn,
+    ScenarioIn,
+    SigningIn,
+    TrafficIn,
+    fail,
+    parse_scenario,
+)
 from sitl_mock.traffic import TrafficConfig
-from sitl_mock.vehicle import Airframe
 
-DEFAULT_HOME = (47.397742, 8.545594, 488.0)
-
-DEFAULT_RATES_HZ = {
-    "HEARTBEAT": 1.0,
-    "SYS_STATUS": 1.0,
-    "ATTITUDE": 20.0,
-    "GLOBAL_POSITION_INT": 10.0,
-    "LOCAL_POSITION_NED": 10.0,
-    "VFR_HUD": 4.0,
-    "EXTENDED_SYS_STATE": 1.0,
-    "HOME_POSITION": 0.5,
-    "GPS_RAW_INT": 2.0,
-    "BATTERY_STATUS": 1.0,
-    "MISSION_CURRENT": 1.0,
-}
-
-_MOCK_KEYS = {
-    "flavour",
-    "signing",
-    "frame",
-    "home",
-    "start",
-    "mode",
-    "mission_m",
-    "time_constant_s",
-    "max_bank_deg",
-    "cruise_speed_m_s",
-    "ownship_icao",
-    "traffic",
-    "report",
-    "absent",
-    "params",
-    "rates_hz",
-}
+__all__ = [
+    "DEFAULT_HOME",
+    "DEFAULT_RATES_HZ",
+    "MockConfig",
+    "MockConfigError",
+    "mock_config_from_dict",
+]
 
 
 @dataclass(frozen=True)
 class MockConfig:
-    scenario: Scenario
+    """Everything the mock autopilot needs to fly one scenario."""
+
+    scenario: Encounter
     flavour: Flavour = Flavour.PX4
     airframe: Airframe = field(default_factory=Airframe)
     home: tuple[float, float, float] = DEFAULT_HOME
@@ -92,140 +87,132 @@ class MockConfig:
     signing_key: bytes | None = None
     """MAVLink 2 signing: sign what is sent; with ``require_signed``, refuse unsigned input."""
     require_signed: bool = False
+    companion_sections: Mapping[str, Any] = field(default_factory=dict)
+    """The file's sections that the companion reads (``avoidance:``), as parsed, unread here."""
 
 
-def _fail(key: str, value: Any, allowed: str) -> ScenarioError:
-    return ScenarioError(f"scenario: 'mock.{key}' = {value!r}: {allowed}")
+def _vector3(values: list[float]) -> np.ndarray:
+    return np.array([*map(float, values), *([0.0] * (3 - len(values)))])
 
 
-def _num(section: Mapping, key: str, default: float, *, low: float | None = None) -> float:
-    value = section.get(key, default)
-    ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-    if not ok or (low is not None and value < low):
-        bound = f" >= {low}" if low is not None else ""
-        raise _fail(key, value, f"must be a finite number{bound}")
-    return float(value)
+def _body(b: BodyIn, default_id: str) -> Body:
+    return Body(
+        id=b.id if b.id is not None else default_id,
+        position_m=_vector3(b.position_m),
+        velocity_m_s=_vector3(b.velocity_m_s),
+        radius_m=b.radius_m,
+        manoeuvres=tuple(
+            Manoeuvre(m.start_s, m.duration_s, m.turn_rate_rad_s, m.climb_rate_m_s)
+            for m in b.manoeuvres or ()
+        ),
+    )
+
+
+def _limits(lim: LimitsIn) -> MockLimits:
+    if not lim.min_speed_m_s < lim.max_speed_m_s:
+        raise fail(
+            "limits.min_speed_m_s",
+            lim.min_speed_m_s,
+            f"must be below limits.max_speed_m_s = {lim.max_speed_m_s:g}",
+        )
+    return MockLimits(**lim.model_dump())
+
+
+def _encounter(doc: ScenarioIn, default_name: str) -> Encounter:
+    if doc.step_s > doc.duration_s:
+        raise fail("step_s", doc.step_s, f"must not exceed duration_s = {doc.duration_s:g}")
+    return Encounter(
+        name=doc.name if doc.name is not None else default_name,
+        duration_s=doc.duration_s,
+        step_s=doc.step_s,
+        ownship=_body(doc.ownship, "ownship"),
+        intruders=tuple(_body(b, f"intruder{i + 1}") for i, b in enumerate(doc.intruders)),
+        limits=_limits(doc.limits or LimitsIn()),
+        velocity_time_constant_s=doc.velocity_time_constant_s,
+    )
+
+
+def _per_intruder_keys(m: MockIn, ids: list[str]) -> None:
+    known = ", ".join(ids)
+    for section in ("report", "absent"):
+        for key in getattr(m, section) or {}:
+            if key not in ids:
+                raise fail(f"mock.{section}", key, f"keys must be intruder ids ({known})")
+    for key, windows in (m.absent or {}).items():
+        for i, (start, end) in enumerate(windows):
+            if end < start:
+                raise fail(f"mock.absent.{key}[{i}]", [start, end], "must end after it starts")
+
+
+def _params(m: MockIn, flavour: Flavour) -> dict[str, float]:
+    known = ParamStore.defaults(flavour).values
+    for name in m.params or {}:
+        if name not in known:
+            raise fail(
+                f"mock.params.{name}",
+                m.params[name],
+                f"not a {flavour} parameter of the mock (it has {', '.join(known)})",
+            )
+    return dict(m.params or {})
+
+
+def _signing(s: SigningIn) -> tuple[bytes | None, bool]:
+    return (bytes.fromhex(s.key_hex) if s.key_hex is not None else None), s.require
 
 
 def mock_config_from_dict(
     data: Mapping[str, Any], flavour: str | None = None, default_name: str = "scenario"
 ) -> MockConfig:
-    """Build the mock's configuration from a parsed scenario document."""
-    scenario = scenario_from_dict(data, default_name=default_name, extra_sections=("mock",))
-    m = data.get("mock") or {}
-    if not isinstance(m, Mapping):
-        raise ScenarioError("scenario: 'mock' must be a mapping")
-    for key in m:
-        if key not in _MOCK_KEYS:
-            raise ScenarioError(
-                f"scenario: unknown key 'mock.{key}' (allowed: {', '.join(sorted(_MOCK_KEYS))})"
-            )
-    fl = flavour or m.get("flavour", "px4")
-    if fl not in {f.value for f in Flavour}:
-        raise _fail("flavour", fl, "must be px4 or ardupilot")
-    fr = m.get("frame", "multirotor")
-    if fr not in {f.value for f in Frame}:
-        raise _fail("frame", fr, "must be multirotor or fixed_wing")
-    home_d = m.get("home") or {}
-    if not isinstance(home_d, Mapping) or set(home_d) - {"lat_deg", "lon_deg", "alt_m"}:
-        raise _fail("home", home_d, "must be {lat_deg, lon_deg, alt_m}")
-    home = (
-        _num(home_d, "lat_deg", DEFAULT_HOME[0]),
-        _num(home_d, "lon_deg", DEFAULT_HOME[1]),
-        _num(home_d, "alt_m", DEFAULT_HOME[2]),
-    )
-    if not (-90 <= home[0] <= 90 and -180 <= home[1] <= 180):
-        raise _fail("home", home_d, "latitude within +-90, longitude within +-180 degrees")
-    start = m.get("start", "airborne")
-    if start not in ("airborne", "landed"):
-        raise _fail("start", start, "must be airborne or landed")
-    mission = m.get("mission_m") or []
-    try:
-        mission_t = tuple(tuple(float(c) for c in wp) for wp in mission)
-    except (TypeError, ValueError):
-        raise _fail("mission_m", mission, "must be a list of [north, east, down] in m") from None
-    if any(len(wp) != 3 or not all(map(math.isfinite, wp)) for wp in mission_t):
-        raise _fail("mission_m", mission, "must be a list of [north, east, down] in m")
-    tr = m.get("traffic") or {}
-    known_tr = set(TrafficConfig.__dataclass_fields__)
-    if not isinstance(tr, Mapping) or set(tr) - known_tr:
-        raise _fail("traffic", tr, f"allowed keys: {', '.join(sorted(known_tr))}")
-    traffic = TrafficConfig(
-        rate_hz=_num(tr, "rate_hz", 2.0, low=0.01),
-        dropout_probability=_num(tr, "dropout_probability", 0.0, low=0.0),
-        position_noise_m=_num(tr, "position_noise_m", 0.0, low=0.0),
-        velocity_noise_m_s=_num(tr, "velocity_noise_m_s", 0.0, low=0.0),
-        latency_s=_num(tr, "latency_s", 0.0, low=0.0),
-        seed=int(tr.get("seed", 1)),
-        simulated_flag=bool(tr.get("simulated_flag", True)),
-    )
-    ids = {b.id for b in scenario.intruders}
-    report = dict(m.get("report") or {})
-    for k, v in report.items():
-        if k not in ids or v not in ("adsb", "system"):
-            raise _fail("report", report, f"intruder ids ({', '.join(sorted(ids))}) -> adsb|system")
-    absent_d = m.get("absent") or {}
-    absent: dict[str, tuple[tuple[float, float], ...]] = {}
-    for k, windows in absent_d.items():
-        if k not in ids:
-            raise _fail("absent", absent_d, f"keys must be intruder ids ({', '.join(sorted(ids))})")
-        try:
-            absent[k] = tuple((float(a), float(b)) for a, b in windows)
-        except (TypeError, ValueError):
-            raise _fail("absent", absent_d, "each value a list of [start_s, end_s]") from None
-    frame = Frame(fr)
+    """Build the mock's configuration from a parsed scenario document; ``flavour`` (px4 or
+    ardupilot) overrides the file's ``mock.flavour``. A bad document raises
+    :class:`MockConfigError` with one line naming the key."""
+    doc = parse_scenario(data)
+    scenario = _encounter(doc, default_name)
+    m = doc.mock or MockIn()
+    if flavour is not None and flavour not in {f.value for f in Flavour}:
+        raise MockConfigError(f"flavour {flavour!r}: must be px4 or ardupilot")
+    fl = Flavour(flavour or m.flavour)
+    frame = Frame(m.frame)
+    if frame is Frame.FIXED_WING and scenario.limits.min_speed_m_s <= 0.0:
+        raise fail(
+            "limits.min_speed_m_s",
+            scenario.limits.min_speed_m_s,
+            "a fixed_wing needs its minimum airspeed, above 0",
+        )
+    modes = ModeTable(fl, frame)
+    if m.mode is not None and m.mode not in modes.names():
+        raise fail("mock.mode", m.mode, f"a {fl} {frame} mode: {', '.join(modes.names())}")
+    _per_intruder_keys(m, [b.id for b in scenario.intruders])
+    home = m.home or HomeIn()
+    cruise = float(np.linalg.norm(scenario.ownship.velocity_m_s)) or 15.0
     airframe = Airframe(
         frame=frame,
         limits=scenario.limits,
-        time_constant_s=_num(
-            m, "time_constant_s", max(scenario.velocity_time_constant_s, 0.3), low=0.01
+        time_constant_s=(
+            m.time_constant_s
+            if m.time_constant_s is not None
+            else max(scenario.velocity_time_constant_s, 0.3)
         ),
-        max_bank_rad=math.radians(_num(m, "max_bank_deg", 35.0, low=1.0)),
-        cruise_speed_m_s=_num(
-            m,
-            "cruise_speed_m_s",
-            float(np.linalg.norm(scenario.ownship.velocity_m_s)) or 15.0,
-            low=0.0,
-        ),
+        max_bank_rad=math.radians(m.max_bank_deg),
+        cruise_speed_m_s=m.cruise_speed_m_s if m.cruise_speed_m_s is not None else cruise,
     )
-    if frame is Frame.FIXED_WING and scenario.limits.min_speed_m_s <= 0.0:
-        raise ScenarioError(
-            "scenario: 'limits.min_speed_m_s' = 0: a fixed_wing needs its minimum airspeed"
-        )
-    rates = dict(DEFAULT_RATES_HZ)
-    for k in m.get("rates_hz") or {}:
-        if k not in DEFAULT_RATES_HZ:
-            raise _fail("rates_hz", k, f"streams: {', '.join(DEFAULT_RATES_HZ)}")
-        rates[k] = _num(m["rates_hz"], k, 1.0, low=0.0)
-    sg = m.get("signing") or {}
-    if not isinstance(sg, Mapping) or set(sg) - {"key_hex", "require"}:
-        raise _fail("signing", sg, "must be {key_hex: 64 hex digits, require: true|false}")
-    key = None
-    if "key_hex" in sg:
-        try:
-            key = bytes.fromhex(str(sg["key_hex"]))
-        except ValueError:
-            key = b""
-        if len(key) != 32:
-            raise _fail("signing", sg, "key_hex must be 64 hex digits (32 bytes)")
-    icao = m.get("ownship_icao")
-    if icao is not None and not (isinstance(icao, int) and 0 < icao < 1 << 24):
-        raise _fail("ownship_icao", icao, "must be a 24-bit ICAO address")
+    key, require = _signing(m.signing or SigningIn())
     return MockConfig(
         scenario=scenario,
-        flavour=Flavour(fl),
+        flavour=fl,
         airframe=airframe,
-        home=home,
-        start_airborne=start == "airborne",
-        start_mode=m.get("mode"),
-        mission_m=mission_t,
-        ownship_icao=icao,
-        traffic=traffic,
-        report=report,
-        absent=absent,
-        params=dict(m.get("params") or {}),
-        rates_hz=rates,
+        home=(home.lat_deg, home.lon_deg, home.alt_m),
+        start_airborne=m.start == "airborne",
+        start_mode=m.mode,
+        mission_m=tuple((float(n), float(e), float(d)) for n, e, d in m.mission_m or ()),
+        ownship_icao=m.ownship_icao,
+        traffic=TrafficConfig(**(m.traffic or TrafficIn()).model_dump()),
+        report=dict(m.report or {}),
+        absent={k: tuple((a, b) for a, b in w) for k, w in (m.absent or {}).items()},
+        params=_params(m, fl),
+        rates_hz={**DEFAULT_RATES_HZ, **(m.rates_hz or {})},
         step_s=min(scenario.step_s, 0.02),
         signing_key=key,
-        require_signed=bool(sg.get("require", False)),
+        require_signed=require,
+        companion_sections={k: data[k] for k in COMPANION_SECTIONS if data.get(k) is not None},
     )

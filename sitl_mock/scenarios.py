@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from companion.schema.yamlfile import read_yaml
-from guidance.scenario import ScenarioError
 from sitl_mock.config import MockConfig, mock_config_from_dict
+from sitl_mock.schema import MockConfigError
+from sitl_mock.yamlfile import read_yaml
 
 DEFAULT_SCENARIO = {
     "name": "hover",
@@ -25,11 +25,11 @@ DEFAULT_SCENARIO = {
 
 
 def load_mock_config(path: str | Path | None, flavour: str | None = None) -> MockConfig:
-    """The mock configuration of a scenario file, or of a hovering vehicle with one intruder."""
+    """The mock configuration of a scenario file, or of a hovering vehicle with one intruder.
+    Anything wrong with the file raises :class:`MockConfigError` with one line."""
     if path is None:
         return mock_config_from_dict(DEFAULT_SCENARIO, flavour)
-    p = Path(path)
-    data = read_yaml(p, "scenario", ScenarioError)
+    data = read_yaml(path, "scenario")
     if not isinstance(data, dict):
-        raise ScenarioError(f"scenario {str(p)!r}: must be a YAML mapping of scenario keys")
-    return mock_config_from_dict(data, flavour, default_name=p.stem)
+        raise MockConfigError(f"scenario {str(path)!r}: must be a YAML mapping of scenario keys")
+    return mock_config_from_dict(data, flavour, default_name=Path(path).stem)

@@ -8,10 +8,10 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from guidance.scenario import Body
-from guidance.sim import intruder_velocity
+from sitl_mock.encounter import Body
 from sitl_mock.geodesy import ned_to_geodetic
 
 ADSB_VALID_FLAGS = (
@@ -21,6 +21,24 @@ ADSB_VALID_FLAGS = (
     | mav.ADSB_FLAGS_VALID_VELOCITY
     | mav.ADSB_FLAGS_VALID_CALLSIGN
 )
+
+
+def scripted_velocity(body: Body, velocity_m_s: NDArray, t_s: float, dt_s: float) -> NDArray:
+    """An intruder's velocity (NED m/s) after the step of ``dt_s`` from vehicle time ``t_s``.
+
+    A turn rotates the horizontal velocity by turn_rate * dt, clockwise seen from above for a
+    positive rate (north turns toward east: a right turn); a climb sets the vertical speed,
+    positive up. Manoeuvres that overlap are flown together."""
+    north, east, down = (float(x) for x in velocity_m_s)
+    for m in body.manoeuvres:
+        if not m.active(t_s):
+            continue
+        turn = m.turn_rate_rad_s * dt_s
+        c, s = math.cos(turn), math.sin(turn)
+        north, east = c * north - s * east, s * north + c * east
+        if m.climb_rate_m_s is not None:
+            down = -m.climb_rate_m_s
+    return np.array([north, east, down])
 
 
 @dataclass(frozen=True)
@@ -69,13 +87,16 @@ class Traffic:
         self._pending: deque[tuple[float, object]] = deque()
 
     def step(self, dt: float, t_s: float) -> None:
+        """Fly every intruder one step of ``dt`` s from vehicle time ``t_s``."""
         for it in self.intruders:
-            it.velocity_m_s = intruder_velocity(it.body, it.velocity_m_s, t_s, dt)
+            if it.body.manoeuvres:
+                it.velocity_m_s = scripted_velocity(it.body, it.velocity_m_s, t_s, dt)
             it.position_m = it.position_m + it.velocity_m_s * dt
 
     def due(self, t_s: float, codec) -> list[tuple[object, int]]:
         """Messages to send now, each with the system id to send it as."""
         cfg = self.config
+        reports = []
         for it in self.intruders:
             if t_s + 1e-9 < it.next_report_s:
                 continue
@@ -90,14 +111,20 @@ class Traffic:
             vel = it.velocity_m_s + self.rng.normal(0.0, cfg.velocity_noise_m_s, 3) * bool(
                 cfg.velocity_noise_m_s
             )
-            self._pending.append((t_s + cfg.latency_s, self._encode(it, pos, vel, t_s, codec)))
+            reports.append((it, pos, vel))
+        if reports:
+            # One conversion for all of this step's reports: its cost is per call, not per point.
+            lat, lon, alt = ned_to_geodetic(np.array([p for _, p, _ in reports]), self.home)
+            for k, (it, _, vel) in enumerate(reports):
+                geo = (float(lat[k]), float(lon[k]), float(alt[k]))
+                self._pending.append((t_s + cfg.latency_s, self._encode(it, geo, vel, t_s, codec)))
         out = []
         while self._pending and self._pending[0][0] <= t_s + 1e-9:
             out.append(self._pending.popleft()[1])
         return out
 
-    def _encode(self, it: Intruder, pos, vel, t_s: float, codec):
-        lat, lon, alt = ned_to_geodetic(pos, self.home)
+    def _encode(self, it: Intruder, geo: tuple[float, float, float], vel, t_s: float, codec):
+        lat, lon, alt = geo
         ground = math.hypot(vel[0], vel[1])
         course = math.degrees(math.atan2(vel[1], vel[0])) % 360.0
         if it.report == "system":

@@ -1,45 +1,30 @@
-"""The mock's vehicle: a point mass in the local NED frame, within its airframe's limits.
+"""The mock's vehicle: a point mass in the local NED frame, flown within its airframe's limits.
 
-A multirotor tracks a velocity target with a first-order response, clamped by the load factor,
-tangential acceleration, speed and climb/descent limits (``guidance.limits``), and can hover. A
-fixed-wing cannot: its speed stays at or above its minimum airspeed, and it turns only by
-banking, the turn acceleration g tan(bank) held within both the bank limit and the load factor.
+A multirotor chases a velocity target through its autopilot's first-order response and can
+hover. A fixed-wing cannot: it flies at or above its minimum airspeed, and it turns only by
+banking, the turn pulling g tan(bank) across its path within both its bank limit and its load
+factor. What the airframe grants of each demand is :mod:`sitl_mock.airframe`'s business; this
+module keeps the state, the ground, and the attitude that the telemetry reports.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-from guidance.frames import G_M_S2
-from guidance.limits import VehicleLimits, limit_acceleration, limit_velocity, track_velocity
+from sitl_mock.airframe import (
+    STANDARD_GRAVITY_M_S2,
+    Airframe,
+    accelerate,
+    load_factor_g,
+    track,
+)
 from sitl_mock.modes import Frame
 
-
-@dataclass(frozen=True)
-class Airframe:
-    """The mock airframe's parameters."""
-
-    frame: Frame = Frame.MULTIROTOR
-    limits: VehicleLimits = field(default_factory=VehicleLimits)
-    time_constant_s: float = 0.3
-    """First-order velocity response."""
-    max_bank_rad: float = math.radians(35.0)
-    """Fixed-wing bank limit."""
-    cruise_speed_m_s: float = 15.0
-    """Fixed-wing cruise airspeed (no wind: airspeed = ground speed)."""
-    battery_capacity_s: float = 1800.0
-    """Endurance at hover/cruise, s: sets the reported battery state."""
-
-    def effective_limits(self) -> VehicleLimits:
-        """The limits the physics applies: for a fixed-wing the bank limit caps the load factor."""
-        if self.frame is Frame.MULTIROTOR:
-            return self.limits
-        bank_g = math.tan(self.max_bank_rad)
-        return replace(self.limits, max_load_factor_g=min(self.limits.max_load_factor_g, bank_g))
+G = STANDARD_GRAVITY_M_S2
 
 
 @dataclass(frozen=True)
@@ -55,127 +40,143 @@ class AttitudeTarget:
 class Vehicle:
     """Point-mass state and its integration. NED m, m/s, m/s^2."""
 
-    def __init__(self, airframe: Airframe, position_m, velocity_m_s, on_ground: bool) -> None:
+    def __init__(
+        self, airframe: Airframe, position_m: ArrayLike, velocity_m_s: ArrayLike, on_ground: bool
+    ) -> None:
         self.airframe = airframe
-        self.limits = airframe.effective_limits()
-        self.pos = np.asarray(position_m, dtype=float).copy()
-        self.vel = np.asarray(velocity_m_s, dtype=float).copy()
+        self.limits = airframe.flown_limits()
+        self.pos = np.array(position_m, dtype=float)
+        self.vel = np.array(velocity_m_s, dtype=float)
         self.accel = np.zeros(3)
         self.on_ground = on_ground
-        speed_h = math.hypot(self.vel[0], self.vel[1])
-        self.yaw = math.atan2(self.vel[1], self.vel[0]) if speed_h > 0.1 else 0.0
+        self.yaw = math.atan2(self.vel[1], self.vel[0]) if self._ground_speed() > 0.1 else 0.0
         self.roll = 0.0
         self.pitch = 0.0
         self.rates = np.zeros(3)
-        self.max_load_factor_seen_g = 0.0
+        """Body rates (roll, pitch, yaw) rad/s, as the last step changed the attitude."""
         self.load_factor_g = 0.0
+        self.max_load_factor_seen_g = 0.0
         self.energy_used_s = 0.0
 
     @property
     def speed_m_s(self) -> float:
         return float(np.linalg.norm(self.vel))
 
-    def step_velocity(self, dt: float, target_m_s: NDArray, yaw_rad: float | None = None) -> None:
-        """Track a velocity target for one step; ``yaw_rad`` a multirotor yaw target."""
+    def _ground_speed(self) -> float:
+        return math.hypot(self.vel[0], self.vel[1])
+
+    def step_velocity(self, dt: float, target_m_s: ArrayLike, yaw_rad: float | None = None) -> None:
+        """Chase a velocity target (NED m/s) for one step of ``dt`` s; ``yaw_rad`` is a
+        multirotor's heading target (a fixed-wing points where it flies)."""
         target = np.asarray(target_m_s, dtype=float)
         if self.on_ground:
-            if target[2] >= -0.05:  # nothing lifts it off: it stays put
-                self.vel[:] = 0.0
-                self.accel[:] = 0.0
-                self._attitude(dt, yaw_rad)
+            if target[2] >= -0.05:  # nothing asks it up: it stays where it sits
+                self._sit(dt, yaw_rad)
                 return
             self.on_ground = False
         if self.airframe.frame is Frame.FIXED_WING:
-            target = self._fixed_wing_target(target)
-        new_v, accel, _ = track_velocity(
-            self.vel, target, dt, self.limits, self.airframe.time_constant_s
-        )
-        self._advance(dt, new_v, accel, yaw_rad)
+            target = self._as_fixed_wing_flies(target)
+        new_v, accel = track(self.vel, target, dt, self.airframe.time_constant_s, self.limits)
+        self._move(dt, new_v, accel, yaw_rad)
 
     def step_attitude(self, dt: float, att: AttitudeTarget) -> None:
-        """Fly an attitude target for one step (the accelerations it implies, within limits)."""
+        """Fly an attitude target for one step of ``dt`` s: the acceleration that attitude and
+        thrust give, as far as the airframe allows."""
         if self.airframe.frame is Frame.FIXED_WING:
-            course = math.atan2(self.vel[1], self.vel[0])
-            bank = max(-self.airframe.max_bank_rad, min(self.airframe.max_bank_rad, att.roll_rad))
-            # Coordinated turn: g tan(bank) toward the lower wing (positive roll: right turn).
-            lateral = G_M_S2 * math.tan(bank) * np.array([-math.sin(course), math.cos(course), 0])
-            lo, hi = self.airframe.limits.min_speed_m_s, self.airframe.limits.max_speed_m_s
-            speed_cmd = lo + max(0.0, min(1.0, att.thrust)) * (hi - lo)
-            climb = speed_cmd * math.sin(att.pitch_rad)
-            tau = self.airframe.time_constant_s
-            along = (speed_cmd - self.speed_m_s) / tau
-            vz_acc = (-climb - self.vel[2]) / tau
-            horiz = np.array([math.cos(course), math.sin(course), 0.0])
-            want = lateral + along * horiz + np.array([0.0, 0.0, vz_acc])
+            demand = self._fixed_wing_attitude_demand(att)
         else:
-            # A multirotor's tilt points its thrust: hover thrust 0.5 holds altitude.
-            c, s = math.cos(att.yaw_rad), math.sin(att.yaw_rad)
-            fwd = -G_M_S2 * math.tan(att.pitch_rad)
-            right = G_M_S2 * math.tan(att.roll_rad)
-            want = np.array(
-                [c * fwd - s * right, s * fwd + c * right, -(att.thrust - 0.5) * 2.0 * G_M_S2]
-            )
-            if self.on_ground and want[2] >= 0.0:
-                self._attitude(dt, att.yaw_rad)
+            demand = self._multirotor_attitude_demand(att)
+            if self.on_ground and demand[2] >= 0.0:  # not enough thrust to lift off
+                self._sit(dt, att.yaw_rad)
                 return
             self.on_ground = False
-        accel = limit_acceleration(want, self.vel, self.limits)
-        new_v = limit_velocity(self.vel + accel * dt, self.limits)
-        self._advance(dt, new_v, (new_v - self.vel) / dt, att.yaw_rad)
+        new_v, accel = accelerate(self.vel, demand, dt, self.limits)
+        self._move(dt, new_v, accel, att.yaw_rad)
 
-    def _fixed_wing_target(self, target: NDArray) -> NDArray:
-        # A fixed-wing flies its course at an airspeed inside its band: a target slower than the
-        # minimum (a hover) becomes a straight line at the minimum speed.
+    def _multirotor_attitude_demand(self, att: AttitudeTarget) -> NDArray[np.float64]:
+        # Tilting points the thrust: pitching nose-down accelerates forward, rolling right
+        # accelerates right, and thrust above the hover value (0.5) climbs.
+        forward = -G * math.tan(att.pitch_rad)
+        right = G * math.tan(att.roll_rad)
+        c, s = math.cos(att.yaw_rad), math.sin(att.yaw_rad)
+        return np.array(
+            [forward * c - right * s, forward * s + right * c, -2.0 * G * (att.thrust - 0.5)]
+        )
+
+    def _fixed_wing_attitude_demand(self, att: AttitudeTarget) -> NDArray[np.float64]:
+        # A coordinated turn: at bank b the lift pulls g tan(b) toward the lower wing (a
+        # positive roll is a right turn). Thrust sets the airspeed across the speed band and
+        # pitch the flight-path angle; the autopilot closes both with its time constant.
+        tau = self.airframe.time_constant_s
+        lim = self.airframe.limits
+        course = math.atan2(self.vel[1], self.vel[0])
+        ahead = np.array([math.cos(course), math.sin(course), 0.0])
+        right_wing = np.array([-math.sin(course), math.cos(course), 0.0])
+        bank = min(max(att.roll_rad, -self.airframe.max_bank_rad), self.airframe.max_bank_rad)
+        airspeed = lim.min_speed_m_s + min(max(att.thrust, 0.0), 1.0) * (
+            lim.max_speed_m_s - lim.min_speed_m_s
+        )
+        climb = airspeed * math.sin(att.pitch_rad)
+        return (
+            G * math.tan(bank) * right_wing
+            + (airspeed - self.speed_m_s) / tau * ahead
+            + np.array([0.0, 0.0, (-climb - self.vel[2]) / tau])
+        )
+
+    def _as_fixed_wing_flies(self, target: NDArray) -> NDArray[np.float64]:
+        # A fixed-wing holds a course at an airspeed within its band: a target slower than its
+        # minimum speed (a hover, say) becomes flight along that course, or along the present
+        # one when the target has none, at the minimum speed, keeping the target's climb.
+        lim = self.airframe.limits
         out = target.copy()
-        h = math.hypot(out[0], out[1])
-        lo = self.airframe.limits.min_speed_m_s
-        if h < 1e-3:
+        horizontal = math.hypot(out[0], out[1])
+        if horizontal < 1e-3:
             course = math.atan2(self.vel[1], self.vel[0])
             out[0], out[1] = math.cos(course), math.sin(course)
-            h = 1.0
-        speed = max(lo, min(float(np.linalg.norm(out)), self.airframe.limits.max_speed_m_s))
-        if float(np.linalg.norm(out)) < speed:
-            scale = math.sqrt(max(speed**2 - out[2] ** 2, 0.0)) / h
-            out[0] *= scale
-            out[1] *= scale
+            horizontal = 1.0
+        speed = float(np.linalg.norm(out))
+        if speed < lim.min_speed_m_s:
+            wanted_h = math.sqrt(max(lim.min_speed_m_s**2 - out[2] ** 2, 0.0))
+            out[:2] *= wanted_h / horizontal
         return out
 
-    def _advance(self, dt: float, new_v: NDArray, accel: NDArray, yaw_rad: float | None) -> None:
-        speed = float(np.linalg.norm(self.vel))
-        if speed > 1e-3:
-            vhat = self.vel / speed
-            normal = accel - float(accel @ vhat) * vhat
-            n_g = float(np.linalg.norm(normal)) / G_M_S2
-        else:
-            n_g = float(np.linalg.norm(accel)) / G_M_S2
-        self.load_factor_g = n_g
-        self.max_load_factor_seen_g = max(self.max_load_factor_seen_g, n_g)
+    def _sit(self, dt: float, yaw_rad: float | None) -> None:
+        self.vel[:] = 0.0
+        self.accel[:] = 0.0
+        self.load_factor_g = 0.0
+        self._orient(dt, yaw_rad)
+
+    def _move(self, dt: float, new_v: NDArray, accel: NDArray, yaw_rad: float | None) -> None:
+        self.load_factor_g = load_factor_g(accel, self.vel)
+        self.max_load_factor_seen_g = max(self.max_load_factor_seen_g, self.load_factor_g)
         self.accel = accel
         self.vel = new_v
         self.pos = self.pos + new_v * dt
-        if self.pos[2] >= 0.0 and new_v[2] >= 0.0 and self.airframe.frame is Frame.MULTIROTOR:
-            self.pos[2] = 0.0  # the ground (home altitude) stops it
+        if self.airframe.frame is Frame.MULTIROTOR and self.pos[2] >= 0.0 and new_v[2] >= 0.0:
+            # Home altitude is the ground: a multirotor coming down onto it lands.
+            self.pos[2] = 0.0
             self.vel[:] = 0.0
             self.on_ground = True
         self.energy_used_s += dt
-        self._attitude(dt, yaw_rad)
+        self._orient(dt, yaw_rad)
 
-    def _attitude(self, dt: float, yaw_rad: float | None) -> None:
-        old = np.array([self.roll, self.pitch, self.yaw])
-        speed_h = math.hypot(self.vel[0], self.vel[1])
+    def _orient(self, dt: float, yaw_rad: float | None) -> None:
+        # The attitude that flies the present acceleration: a multirotor leans into it, a
+        # fixed-wing banks into its turn and pitches to its flight path.
+        before = np.array([self.roll, self.pitch, self.yaw])
         if self.airframe.frame is Frame.FIXED_WING or yaw_rad is None:
-            if speed_h > 0.5:
+            if self._ground_speed() > 0.5:
                 self.yaw = math.atan2(self.vel[1], self.vel[0])
         else:
             self.yaw = yaw_rad
         c, s = math.cos(self.yaw), math.sin(self.yaw)
-        a_fwd = c * self.accel[0] + s * self.accel[1]
+        a_forward = c * self.accel[0] + s * self.accel[1]
         a_right = -s * self.accel[0] + c * self.accel[1]
-        self.roll = math.atan2(a_right, G_M_S2)
+        self.roll = math.atan2(a_right, G)
         if self.airframe.frame is Frame.FIXED_WING:
-            self.pitch = math.atan2(-self.vel[2], max(speed_h, 1e-3))
+            self.pitch = math.atan2(-self.vel[2], max(self._ground_speed(), 1e-3))
         else:
-            self.pitch = -math.atan2(a_fwd, G_M_S2)
-        d = np.array([self.roll, self.pitch, self.yaw]) - old
-        d[2] = (d[2] + math.pi) % (2 * math.pi) - math.pi
-        self.rates = d / dt if dt > 0 else np.zeros(3)
+            self.pitch = -math.atan2(a_forward, G)
+        change = np.array([self.roll, self.pitch, self.yaw]) - before
+        change[2] = (change[2] + math.pi) % (2 * math.pi) - math.pi
+        self.rates = change / dt if dt > 0 else np.zeros(3)

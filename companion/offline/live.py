@@ -15,6 +15,8 @@ import numpy as np
 from companion.core.avoider import Action, Decision
 from companion.service.config import CompanionConfig, ConnectionConfig
 from companion.service.daemon import Daemon
+from guidance.limits import VehicleLimits
+from guidance.scenario import avoidance_from_dict
 from sitl_mock import MockAutopilot
 from sitl_mock.config import MockConfig
 
@@ -127,10 +129,24 @@ class LiveResult:
 
 
 def daemon_config_for(mock: MockConfig, base: CompanionConfig | None = None) -> CompanionConfig:
-    """A daemon configuration matching the scenario's vehicle (limits, radii, margin)."""
+    """A daemon configuration matching the scenario's vehicle (limits, radii, margin).
+
+    The mock reads the vehicle and the traffic; the scenario's ``avoidance:`` section is the
+    companion's, carried unread by the mock, and is validated here by the companion's reader.
+    Raises ScenarioError (one line) for a bad ``avoidance:`` section."""
     sc = mock.scenario
     base = base or CompanionConfig()
     radius = max((b.radius_m for b in sc.intruders), default=base.avoidance.intruder_radius_m)
+    av = avoidance_from_dict(mock.companion_sections.get("avoidance") or {})
+    lim = sc.limits
+    limits = VehicleLimits(
+        max_load_factor_g=lim.max_load_factor_g,
+        max_speed_m_s=lim.max_speed_m_s,
+        min_speed_m_s=lim.min_speed_m_s,
+        max_climb_rate_m_s=lim.max_climb_rate_m_s,
+        max_descent_rate_m_s=lim.max_descent_rate_m_s,
+        max_tangential_accel_m_s2=lim.max_tangential_accel_m_s2,
+    )
     return replace(
         base,
         vehicle=replace(
@@ -140,13 +156,13 @@ def daemon_config_for(mock: MockConfig, base: CompanionConfig | None = None) -> 
             velocity_time_constant_s=mock.airframe.time_constant_s,
             max_bank_deg=math.degrees(mock.airframe.max_bank_rad),
         ),
-        limits=sc.limits,
+        limits=limits,
         avoidance=replace(
             base.avoidance,
             intruder_radius_m=radius,
-            separation_margin_m=sc.avoidance.separation_margin_m,
-            alert_horizon_s=sc.avoidance.alert_horizon_s,
-            allow_vertical=sc.avoidance.allow_vertical,
+            separation_margin_m=av.separation_margin_m,
+            alert_horizon_s=av.alert_horizon_s,
+            allow_vertical=av.allow_vertical,
         ),
     )
 
