@@ -22,7 +22,6 @@ import numpy as np
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from companion.service.recorder import TlogRecorder
 from sitl_mock.config import MockConfig
 from sitl_mock.flightstack import FlightStack, MissionItem, Setpoint, int_param
 from sitl_mock.geodesy import ned_to_geodetic
@@ -30,6 +29,7 @@ from sitl_mock.mission_protocol import MissionServer
 from sitl_mock.modes import ModeTable
 from sitl_mock.params import ParamStore
 from sitl_mock.telemetry import STREAM_IDS, STREAMS, Telemetry
+from sitl_mock.tlog import TlogWriter
 from sitl_mock.traffic import Intruder, Traffic
 from sitl_mock.vehicle import AttitudeTarget, Vehicle
 
@@ -159,7 +159,7 @@ class MockAutopilot:
         self._next_other_heartbeat = 0.0
         self.t_s = 0.0
         self.links: list[Link] = []
-        self.recorder: TlogRecorder | None = None
+        self.recorder: TlogWriter | None = None
         self.stats = {
             "received": 0,
             "sent": 0,
@@ -196,7 +196,7 @@ class MockAutopilot:
     async def start(self) -> None:
         loop = asyncio.get_running_loop()
         if self.record_path:
-            self.recorder = TlogRecorder(self.record_path)
+            self.recorder = TlogWriter(self.record_path)
         for url in self.urls:
             link = Link(url, self.config.signing_key, self.config.require_signed)
             self.links.append(link)
