@@ -1,4 +1,9 @@
-"""``python -m sitl_mock``: run the mock autopilot as a process."""
+"""``python -m sitl_mock``: run the mock autopilot as a process.
+
+Exit status: 0 when the --duration is flown or on SIGTERM, 130 on Ctrl-C (SIGINT), 2 for
+anything it cannot start with (a bad scenario, --connect URL or --pilot-takeover, a busy
+port, an unwritable --record file), always as one line on stderr.
+"""
 
 from __future__ import annotations
 
@@ -6,10 +11,17 @@ import argparse
 import asyncio
 import contextlib
 import logging
+import math
 import signal
 import sys
+from collections.abc import Sequence
 
-from guidance.scenario import ScenarioError
+EXIT_USAGE = 2
+EXIT_SIGINT = 128 + signal.SIGINT
+
+
+class _Terminated(BaseException):
+    """SIGTERM before the event loop took the signal over."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -62,62 +74,103 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _takeovers(specs: list[str]) -> list[tuple[float, str | None]]:
+class UsageError(ValueError):
+    """A command-line value the mock cannot run with."""
+
+
+def takeovers(specs: Sequence[str], modes: Sequence[str]) -> list[tuple[float, str | None]]:
+    """``S[:MODE]`` specs as (sim time s, mode or None for the hold mode), earliest first."""
     out = []
     for spec in specs:
         t, _, mode = spec.partition(":")
         try:
-            out.append((float(t), mode or None))
+            at = float(t)
         except ValueError:
-            raise SystemExit(
-                f"--pilot-takeover {spec!r}: expected SECONDS or SECONDS:MODE"
-            ) from None
-    return sorted(out)
+            at = math.nan
+        if not (math.isfinite(at) and at >= 0):
+            raise UsageError(f"--pilot-takeover {spec!r}: expected SECONDS or SECONDS:MODE")
+        if mode and mode not in modes:
+            known = ", ".join(modes)
+            raise UsageError(f"--pilot-takeover {spec!r}: {mode!r} is not one of {known}")
+        out.append((at, mode or None))
+    return sorted(out, key=lambda x: x[0])
 
 
 async def _main(args: argparse.Namespace) -> int:
     from sitl_mock.endpoint import MockAutopilot
     from sitl_mock.scenarios import load_mock_config
 
+    if not (math.isfinite(args.speedup) and args.speedup > 0):
+        raise UsageError(f"--speedup {args.speedup:g}: must be a number above 0")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration >= 0):
+        raise UsageError(f"--duration {args.duration:g}: must be a number of seconds, >= 0")
     config = load_mock_config(args.scenario, args.flavour)
-    takeovers = _takeovers(args.pilot_takeover)
     ap = MockAutopilot(
         config, args.connect or ["udpout:127.0.0.1:14540"], args.speedup, args.record
     )
+    pending = takeovers(args.pilot_takeover, ap.table.names())
+    stopped_by: list[str] = []
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
+
+    def on_signal(sig: signal.Signals) -> None:
+        stopped_by.append(sig.name)
+        stop.set()
+
     for sig in (signal.SIGINT, signal.SIGTERM):
         with contextlib.suppress(NotImplementedError):
-            loop.add_signal_handler(sig, stop.set)
-    async with ap:
+            loop.add_signal_handler(sig, on_signal, sig)
+    try:
+        await ap.start()
+    except OSError as exc:  # the recording cannot be written
+        raise UsageError(f"--record {args.record!r}: {exc.strerror or exc}") from None
+    try:
         print(
             f"sitl_mock: {config.flavour} {config.airframe.frame} on {', '.join(ap.urls)}, "
             f"speedup {args.speedup:g}, mode {ap.mode}",
             file=sys.stderr,
             flush=True,
         )
-        end = args.duration
         while not stop.is_set():
-            if takeovers and ap.t_s >= takeovers[0][0]:
-                _, mode = takeovers.pop(0)
+            if pending and ap.t_s >= pending[0][0]:
+                _, mode = pending.pop(0)
                 ap.pilot_takeover(mode)
-                print(f"sitl_mock: pilot takes over at {ap.t_s:.1f} s: {ap.mode}", file=sys.stderr)
-            if end is not None and ap.t_s >= end:
+                print(
+                    f"sitl_mock: pilot takes over at {ap.t_s:.1f} s: {ap.mode}",
+                    file=sys.stderr,
+                    flush=True,
+                )
+            if args.duration is not None and ap.t_s >= args.duration:
                 break
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(stop.wait(), 0.05)
-        print(f"sitl_mock: stopped at {ap.t_s:.1f} s sim time; {ap.stats}", file=sys.stderr)
-    return 0
+    finally:
+        await ap.stop()
+    why = f" ({stopped_by[0]})" if stopped_by else ""
+    print(f"sitl_mock: stopped at {ap.t_s:.1f} s sim time{why}; {ap.stats}", file=sys.stderr)
+    return EXIT_SIGINT if stopped_by and stopped_by[0] == "SIGINT" else 0
+
+
+def _terminated(signum, frame) -> None:
+    raise _Terminated
 
 
 def main(argv: list[str] | None = None) -> int:
+    # Until the event loop takes the signals over, SIGTERM ends the start-up quietly too.
+    signal.signal(signal.SIGTERM, _terminated)
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING)
     try:
         return asyncio.run(_main(args))
-    except (ScenarioError, ValueError) as exc:
+    except ValueError as exc:  # the scenario, a --connect URL (a busy port), a command-line value
         print(f"sitl_mock: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("sitl_mock: stopped (SIGINT)", file=sys.stderr)
+        return EXIT_SIGINT
+    except _Terminated:
+        print("sitl_mock: stopped (SIGTERM)", file=sys.stderr)
+        return 0
 
 
 if __name__ == "__main__":

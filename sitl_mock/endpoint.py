@@ -2,10 +2,10 @@
 
 ``MockAutopilot`` runs in the caller's asyncio loop. Its clock is the sim clock: each step
 advances the vehicle ``step_s`` seconds, paced to ``speedup`` times the wall clock, and every
-message carries that clock in ``time_boot_ms``. Links are pymavlink connections from URLs
-(``udpin:HOST:PORT`` listens and answers whoever sends, ``udpout:HOST:PORT`` sends there);
-bytes are decoded with pymavlink's MAVLink 2 codec. Whatever arrives, malformed or not, is
-counted and never raised.
+message carries that clock in ``time_boot_ms``. Links come from URLs (``udpin:HOST:PORT``
+listens and answers whoever sends, ``udpout:HOST:PORT`` sends there; see
+:mod:`sitl_mock.transport`); bytes are decoded with pymavlink's MAVLink 2 codec. Whatever
+arrives, malformed or not, is counted and never raised.
 """
 
 from __future__ import annotations
@@ -19,7 +19,6 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
-from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from sitl_mock.config import MockConfig
@@ -31,6 +30,7 @@ from sitl_mock.params import ParamStore
 from sitl_mock.telemetry import STREAM_IDS, STREAMS, Telemetry
 from sitl_mock.tlog import TlogWriter
 from sitl_mock.traffic import Intruder, Traffic
+from sitl_mock.transport import Transport, open_transport
 from sitl_mock.vehicle import AttitudeTarget, Vehicle
 
 log = logging.getLogger("sitl_mock")
@@ -45,16 +45,14 @@ YAW_IGNORE = 1024
 
 
 class Link:
-    """One MAVLink link: a pymavlink connection for the transport, our own parser for bytes."""
+    """One MAVLink link: a transport for the bytes, our own parser for the frames."""
 
     def __init__(self, url: str, key: bytes | None = None, require_signed: bool = False) -> None:
         self.url = url
         self.key = key
         self.require_signed = require_signed
         self.rejected = 0
-        self.conn = mavutil.mavlink_connection(
-            url, source_system=SYSTEM_ID, source_component=COMPONENT_ID, autoreconnect=True
-        )
+        self.conn: Transport = open_transport(url)
         self.datagrams = url.startswith("udp")
         self.parser = self.new_parser()
 
@@ -194,22 +192,34 @@ class MockAutopilot:
         await self.stop()
 
     async def start(self) -> None:
+        """Open the links (and the recording) and start flying."""
         loop = asyncio.get_running_loop()
-        if self.record_path:
-            self.recorder = TlogWriter(self.record_path)
-        for url in self.urls:
-            link = Link(url, self.config.signing_key, self.config.require_signed)
-            self.links.append(link)
-            loop.add_reader(link.conn.fd, self._on_readable, link)
+        try:
+            for url in self.urls:
+                link = Link(url, self.config.signing_key, self.config.require_signed)
+                self.links.append(link)
+                loop.add_reader(link.conn.fd, self._on_readable, link)
+            if self.record_path:
+                self.recorder = TlogWriter(self.record_path)
+        except BaseException:
+            self._close()  # nothing half-open is left behind, a bound port least of all
+            raise
         self._anchor()
         self._task = asyncio.create_task(self._run(), name="sitl_mock")
 
     async def stop(self) -> None:
+        """Stop flying and close every link: a udpin address is free again on return."""
         if self._task:
             self._task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await self._task
             self._task = None
+        self._close()
+        for _, fut in self._waiters:
+            if not fut.done():
+                fut.cancel()
+
+    def _close(self) -> None:
         loop = asyncio.get_running_loop()
         for link in self.links:
             loop.remove_reader(link.conn.fd)
@@ -217,9 +227,6 @@ class MockAutopilot:
         self.links.clear()
         if self.recorder:
             self.recorder.close()
-        for _, fut in self._waiters:
-            if not fut.done():
-                fut.cancel()
 
     @property
     def address(self) -> tuple[str, int]:

@@ -3,13 +3,38 @@ both read the same thing (geodesy) they are compared, so that a shared mistake c
 
 from __future__ import annotations
 
+import json
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
 from guidance import frames as companion
 from sitl_mock import geodesy as mock
+
+IMPORT_EVERYTHING = """
+import importlib, json, pkgutil, sys
+import sitl_mock
+names = ["sitl_mock"] + [m.name for m in pkgutil.walk_packages(sitl_mock.__path__, "sitl_mock.")]
+for name in names:
+    importlib.import_module(name)
+loaded = sorted(m for m in sys.modules if m.split(".")[0] in ("companion", "guidance"))
+print(json.dumps({"imported": names, "foreign": loaded}))
+"""
+
+
+def test_importing_every_mock_module_loads_nothing_of_the_companion():
+    out = subprocess.run(
+        [sys.executable, "-c", IMPORT_EVERYTHING], capture_output=True, text=True, check=True
+    ).stdout
+    report = json.loads(out)
+    assert {"sitl_mock.endpoint", "sitl_mock.__main__", "sitl_mock.geodesy"} <= set(
+        report["imported"]
+    )
+    assert report["foreign"] == []
+
 
 # WGS-84, for the curvature terms below (the test's own constants, not either side's).
 A_M = 6378137.0
