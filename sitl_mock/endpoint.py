@@ -1,11 +1,17 @@
 """The mock autopilot: vehicle, flight stack and traffic behind a real MAVLink 2 endpoint.
 
 ``MockAutopilot`` runs in the caller's asyncio loop. Its clock is the sim clock: each step
-advances the vehicle ``step_s`` seconds, paced to ``speedup`` times the wall clock, and every
-message carries that clock in ``time_boot_ms``. Links come from URLs (``udpin:HOST:PORT``
-listens and answers whoever sends, ``udpout:HOST:PORT`` sends there; see
+advances the vehicle ``step_s`` seconds, paced to ``speedup`` times the wall clock. Every
+message carries the autopilot's boot clock (``time_boot_ms``), which is the sim clock until a
+:meth:`MockAutopilot.reboot` starts it again from zero. Links come from URLs
+(``udpin:HOST:PORT`` listens and answers whoever sends, ``udpout:HOST:PORT`` sends there; see
 :mod:`sitl_mock.transport`); bytes are decoded with pymavlink's MAVLink 2 codec. Whatever
 arrives, malformed or not, is counted and never raised.
+
+Fault hooks for resilience tests: :meth:`MockAutopilot.reboot` (an autopilot reboot in flight),
+and stopping one MockAutopilot and starting another on the same ``udpin`` address (the mock
+process restarting): :meth:`MockAutopilot.stop` closes every socket, and the address is free
+again at once.
 """
 
 from __future__ import annotations
@@ -42,6 +48,9 @@ COMPONENT_ID = mav.MAV_COMP_ID_AUTOPILOT1
 POS_IGNORE = 0b111
 VEL_IGNORE = 0b111000
 YAW_IGNORE = 1024
+
+BOOT_STATUS_S = 1.0
+"""After a reboot the heartbeat says MAV_STATE_BOOT for this long (s of vehicle time)."""
 
 
 class Link:
@@ -156,6 +165,10 @@ class MockAutopilot:
         self._next_own_adsb = 0.0
         self._next_other_heartbeat = 0.0
         self.t_s = 0.0
+        """Sim time, s: continuous, whatever happens to the autopilot."""
+        self.boot_t0_s = 0.0
+        """Sim time of the last boot: the boot clock is ``t_s - boot_t0_s``."""
+        self.reboots = 0
         self.links: list[Link] = []
         self.recorder: TlogWriter | None = None
         self.stats = {
@@ -228,6 +241,32 @@ class MockAutopilot:
         if self.recorder:
             self.recorder.close()
 
+    # ----- fault hooks --------------------------------------------------------------------
+    @property
+    def boot_s(self) -> float:
+        """The autopilot's boot clock, s: what ``time_boot_ms`` says."""
+        return round(self.t_s - self.boot_t0_s, 9)
+
+    def reboot(self) -> None:
+        """The autopilot reboots in flight, as a SITL autopilot does while its physics go on.
+
+        The boot clock starts again from 0; the heartbeat says MAV_STATE_BOOT for the first
+        :data:`BOOT_STATUS_S` of vehicle time; offboard/guided control is lost (the setpoint
+        is forgotten and the vehicle is in its hold mode, holding where it is); stream rates
+        are the configured ones again; MAVLink sequence numbers restart. The vehicle keeps its
+        position, velocity and armed state, and the parameters and mission are kept, as
+        stored ones are.
+        """
+        self.reboots += 1
+        self.boot_t0_s = self.t_s
+        self.stack.reboot(self.t_s)
+        self.rates_hz = {name: self.config.rates_hz.get(name, 0.0) for name in STREAMS}
+        self._next_due = dict.fromkeys(STREAMS, self.t_s)
+        self.telemetry.boot_status_s = BOOT_STATUS_S
+        for codec in (self.codec, *self._other_codecs.values()):
+            codec.seq = 0
+        log.info("sitl_mock: rebooted at %.2f s of sim time", self.t_s)
+
     @property
     def address(self) -> tuple[str, int]:
         """(host, port) of the first link (UDP)."""
@@ -257,7 +296,7 @@ class MockAutopilot:
     def pilot_takeover(self, mode: str | None = None) -> None:
         """An RC pilot flips the mode switch (to ``mode``, default the flavour's hold mode)."""
         self.stack.pilot_takeover(self.t_s, mode)
-        self._send(self.telemetry.heartbeat(self.t_s))
+        self._send(self.telemetry.heartbeat(self.boot_s))
 
     async def wait_for(
         self, predicate: Callable[[], bool], timeout_s: float, what: str = ""
@@ -310,7 +349,7 @@ class MockAutopilot:
         for name, rate in self.rates_hz.items():
             if rate <= 0 or self.t_s + 1e-9 < self._next_due[name]:
                 continue
-            self._send(STREAMS[name](self.telemetry, self.t_s))
+            self._send(STREAMS[name](self.telemetry, self.boot_s))
             nxt = self._next_due[name] + 1.0 / rate
             self._next_due[name] = nxt if nxt > self.t_s else self.t_s + 1.0 / rate
         for msg, sysid in self.traffic.due(self.t_s, self.codec):
@@ -449,7 +488,7 @@ class MockAutopilot:
             return
         if name == "TIMESYNC":
             if msg.tc1 == 0:
-                self._send(self.codec.timesync_encode(int(self.t_s * 1e9), msg.ts1))
+                self._send(self.codec.timesync_encode(int(self.boot_s * 1e9), msg.ts1))
             return
         if name == "PING":
             if msg.target_system == 0:  # a request: answer it to the sender
@@ -521,7 +560,7 @@ class MockAutopilot:
                 self._send(self.telemetry.autopilot_version())
             elif wanted in STREAM_IDS:
                 self._ack(msg, command, mav.MAV_RESULT_ACCEPTED)
-                self._send(STREAMS[STREAM_IDS[wanted]](self.telemetry, self.t_s))
+                self._send(STREAMS[STREAM_IDS[wanted]](self.telemetry, self.boot_s))
             else:
                 self._ack(msg, command, mav.MAV_RESULT_UNSUPPORTED)
             return
@@ -533,7 +572,7 @@ class MockAutopilot:
             self.stats["unsupported_commands"] += 1
         self._ack(msg, command, result)
         if command in (mav.MAV_CMD_DO_SET_MODE, mav.MAV_CMD_COMPONENT_ARM_DISARM):
-            self._send(self.telemetry.heartbeat(self.t_s))  # tell the new state at once
+            self._send(self.telemetry.heartbeat(self.boot_s))  # tell the new state at once
 
     def _param(self, msg, name: str) -> None:
         store = self.stack.params

@@ -151,6 +151,13 @@ class FlightStack:
         self._enter(name, t_s, source)
         return mav.MAV_RESULT_ACCEPTED
 
+    def reboot(self, t_s: float) -> None:
+        """The autopilot restarted in flight: whatever offboard/guided target it had is gone,
+        and it comes up in its hold mode, holding where the vehicle is."""
+        self.setpoint = None
+        self._enter(self.table.hold_mode(), t_s, "reboot")
+        self.hold_point = self.vehicle.pos.copy()
+
     def pilot_takeover(self, t_s: float, name: str | None = None) -> None:
         """Switch mode as an RC pilot's mode switch would (no command, no ACK)."""
         self._enter(name or self.table.hold_mode(), t_s, "pilot")

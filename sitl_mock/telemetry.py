@@ -1,4 +1,6 @@
-"""Telemetry messages of the mock, built from the flight stack's state (MAVLink units here)."""
+"""Telemetry messages of the mock, built from the flight stack's state (MAVLink units here).
+
+Every builder takes ``t_s``, the autopilot's boot clock (s), for the time stamps."""
 
 from __future__ import annotations
 
@@ -47,6 +49,8 @@ class Telemetry:
     def __init__(self, stack: FlightStack, codec) -> None:
         self.stack = stack
         self.codec = codec
+        self.boot_status_s = 0.0
+        """For this long after boot (s of the boot clock) the heartbeat says MAV_STATE_BOOT."""
         self._geo_cache: tuple[tuple[float, ...], tuple[int, int, float]] | None = None
 
     def _geo(self) -> tuple[int, int, float]:
@@ -62,6 +66,8 @@ class Telemetry:
     def heartbeat(self, t_s: float):
         s = self.stack
         status = mav.MAV_STATE_ACTIVE if s.armed else mav.MAV_STATE_STANDBY
+        if t_s < self.boot_status_s:
+            status = mav.MAV_STATE_BOOT
         return self.codec.heartbeat_encode(
             s.table.mav_type,
             s.table.autopilot,
