@@ -59,7 +59,7 @@ def _number_as_text(value: Any) -> Any:
 
 Text = Annotated[str, BeforeValidator(_number_as_text), Field(min_length=1, max_length=64)]
 Coordinate = Annotated[float, Field(ge=-100_000.0, le=100_000.0)]
-"""A position component, m from home: the mock's flat world is good for a few kilometres."""
+"""A position component, m from home."""
 Speed = Annotated[float, Field(ge=-600.0, le=600.0)]
 """A velocity component, m/s: ADS-B reports up to 655 m/s."""
 PositionNED = Annotated[

@@ -330,3 +330,18 @@ async def test_fixed_wing_cannot_hover_and_turns_by_banking():
         assert abs(ap.vehicle.roll) <= math.radians(35) + 1e-6
         assert ap.vehicle.speed_m_s >= 14 - 1e-6
         c.close()
+
+
+def test_the_tlog_writer_stamps_each_frame_with_big_endian_microseconds(tmp_path):
+    from sitl_mock.tlog import TlogWriter
+
+    frame = mav.MAVLink(None, 1, 1).heartbeat_encode(6, 8, 0, 0, 0).pack(mav.MAVLink(None, 1, 1))
+    writer = TlogWriter(tmp_path / "sub" / "one.tlog")
+    writer.write(frame, wall_time_s=1_700_000_000.25)
+    writer.close()
+    writer.close()
+    raw = (tmp_path / "sub" / "one.tlog").read_bytes()
+    assert struct.unpack(">Q", raw[:8])[0] == 1_700_000_000_250_000
+    assert raw[8:] == frame and writer.frames == 1
+    m = mavutil.mavlink_connection(str(tmp_path / "sub" / "one.tlog")).recv_match()
+    assert m.get_type() == "HEARTBEAT" and m._timestamp == pytest.approx(1_700_000_000.25)
