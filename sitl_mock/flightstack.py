@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from guidance.frames import geodetic_to_ned
+from sitl_mock.geodesy import geodetic_to_ned
 from sitl_mock.modes import Behaviour, Flavour, Frame, ModeTable
 from sitl_mock.params import ParamStore
 from sitl_mock.vehicle import AttitudeTarget, Vehicle
@@ -150,6 +150,13 @@ class FlightStack:
             return mav.MAV_RESULT_DENIED
         self._enter(name, t_s, source)
         return mav.MAV_RESULT_ACCEPTED
+
+    def reboot(self, t_s: float) -> None:
+        """The autopilot restarted in flight: whatever offboard/guided target it had is gone,
+        and it comes up in its hold mode, holding where the vehicle is."""
+        self.setpoint = None
+        self._enter(self.table.hold_mode(), t_s, "reboot")
+        self.hold_point = self.vehicle.pos.copy()
 
     def pilot_takeover(self, t_s: float, name: str | None = None) -> None:
         """Switch mode as an RC pilot's mode switch would (no command, no ACK)."""

@@ -1,4 +1,6 @@
-"""Telemetry messages of the mock, built from the flight stack's state (MAVLink units here)."""
+"""Telemetry messages of the mock, built from the flight stack's state (MAVLink units here).
+
+Every builder takes ``t_s``, the autopilot's boot clock (s), for the time stamps."""
 
 from __future__ import annotations
 
@@ -6,8 +8,8 @@ import math
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from guidance.frames import ned_to_geodetic
 from sitl_mock.flightstack import FlightStack
+from sitl_mock.geodesy import ned_to_geodetic
 from sitl_mock.modes import Flavour
 
 SENSORS = (
@@ -47,14 +49,25 @@ class Telemetry:
     def __init__(self, stack: FlightStack, codec) -> None:
         self.stack = stack
         self.codec = codec
+        self.boot_status_s = 0.0
+        """For this long after boot (s of the boot clock) the heartbeat says MAV_STATE_BOOT."""
+        self._geo_cache: tuple[tuple[float, ...], tuple[int, int, float]] | None = None
 
-    def _geo(self):
-        lat, lon, alt = ned_to_geodetic(self.stack.vehicle.pos, self.stack.home)
-        return round(float(lat) * 1e7), round(float(lon) * 1e7), float(alt)
+    def _geo(self) -> tuple[int, int, float]:
+        """The vehicle's (lat degE7, lon degE7, altitude m), converted once per position: the
+        streams due in one step share it."""
+        pos = tuple(float(x) for x in self.stack.vehicle.pos)
+        if self._geo_cache is None or self._geo_cache[0] != pos:
+            lat, lon, alt = ned_to_geodetic(self.stack.vehicle.pos, self.stack.home)
+            geo = (round(float(lat) * 1e7), round(float(lon) * 1e7), float(alt))
+            self._geo_cache = (pos, geo)
+        return self._geo_cache[1]
 
     def heartbeat(self, t_s: float):
         s = self.stack
         status = mav.MAV_STATE_ACTIVE if s.armed else mav.MAV_STATE_STANDBY
+        if t_s < self.boot_status_s:
+            status = mav.MAV_STATE_BOOT
         return self.codec.heartbeat_encode(
             s.table.mav_type,
             s.table.autopilot,
