@@ -1,37 +1,104 @@
-"""The ``angleshift`` command line."""
+"""The ``angleshift`` command line: parses arguments, calls one room, prints.
+
+Every mistake a user can make (a bad argument, a bad path, a bad file, a busy port) is one
+line on stderr and exit status 2; Ctrl-C is one line and 130; ``--json [FILE]`` means the same
+in every command (stdout without a FILE). ``--debug`` shows the traceback of an unexpected
+error instead of its one line.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from importlib import metadata
+from pathlib import Path
+from typing import Any, NoReturn
 
-from guidance.paper import PAPER_CASES
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+
+
+class Fail(Exception):
+    """A one-line error for the user (exit status 2)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line that says where the help is."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_USAGE, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
+def _version() -> str:
+    try:
+        return metadata.version("angleshift")
+    except metadata.PackageNotFoundError:
+        return "unknown (not installed)"
+
+
+def emit_json(obj: Any, dest: str) -> None:
+    """Write ``obj`` as JSON to stdout (``dest`` "-") or to the file ``dest``."""
+    text = json.dumps(obj, indent=2, default=float)
+    if dest == "-":
+        print(text)
+        return
+    _write_text(Path(dest), text + "\n", "--json")
+
+
+def _write_text(path: Path, text: str, what: str) -> None:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+    except OSError as exc:
+        raise Fail(f"{what} {str(path)!r}: cannot write it: {exc.strerror}") from None
+
+
+def _plotting(module: str) -> Any:
+    """The plotting module, or a one-line error when matplotlib is not installed."""
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ModuleNotFoundError as exc:
+        if exc.name == "matplotlib":
+            raise Fail("--plot needs matplotlib: pip install 'angleshift[plots]'") from None
+        raise
+
+
+def _positive(name: str, value: float | int | None) -> None:
+    if value is not None and not value > 0:
+        raise Fail(f"{name} = {value}: must be greater than 0")
+
+
+# ----- commands ------------------------------------------------------------------------------
 
 
 def _simulate(args: argparse.Namespace) -> int:
     from companion.evaluation.closed_loop import fly
     from companion.offline.scenario_file import load_scenario
     from companion.offline.simreport import format_table, summarise
+    from guidance.paper import PAPER_CASES
     from guidance.scenario import ScenarioError
 
     try:
         scenario = load_scenario(args.scenario)
     except ScenarioError as exc:
-        print(f"angleshift simulate: {exc}", file=sys.stderr)
-        return 2
+        raise Fail(str(exc)) from None
     paper = args.scenario in PAPER_CASES
     result = fly(scenario)
     summary = summarise(result, paper_frame=paper)
     if args.plot:
-        from companion.offline.plots import plot_simulation
-
-        written = plot_simulation(result, args.plot, paper_frame=paper)
-        summary["plot"] = str(written)
+        plots = _plotting("companion.offline.plots")
+        try:
+            summary["plot"] = str(plots.plot_simulation(result, args.plot, paper_frame=paper))
+        except OSError as exc:
+            raise Fail(f"--plot {args.plot!r}: cannot write it: {exc.strerror}") from None
     if args.json:
-        print(json.dumps(summary, indent=2))
-    else:
+        emit_json(summary, args.json)
+    if args.json != "-":
         print(format_table(summary))
         if args.plot:
             print(f"plot written to {summary['plot']}")
@@ -40,18 +107,28 @@ def _simulate(args: argparse.Namespace) -> int:
 
 def _demo(args: argparse.Namespace) -> int:
     import asyncio
-    from pathlib import Path
 
-    from companion.offline.demo import run_demo, table
-    from guidance.scenario import ScenarioError
+    from companion.offline.demo import DemoError, run_demo, table
 
+    _positive("--speedup", args.speedup)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise Fail(f"--out {args.out!r}: is a file; give a directory for the flight's files")
     try:
-        s = asyncio.run(run_demo(args.flavour, args.scenario, args.speedup, Path(args.out)))
-    except (ScenarioError, FileNotFoundError, ValueError) as exc:
-        print(f"angleshift demo: {exc}", file=sys.stderr)
-        return 2
+        s = asyncio.run(run_demo(args.flavour, args.scenario, args.speedup, out))
+    except DemoError as exc:
+        raise Fail(str(exc)) from None
+    except KeyboardInterrupt:
+        print(
+            f"angleshift demo: interrupted; {out / 'flight.tlog'} holds the flight so far",
+            file=sys.stderr,
+        )
+        return EXIT_INTERRUPTED
     print(table(s))
-    print(f"wrote {args.out}/flight.tlog, {args.out}/summary.json, {args.out}/flight.png")
+    files = ", ".join(str(out / f) for f in s["files"])
+    print(f"wrote {files}")
+    if args.json:
+        emit_json(s, args.json)
     ok = s["separation_kept"] and s["max_load_factor_g"] <= s["load_factor_limit_g"] + 1e-9
     return 0 if ok and (s["mission_resumed"] or not s["took_over"]) else 1
 
@@ -62,8 +139,7 @@ def _check_config(args: argparse.Namespace) -> int:
     try:
         cfg = load_config(args.file)
     except ConfigError as exc:
-        print(f"angleshift check-config: {exc}", file=sys.stderr)
-        return 2
+        raise Fail(str(exc)) from None
     print(
         f"{args.file}: ok (connection {cfg.connection.url}, {cfg.vehicle.frame}, "
         f"load factor limit {cfg.limits.max_load_factor_g:g} g)"
@@ -78,39 +154,42 @@ def _run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from companion.service.config import ConfigError, load_config, url_problem
-    from companion.service.daemon import Daemon
     from companion.service.logs import setup_logging
+    from companion.service.preflight import link_problem
 
     try:
         cfg = load_config(args.config)
     except ConfigError as exc:
-        print(f"angleshift run: {exc}", file=sys.stderr)
-        return 2
+        raise Fail(str(exc)) from None
     if args.connect:
         if problem := url_problem(args.connect):
-            print(f"angleshift run: --connect {args.connect!r}: {problem}", file=sys.stderr)
-            return 2
+            raise Fail(f"--connect {args.connect!r}: {problem}")
         cfg = replace(cfg, connection=replace(cfg.connection, url=args.connect))
-    fmt = args.log_format or cfg.logging.format
-    setup_logging(fmt, cfg.logging.level)
+    if problem := link_problem(cfg.connection.url):
+        raise Fail(f"connection {cfg.connection.url!r}: {problem}")
+    setup_logging(args.log_format or cfg.logging.format, cfg.logging.level)
+    from companion.service.daemon import Daemon
+
+    try:
+        daemon = Daemon(cfg)
+    except (OSError, ValueError) as exc:
+        raise Fail(str(exc)) from None
+    got: list[int] = []
 
     async def main() -> None:
         stop = asyncio.Event()
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
             with contextlib.suppress(NotImplementedError):
-                loop.add_signal_handler(sig, stop.set)
-        await Daemon(cfg).run(stop)
+                loop.add_signal_handler(sig, lambda sig=sig: (got.append(sig), stop.set()))
+        await daemon.run(stop)
 
     asyncio.run(main())
-    return 0
+    return EXIT_INTERRUPTED if got and got[0] == signal.SIGINT else 0
 
 
 def _replay(args: argparse.Namespace) -> int:
-    import json as _json
-    from pathlib import Path
-
-    from companion.offline.replay import ReplayError, format_summary, plot, replay, write_csv
+    from companion.offline.replay import ReplayError, format_summary, replay, write_csv
     from companion.service.config import ConfigError, load_config
     from companion.service.logs import setup_logging
 
@@ -119,28 +198,41 @@ def _replay(args: argparse.Namespace) -> int:
         cfg = load_config(args.config)
         report = replay(args.tlog, cfg, audit=args.audit, progress=sys.stderr.isatty())
     except (ConfigError, ReplayError) as exc:
-        print(f"angleshift replay: {exc}", file=sys.stderr)
-        return 2
-    print(format_summary(report))
+        raise Fail(str(exc)) from None
+    if args.json != "-":
+        print(format_summary(report))
     if args.json:
-        Path(args.json).write_text(_json.dumps(report.to_json(), indent=2, default=float))
+        emit_json(report.to_json(), args.json)
     if args.csv:
-        write_csv(report, Path(args.csv))
+        try:
+            write_csv(report, Path(args.csv))
+        except OSError as exc:
+            raise Fail(f"--csv {args.csv!r}: cannot write it: {exc.strerror}") from None
     if args.plot:
-        plot(report, Path(args.plot), cfg.vehicle.radius_m + cfg.avoidance.intruder_radius_m)
+        _plotting("matplotlib")
+        from companion.offline.replay import plot
+
+        try:
+            plot(
+                report,
+                Path(args.plot),
+                cfg.vehicle.radius_m + cfg.avoidance.intruder_radius_m,
+                cfg.limits.max_load_factor_g,
+            )
+        except OSError as exc:
+            raise Fail(f"--plot {args.plot!r}: cannot write it: {exc.strerror}") from None
     return 0
 
 
 def _install(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from companion.service.install import install
+    from companion.service.install import InstallError, install
 
     try:
         lines = install(Path(args.prefix), args.user, args.use_current_venv)
-    except (OSError, FileNotFoundError) as exc:
-        print(f"angleshift install-service: {exc}", file=sys.stderr)
-        return 2
+    except InstallError as exc:
+        raise Fail(str(exc)) from None
+    except OSError as exc:
+        raise Fail(f"{exc.filename or args.prefix}: {exc.strerror}") from None
     print("\n".join(lines))
     return 0
 
@@ -150,7 +242,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     from companion.evaluation.campaign import LOGICS, CampaignError, load_campaign
     from companion.evaluation.evaluate import (
-        ProgressBar,
+        Progress,
         format_table,
         rounded,
         run_dask,
@@ -161,24 +253,22 @@ def _evaluate(args: argparse.Namespace) -> int:
     try:
         campaign = load_campaign(args.campaign)
     except CampaignError as exc:
-        print(f"angleshift evaluate: {exc}", file=sys.stderr)
-        return 2
+        raise Fail(str(exc)) from None
     logics = LOGICS
     if args.logics:
         logics = tuple(x.strip() for x in args.logics.split(",") if x.strip())
         unknown = [x for x in logics if x not in LOGICS]
         if unknown:
-            print(
-                f"angleshift evaluate: --logics: unknown logic {unknown[0]!r} "
-                f"(known: {', '.join(LOGICS)})",
-                file=sys.stderr,
-            )
-            return 2
-    for name, value in (("--encounters", args.encounters), ("--batch", args.batch)):
-        if value < 1:
-            print(f"angleshift evaluate: {name} = {value}: must be at least 1", file=sys.stderr)
-            return 2
-    bar = ProgressBar(args.encounters, force=args.progress)
+            raise Fail(f"--logics: unknown logic {unknown[0]!r} (known: {', '.join(LOGICS)})")
+    for name, value in (
+        ("--encounters", args.encounters),
+        ("--batch", args.batch),
+        ("--workers", args.workers),
+        ("--bootstrap", args.bootstrap),
+    ):
+        if value is not None and value < 1:
+            raise Fail(f"{name} = {value}: must be at least 1")
+    progress = Progress(args.encounters, bar=args.progress or sys.stderr.isatty())
     start = time.perf_counter()
     try:
         if args.dask:
@@ -189,7 +279,7 @@ def _evaluate(args: argparse.Namespace) -> int:
                 args.dask,
                 batch=args.batch,
                 logics=logics,
-                progress=bar,
+                progress=progress,
                 local_workers=args.workers,
             )
             where = f"Dask {'LocalCluster' if args.dask == 'local' else args.dask}"
@@ -201,22 +291,23 @@ def _evaluate(args: argparse.Namespace) -> int:
                 workers=args.workers,
                 batch=args.batch,
                 logics=logics,
-                progress=bar,
+                progress=progress,
             )
             where = f"{args.workers or 'all'} local worker(s)"
     except (RuntimeError, OSError) as exc:
-        print(f"angleshift evaluate: {exc}", file=sys.stderr)
-        return 2
+        raise Fail(str(exc)) from None
     elapsed = time.perf_counter() - start
     summary = summarise_campaign(cols, campaign, args.seed, args.bootstrap)
     if args.plot:
-        from companion.evaluation.campaign_plots import plot_campaign
-
-        for path in plot_campaign(cols, campaign, args.plot):
-            print(f"wrote {path}", file=sys.stderr)
+        plots = _plotting("companion.evaluation.campaign_plots")
+        try:
+            for path in plots.plot_campaign(cols, campaign, args.plot):
+                print(f"wrote {path}", file=sys.stderr)
+        except OSError as exc:
+            raise Fail(f"--plot {args.plot!r}: cannot write it: {exc.strerror}") from None
     if args.json:
-        print(json.dumps(rounded(summary), indent=2))
-    else:
+        emit_json(rounded(summary), args.json)
+    if args.json != "-":
         print(format_table(summary))
     print(
         f"{cols.encounters} encounters x {len(logics)} logics in {elapsed:.1f} s "
@@ -226,37 +317,57 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+# ----- the parser ----------------------------------------------------------------------------
+
+
+def _json_option(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument(
+        "--json",
+        nargs="?",
+        const="-",
+        metavar="FILE",
+        help=f"write {what} as JSON to FILE, or to stdout without one (then nothing else there)",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="angleshift",
         description="Collision avoidance for drones with the minimum-angle-shift guidance law.",
     )
+    parser.add_argument("--version", action="version", version=f"angleshift {_version()}")
+    parser.add_argument(
+        "--debug", action="store_true", help="show the traceback of an unexpected error"
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub._parser_class = _Parser  # type: ignore[attr-defined]
+
     sim = sub.add_parser(
         "simulate",
         help="fly an encounter in the closed-loop simulator",
         description=(
             "Fly an encounter closed-loop. SCENARIO is paper-2d or paper-3d (the paper's cases "
-            "with its own law and parameters; angles reported in its frame) or a scenario YAML "
-            "(NED; see the README for the format). Exit status 0 when the encounter succeeds "
-            "(separation kept, load factor within the limit, aim point reached), 1 when not, "
-            "2 on a bad scenario."
+            "with its own law and parameters; angles reported in its frame), a built-in "
+            "scenario name, or a scenario YAML (NED; see docs/scenarios.md). Exit status 0 when "
+            "the encounter succeeds (separation kept, load factor within the limit while "
+            "avoiding, aim point reached), 1 when not, 2 on a bad scenario."
         ),
     )
-    sim.add_argument("scenario", metavar="SCENARIO", help="paper-2d | paper-3d | FILE.yaml")
-    sim.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
-    sim.add_argument("--plot", metavar="FILE.png", help="write the paper's figures 4-9 to FILE.png")
+    sim.add_argument("scenario", metavar="SCENARIO", help="paper-2d | paper-3d | NAME | FILE.yaml")
+    _json_option(sim, "the summary")
+    sim.add_argument("--plot", metavar="FILE.png", help="write the encounter's figures to FILE.png")
     sim.set_defaults(func=_simulate)
 
     run = sub.add_parser(
         "run",
         help="run the avoidance service against an autopilot",
-        description="Run the service: connect to the autopilot, watch the traffic, avoid.",
+        description="Run the service: connect to the autopilot, watch the traffic, avoid. "
+        "SIGTERM or Ctrl-C hands the vehicle back and stops.",
     )
     run.add_argument(
         "--connect",
         metavar="URL",
-        help="MAVLink URL (udpin:0.0.0.0:14540, udpout:HOST:PORT, tcp:HOST:PORT, "
+        help="MAVLink URL (udpin:127.0.0.1:14540, udpout:HOST:PORT, tcp:HOST:PORT, "
         "/dev/ttyAMA0,921600); overrides connection.url",
     )
     run.add_argument(
@@ -276,7 +387,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="fly a built-in encounter against the mock autopilot",
         description="Start the mock autopilot in-process, run the service against it over UDP "
         "loopback faster than real time, print a summary and write OUT/flight.tlog, "
-        "OUT/summary.json and OUT/flight.png.",
+        "OUT/summary.json and OUT/flight.png (with matplotlib).",
     )
     demo.add_argument("--flavour", choices=("px4", "ardupilot"), default="px4")
     demo.add_argument(
@@ -286,6 +397,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     demo.add_argument("--speedup", type=float, default=10.0, help="sim time per wall second")
     demo.add_argument("--out", default="demo-out", help="output directory (default demo-out)")
+    _json_option(demo, "the summary")
     demo.set_defaults(func=_demo)
 
     rep = sub.add_parser(
@@ -302,7 +414,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="compare the recorded setpoints and STATUSTEXT with the decisions now",
     )
-    rep.add_argument("--json", metavar="FILE", help="write the report and decision timeline")
+    _json_option(rep, "the report and its decision timeline")
     rep.add_argument("--csv", metavar="FILE", help="write one row per decision tick")
     rep.add_argument("--plot", metavar="FILE.png", help="write trajectories and traces")
     rep.set_defaults(func=_replay)
@@ -315,7 +427,7 @@ def build_parser() -> argparse.ArgumentParser:
         "configuration in PREFIX/etc/angleshift (kept if present).",
     )
     ins.add_argument("--prefix", default="/", help="installation root (default /)")
-    ins.add_argument("--user", help="run as this user instead of a dynamic one")
+    ins.add_argument("--user", help="run as this existing user instead of a dynamic one")
     ins.add_argument(
         "--use-current-venv",
         action="store_true",
@@ -326,7 +438,7 @@ def build_parser() -> argparse.ArgumentParser:
     chk = sub.add_parser(
         "check-config",
         help="validate a configuration file",
-        description="Validate a configuration file without running.",
+        description="Validate a configuration file (and what it points at) without running.",
     )
     chk.add_argument("file", metavar="FILE")
     chk.set_defaults(func=_check_config)
@@ -363,10 +475,12 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument(
         "--bootstrap", type=int, default=1000, help="bootstrap resamples (default 1000)"
     )
-    ev.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    _json_option(ev, "the comparison")
     ev.add_argument("--plot", metavar="DIR", help="write the campaign's figures into DIR")
     ev.add_argument(
-        "--progress", action="store_true", help="show the progress bar even when not on a terminal"
+        "--progress",
+        action="store_true",
+        help="draw the progress bar even when stderr is not a terminal (else progress lines)",
     )
     ev.set_defaults(func=_evaluate)
     return parser
@@ -374,8 +488,35 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``angleshift`` console script; returns the exit status."""
-    args = build_parser().parse_args(argv)
-    return int(args.func(args))
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except KeyboardInterrupt:
+        return EXIT_INTERRUPTED
+    func: Callable[[argparse.Namespace], int] = args.func
+    where = f"angleshift {args.command}"
+    try:
+        return int(func(args))
+    except Fail as exc:
+        print(f"{where}: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print(f"{where}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        # The reader went away (angleshift ... | head): nothing left to say, and nothing to
+        # flush at exit either.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+    except Exception as exc:
+        if args.debug:
+            raise
+        print(
+            f"{where}: internal error: {type(exc).__name__}: {exc} (run with --debug for the "
+            "traceback, and please report it)",
+            file=sys.stderr,
+        )
+        return 1
 
 
 if __name__ == "__main__":

@@ -35,10 +35,9 @@ KEY = bytes(range(32))
 @pytest.fixture
 def installed(tmp_path):
     lines = install(tmp_path, None, use_current_venv=True)
-    assert lines[-2:] == [
-        "  sudo systemctl daemon-reload && sudo systemctl enable angleshift",
-        "  sudo systemctl start angleshift",
-    ]
+    # Under a prefix it says how to carry the tree over, not what to run on this machine.
+    assert lines[-2].startswith(f"installed under {tmp_path.resolve()}")
+    assert not any("sudo systemctl" in line for line in lines)
     return tmp_path / "etc/systemd/system/angleshift.service"
 
 

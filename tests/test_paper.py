@@ -35,7 +35,7 @@ def test_paper_2d_reproduces_section_3_4(capsys):
     assert out["parameters"]["b0"] == pytest.approx(-GAMMA)
     lo, hi = out["b1_bounds"]
     assert lo == pytest.approx(0.166, abs=1e-3) and hi == pytest.approx(0.6046, abs=1e-3)
-    assert out["side"] == "left"  # counter-clockwise in the paper's frame
+    assert out["turn"] == "left"  # counter-clockwise in the paper's frame: a left turn
     assert out["success"] is True
 
 

@@ -14,6 +14,16 @@ import numpy as np
 from companion.evaluation.campaign import Campaign
 from companion.evaluation.evaluate import Columns
 
+LOGIC_COLOURS = {
+    "unequipped": "tab:gray",
+    "perpendicular": "tab:brown",
+    "plain_pn": "tab:orange",
+    "greedy_vo": "tab:purple",
+    "paper": "tab:blue",
+    "angleshift": "tab:red",
+}
+"""One colour per logic in every panel and every figure."""
+
 
 def _hist(ax, cols: Columns, field: str, scale: float, only_alerted: bool, bins) -> None:
     for lg, m in cols.logics.items():
@@ -21,7 +31,14 @@ def _hist(ax, cols: Columns, field: str, scale: float, only_alerted: bool, bins)
         if only_alerted:
             values = values[m["alerted"].astype(bool)]
         if values.size:
-            ax.hist(values, bins=bins, histtype="step", linewidth=1.4, label=lg)
+            ax.hist(
+                values,
+                bins=bins,
+                histtype="step",
+                linewidth=1.4,
+                label=lg,
+                color=LOGIC_COLOURS.get(lg, "k"),
+            )
 
 
 def plot_campaign(cols: Columns, campaign: Campaign, out_dir: str | Path) -> list[Path]:
@@ -68,7 +85,9 @@ def plot_campaign(cols: Columns, campaign: Campaign, out_dir: str | Path) -> lis
     for ax, lg in zip(axes.flat, logics, strict=False):
         sep = cols.logics[lg]["min_separation_m"]
         sc = ax.scatter(hmd, sep, c=count, s=6, cmap="viridis", vmin=1, vmax=max(count.max(), 2))
-        ax.axhline(radius, color="r", linestyle="--", linewidth=1)
+        ax.axhline(radius, color="r", linestyle="--", linewidth=1, label="protected radius")
+        ax.legend(fontsize=7, loc="upper left")
+        ax.title.set_color(LOGIC_COLOURS.get(lg, "k"))
         ax.set(title=lg, xlabel="drawn horizontal miss (first intruder), m", ylabel="miss, m")
     fig.colorbar(sc, ax=axes, label="intruders", shrink=0.6)
     for ax in list(axes.flat)[len(logics) :]:

@@ -9,8 +9,10 @@ whichever way it ran, byte for byte.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
+import signal
 import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -68,7 +70,7 @@ def merge(chunks: Iterable[dict[str, Any]]) -> Columns:
     return Columns(index, geometry, logics)
 
 
-Progress = Callable[[int], None]
+ProgressCallback = Callable[[int], None]
 """Called with the number of encounters just finished."""
 
 
@@ -80,7 +82,7 @@ def run_local(
     workers: int | None = None,
     batch: int = DEFAULT_BATCH,
     logics: Sequence[str] = LOGICS,
-    progress: Progress | None = None,
+    progress: ProgressCallback | None = None,
 ) -> Columns:
     """Run the campaign here: in this process with ``workers=1``, else on a process pool of
     ``workers`` (default: every core)."""
@@ -93,14 +95,44 @@ def run_local(
             if progress:
                 progress(len(job))
         return merge(done)
-    with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), initializer=_worker_init)
+    try:
         futures = [pool.submit(run_chunk, campaign, seed, job, logics) for job in jobs]
         for fut in as_completed(futures):
             chunk = fut.result()
             done.append(chunk)
             if progress:
                 progress(int(chunk["index"].size))
+    except BaseException:
+        # Ctrl-C, SIGTERM or an error: no worker may outlive the campaign it was working for.
+        _stop_pool(pool)
+        raise
+    pool.shutdown()
     return merge(done)
+
+
+def _worker_init() -> None:
+    """In each pool worker: Ctrl-C is the parent's to handle (the terminal sends it to the
+    whole group), and the worker dies with its parent, however the parent ends."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        pr_set_pdeathsig = 1
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
+
+
+def _stop_pool(pool: ProcessPoolExecutor) -> None:
+    """Cancel what has not started and end the workers now."""
+    procs = list(getattr(pool, "_processes", {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        with contextlib.suppress(Exception):
+            proc.terminate()
+    for proc in procs:
+        with contextlib.suppress(Exception):
+            proc.join(timeout=2)
 
 
 def run_dask(
@@ -111,7 +143,7 @@ def run_dask(
     *,
     batch: int = DEFAULT_BATCH,
     logics: Sequence[str] = LOGICS,
-    progress: Progress | None = None,
+    progress: ProgressCallback | None = None,
     local_workers: int | None = None,
 ) -> Columns:
     """Run the campaign on a Dask distributed cluster at ``scheduler`` (``tcp://host:8786``),
@@ -371,29 +403,39 @@ def format_table(summary: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-class ProgressBar:
-    """A one-line progress bar on a terminal (nothing when ``stream`` is not one)."""
+class Progress:
+    """How far a campaign is: a one-line bar on a terminal, else a log line every
+    ``every_s`` seconds (so that a campaign run by a script or a CI job is not silent)."""
 
-    def __init__(self, total: int, stream: TextIO = sys.stderr, force: bool = False):
+    def __init__(
+        self, total: int, stream: TextIO = sys.stderr, bar: bool = False, every_s: float = 10.0
+    ):
         self.total = total
         self.done = 0
         self.stream = stream
-        self.enabled = force or stream.isatty()
+        self.bar = bar
+        self.every_s = every_s
         self.start = time.perf_counter()
+        self._next_line = self.start + every_s
 
     def __call__(self, finished: int) -> None:
         self.done += finished
-        if not self.enabled:
-            return
-        elapsed = time.perf_counter() - self.start
+        now = time.perf_counter()
+        elapsed = now - self.start
         rate = self.done / elapsed if elapsed > 0 else 0.0
         left = (self.total - self.done) / rate if rate > 0 else 0.0
-        width = 30
-        filled = int(width * self.done / max(self.total, 1))
-        self.stream.write(
-            f"\r[{'#' * filled}{'.' * (width - filled)}] {self.done}/{self.total} encounters "
-            f"{rate:.1f}/s, {left:.0f} s left "
-        )
-        if self.done >= self.total:
-            self.stream.write("\n")
+        if self.bar:
+            width = 30
+            filled = int(width * self.done / max(self.total, 1))
+            self.stream.write(
+                f"\r[{'#' * filled}{'.' * (width - filled)}] {self.done}/{self.total} "
+                f"encounters {rate:.1f}/s, {left:.0f} s left "
+            )
+            if self.done >= self.total:
+                self.stream.write("\n")
+        elif now >= self._next_line and self.done < self.total:
+            self._next_line = now + self.every_s
+            self.stream.write(
+                f"evaluate: {self.done}/{self.total} encounters, {rate:.1f}/s, {left:.0f} s left\n"
+            )
         self.stream.flush()

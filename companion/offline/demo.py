@@ -9,9 +9,13 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.offline.live import LiveResult, fly_live
+from companion.offline.live import LiveResult, daemon_config_for, fly_live
 from companion.offline.scenario_file import builtin_scenarios
 from sitl_mock.scenarios import load_mock_config
+
+
+class DemoError(Exception):
+    """The demo cannot run (a bad scenario); the message is one line naming the fix."""
 
 
 def resolve_scenario(name: str | None) -> Path:
@@ -22,9 +26,7 @@ def resolve_scenario(name: str | None) -> Path:
         return Path(name)
     if name in builtin_scenarios():
         return builtin_scenarios()[name]
-    raise FileNotFoundError(
-        f"scenario {name!r}: no such file (built-in: {', '.join(builtin_scenarios())})"
-    )
+    raise DemoError(f"scenario {name!r}: no such file (built-in: {', '.join(builtin_scenarios())})")
 
 
 def summary(result: LiveResult, flavour: str) -> dict:
@@ -33,6 +35,8 @@ def summary(result: LiveResult, flavour: str) -> dict:
     sep = result.separation_m.min(axis=0)
     worst = int(np.argmin(sep - radius))
     lim = result.mock.config.scenario.limits.max_load_factor_g
+    planned = result.planned_shifts()
+    ids = result.track_ids()
     return {
         "flavour": flavour,
         "scenario": result.mock.config.scenario.name,
@@ -43,13 +47,21 @@ def summary(result: LiveResult, flavour: str) -> dict:
         "max_load_factor_overall_g": result.max_load_factor_overall_g,
         "load_factor_limit_g": lim,
         "heading_shift_rad": result.heading_shift_rad(),
+        "planned_heading_shifts": [
+            {"turn": word, "heading_shift_rad": shift} for word, shift in planned
+        ],
         "avoiding_s": result.avoiding_s(),
         "took_over": result.took_over,
         "handed_back": result.handed_back,
         "mission_resumed": result.mission_resumed(),
         "episodes": [{"start_s": a, "end_s": b} for a, b in result.episodes()],
         "intruders": [
-            {"id": b.id, "min_separation_m": float(sep[j]), "protected_radius_m": float(radius[j])}
+            {
+                "id": ids[j],
+                "scenario_id": b.id,
+                "min_separation_m": float(sep[j]),
+                "protected_radius_m": float(radius[j]),
+            }
             for j, b in enumerate(result.mock.config.scenario.intruders)
         ],
         "vehicle_time_s": result.mock.t_s,
@@ -74,7 +86,15 @@ def table(s: dict) -> str:
             f"{s['max_load_factor_overall_g']:.2f} g in the whole flight "
             f"(limit {s['load_factor_limit_g']:.2f} g)",
         ),
-        ("heading shift", f"{math.degrees(s['heading_shift_rad']):.1f} deg"),
+        (
+            "heading shift",
+            ", ".join(
+                f"{p['turn']} {abs(math.degrees(p['heading_shift_rad'])):.0f} deg planned"
+                for p in s["planned_heading_shifts"]
+            )
+            + ("; " if s["planned_heading_shifts"] else "")
+            + f"{math.degrees(s['heading_shift_rad']):.1f} deg flown at most",
+        ),
         ("time avoiding", f"{s['avoiding_s']:.1f} s"),
         ("mission resumed", yes[s["mission_resumed"]]),
         ("vehicle time / wall", f"{s['vehicle_time_s']:.0f} s in {s['wall_time_s']:.1f} s"),
@@ -103,8 +123,8 @@ def plot(result: LiveResult, path: Path) -> None:
             lw=2.5,
             label="avoiding" if start == result.episodes()[0][0] else None,
         )
-    for j, b in enumerate(result.mock.config.scenario.intruders):
-        (line,) = ax.plot(obs[:, j, 1], obs[:, j, 0], lw=1, label=b.id)
+    for j, tid in enumerate(result.track_ids()):
+        (line,) = ax.plot(obs[:, j, 1], obs[:, j, 0], lw=1, label=tid)
         i = int(np.argmin(sep[:, j]))
         ax.add_patch(
             plt.Circle(
@@ -135,8 +155,16 @@ def plot(result: LiveResult, path: Path) -> None:
 
 
 async def run_demo(flavour: str, scenario: str | None, speedup: float, out_dir: Path) -> dict:
-    config = load_mock_config(resolve_scenario(scenario), flavour)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    """Fly the demo; the summary (also written to OUT/summary.json), with the files written."""
+    try:
+        config = load_mock_config(resolve_scenario(scenario), flavour)
+        daemon_config_for(config)  # the companion's reading of the same file, checked now
+    except ValueError as exc:  # the mock's and the companion's scenario errors are ValueErrors
+        raise DemoError(str(exc)) from None
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise DemoError(f"--out {str(out_dir)!r}: cannot make it: {exc.strerror}") from None
 
     def progress(ap, daemon) -> None:
         own = ap.vehicle.pos
@@ -156,6 +184,16 @@ async def run_demo(flavour: str, scenario: str | None, speedup: float, out_dir: 
         config, speedup=speedup, record=out_dir / "flight.tlog", progress=progress
     )
     s = summary(result, flavour)
+    s["files"] = ["flight.tlog", "summary.json"]
+    try:
+        plot(result, out_dir / "flight.png")
+        s["files"].append("flight.png")
+    except ModuleNotFoundError as exc:
+        if exc.name != "matplotlib":
+            raise
+        print(
+            "angleshift demo: no flight.png without matplotlib (pip install 'angleshift[plots]')",
+            file=sys.stderr,
+        )
     (out_dir / "summary.json").write_text(json.dumps(s, indent=2))
-    plot(result, out_dir / "flight.png")
     return s

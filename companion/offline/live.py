@@ -15,6 +15,7 @@ import numpy as np
 from companion.core.avoider import Action, Decision
 from companion.service.config import CompanionConfig, ConnectionConfig
 from companion.service.daemon import Daemon
+from guidance.frames import heading_change_rad
 from guidance.limits import VehicleLimits
 from guidance.scenario import avoidance_from_dict
 from sitl_mock import MockAutopilot
@@ -113,19 +114,33 @@ class LiveResult:
         return total
 
     def heading_shift_rad(self) -> float:
-        """Largest heading change from the heading at take-over, during the avoidance."""
+        """Largest heading deviation flown from the heading at take-over, during the avoidance
+        (rad, unsigned): ``guidance.frames.heading_change_rad`` of each sample."""
         t, _, vel, _, _ = self.truth.arrays()
-        heading = np.arctan2(vel[:, 1], vel[:, 0])
         worst = 0.0
         for start, end in self.episodes():
-            sel = (t >= start) & (t <= (end if end is not None else t[-1]))
-            if not sel.any():
+            sel = np.flatnonzero((t >= start) & (t <= (end if end is not None else t[-1])))
+            if not sel.size:
                 continue
-            h0 = heading[np.argmax(sel)]
-            worst = max(
-                worst, float(np.max(np.abs((heading[sel] - h0 + np.pi) % (2 * np.pi) - np.pi)))
-            )
+            v0 = vel[sel[0]]
+            worst = max(worst, max(abs(heading_change_rad(v0, vel[i])) for i in sel))
         return worst
+
+    def planned_shifts(self) -> list[tuple[str, float]]:
+        """(turn word, planned heading shift rad) of each take-over: what the GCS was told."""
+        return [
+            (d.plan.turn_word, d.plan.heading_shift_rad)
+            for d in self.decisions
+            if d.action is Action.TAKE_OVER and d.plan is not None
+        ]
+
+    def track_ids(self) -> list[str]:
+        """Each intruder's id as the service knows it (its ICAO address in hex, or MAV<id>
+        for one reported as another MAVLink system), in the scenario's order."""
+        return [
+            f"MAV{i.system_id}" if i.report == "system" else f"{i.icao:06X}"
+            for i in self.mock.traffic.intruders
+        ]
 
 
 def daemon_config_for(mock: MockConfig, base: CompanionConfig | None = None) -> CompanionConfig:

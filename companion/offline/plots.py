@@ -23,12 +23,22 @@ def _angle(values: np.ndarray, paper: bool) -> np.ndarray:
     return out
 
 
+PAPER_FIGURES = {"paper-2d": (4, 5, 6, 7, 8, 9), "paper-3d": (11, 12, 13, 14, 15, 16)}
+"""The paper's figure numbers each panel reproduces: section 3.4 (2D) and section 4.2 (3D)."""
+
+
 def plot_simulation(result: SimResult, path: str | Path, paper_frame: bool = False) -> Path:
     """Write a 2x3 figure: sight angle, relative-velocity angle, speed, heading, load factor and
-    the trajectories with protected circles. Returns the path written."""
+    the trajectories with protected circles; for the paper's cases each panel names the
+    figure it reproduces. Returns the path written."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     sc = result.scenario
+    numbers = PAPER_FIGURES.get(sc.name) if paper_frame else None
+
+    def fig_no(i: int) -> str:
+        return f" (fig {numbers[i]})" if numbers else ""
+
     t = result.t_s
     recs = engagements(result)
     fig, axes = plt.subplots(2, 3, figsize=(15, 8.5))
@@ -41,7 +51,7 @@ def plot_simulation(result: SimResult, path: str | Path, paper_frame: bool = Fal
         th0 = recs[0].params.theta0_rad
         th0 = float(paper_angle_from_heading(th0)) if paper_frame else th0
         ax.axhline(th0, ls="--", c="k", lw=0.8, label="theta_Bu(t0)")
-    ax.set(title="Sight angle theta_Bu (fig 4)", xlabel="t (s)", ylabel="rad")
+    ax.set(title=f"Sight angle theta_Bu{fig_no(0)}", xlabel="t (s)", ylabel="rad")
     ax.legend(loc="best", fontsize=8)
 
     ax = axes[0, 1]
@@ -49,21 +59,26 @@ def plot_simulation(result: SimResult, path: str | Path, paper_frame: bool = Fal
         psi = relative_angle_history(result, recs[0])
         ax.plot(t, _angle(psi, paper_frame), label="relative velocity angle")
         ax.axhline(th0, ls="--", c="k", lw=0.8, label="theta_Bu(t0)")
-    ax.set(title="Relative velocity angle psi_rel (fig 5)", xlabel="t (s)", ylabel="rad")
+    ax.set(title=f"Relative velocity angle psi_rel{fig_no(1)}", xlabel="t (s)", ylabel="rad")
     ax.legend(loc="best", fontsize=8)
 
     ax = axes[0, 2]
-    ax.plot(t, np.linalg.norm(result.own_vel_m_s, axis=1))
-    ax.set(title="Ownship speed (fig 6)", xlabel="t (s)", ylabel="m/s")
+    speed = np.linalg.norm(result.own_vel_m_s, axis=1)
+    ax.plot(t, speed, label="ownship speed")
+    if np.isfinite(sc.limits.max_speed_m_s) and sc.limits.max_speed_m_s < 2 * speed.max():
+        ax.axhline(sc.limits.max_speed_m_s, ls="--", c="r", lw=0.8, label="speed limit")
+    ax.set(title=f"Ownship speed{fig_no(2)}", xlabel="t (s)", ylabel="m/s")
+    ax.legend(loc="best", fontsize=8)
 
     ax = axes[1, 0]
-    ax.plot(t, _angle(plane_angle(result.own_vel_m_s), paper_frame))
-    ax.set(title="Ownship heading (fig 7)", xlabel="t (s)", ylabel="rad")
+    ax.plot(t, _angle(plane_angle(result.own_vel_m_s), paper_frame), label="ownship heading")
+    ax.set(title=f"Ownship heading{fig_no(3)}", xlabel="t (s)", ylabel="rad")
+    ax.legend(loc="best", fontsize=8)
 
     ax = axes[1, 1]
     ax.plot(t[:-1], result.load_factor_g[:-1], label="normal load factor")
     ax.axhline(sc.limits.max_load_factor_g, ls="--", c="r", lw=0.8, label="limit")
-    ax.set(title="Normal load factor (fig 8)", xlabel="t (s)", ylabel="g")
+    ax.set(title=f"Normal load factor{fig_no(4)}", xlabel="t (s)", ylabel="g")
     ax.set_ylim(0, max(sc.limits.max_load_factor_g, result.max_load_factor_g) * 1.1)
     ax.legend(loc="best", fontsize=8)
 
@@ -87,7 +102,7 @@ def plot_simulation(result: SimResult, path: str | Path, paper_frame: bool = Fal
             i = int(np.argmin(np.abs(t - rec.reached_s)))
             ax.plot(own[i, 1], own[i, 0], "k*", label="aim point B reached")
     ax.set(
-        title="Trajectories, protected circles at t0 and closest approach (fig 9)",
+        title=f"Trajectories, protected circles at t0 and closest approach{fig_no(5)}",
         xlabel="east (m)",
         ylabel="north (m)",
     )

@@ -404,7 +404,9 @@ def write_csv(r: ReplayReport, path: Path) -> None:
             )
 
 
-def plot(r: ReplayReport, path: Path, radius_m: float) -> None:
+def plot(r: ReplayReport, path: Path, radius_m: float, load_limit_g: float | None = None) -> None:
+    """Trajectories with protected circles at closest approach, and the load factor and
+    heading with the avoidance episodes shaded, the limit drawn; legends on both."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -444,6 +446,8 @@ def plot(r: ReplayReport, path: Path, radius_m: float) -> None:
         ax.legend(fontsize=7, loc="best")
     if len(t):
         ax2.plot(t, r.load_g, label="normal load factor (g)")
+        if load_limit_g is not None:
+            ax2.axhline(load_limit_g, c="r", ls="--", lw=0.8, label="load factor limit")
         ax3 = ax2.twinx()
         own = np.array(r.own_pos)
         vel = np.gradient(own[:, :2], t, axis=0) if len(t) > 2 else np.zeros((len(t), 2))
@@ -451,6 +455,9 @@ def plot(r: ReplayReport, path: Path, radius_m: float) -> None:
         heading[np.hypot(vel[:, 0], vel[:, 1]) < 0.5] = np.nan  # no heading in a hover
         ax3.plot(t, heading, c="tab:green", lw=0.8, label="heading (deg)")
         ax3.set_ylabel("heading (deg)")
+        lines = ax2.get_legend_handles_labels()
+        more = ax3.get_legend_handles_labels()
+        ax2.legend(lines[0] + more[0], lines[1] + more[1], fontsize=7, loc="upper left")
     for e in r.episodes:
         ax2.axvspan(
             e.start_s,

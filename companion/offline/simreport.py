@@ -50,13 +50,21 @@ def summarise(result: SimResult, paper_frame: bool = False) -> dict[str, Any]:
     radius = sc.protected_radius_m
     min_sep_each = result.separation_m.min(axis=0)
     limit = sc.limits.max_load_factor_g
-    max_load = result.max_load_factor_g
     recs = engagements(result)
+    # The load factor the service answers for is the one pulled while the vehicle flew its
+    # setpoints; the simulated mission's own return to its course after the hand-back is not.
+    ctrl = result.controller
+    flown = getattr(ctrl, "commanding", None)
+    if flown is not None and len(flown) == len(result.load_factor_g) and any(flown):
+        max_load = float(result.load_factor_g[np.asarray(flown, dtype=bool)].max())
+    else:
+        max_load = result.max_load_factor_g
     out: dict[str, Any] = {
         "scenario": sc.name,
         "frame": "paper (x east, y north, CCW from +x)" if paper_frame else "NED heading",
         "duration_s": float(result.t_s[-1]),
         "max_normal_load_factor_g": max_load,
+        "max_normal_load_factor_overall_g": result.max_load_factor_g,
         "load_factor_limit_g": limit,
         "min_separation_m": float(min_sep_each.min()),
         "protected_radius_m": float(radius[int(np.argmin(min_sep_each - radius))]),
@@ -107,9 +115,9 @@ def summarise(result: SimResult, paper_frame: bool = False) -> dict[str, Any]:
     out["b1_in_bounds"] = rec.b1_bounds[0] < p.b1_per_s < rec.b1_bounds[1]
     out["theta0_rad"] = theta0
     out["psi0_rad"] = psi0
-    out["side"] = "right" if rec.aim.side > 0 else "left"
-    if rec.aim.basis.plane is Plane.VERTICAL:
-        out["side"] = "down" if rec.aim.side > 0 else "up"
+    out["turn"] = rec.turn_word
+    out["heading_shift_deg"] = math.degrees(rec.heading_shift_rad)
+    out["tangent_side"] = rec.aim.side
     out["plane"] = rec.aim.basis.plane.value
     out["threat"] = sc.intruders[rec.aim.track_index].id
     out["t_reach_predicted_s"] = rec.aim.t_reach_s
@@ -132,7 +140,6 @@ def summarise(result: SimResult, paper_frame: bool = False) -> dict[str, Any]:
         psi_final = float(relative_angle_history(result, rec)[i])
         out["final_psi_rel_rad"] = _to_output_angle(psi_final, paper)
         converged = abs(float(wrap_pi(psi_final - p.theta0_rad))) < CONVERGED_TOLERANCE_RAD
-    ctrl = result.controller
     out["handed_back"] = bool(ctrl.handed_back)
     out["avoiding_s"] = ctrl.avoiding_s()
     out["replans"] = len(recs) - 1
@@ -175,7 +182,8 @@ def format_table(summary: dict[str, Any]) -> str:
         ),
         (
             "max normal load factor (g)",
-            f"{fmt(summary['max_normal_load_factor_g'])} "
+            f"{fmt(summary['max_normal_load_factor_g'])} while avoiding, "
+            f"{fmt(summary['max_normal_load_factor_overall_g'])} in the whole flight "
             f"(limit {fmt(summary['load_factor_limit_g'])})",
         ),
         ("time to aim point (s)", fmt(summary["time_to_aim_point_s"])),

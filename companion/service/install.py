@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pwd
 import shutil
 import subprocess
 import sys
@@ -13,6 +14,18 @@ UNIT = SOURCE / "systemd" / "angleshift.service"
 EXAMPLE = SOURCE / "systemd" / "angleshift.yaml"
 DEFAULT_VENV = "/opt/angleshift/venv"
 DEFAULT_CONFIG = "/etc/angleshift/angleshift.yaml"
+HIDDEN_BY_THE_UNIT = {
+    "/home": "ProtectHome=",
+    "/root": "ProtectHome=",
+    "/run/user": "ProtectHome=",
+    "/tmp": "PrivateTmp=",
+    "/var/tmp": "PrivateTmp=",
+}
+"""Directories the hardened unit hides from the service: a venv there could not start."""
+
+
+class InstallError(Exception):
+    """The installation cannot be done as asked; the message is one line with the fix."""
 
 
 def render_unit(executable: Path, config: Path, user: str | None) -> str:
@@ -26,12 +39,34 @@ def render_unit(executable: Path, config: Path, user: str | None) -> str:
     return text
 
 
+def _hidden(path: Path) -> str | None:
+    """The unit setting that hides ``path`` from the service, if one does."""
+    for root, setting in HIDDEN_BY_THE_UNIT.items():
+        if path == Path(root) or Path(root) in path.parents:
+            return setting
+    return None
+
+
 def install(prefix: Path, user: str | None, use_current_venv: bool) -> list[str]:
     """Install under ``prefix``; returns the lines to print."""
     prefix = prefix.resolve()
     out = []
+    if user is not None:
+        try:
+            pwd.getpwnam(user)
+        except KeyError:
+            raise InstallError(
+                f"--user {user!r}: no such user on this machine (create it with "
+                f"'sudo useradd --system --groups dialout {user}', or leave --user out for a "
+                "dynamic one)"
+            ) from None
     if use_current_venv:
-        venv = Path(sys.prefix)
+        venv = Path(sys.prefix).resolve()
+        if prefix == Path("/") and (setting := _hidden(venv)):
+            raise InstallError(
+                f"--use-current-venv: {venv} is hidden from the service by the unit's "
+                f"{setting}; install without --use-current-venv (a venv in {DEFAULT_VENV})"
+            )
     else:
         venv = prefix / DEFAULT_VENV.lstrip("/")
         if not (venv / "bin" / "python").exists():
@@ -56,6 +91,11 @@ def install(prefix: Path, user: str | None, use_current_venv: bool) -> list[str]
     unit.parent.mkdir(parents=True, exist_ok=True)
     unit.write_text(render_unit(executable, config, user))
     out.append(f"wrote the unit {unit}")
+    if prefix != Path("/"):
+        # Installed into a tree for an image or another root: this system's systemd is not it.
+        out.append(f"installed under {prefix}: copy that tree onto the target's / (or build the")
+        out.append("image from it), then on the target: systemctl enable --now angleshift")
+        return out
     out.append("enable and start it with:")
     out.append("  sudo systemctl daemon-reload && sudo systemctl enable angleshift")
     out.append("  sudo systemctl start angleshift")

@@ -45,7 +45,11 @@ Address = tuple[str, int]
 def open_connection(url: str, system_id: int, component_id: int):
     """A pymavlink connection for ``url``: udpin:/udpout:/tcp:/tcpin: as pymavlink spells
     them, or a serial device with its baud rate after a comma (``/dev/ttyAMA0,921600``)."""
-    kwargs = {"source_system": system_id, "source_component": component_id}
+    kwargs: dict = {"source_system": system_id, "source_component": component_id}
+    if url.startswith("tcp:"):
+        # One attempt: pymavlink's own retries print to stdout and sleep in the event loop;
+        # the link's reopening with backoff is the retry.
+        kwargs["retries"] = 0
     if url.startswith("/") and "," in url:
         device, baud = url.rsplit(",", 1)
         return mavutil.mavlink_connection(device, baud=int(baud), **kwargs)
