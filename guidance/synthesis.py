@@ -81,6 +81,32 @@ class Synthesis:
     reason: str
 
 
+def near_tracks(
+    aim: AimPoint,
+    own_pos_m: ArrayLike,
+    obs_pos_m: ArrayLike,
+    obs_vel_m_s: ArrayLike,
+    radius_m: ArrayLike,
+    limits: VehicleLimits,
+    config: SynthesisConfig = SynthesisConfig(),
+) -> NDArray[np.bool_]:
+    """Which of the K tracks (positions NED m, velocities NED m/s, radii m) the prediction must
+    fly against: those that could be met within its window; the binding track always.
+
+    Tracks too far to be met within the window at any speed cannot lower a clearance: leaving
+    them out makes the cost follow the traffic nearby, not all the traffic known.
+    """
+    obs_p = np.asarray(obs_pos_m, dtype=float).reshape(-1, 3)
+    obs_v = np.asarray(obs_vel_m_s, dtype=float).reshape(-1, 3)
+    radius = np.broadcast_to(np.asarray(radius_m, dtype=float), obs_p.shape[:1])
+    window = config.window_factor * aim.t_reach_s
+    start = np.asarray(own_pos_m, dtype=float)
+    reach = (limits.max_speed_m_s + np.linalg.norm(obs_v, axis=-1)) * window
+    near = np.linalg.norm(obs_p - start, axis=-1) - reach <= radius
+    near[aim.track_index] = True
+    return near
+
+
 def predict(
     aim: AimPoint,
     b0_rad: float,
@@ -107,12 +133,7 @@ def predict(
     radius = np.broadcast_to(np.asarray(radius_m, dtype=float), obs_p.shape[:1])
     k = aim.track_index
     window = config.window_factor * aim.t_reach_s
-    # Tracks too far to be met within the window at any speed cannot lower a clearance: leave
-    # them out, so that the cost follows the traffic nearby, not all the traffic known.
-    start = np.asarray(own_pos_m, dtype=float)
-    reach = (limits.max_speed_m_s + np.linalg.norm(obs_v, axis=-1)) * window
-    near = np.linalg.norm(obs_p - start, axis=-1) - reach <= radius
-    near[k] = True
+    near = near_tracks(aim, own_pos_m, obs_p, obs_v, radius, limits, config)
     k = int(np.count_nonzero(near[:k]))
     obs_p, obs_v, radius = obs_p[near], obs_v[near], radius[near]
     steps = config.steps
