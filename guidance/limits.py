@@ -1,4 +1,8 @@
-"""Airframe limits, and their application to accelerations and velocity commands."""
+"""Airframe limits, and their application to accelerations and velocity commands.
+
+The maths of the vehicle model is ``guidance.vehicle_model`` (compiled, one vehicle at a time);
+the functions here apply it to arrays of any leading shape.
+"""
 
 from __future__ import annotations
 
@@ -8,8 +12,14 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from guidance.frames import G_M_S2, norm_last
+from guidance.frames import G_M_S2
 from guidance.kinematics import normal_acceleration_m_s2
+from guidance.vehicle_model import (
+    ModelLimits,
+    limit_acceleration_rows,
+    limit_velocity_rows,
+    track_velocity_rows,
+)
 
 
 @dataclass(frozen=True)
@@ -49,30 +59,41 @@ class VehicleLimits:
         return self.max_load_factor_g * G_M_S2
 
 
+def model_limits(limits: VehicleLimits) -> ModelLimits:
+    """The limits as the compiled vehicle model takes them (``guidance.vehicle_model``)."""
+    return ModelLimits(
+        float(limits.max_normal_accel_m_s2),
+        float(limits.max_tangential_accel_m_s2),
+        float(limits.max_speed_m_s),
+        float(limits.min_speed_m_s),
+        float(limits.max_climb_rate_m_s),
+        float(limits.max_descent_rate_m_s),
+    )
+
+
+def _rows(x: NDArray, shape: tuple[int, ...]) -> NDArray[np.float64]:
+    # A fresh C-ordered float64 (M, 3) array: always the one type the compiled functions were
+    # compiled (and warmed up) for, never a read-only or strided view that would compile anew.
+    return np.array(np.broadcast_to(x, shape), dtype=np.float64, order="C").reshape(-1, 3)
+
+
 def limit_acceleration(
     accel_m_s2: ArrayLike, vel_m_s: ArrayLike, limits: VehicleLimits
 ) -> NDArray[np.float64]:
     """Clamp an acceleration (..., 3) m/s^2: its normal part to the load factor, its part along
     the velocity to the tangential limit. From (near) rest there is no normal direction, so the
-    whole acceleration is held to the smaller of the two limits."""
+    whole acceleration is held to the smaller of the two limits
+    (:func:`guidance.vehicle_model.limit_acceleration_1` on each vector)."""
     a = np.asarray(accel_m_s2, dtype=float)
     v = np.asarray(vel_m_s, dtype=float)
-    speed = norm_last(v)[..., None]
-    moving = speed > 1e-3
-    vhat = np.where(moving, v / np.maximum(speed, 1e-3), 0.0)
-    a_t = (a * vhat).sum(axis=-1, keepdims=True)
-    a_n = a - a_t * vhat
-    n_mag = norm_last(a_n)[..., None]
-    n_cap = limits.max_normal_accel_m_s2
-    # min(1, cap / |a_n|): the normal part scaled down to the cap, never up.
-    a_n = a_n * np.minimum(1.0, n_cap / np.maximum(n_mag, 1e-300))
-    t_cap = limits.max_tangential_accel_m_s2
-    a_t = np.minimum(np.maximum(a_t, -t_cap), t_cap)
-    out = a_n + a_t * vhat
-    rest_cap = min(n_cap, t_cap)
-    a_mag = norm_last(a)[..., None]
-    at_rest = a * np.minimum(1.0, rest_cap / np.maximum(a_mag, 1e-300))
-    return np.where(moving, out, at_rest)
+    shape = np.broadcast_shapes(a.shape, v.shape)
+    out = limit_acceleration_rows(_rows(a, shape), _rows(v, shape), model_limits(limits))
+    return out.reshape(shape)
+
+
+def _check_finite(v: NDArray) -> None:
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"velocity command {v.tolist()} is not finite")
 
 
 def limit_velocity(vel_m_s: ArrayLike, limits: VehicleLimits) -> NDArray[np.float64]:
@@ -80,21 +101,12 @@ def limit_velocity(vel_m_s: ArrayLike, limits: VehicleLimits) -> NDArray[np.floa
 
     The vertical rate is clamped first, then the speed is scaled along the command's own
     direction (so the heading of the command is kept). Non-finite commands raise ValueError:
-    a NaN must never reach an actuator.
+    a NaN must never reach an actuator (:func:`guidance.vehicle_model.limit_velocity_1` on each
+    vector).
     """
-    v = np.array(vel_m_s, dtype=float)
-    if not np.all(np.isfinite(v)):
-        raise ValueError(f"velocity command {v.tolist()} is not finite")
-    v[..., 2] = np.minimum(
-        np.maximum(v[..., 2], -limits.max_climb_rate_m_s), limits.max_descent_rate_m_s
-    )
-    speed = norm_last(v)[..., None]
-    over = speed > limits.max_speed_m_s
-    v = v * np.where(over, limits.max_speed_m_s / np.where(over, speed, 1.0), 1.0)
-    if limits.min_speed_m_s > 0.0:
-        under = (speed < limits.min_speed_m_s) & (speed > 1e-9)
-        v = v * np.where(under, limits.min_speed_m_s / np.where(under, speed, 1.0), 1.0)
-    return v
+    v = np.asarray(vel_m_s, dtype=float)
+    _check_finite(v)
+    return limit_velocity_rows(_rows(v, v.shape), model_limits(limits)).reshape(v.shape)
 
 
 def velocity_within_limits(
@@ -123,19 +135,21 @@ def track_velocity(
     The vehicle wants ``(cmd - v) / max(tau, dt)`` (a first-order response, or a dead-beat one
     with tau = 0), gets it clamped by :func:`limit_acceleration`, and the result is held within
     the speed band (scaling along the new velocity, which only lowers the normal part).
-    Returns (new velocity m/s, the acceleration applied m/s^2, the acceleration wanted m/s^2).
+    Returns (new velocity m/s, the acceleration applied m/s^2, the acceleration wanted m/s^2);
+    :func:`guidance.vehicle_model.track_velocity_1` on each vehicle.
     """
     v = np.asarray(vel_m_s, dtype=float)
-    cmd = limit_velocity(cmd_m_s, limits)
-    want = (cmd - v) / max(time_constant_s, dt_s)
-    accel = limit_acceleration(want, v, limits)
-    new_v = v + accel * dt_s
-    speed = norm_last(new_v)[..., None]
-    over = speed > limits.max_speed_m_s
-    if np.any(over):
-        new_v = np.where(over, new_v * (limits.max_speed_m_s / np.where(over, speed, 1.0)), new_v)
-        accel = (new_v - v) / dt_s
-    return new_v, accel, want
+    cmd = np.asarray(cmd_m_s, dtype=float)
+    _check_finite(cmd)
+    shape = np.broadcast_shapes(v.shape, cmd.shape)
+    new_v, accel, want, _ = track_velocity_rows(
+        _rows(v, shape),
+        _rows(cmd, shape),
+        float(dt_s),
+        model_limits(limits),
+        float(time_constant_s),
+    )
+    return new_v.reshape(shape), accel.reshape(shape), want.reshape(shape)
 
 
 def shape_command(

@@ -1,7 +1,7 @@
 """Fast closed-loop encounter simulator: fixed step, ownship point mass, scripted intruders.
 
 The ownship tracks the velocity command of its controller within its limits
-(``guidance.limits.track_velocity``: load factor, tangential acceleration, speed band and
+(``guidance.vehicle_model.track_velocity_1``: load factor, tangential acceleration, speed band and
 vertical rates, first-order or dead-beat response). Intruders fly straight, or turn and climb
 as their scripted manoeuvres say. The applied acceleration is recorded, so the load factor
 reported is the one the vehicle actually pulled.
@@ -15,10 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from guidance.frames import G_M_S2
-from guidance.kinematics import normal_acceleration_m_s2
-from guidance.limits import track_velocity
+from guidance.limits import model_limits
 from guidance.scenario import Body, Scenario
+from guidance.vehicle_model import track_velocity_rows
 
 
 @dataclass(frozen=True)
@@ -146,6 +145,9 @@ def simulate_batch(
     psi_h = np.full((last + 1, n), np.nan)
     phases: list[list[str]] = [[] for _ in range(n)]
     cmd = np.empty((n, 3))
+    lim = model_limits(first.limits)
+    tau = float(first.velocity_time_constant_s)
+    dt = float(dt)
 
     for i in range(last + 1):
         t = i * dt
@@ -164,13 +166,16 @@ def simulate_batch(
         obs_ph[i], obs_vh[i] = obs_p, obs_v
         if i == last:
             break
-        new_v, accel, want = track_velocity(
-            own_v, cmd, dt, first.limits, first.velocity_time_constant_s
-        )
-        acc_h[i] = accel
-        load_h[i] = normal_acceleration_m_s2(accel, own_v) / G_M_S2
-        demand_h[i] = normal_acceleration_m_s2(want, own_v) / G_M_S2
-        own_v = new_v
+        if not np.all(np.isfinite(cmd)):
+            bad = int(np.flatnonzero(~np.isfinite(cmd).all(axis=1))[0])
+            raise ValueError(
+                f"scenario '{scenarios[bad].name}': velocity command {cmd[bad].tolist()} at "
+                f"t = {t:g} s is not finite"
+            )
+        # The whole batch's vehicle step in one compiled call: the same functions the
+        # synthesis' prediction flies (guidance.vehicle_model).
+        own_v, acc_h[i], _, load = track_velocity_rows(own_v, cmd, dt, lim, tau)
+        load_h[i], demand_h[i] = load[:, 0], load[:, 1]
         own_p = own_p + own_v * dt
         if manoeuvring:
             obs_v = obs_v.copy()
