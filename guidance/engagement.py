@@ -1,15 +1,21 @@
-"""One engagement: eq 13 flown from t0 toward an aim point B fixed in the intruder's frame."""
+"""One engagement: eq 13 flown from t0 toward an aim point B fixed in the intruder's frame.
+
+The law for one ownship is :func:`law_state_1` (compiled): the avoider's every tick (through
+:func:`law_state`) and the synthesis' prediction evaluate that same function.
+"""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from guidance.aim import AimPoint
-from guidance.frames import unit_vector, wrap_pi
-from guidance.kinematics import ownship_velocity
+from guidance.vehicle_model import Vec3, dot3, row, set_row
 
 REACHED_FRACTION = 1e-4
 """B counts as reached when the ownship is this fraction of r_Bu0 short of it (or past it):
@@ -30,6 +36,101 @@ class LawState:
     """Ownship velocity command, NED m/s (eq 27-28: v_rel + v_obs)."""
 
 
+class AimGeometry(NamedTuple):
+    """What eq 13 needs of an :class:`~guidance.aim.AimPoint`, as the compiled code takes it:
+    the plane's axes e1, e2 (NED unit 3-vectors), B's offset from the binding intruder (NED m),
+    the relative velocity's out-of-plane part (NED m/s), theta0 (rad), r_Bu0 (m) and the
+    in-plane relative speed (m/s)."""
+
+    e1: Vec3
+    e2: Vec3
+    aim_offset_m: Vec3
+    rel_vel_out_of_plane_m_s: Vec3
+    theta0_rad: float
+    range_to_aim_m: float
+    rel_speed_m_s: float
+
+
+def aim_geometry(aim: AimPoint) -> AimGeometry:
+    """The aim point's geometry for the compiled law (:func:`law_state_1`)."""
+
+    def vec(x: ArrayLike) -> Vec3:
+        a = np.asarray(x, dtype=float)
+        return (float(a[0]), float(a[1]), float(a[2]))
+
+    return AimGeometry(
+        vec(aim.basis.e1),
+        vec(aim.basis.e2),
+        vec(aim.aim_offset_m),
+        vec(aim.rel_vel_out_of_plane_m_s),
+        float(aim.theta0_rad),
+        float(aim.range_to_aim_m),
+        float(aim.rel_speed_in_plane_m_s),
+    )
+
+
+@njit(cache=True)
+def sight_1(g: AimGeometry, own_pos_m: Vec3, obs_pos_m: Vec3) -> tuple[float, float]:
+    """In-plane coordinates (m) of B seen from the ownship: the line of sight of eq 13."""
+    b = (
+        obs_pos_m[0] + g.aim_offset_m[0] - own_pos_m[0],
+        obs_pos_m[1] + g.aim_offset_m[1] - own_pos_m[1],
+        obs_pos_m[2] + g.aim_offset_m[2] - own_pos_m[2],
+    )
+    return dot3(b, g.e1), dot3(b, g.e2)
+
+
+@njit(cache=True)
+def law_state_1(
+    g: AimGeometry,
+    nav_gain: float,
+    b0_rad: float,
+    b1_per_s: float,
+    t_s: float,
+    own_pos_m: Vec3,
+    obs_pos_m: Vec3,
+    obs_vel_m_s: Vec3,
+) -> tuple[float, float, float, bool, Vec3]:
+    """Eq 13 for one ownship and one (N, b1): (theta rad, psi rad, range to B m, reached,
+    ownship velocity command NED m/s); see :func:`law_state`."""
+    dx, dy = sight_1(g, own_pos_m, obs_pos_m)
+    rng = math.hypot(dx, dy)
+    theta = math.atan2(dy, dx)
+    along = dx * math.cos(g.theta0_rad) + dy * math.sin(g.theta0_rad)
+    reached = along <= REACHED_FRACTION * g.range_to_aim_m
+    if reached:
+        psi = g.theta0_rad
+    else:
+        # eq 13 with c = -(N - 1) theta0, written about theta0 against the 2 pi ambiguity.
+        delta = (theta - g.theta0_rad + math.pi) % (2.0 * math.pi) - math.pi
+        psi = g.theta0_rad + nav_gain * delta + b0_rad * math.exp(-b1_per_s * t_s)
+    x = math.cos(psi) * g.rel_speed_m_s
+    y = math.sin(psi) * g.rel_speed_m_s
+    # eq 27-28 integrated: v_uav = v_rel + v_obs.
+    cmd = (
+        x * g.e1[0] + y * g.e2[0] + g.rel_vel_out_of_plane_m_s[0] + obs_vel_m_s[0],
+        x * g.e1[1] + y * g.e2[1] + g.rel_vel_out_of_plane_m_s[1] + obs_vel_m_s[1],
+        x * g.e1[2] + y * g.e2[2] + g.rel_vel_out_of_plane_m_s[2] + obs_vel_m_s[2],
+    )
+    return theta, psi, rng, reached, cmd
+
+
+@njit(cache=True)
+def _law_state_rows(g, nav_gain, b0_rad, b1_per_s, t_s, own, obs_p, obs_v):
+    m = nav_gain.shape[0]
+    theta = np.empty(m)
+    psi = np.empty(m)
+    rng = np.empty(m)
+    reached = np.empty(m, dtype=np.bool_)
+    cmd = np.empty((m, 3))
+    for i in range(m):
+        theta[i], psi[i], rng[i], reached[i], c = law_state_1(
+            g, nav_gain[i], b0_rad, b1_per_s[i], t_s, row(own, i), row(obs_p, i), row(obs_v, i)
+        )
+        set_row(cmd, i, c)
+    return theta, psi, rng, reached, cmd
+
+
 def law_state(
     aim: AimPoint,
     nav_gain: ArrayLike,
@@ -43,27 +144,38 @@ def law_state(
     """Evaluate eq 13 for the ownship at ``own_pos_m`` (..., 3) against the binding intruder.
 
     ``t_s`` counts from the law's start. ``nav_gain`` and ``b1_per_s`` may be arrays (a batch
-    of candidate parameters, as :mod:`guidance.synthesis` uses). Once B is reached the
-    relative velocity is held on the tangent (psi = theta0): that is where eq 13 converges.
+    of candidate parameters). Once B is reached the relative velocity is held on the tangent
+    (psi = theta0): that is where eq 13 converges. :func:`law_state_1` on each element.
     """
-    own = np.asarray(own_pos_m, dtype=float)
-    b_pos = np.asarray(obs_pos_m, dtype=float) + aim.aim_offset_m
-    d2 = aim.basis.to_plane(b_pos - own)
-    rng = np.hypot(d2[..., 0], d2[..., 1])
-    theta = np.arctan2(d2[..., 1], d2[..., 0])
-    along = d2 @ unit_vector(aim.theta0_rad)
-    reached = along <= REACHED_FRACTION * aim.range_to_aim_m
     n = np.asarray(nav_gain, dtype=float)
     b1 = np.asarray(b1_per_s, dtype=float)
-    delta = wrap_pi(theta - aim.theta0_rad)
-    psi = aim.theta0_rad + n * delta + b0_rad * np.exp(-b1 * t_s)  # eq 13, c = -(N-1) theta0
-    psi = np.where(reached, aim.theta0_rad, psi)
-    rel = aim.basis.from_plane(unit_vector(psi) * aim.rel_speed_in_plane_m_s)
-    rel = rel + aim.rel_vel_out_of_plane_m_s
+    own = np.asarray(own_pos_m, dtype=float)
+    obs_p = np.asarray(obs_pos_m, dtype=float)
+    obs_v = np.asarray(obs_vel_m_s, dtype=float)
+    shape = np.broadcast_shapes(
+        n.shape, b1.shape, own.shape[:-1], obs_p.shape[:-1], obs_v.shape[:-1]
+    )
+
+    def flat(x: NDArray, tail: tuple[int, ...] = ()) -> NDArray[np.float64]:
+        # Fresh C-ordered float64 arrays: the one type the compiled loop is warmed up for.
+        out = np.array(np.broadcast_to(x, shape + tail), dtype=np.float64, order="C")
+        return out.reshape((-1, *tail))
+
+    theta, psi, rng, reached, cmd = _law_state_rows(
+        aim_geometry(aim),
+        flat(n),
+        float(b0_rad),
+        flat(b1),
+        float(t_s),
+        flat(own, (3,)),
+        flat(obs_p, (3,)),
+        flat(obs_v, (3,)),
+    )
+    # [()] makes the 0-d results of scalar inputs numpy scalars, as numpy's own maths gives.
     return LawState(
-        theta_rad=theta,
-        psi_cmd_rad=psi,
-        range_to_aim_m=rng,
-        reached=reached,
-        own_velocity_cmd_m_s=ownship_velocity(rel, obs_vel_m_s),
+        theta_rad=theta.reshape(shape)[()],
+        psi_cmd_rad=psi.reshape(shape)[()],
+        range_to_aim_m=rng.reshape(shape)[()],
+        reached=reached.reshape(shape)[()],
+        own_velocity_cmd_m_s=cmd.reshape((*shape, 3)),
     )
