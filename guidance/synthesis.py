@@ -2,8 +2,9 @@
 
 Eq 19 bounds b1 by the deviation term's own turn rate and ignores the N * theta_dot part, so a
 b1 inside eq 20 can still ask for more than the airframe gives. Here every candidate (N, b1) is
-flown forward, all at once (numpy over the candidate axis), through the same vehicle model the
-simulator uses, against every known track on its straight course. A candidate is feasible when
+flown forward through the same vehicle model the simulator uses (``guidance.vehicle_model``)
+and the same eq 13 the avoider flies (``guidance.engagement.law_state_1``), against every
+nearby track on its straight course, in one compiled loop (numba). A candidate is feasible when
 
 * the law never asks for more than ``load_factor_headroom * max_load_factor_g`` (so the vehicle
   flies the law exactly, unsaturated) and no velocity command is outside the limits,
@@ -16,17 +17,28 @@ Among the feasible ones the lowest predicted peak load factor wins: the smoothes
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from guidance.aim import AimPoint
-from guidance.engagement import law_state
+from guidance.engagement import AimGeometry, aim_geometry, law_state_1, sight_1
 from guidance.frames import G_M_S2, wrap_pi
-from guidance.kinematics import normal_acceleration_m_s2
 from guidance.law import DEFAULT_SETTLE_EPSILON_RAD, LawParameters, b1_bounds, paper_parameters
-from guidance.limits import VehicleLimits, limit_velocity, track_velocity
+from guidance.limits import VehicleLimits, model_limits
+from guidance.vehicle_model import (
+    ModelLimits,
+    Vec3,
+    dot3,
+    limit_velocity_1,
+    norm3,
+    normal_acceleration_1,
+    row,
+    track_velocity_1,
+)
 
 
 @dataclass(frozen=True)
@@ -123,59 +135,149 @@ def predict(
     """Fly eq 13 forward for a batch of (N, b1) against K straight-flying tracks.
 
     Positions NED m (absolute), velocities NED m/s; ``radius_m`` (K,) combined protected radii.
-    The binding track is ``aim.track_index`` of these arrays.
+    The binding track is ``aim.track_index`` of these arrays. The flight itself is
+    :func:`_fly_candidates` (compiled).
     """
-    n = np.atleast_1d(np.asarray(nav_gain, dtype=float))
-    b1 = np.atleast_1d(np.asarray(b1_per_s, dtype=float))
-    c = n.shape[0]
+    n, b1 = np.broadcast_arrays(
+        np.atleast_1d(np.asarray(nav_gain, dtype=float)),
+        np.atleast_1d(np.asarray(b1_per_s, dtype=float)),
+    )
     obs_p = np.asarray(obs_pos_m, dtype=float).reshape(-1, 3)
     obs_v = np.asarray(obs_vel_m_s, dtype=float).reshape(-1, 3)
     radius = np.broadcast_to(np.asarray(radius_m, dtype=float), obs_p.shape[:1])
-    k = aim.track_index
     window = config.window_factor * aim.t_reach_s
     near = near_tracks(aim, own_pos_m, obs_p, obs_v, radius, limits, config)
-    k = int(np.count_nonzero(near[:k]))
-    obs_p, obs_v, radius = obs_p[near], obs_v[near], radius[near]
+    k = int(np.count_nonzero(near[: aim.track_index]))
     steps = config.steps
     if config.time_constant_s > 0.0:
         steps = int(min(max(steps, np.ceil(2.0 * window / config.time_constant_s)), 4000))
-    dt = window / steps
+    own = np.asarray(own_pos_m, dtype=float).reshape(3)
+    vel = np.asarray(own_vel_m_s, dtype=float).reshape(3)
 
-    own = np.repeat(np.asarray(own_pos_m, dtype=float)[None, :], c, axis=0)
-    vel = np.repeat(np.asarray(own_vel_m_s, dtype=float)[None, :], c, axis=0)
-    speed = aim.rel_speed_in_plane_m_s
+    def c_array(x: ArrayLike) -> NDArray[np.float64]:
+        # Fresh C-ordered float64 arrays (boolean indexing copies): the one type the kernel is
+        # compiled and warmed up for.
+        return np.array(x, dtype=np.float64, order="C")
+
+    peak, clearance, reach_t, ok_limits = _fly_candidates(
+        aim_geometry(aim),
+        float(b0_rad),
+        c_array(n),
+        c_array(b1),
+        (float(own[0]), float(own[1]), float(own[2])),
+        (float(vel[0]), float(vel[1]), float(vel[2])),
+        c_array(obs_p[near]),
+        c_array(obs_v[near]),
+        c_array(radius[near]),
+        k,
+        model_limits(limits),
+        float(config.time_constant_s),
+        steps,
+        float(window / steps),
+    )
+    return Prediction(n.copy(), b1.copy(), peak, clearance, reach_t, ok_limits)
+
+
+@njit(cache=True)
+def _nan_max(a: float, b: float) -> float:
+    # np.maximum's rule: a NaN wins, so that a NaN load never passes for a feasible one.
+    return b if (b > a or b != b) else a
+
+
+@njit(cache=True)
+def _nan_min(a: float, b: float) -> float:
+    return b if (b < a or b != b) else a
+
+
+@njit(cache=True)
+def _fly_candidates(
+    g: AimGeometry,
+    b0_rad: float,
+    nav_gain: NDArray[np.float64],
+    b1_per_s: NDArray[np.float64],
+    own_pos_m: Vec3,
+    own_vel_m_s: Vec3,
+    obs_pos_m: NDArray[np.float64],
+    obs_vel_m_s: NDArray[np.float64],
+    radius_m: NDArray[np.float64],
+    k: int,
+    lim: ModelLimits,
+    time_constant_s: float,
+    steps: int,
+    dt_s: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """The prediction of :func:`predict` for C candidates against the K near tracks (row k
+    binding): per candidate (peak load factor g, min clearance m, time B is reached s or NaN,
+    no velocity command outside the limits).
+
+    Each candidate is flown alone for ``steps`` steps of ``dt_s``: eq 13 (law_state_1), the
+    vehicle model (track_velocity_1) and, at every step, the law's own turn and the clearance
+    to every track.
+    """
+    c = nav_gain.shape[0]
     peak = np.zeros(c)
     clearance = np.full(c, np.inf)
     reach_t = np.full(c, np.nan)
-    ok_limits = np.ones(c, dtype=bool)
-    for i in range(steps):
-        t = i * dt
-        st = law_state(aim, n, b0_rad, b1, t, own, obs_p[k] + obs_v[k] * t, obs_v[k])
-        newly = st.reached & np.isnan(reach_t)
-        reach_t[newly] = t
-        cmd = st.own_velocity_cmd_m_s
-        ok_limits &= np.all(np.abs(limit_velocity(cmd, limits) - cmd) < 1e-6, axis=-1)
-        vel_next, _, want = track_velocity(vel, cmd, dt, limits, config.time_constant_s)
-        peak = np.maximum(peak, normal_acceleration_m_s2(want, vel) / G_M_S2)
-        # And the law's own turn at this instant, exactly (eq 5 for theta_dot, eq 13's
-        # derivative): the peak is often at t0, and a finite difference over a prediction step
-        # would smooth it away.
-        d2 = aim.basis.to_plane(obs_p[k] + obs_v[k] * t + aim.aim_offset_m - own)
-        v2 = aim.basis.to_plane(vel - obs_v[k])
-        r2 = np.maximum(np.einsum("ci,ci->c", d2, d2), 1e-9)
-        theta_rate = (d2[:, 1] * v2[:, 0] - d2[:, 0] * v2[:, 1]) / r2
-        psi_rate = np.where(st.reached, 0.0, n * theta_rate - b0_rad * b1 * np.exp(-b1 * t))
-        psi = st.psi_cmd_rad
-        a_law = (speed * psi_rate)[:, None] * aim.basis.from_plane(
-            np.stack([-np.sin(psi), np.cos(psi)], axis=-1)
-        )
-        peak = np.maximum(peak, normal_acceleration_m_s2(a_law, vel) / G_M_S2)
-        vel = vel_next
-        own = own + vel * dt
-        tracks = obs_p + obs_v * (t + dt)
-        dist = np.linalg.norm(own[:, None, :] - tracks[None, :, :], axis=-1) - radius[None, :]
-        clearance = np.minimum(clearance, dist.min(axis=1))
-    return Prediction(n, b1, peak, clearance, reach_t, ok_limits)
+    ok_limits = np.ones(c, dtype=np.bool_)
+    ovk = row(obs_vel_m_s, k)
+    for j in range(c):
+        n = nav_gain[j]
+        b1 = b1_per_s[j]
+        own = own_pos_m
+        vel = own_vel_m_s
+        pk = 0.0
+        clear = np.inf
+        for i in range(steps):
+            t = i * dt_s
+            obk = (
+                obs_pos_m[k, 0] + ovk[0] * t,
+                obs_pos_m[k, 1] + ovk[1] * t,
+                obs_pos_m[k, 2] + ovk[2] * t,
+            )
+            _, psi, _, reached, cmd = law_state_1(g, n, b0_rad, b1, t, own, obk, ovk)
+            if reached and math.isnan(reach_t[j]):
+                reach_t[j] = t
+            held = limit_velocity_1(cmd, lim)
+            if (
+                abs(held[0] - cmd[0]) >= 1e-6
+                or abs(held[1] - cmd[1]) >= 1e-6
+                or abs(held[2] - cmd[2]) >= 1e-6
+            ):
+                ok_limits[j] = False
+            vel_next, _, want = track_velocity_1(vel, cmd, dt_s, lim, time_constant_s)
+            pk = _nan_max(pk, normal_acceleration_1(want, vel) / G_M_S2)
+            # And the law's own turn at this instant, exactly (eq 5 for theta_dot, eq 13's
+            # derivative, eq 16-17, times v_rel: eq 26): the peak is often at t0, and a finite
+            # difference over a prediction step would smooth it away.
+            dx, dy = sight_1(g, own, obk)
+            rel = (vel[0] - ovk[0], vel[1] - ovk[1], vel[2] - ovk[2])
+            vx = dot3(rel, g.e1)
+            vy = dot3(rel, g.e2)
+            r2 = max(dx * dx + dy * dy, 1e-9)
+            theta_rate = (dy * vx - dx * vy) / r2
+            psi_rate = 0.0 if reached else n * theta_rate - b0_rad * b1 * math.exp(-b1 * t)
+            s = g.rel_speed_m_s * psi_rate
+            ax = -math.sin(psi) * s
+            ay = math.cos(psi) * s
+            a_law = (
+                ax * g.e1[0] + ay * g.e2[0],
+                ax * g.e1[1] + ay * g.e2[1],
+                ax * g.e1[2] + ay * g.e2[2],
+            )
+            pk = _nan_max(pk, normal_acceleration_1(a_law, vel) / G_M_S2)
+            vel = vel_next
+            own = (own[0] + vel[0] * dt_s, own[1] + vel[1] * dt_s, own[2] + vel[2] * dt_s)
+            t_next = t + dt_s
+            for m in range(obs_pos_m.shape[0]):
+                d = (
+                    own[0] - (obs_pos_m[m, 0] + obs_vel_m_s[m, 0] * t_next),
+                    own[1] - (obs_pos_m[m, 1] + obs_vel_m_s[m, 1] * t_next),
+                    own[2] - (obs_pos_m[m, 2] + obs_vel_m_s[m, 2] * t_next),
+                )
+                clear = _nan_min(clear, norm3(d) - radius_m[m])
+        peak[j] = pk
+        clearance[j] = clear
+    return peak, clearance, reach_t, ok_limits
 
 
 def synthesize(
