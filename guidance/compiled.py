@@ -1,0 +1,93 @@
+"""The compiled kernels, and warming them up before the first decision needs them.
+
+numba compiles a kernel on its first call (seconds) or, with ``cache=True``, loads it from its
+cache (milliseconds): either way not something to do inside the decision loop. The service
+calls :func:`warm_up` at start, before it reports READY. The cache is written next to the
+modules when that is writable, or where ``NUMBA_CACHE_DIR`` says (the systemd unit points it
+at its CacheDirectory, since the installed package is read-only there).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from guidance import engagement, synthesis, vehicle_model
+from guidance.aim import choose_aim_point
+from guidance.engagement import law_state
+from guidance.limits import (
+    VehicleLimits,
+    limit_acceleration,
+    limit_velocity,
+    shape_command,
+    track_velocity,
+)
+from guidance.synthesis import SynthesisConfig, synthesize
+
+KERNELS = (
+    vehicle_model.limit_velocity_rows,
+    vehicle_model.limit_acceleration_rows,
+    vehicle_model.track_velocity_rows,
+    engagement._law_state_rows,
+    synthesis._fly_candidates,
+)
+"""Every compiled function called from Python (the scalar ones are compiled into these)."""
+
+
+@dataclass(frozen=True)
+class WarmUp:
+    """What :func:`warm_up` did."""
+
+    seconds: float
+    """Wall time of the whole warm-up, s."""
+    kernels: int
+    loaded: int
+    """Kernels loaded from the cache."""
+    compiled: int
+    """Kernels compiled (a cold cache; they are cached for the next process)."""
+
+    def __str__(self) -> str:
+        return (
+            f"{self.kernels} compiled kernels ready in {self.seconds:.2f} s "
+            f"({self.loaded} from the cache, {self.compiled} compiled)"
+        )
+
+
+def _counts() -> tuple[int, int]:
+    hits = sum(sum(k.stats.cache_hits.values()) for k in KERNELS)
+    misses = sum(sum(k.stats.cache_misses.values()) for k in KERNELS)
+    return hits, misses
+
+
+def warm_up() -> WarmUp:
+    """Compile, or load from the cache, every kernel for the argument types the service uses,
+    by running each public entry point once on a small head-on encounter. Idempotent: a second
+    call costs a few milliseconds (the synthesis it runs)."""
+    t0 = time.perf_counter()
+    hits0, misses0 = _counts()
+    lim = VehicleLimits(max_load_factor_g=0.5, max_speed_m_s=15.0)
+    own_v = np.array([10.0, 0.0, 0.0])
+    rel = np.array([[200.0, 2.0, 0.0]])
+    obs_v = np.array([[-8.0, 0.0, 0.0]])
+    radius = np.array([15.0])
+    aim = choose_aim_point(own_v, rel, obs_v, radius, [True], lim, margin_m=5.0).aim
+    if aim is None:  # pragma: no cover - the encounter above always has an aim point
+        raise RuntimeError("warm-up encounter has no aim point")
+    for tau in (0.0, 0.3):
+        synthesize(
+            aim, np.zeros(3), own_v, rel, obs_v, radius, lim, SynthesisConfig(time_constant_s=tau)
+        )
+    law_state(aim, 3.0, 0.1, 0.5, 1.0, np.zeros(3), rel[0], obs_v[0])
+    limit_velocity(own_v, lim)
+    limit_acceleration(np.array([0.0, 1.0, 0.0]), own_v, lim)
+    track_velocity(own_v[None, :], own_v[None, :], 0.05, lim, 0.3)
+    shape_command(own_v, own_v, lim, 0.3)
+    hits, misses = _counts()
+    return WarmUp(
+        seconds=time.perf_counter() - t0,
+        kernels=len(KERNELS),
+        loaded=hits - hits0,
+        compiled=misses - misses0,
+    )
