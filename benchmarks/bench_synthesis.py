@@ -6,8 +6,9 @@ every candidate forward through the vehicle model against every nearby track
 tick (``companion.core.avoider.step`` from CLEAR to AVOIDING, aim choice and synthesis
 included), on the head-on encounter of ``bench_guidance.py`` with the other tracks spread over
 4 km x 4 km ("spread"), or packed into 1.2 km x 1.2 km ("dense": nearly all of them near).
-Medians and 99th percentiles of repeated runs; the first call (compilation or cache load) is
-timed apart. ``--profile K`` prints the cProfile top of ``synthesize`` at K tracks instead.
+The kernels are warmed up first (``guidance.compiled.warm_up``, as the service does at start);
+then medians and 99th percentiles of repeated runs, the first call timed apart. ``--profile K``
+prints the cProfile top of ``synthesize`` at K tracks instead.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from companion.core.avoider import (
     step,
 )
 from guidance.aim import choose_aim_point
+from guidance.compiled import warm_up
 from guidance.limits import VehicleLimits
 from guidance.synthesis import SynthesisConfig, near_tracks, synthesize
 
@@ -126,6 +128,7 @@ def main() -> None:
         return
     cfg = SynthesisConfig()
     print(__doc__.strip().splitlines()[0])
+    print(f"warm-up: {warm_up()}")
     print(
         f"({len(cfg.nav_gains) * cfg.b1_count} candidates x {cfg.steps} steps; before: the "
         "numpy loop over steps, figures kept from commit b1c4105)"

@@ -34,9 +34,7 @@ from guidance.vehicle_model import (
     Vec3,
     dot3,
     limit_velocity_1,
-    norm3,
     normal_acceleration_1,
-    row,
     track_velocity_1,
 )
 
@@ -166,8 +164,8 @@ def predict(
         c_array(b1),
         (float(own[0]), float(own[1]), float(own[2])),
         (float(vel[0]), float(vel[1]), float(vel[2])),
-        c_array(obs_p[near]),
-        c_array(obs_v[near]),
+        c_array(obs_p[near].T),
+        c_array(obs_v[near].T),
         c_array(radius[near]),
         k,
         model_limits(limits),
@@ -190,6 +188,40 @@ def _nan_min(a: float, b: float) -> float:
 
 
 @njit(cache=True)
+def _clearance(
+    own_pos_m: Vec3,
+    t_s: float,
+    obs_pos_m: NDArray[np.float64],
+    obs_vel_m_s: NDArray[np.float64],
+    radius_m: NDArray[np.float64],
+    dist: NDArray[np.float64],
+) -> float:
+    """Smallest distance (m) from the ownship to any track at ``t_s``, less its protected
+    radius; tracks (3, K) flying straight. ``dist`` (K,) is scratch space."""
+    # The distances first, in a loop without a carried dependency (so that it vectorises over
+    # the tracks), then their minimum in four independent chains: the same value, a NaN
+    # included, as one pass would give.
+    n = radius_m.shape[0]
+    for m in range(n):
+        dx = own_pos_m[0] - (obs_pos_m[0, m] + obs_vel_m_s[0, m] * t_s)
+        dy = own_pos_m[1] - (obs_pos_m[1, m] + obs_vel_m_s[1, m] * t_s)
+        dz = own_pos_m[2] - (obs_pos_m[2, m] + obs_vel_m_s[2, m] * t_s)
+        dist[m] = math.sqrt(dx * dx + dy * dy + dz * dz) - radius_m[m]
+    c0 = c1 = c2 = c3 = np.inf
+    m = 0
+    while m + 4 <= n:
+        c0 = _nan_min(c0, dist[m])
+        c1 = _nan_min(c1, dist[m + 1])
+        c2 = _nan_min(c2, dist[m + 2])
+        c3 = _nan_min(c3, dist[m + 3])
+        m += 4
+    while m < n:
+        c0 = _nan_min(c0, dist[m])
+        m += 1
+    return _nan_min(_nan_min(c0, c1), _nan_min(c2, c3))
+
+
+@njit(cache=True)
 def _fly_candidates(
     g: AimGeometry,
     b0_rad: float,
@@ -206,9 +238,9 @@ def _fly_candidates(
     steps: int,
     dt_s: float,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
-    """The prediction of :func:`predict` for C candidates against the K near tracks (row k
-    binding): per candidate (peak load factor g, min clearance m, time B is reached s or NaN,
-    no velocity command outside the limits).
+    """The prediction of :func:`predict` for C candidates against the K near tracks
+    (positions and velocities (3, K), column k binding): per candidate (peak load factor g, min
+    clearance m, time B is reached s or NaN, no velocity command outside the limits).
 
     Each candidate is flown alone for ``steps`` steps of ``dt_s``: eq 13 (law_state_1), the
     vehicle model (track_velocity_1) and, at every step, the law's own turn and the clearance
@@ -219,7 +251,8 @@ def _fly_candidates(
     clearance = np.full(c, np.inf)
     reach_t = np.full(c, np.nan)
     ok_limits = np.ones(c, dtype=np.bool_)
-    ovk = row(obs_vel_m_s, k)
+    ovk = (obs_vel_m_s[0, k], obs_vel_m_s[1, k], obs_vel_m_s[2, k])
+    dist = np.empty(radius_m.shape[0])
     for j in range(c):
         n = nav_gain[j]
         b1 = b1_per_s[j]
@@ -230,9 +263,9 @@ def _fly_candidates(
         for i in range(steps):
             t = i * dt_s
             obk = (
-                obs_pos_m[k, 0] + ovk[0] * t,
-                obs_pos_m[k, 1] + ovk[1] * t,
-                obs_pos_m[k, 2] + ovk[2] * t,
+                obs_pos_m[0, k] + ovk[0] * t,
+                obs_pos_m[1, k] + ovk[1] * t,
+                obs_pos_m[2, k] + ovk[2] * t,
             )
             _, psi, _, reached, cmd = law_state_1(g, n, b0_rad, b1, t, own, obk, ovk)
             if reached and math.isnan(reach_t[j]):
@@ -268,13 +301,7 @@ def _fly_candidates(
             vel = vel_next
             own = (own[0] + vel[0] * dt_s, own[1] + vel[1] * dt_s, own[2] + vel[2] * dt_s)
             t_next = t + dt_s
-            for m in range(obs_pos_m.shape[0]):
-                d = (
-                    own[0] - (obs_pos_m[m, 0] + obs_vel_m_s[m, 0] * t_next),
-                    own[1] - (obs_pos_m[m, 1] + obs_vel_m_s[m, 1] * t_next),
-                    own[2] - (obs_pos_m[m, 2] + obs_vel_m_s[m, 2] * t_next),
-                )
-                clear = _nan_min(clear, norm3(d) - radius_m[m])
+            clear = _nan_min(clear, _clearance(own, t_next, obs_pos_m, obs_vel_m_s, radius_m, dist))
         peak[j] = pk
         clearance[j] = clear
     return peak, clearance, reach_t, ok_limits
