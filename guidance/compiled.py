@@ -30,6 +30,7 @@ KERNELS = (
     vehicle_model.limit_velocity_rows,
     vehicle_model.limit_acceleration_rows,
     vehicle_model.track_velocity_rows,
+    engagement.law_state_1,
     engagement._law_state_rows,
     synthesis._fly_candidates,
 )
@@ -80,6 +81,7 @@ def warm_up() -> WarmUp:
             aim, np.zeros(3), own_v, rel, obs_v, radius, lim, SynthesisConfig(time_constant_s=tau)
         )
     law_state(aim, 3.0, 0.1, 0.5, 1.0, np.zeros(3), rel[0], obs_v[0])
+    law_state(aim, np.array([3.0]), 0.1, 0.5, 1.0, np.zeros(3), rel[0], obs_v[0])
     limit_velocity(own_v, lim)
     limit_acceleration(np.array([0.0, 1.0, 0.0]), own_v, lim)
     track_velocity(own_v[None, :], own_v[None, :], 0.05, lim, 0.3)

@@ -152,14 +152,34 @@ def law_state(
     own = np.asarray(own_pos_m, dtype=float)
     obs_p = np.asarray(obs_pos_m, dtype=float)
     obs_v = np.asarray(obs_vel_m_s, dtype=float)
+    if n.ndim == 0 and b1.ndim == 0 and own.shape == obs_p.shape == obs_v.shape == (3,):
+        # One ownship, one (N, b1): the avoider's every tick, without the array machinery.
+        theta, psi, rng, reached, cmd = law_state_1(
+            aim_geometry(aim),
+            float(n),
+            float(b0_rad),
+            float(b1),
+            float(t_s),
+            tuple(own.tolist()),
+            tuple(obs_p.tolist()),
+            tuple(obs_v.tolist()),
+        )
+        return LawState(
+            theta_rad=np.float64(theta),
+            psi_cmd_rad=np.float64(psi),
+            range_to_aim_m=np.float64(rng),
+            reached=np.bool_(reached),
+            own_velocity_cmd_m_s=np.array(cmd),
+        )
     shape = np.broadcast_shapes(
         n.shape, b1.shape, own.shape[:-1], obs_p.shape[:-1], obs_v.shape[:-1]
     )
 
     def flat(x: NDArray, tail: tuple[int, ...] = ()) -> NDArray[np.float64]:
         # Fresh C-ordered float64 arrays: the one type the compiled loop is warmed up for.
-        out = np.array(np.broadcast_to(x, shape + tail), dtype=np.float64, order="C")
-        return out.reshape((-1, *tail))
+        if x.shape != shape + tail:
+            x = np.broadcast_to(x, shape + tail)
+        return np.array(x, dtype=np.float64, order="C").reshape((-1, *tail))
 
     theta, psi, rng, reached, cmd = _law_state_rows(
         aim_geometry(aim),

@@ -74,7 +74,9 @@ def model_limits(limits: VehicleLimits) -> ModelLimits:
 def _rows(x: NDArray, shape: tuple[int, ...]) -> NDArray[np.float64]:
     # A fresh C-ordered float64 (M, 3) array: always the one type the compiled functions were
     # compiled (and warmed up) for, never a read-only or strided view that would compile anew.
-    return np.array(np.broadcast_to(x, shape), dtype=np.float64, order="C").reshape(-1, 3)
+    if x.shape != shape:
+        x = np.broadcast_to(x, shape)
+    return np.array(x, dtype=np.float64, order="C").reshape(-1, 3)
 
 
 def limit_acceleration(
@@ -91,9 +93,8 @@ def limit_acceleration(
     return out.reshape(shape)
 
 
-def _check_finite(v: NDArray) -> None:
-    if not np.all(np.isfinite(v)):
-        raise ValueError(f"velocity command {v.tolist()} is not finite")
+def _not_finite(v: NDArray) -> ValueError:
+    return ValueError(f"velocity command {np.asarray(v).tolist()} is not finite")
 
 
 def limit_velocity(vel_m_s: ArrayLike, limits: VehicleLimits) -> NDArray[np.float64]:
@@ -105,8 +106,11 @@ def limit_velocity(vel_m_s: ArrayLike, limits: VehicleLimits) -> NDArray[np.floa
     vector).
     """
     v = np.asarray(vel_m_s, dtype=float)
-    _check_finite(v)
-    return limit_velocity_rows(_rows(v, v.shape), model_limits(limits)).reshape(v.shape)
+    try:
+        out = limit_velocity_rows(_rows(v, v.shape), model_limits(limits))
+    except ValueError:
+        raise _not_finite(v) from None
+    return out.reshape(v.shape)
 
 
 def velocity_within_limits(
@@ -140,15 +144,17 @@ def track_velocity(
     """
     v = np.asarray(vel_m_s, dtype=float)
     cmd = np.asarray(cmd_m_s, dtype=float)
-    _check_finite(cmd)
     shape = np.broadcast_shapes(v.shape, cmd.shape)
-    new_v, accel, want, _ = track_velocity_rows(
-        _rows(v, shape),
-        _rows(cmd, shape),
-        float(dt_s),
-        model_limits(limits),
-        float(time_constant_s),
-    )
+    try:
+        new_v, accel, want, _ = track_velocity_rows(
+            _rows(v, shape),
+            _rows(cmd, shape),
+            float(dt_s),
+            model_limits(limits),
+            float(time_constant_s),
+        )
+    except ValueError:
+        raise _not_finite(cmd) from None
     return new_v.reshape(shape), accel.reshape(shape), want.reshape(shape)
 
 

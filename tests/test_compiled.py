@@ -228,6 +228,7 @@ def test_warm_up_compiles_every_kernel_the_service_calls():
 
 def test_a_cold_cache_compiles_once_and_the_next_process_loads_it(tmp_path):
     cold = _run(tmp_path)
-    assert cold["first"] == [0, 5]  # nothing loaded, every kernel compiled (and cached)
+    kernels = len(cold["before"])
+    assert cold["first"] == [0, kernels]  # nothing loaded, every kernel compiled (and cached)
     warm = _run(tmp_path)
-    assert warm["first"] == [5, 0]
+    assert warm["first"] == [kernels, 0]
