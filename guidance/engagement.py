@@ -117,6 +117,7 @@ def law_state_1(
 
 @njit(cache=True)
 def _law_state_rows(g, nav_gain, b0_rad, b1_per_s, t_s, own, obs_p, obs_v):
+    # law_state_1 on each of M rows: gains and b1 (M,), positions and velocities (M, 3).
     m = nav_gain.shape[0]
     theta = np.empty(m)
     psi = np.empty(m)

@@ -130,6 +130,7 @@ def row(x: NDArray[np.float64], i: int) -> Vec3:
 
 @njit(cache=True)
 def set_row(x: NDArray[np.float64], i: int, v: Vec3) -> None:
+    """Write a 3-vector into row ``i`` of an (M, 3) array."""
     x[i, 0], x[i, 1], x[i, 2] = v[0], v[1], v[2]
 
 
