@@ -1,4 +1,5 @@
-"""Pure guidance maths for the minimum-angle-shift avoidance law: numpy only, no I/O.
+"""Pure guidance maths for the minimum-angle-shift avoidance law: numpy, with the hot loops
+(the vehicle model, eq 13, the parameter synthesis's prediction) compiled by numba; no I/O.
 
 Conventions used throughout the package:
 

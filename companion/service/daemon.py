@@ -26,6 +26,7 @@ from companion.service.link import Link
 from companion.service.logs import log_event
 from companion.service.recorder import RotatingTlog
 from companion.service.sdnotify import Notifier
+from guidance.compiled import warm_up
 
 log = logging.getLogger("angleshift.daemon")
 
@@ -285,6 +286,9 @@ class Daemon:
     async def run(self, stop: asyncio.Event) -> None:
         """Run until ``stop`` is set; then hand back and return."""
         log_event(log, "starting", url=self.config.connection.url)
+        # The compiled guidance is loaded (or compiled, on a cold cache) now, before READY,
+        # never inside the first take-over.
+        log_event(log, "compiled", what=str(warm_up()))
         with contextlib.suppress(_Shutdown):
             try:
                 async with asyncio.TaskGroup() as tg:

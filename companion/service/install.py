@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import pwd
 import shutil
 import subprocess
@@ -47,6 +48,28 @@ def _hidden(path: Path) -> str | None:
     return None
 
 
+def _warm_cache(venv: Path, cache: Path) -> str:
+    """Compile the guidance kernels into the unit's CacheDirectory now, so that the service's
+    first start says READY in a fraction of a second instead of compiling for seconds."""
+    cache.mkdir(parents=True, exist_ok=True)
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
+    done = subprocess.run(
+        [
+            str(venv / "bin" / "python"),
+            "-c",
+            "from guidance.compiled import warm_up; print(warm_up())",
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    if done.returncode != 0:
+        last = (done.stderr.strip().splitlines() or ["no output"])[-1]
+        raise InstallError(f"compiling the guidance kernels into {cache} failed: {last}")
+    return f"compiled the guidance kernels into {cache} ({done.stdout.strip()})"
+
+
 def install(prefix: Path, user: str | None, use_current_venv: bool) -> list[str]:
     """Install under ``prefix``; returns the lines to print."""
     prefix = prefix.resolve()
@@ -87,6 +110,8 @@ def install(prefix: Path, user: str | None, use_current_venv: bool) -> list[str]
         shutil.copyfile(EXAMPLE, config)
         config.chmod(0o644)
         out.append(f"wrote the example configuration {config} (edit connection.url)")
+    cache = prefix / "var/cache/angleshift"
+    out.append(_warm_cache(venv, cache))
     unit = prefix / "etc/systemd/system/angleshift.service"
     unit.parent.mkdir(parents=True, exist_ok=True)
     unit.write_text(render_unit(executable, config, user))
