@@ -38,14 +38,15 @@ class LawState:
 
 class AimGeometry(NamedTuple):
     """What eq 13 needs of an :class:`~guidance.aim.AimPoint`, as the compiled code takes it:
-    the plane's axes e1, e2 (NED unit 3-vectors), B's offset from the binding intruder (NED m),
-    the relative velocity's out-of-plane part (NED m/s), theta0 (rad), r_Bu0 (m) and the
-    in-plane relative speed (m/s)."""
+    the plane's axes e1, e2, e3 (NED unit 3-vectors), B's offset from the binding intruder (NED
+    m), the ownship's own velocity out of the plane, held through the engagement (NED m/s),
+    theta0 (rad), r_Bu0 (m) and the in-plane relative speed (m/s)."""
 
     e1: Vec3
     e2: Vec3
+    e3: Vec3
     aim_offset_m: Vec3
-    rel_vel_out_of_plane_m_s: Vec3
+    own_vel_out_of_plane_m_s: Vec3
     theta0_rad: float
     range_to_aim_m: float
     rel_speed_m_s: float
@@ -58,14 +59,17 @@ def aim_geometry(aim: AimPoint) -> AimGeometry:
         a = np.asarray(x, dtype=float)
         return (float(a[0]), float(a[1]), float(a[2]))
 
+    e3 = np.asarray(aim.basis.e3, dtype=float)
+    after = np.asarray(aim.own_velocity_after_m_s, dtype=float)
     return AimGeometry(
-        vec(aim.basis.e1),
-        vec(aim.basis.e2),
-        vec(aim.aim_offset_m),
-        vec(aim.rel_vel_out_of_plane_m_s),
-        float(aim.theta0_rad),
-        float(aim.range_to_aim_m),
-        float(aim.rel_speed_in_plane_m_s),
+        e1=vec(aim.basis.e1),
+        e2=vec(aim.basis.e2),
+        e3=vec(e3),
+        aim_offset_m=vec(aim.aim_offset_m),
+        own_vel_out_of_plane_m_s=vec(float(after @ e3) * e3),
+        theta0_rad=float(aim.theta0_rad),
+        range_to_aim_m=float(aim.range_to_aim_m),
+        rel_speed_m_s=float(aim.rel_speed_in_plane_m_s),
     )
 
 
@@ -106,11 +110,15 @@ def law_state_1(
         psi = g.theta0_rad + nav_gain * delta + b0_rad * math.exp(-b1_per_s * t_s)
     x = math.cos(psi) * g.rel_speed_m_s
     y = math.sin(psi) * g.rel_speed_m_s
-    # eq 27-28 integrated: v_uav = v_rel + v_obs.
+    # eq 27-28 integrated in the avoidance plane: v_uav = v_rel + v_obs there. Out of the plane
+    # the ownship keeps its own velocity: the law steers nothing there, so the intruder's
+    # out-of-plane motion (in the horizontal plane, its climb rate: the noisiest thing ADS-B
+    # reports) must not move the ownship. With a steady intruder this is the same command.
+    o = dot3(obs_vel_m_s, g.e3)
     cmd = (
-        x * g.e1[0] + y * g.e2[0] + g.rel_vel_out_of_plane_m_s[0] + obs_vel_m_s[0],
-        x * g.e1[1] + y * g.e2[1] + g.rel_vel_out_of_plane_m_s[1] + obs_vel_m_s[1],
-        x * g.e1[2] + y * g.e2[2] + g.rel_vel_out_of_plane_m_s[2] + obs_vel_m_s[2],
+        x * g.e1[0] + y * g.e2[0] + obs_vel_m_s[0] - o * g.e3[0] + g.own_vel_out_of_plane_m_s[0],
+        x * g.e1[1] + y * g.e2[1] + obs_vel_m_s[1] - o * g.e3[1] + g.own_vel_out_of_plane_m_s[1],
+        x * g.e1[2] + y * g.e2[2] + obs_vel_m_s[2] - o * g.e3[2] + g.own_vel_out_of_plane_m_s[2],
     )
     return theta, psi, rng, reached, cmd
 

@@ -91,7 +91,10 @@ def law(aim, n, b0, b1, t, own, obs_p, obs_v):
         psi = th0 + n * delta + b0 * math.exp(-b1 * t)
     speed = aim.rel_speed_in_plane_m_s
     rel = speed * math.cos(psi) * e1 + speed * math.sin(psi) * e2
-    cmd = rel + np.asarray(aim.rel_vel_out_of_plane_m_s) + np.asarray(obs_v)
+    e3 = np.asarray(aim.basis.e3)
+    ov = np.asarray(obs_v)
+    own_oop = float(np.asarray(aim.own_velocity_after_m_s) @ e3) * e3
+    cmd = rel + ov - float(ov @ e3) * e3 + own_oop  # the ownship keeps its out-of-plane motion
     return theta, psi, math.hypot(dx, dy), reached, cmd, (dx, dy)
 
 

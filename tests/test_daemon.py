@@ -273,3 +273,22 @@ def test_safety_defaults_are_named_with_units():
     s = SafetyConfig()
     assert s.state_timeout_s == 0.5 and s.track_timeout_s == 5.0 and s.heartbeat_timeout_s == 3
     assert not s.retake_after_pilot_override
+
+
+async def test_noisy_intruder_climb_rates_do_not_move_the_vehicle_vertically():
+    # ADS-B as a SITL gives it: 2 Hz, 20 % dropouts, 5 m position and 0.5 m/s velocity noise.
+    # The intruder flies level; only its reported vertical velocity is noisy. A horizontal
+    # avoidance must keep the vehicle at its altitude (it used to climb 10 m, or dive).
+    noisy = {
+        "rate_hz": 2,
+        "dropout_probability": 0.2,
+        "position_noise_m": 5,
+        "velocity_noise_m_s": 0.5,
+        "seed": 3,
+    }
+    config = mission_north(ENCOUNTERS["head_on"], mock={"traffic": noisy})
+    result = await fly_live(config, speedup=SPEEDUP, duration_s=60)
+    assert result.took_over
+    altitude = -np.array(result.truth.own_pos_m)[:, 2]
+    assert np.abs(altitude - 30.0).max() < 1.0, (altitude.min(), altitude.max())
+    assert np.all(result.separation_m.min(axis=0) >= result.protected_radius_m)
