@@ -13,3 +13,6 @@ Conventions used throughout the package:
 * Side ``+1`` is the tangent at ``los + gamma`` (a right turn in the horizontal NED plane, a dive
   in the vertical plane), side ``-1`` the tangent at ``los - gamma``.
 """
+
+# Before any compiled kernel can load from its cache: flush a cache built from other sources.
+import guidance.compiled  # noqa: F401

@@ -5,12 +5,20 @@ cache (milliseconds): either way not something to do inside the decision loop. T
 calls :func:`warm_up` at start, before it reports READY. The cache is written next to the
 modules when that is writable, or where ``NUMBA_CACHE_DIR`` says (the systemd unit points it
 at its CacheDirectory, since the installed package is read-only there).
+
+numba keys a cached kernel on its own source file only: a kernel that inlines a function from
+another module (the synthesis inlines eq 13 and the vehicle model) would load stale machine
+code after that other module changed, an upgrade included. So the kernels' caches carry a
+stamp of every compiled module's source, checked when this module is imported (the guidance
+package imports it first), and flushed when it differs.
 """
 
 from __future__ import annotations
 
+import hashlib
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -35,6 +43,46 @@ KERNELS = (
     synthesis._fly_candidates,
 )
 """Every compiled function called from Python (the scalar ones are compiled into these)."""
+
+COMPILED_MODULES = (vehicle_model, engagement, synthesis)
+"""The modules whose compiled functions the kernels inline: their sources stamp the cache."""
+
+STAMP_NAME = "angleshift-kernels.stamp"
+
+
+def sources_stamp() -> str:
+    """A digest of the compiled modules' sources and of numba's version."""
+    import numba
+
+    h = hashlib.sha256(numba.__version__.encode())
+    for module in COMPILED_MODULES:
+        h.update(Path(module.__file__ or "").read_bytes())
+    return h.hexdigest()
+
+
+def flush_stale_caches() -> int:
+    """Flush the kernels' caches wherever their stamp is not this source's; returns how many
+    cache directories were flushed. Never raises: a cache it cannot write is left to numba."""
+    stamp = sources_stamp()
+    dirs: dict[Path, list] = {}
+    for kernel in KERNELS:
+        path = getattr(getattr(kernel, "_cache", None), "_cache_path", None)
+        if path:
+            dirs.setdefault(Path(path), []).append(kernel)
+    flushed = 0
+    for path, kernels in dirs.items():
+        stamp_file = path / STAMP_NAME
+        try:
+            if stamp_file.exists() and stamp_file.read_text() == stamp:
+                continue
+            for kernel in kernels:
+                kernel._cache.flush()
+            path.mkdir(parents=True, exist_ok=True)
+            stamp_file.write_text(stamp)
+            flushed += 1
+        except OSError:
+            continue
+    return flushed
 
 
 @dataclass(frozen=True)
@@ -93,3 +141,6 @@ def warm_up() -> WarmUp:
         loaded=hits - hits0,
         compiled=misses - misses0,
     )
+
+
+flush_stale_caches()
