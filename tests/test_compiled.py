@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from guidance import compiled
 from guidance.aim import Plane, choose_aim_point
 from guidance.engagement import law_state
 from guidance.kinematics import normal_acceleration_m_s2
@@ -179,6 +180,7 @@ def test_a_nan_track_never_passes_for_a_prediction():
 EXERCISE = """
 import json, numpy as np
 from guidance import compiled
+from guidance import compiled
 from guidance.aim import Plane, choose_aim_point
 from guidance.engagement import law_state
 from guidance.limits import VehicleLimits, limit_acceleration, limit_velocity, shape_command
@@ -232,3 +234,15 @@ def test_a_cold_cache_compiles_once_and_the_next_process_loads_it(tmp_path):
     assert cold["first"] == [0, kernels]  # nothing loaded, every kernel compiled (and cached)
     warm = _run(tmp_path)
     assert warm["first"] == [kernels, 0]
+
+
+def test_a_cache_built_from_other_sources_is_flushed_not_loaded(tmp_path):
+    _run(tmp_path)  # a warm cache
+    stamps = list(tmp_path.rglob(compiled.STAMP_NAME))
+    assert stamps, "no stamp written beside the cache"
+    for stamp in stamps:
+        stamp.write_text("sources of another version")  # as after an upgrade
+    stale = _run(tmp_path)
+    kernels = len(stale["before"])
+    assert stale["first"] == [0, kernels]  # recompiled from these sources, none loaded
+    assert all(s.read_text() == compiled.sources_stamp() for s in stamps)
