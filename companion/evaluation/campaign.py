@@ -175,7 +175,7 @@ def load_campaign(target: str) -> Campaign:
     if not path.exists() and target in presets():
         path = presets()[target]
     hint = f" (or use a preset: {', '.join(presets())})"
-    data = read_yaml(path, "campaign", CampaignError, hint)
+    data = read_yaml(path, CampaignError, hint)
     try:
         return campaign_from_dict(data, default_name=path.stem)
     except CampaignError as exc:

@@ -27,7 +27,7 @@ def load_scenario(target: str) -> Scenario:
     if not path.exists() and target in builtin_scenarios():
         path = builtin_scenarios()[target]
     known = ", ".join([*PAPER_CASES, *builtin_scenarios()])
-    data = read_yaml(path, "scenario", ScenarioError, f" (or use a built-in one: {known})")
+    data = read_yaml(path, ScenarioError, f" (or use a built-in one: {known})")
     if not isinstance(data, dict):
         raise ScenarioError(f"scenario {target!r}: must be a YAML mapping of scenario keys")
     try:

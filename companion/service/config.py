@@ -374,7 +374,7 @@ def load_config(path: str | Path | None) -> CompanionConfig:
     if path is None:
         return CompanionConfig()
     p = Path(path)
-    data = read_yaml(p, "config", ConfigError)
+    data = read_yaml(p, ConfigError)
     try:
         return config_from_dict(data)
     except ConfigError as exc:
