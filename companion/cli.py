@@ -57,10 +57,10 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _check_config(args: argparse.Namespace) -> int:
-    from companion.service.config import ConfigError, load_config
+    from companion.service.config import ConfigError, check_config
 
     try:
-        cfg = load_config(args.file)
+        cfg = check_config(args.file)
     except ConfigError as exc:
         print(f"angleshift check-config: {exc}", file=sys.stderr)
         return 2

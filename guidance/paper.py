@@ -67,6 +67,7 @@ def paper_2d() -> Scenario:
         avoidance=AvoidanceSettings(
             separation_margin_m=0.0,
             alert_horizon_s=math.inf,
+            alert_confirm_s=0.0,  # the paper's law starts at t0, the first tick
             fixed_nav_gain=4.0,
             fixed_b1_per_s=0.15,
             # The paper turns counter-clockwise in its frame: a left turn (side -1) in NED.
@@ -93,6 +94,7 @@ def paper_3d() -> Scenario:
         avoidance=AvoidanceSettings(
             separation_margin_m=0.0,
             alert_horizon_s=math.inf,
+            alert_confirm_s=0.0,  # the paper's law starts at t0, the first tick
             fixed_nav_gain=4.0,
             fixed_b1_per_s=0.09,
             # sigma_1 = pi/4 - asin(2 R_P / R0): clockwise in the paper's frame, right in NED.

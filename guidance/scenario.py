@@ -48,18 +48,25 @@ class Body:
 
 @dataclass(frozen=True)
 class AvoidanceSettings:
-    """How the simulated ownship avoids."""
+    """How the simulated ownship avoids: a file's ``avoidance:`` section (the same keys and
+    defaults as the service's) and a scenario's ``law:`` section (the law flown as given)."""
 
-    separation_margin_m: float = 5.0
+    separation_margin_m: float = 10.0
     """Added to the protected radius for the circle whose tangent is flown."""
     alert_horizon_s: float = 30.0
     """Conflicts further ahead in time than this are not yet threats."""
-    alert_confirm_s: float = 0.0
+    alert_confirm_s: float = 0.5
     """A threat must last this long before the vehicle is taken."""
+    clear_hysteresis_s: float = 2.0
+    """A threat must be gone this long before it is released."""
+    replan_velocity_tolerance_m_s: float = 1.5
+    """An intruder changing its velocity by more is planned for again."""
     allow_vertical: bool = False
     """Also consider the vertical-plane tangent and take it when it needs the smaller shift."""
     tie_side: int = 1
     """Side taken when both tangents need the same shift: +1 right (rules of the air), -1 left."""
+    recover_load_fraction: float = 0.5
+    """Turning back toward the course uses this share of the load-factor limit."""
     fixed_nav_gain: float | None = None
     """With fixed_b1_per_s: fly these parameters as given (the paper's cases) instead of
     synthesising them."""

@@ -212,6 +212,6 @@ def test_a_bad_config_at_start_is_one_line_and_exit_2(tmp_path):
     )
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [
-        f"angleshift run: {bad}: config: 'signing.require_signed_commands' = true needs "
-        "'signing.key_file'"
+        f"angleshift run: {bad}: 'signing.require_signed_commands' = true: needs "
+        "'signing.key_file' (the key to check)"
     ]

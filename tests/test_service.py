@@ -92,17 +92,77 @@ def test_example_config_is_valid_and_bad_keys_are_named(tmp_path):
     cfg = load_config(ROOT / "systemd/angleshift.yaml")
     assert cfg.limits.max_load_factor_g == 0.5 and cfg.connection.component_id == 191
     for body, message in (
-        ({"safety": {"state_timeout": 1}}, "unknown key 'safety.state_timeout'"),
-        ({"limits": {"max_load_factor_g": -2}}, "'limits.max_load_factor_g' = -2: must be > 0"),
-        ({"vehicle": {"frame": "heli"}}, "'vehicle.frame' = 'heli': must be one of"),
-        ({"connection": {"component_id": 300}}, "'connection.component_id' = 300: must be 1..255"),
-        ({"traffic": {"ownship_icao": "zz"}}, "'traffic.ownship_icao' = 'zz'"),
-        ({"radio": {}}, "unknown section 'radio'"),
-        ({"connection": {"url": "udp:14540"}}, "'connection.url' = 'udp:14540': expected"),
-        ({"connection": {"url": "serial:/dev/ttyS0"}}, "scheme 'serial'"),
+        (
+            {"safety": {"state_timeout": 1}},
+            "unknown key 'safety.state_timeout' (did you mean 'safety.state_timeout_s'? allowed: "
+            "state_timeout_s, heartbeat_timeout_s, track_timeout_s, max_tracks, "
+            "max_track_range_m, max_track_speed_m_s, retake_after_pilot_override, "
+            "takeover_timeout_s, excluded_modes)",
+        ),
+        (
+            {"limits": {"max_load_factor_g": -2}},
+            "'limits.max_load_factor_g' = -2: must be a number from 0.05 to 10 (g)",
+        ),
+        (
+            {"vehicle": {"frame": "heli"}},
+            "'vehicle.frame' = 'heli': must be one of multirotor, fixed_wing",
+        ),
+        (
+            {"connection": {"component_id": 300}},
+            "'connection.component_id' = 300: must be a whole number from 1 to 255",
+        ),
+        (
+            {"connection": {"heartbeat_rate_hz": 1.0e300}},
+            "'connection.heartbeat_rate_hz' = 1e+300: must be a number from 0.1 to 10 (Hz)",
+        ),
+        (
+            {"safety": {"state_timeout_s": 1.0e300}},
+            "'safety.state_timeout_s' = 1e+300: must be a number from 0.05 to 5 (s)",
+        ),
+        (
+            {"connection": {"system_id": True}},
+            "'connection.system_id' = true: must be a whole number from 1 to 255",
+        ),
+        (
+            {"connection": {"setpoint_rate_hz": "20"}},
+            "'connection.setpoint_rate_hz' = '20': must be a number from 1 to 100 (Hz)",
+        ),
+        (
+            {"traffic": {"ownship_icao": "zz"}},
+            "'traffic.ownship_icao' = 'zz': must be a 24-bit ICAO address (1 to 0xFFFFFF, "
+            "e.g. 0x4CA1E2)",
+        ),
+        (
+            {"radio": {}},
+            "unknown section 'radio' (allowed: connection, vehicle, limits, avoidance, safety, "
+            "traffic, logging, recording, signing)",
+        ),
+        (
+            {"connection": {"url": "udp:14540"}},
+            "'connection.url' = 'udp:14540': expected SCHEME:HOST:PORT, e.g. udpin:127.0.0.1:14540",
+        ),
+        (
+            {"connection": {"url": "serial:/dev/ttyS0"}},
+            "'connection.url' = 'serial:/dev/ttyS0': scheme 'serial': use one of udpin, udpout, "
+            "udp, udpbcast, tcp, tcpin, or a /dev/ path",
+        ),
+        (
+            {"signing": {"key_file": "/etc/angle\x00shift.key"}},
+            "'signing.key_file' = '/etc/angle\\x00shift.key': must be a file path without NUL or "
+            "control characters",
+        ),
+        (
+            {"vehicle": {"frame": "fixed_wing"}},
+            "'limits.min_speed_m_s' = 0.0: a fixed_wing needs its minimum airspeed: above 0 (m/s)",
+        ),
+        (
+            {"limits": {"min_speed_m_s": 14}},
+            "'limits.min_speed_m_s' = 14: must be below max_speed_m_s = 12 (m/s)",
+        ),
     ):
-        with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        with pytest.raises(ConfigError) as info:
             config_from_dict(body)
+        assert str(info.value) == f"config: {message}"
     bad = tmp_path / "bad.yaml"
     bad.write_text("limits: {max_speed_m_s: fast}\n")
     proc = subprocess.run(
@@ -112,7 +172,10 @@ def test_example_config_is_valid_and_bad_keys_are_named(tmp_path):
         check=False,
     )
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
-    assert "'limits.max_speed_m_s' = 'fast': must be a finite number" in proc.stderr
+    assert proc.stderr == (
+        f"angleshift check-config: {bad}: 'limits.max_speed_m_s' = 'fast': must be a number "
+        "from 0.1 to 600 (m/s)\n"
+    )
     run = subprocess.run(
         [sys.executable, "-m", "companion.cli", "run", "--connect", "bogus:url"],
         capture_output=True,

@@ -35,6 +35,8 @@ def encounter(t_cpa, miss, speed, heading, own_speed=10.0, radius=(5.0, 10.0), *
 
 
 def scenario(intruders, own, duration=60.0, tau=0.3, **avoid):
+    # A 5 m margin, and the vehicle taken on the first tick a threat is seen.
+    avoid = {"separation_margin_m": 5.0, "alert_confirm_s": 0.0, **avoid}
     return Scenario(
         name="t",
         duration_s=duration,

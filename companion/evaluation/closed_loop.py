@@ -11,6 +11,7 @@ from numpy.typing import NDArray
 from companion.core.avoider import Action, AvoiderState, Decision, State, step
 from companion.core.scene import Ownship, Scene, TrackSource, VehicleStatus
 from companion.core.settings import AvoiderConfig
+from companion.schema import mapping
 from guidance.scenario import Scenario
 from guidance.sim import ControlOutput, SimResult, simulate
 
@@ -19,25 +20,12 @@ COMPANION_MODE = "OFFBOARD"
 
 
 def avoider_config(scenario: Scenario) -> AvoiderConfig:
-    """The avoider configuration a scenario file describes."""
-    a = scenario.avoidance
+    """The avoider's settings a scenario describes (``companion.schema.mapping``, as for the
+    service)."""
     # The implied acceleration of a setpoint is judged through the vehicle's response; a
     # dead-beat vehicle responds within one step.
     tau = max(scenario.velocity_time_constant_s, scenario.step_s)
-    return AvoiderConfig(
-        limits=scenario.limits,
-        separation_margin_m=a.separation_margin_m,
-        alert_horizon_s=a.alert_horizon_s,
-        alert_confirm_s=a.alert_confirm_s,
-        allow_vertical=a.allow_vertical,
-        tie_side=a.tie_side,
-        velocity_time_constant_s=tau,
-        resume=a.resume,
-        fixed_nav_gain=a.fixed_nav_gain,
-        fixed_b1_per_s=a.fixed_b1_per_s,
-        fixed_side=a.fixed_side,
-        synthesis=a.synthesis,
-    )
+    return mapping.avoider_config(scenario.avoidance, scenario.limits, velocity_time_constant_s=tau)
 
 
 @dataclass

@@ -1,0 +1,152 @@
+"""The files' values onto what the sans-I/O core decides with: one function per target type.
+
+Every file kind comes through here: the service configuration (:func:`core_config`), a
+scenario and a campaign's encounters (``companion.evaluation.closed_loop.avoider_config``
+calls :func:`avoider_config`), so that a key means the same to the avoider whichever file
+set it.
+"""
+
+from __future__ import annotations
+
+import math
+
+from companion.core.clock import ClockSettings
+from companion.core.ingest import IngestSettings
+from companion.core.pipeline import CoreConfig, VehicleSettings
+from companion.core.session import SessionSettings
+from companion.core.settings import AvoiderConfig
+from companion.core.world import WorldSettings
+from companion.schema.sections import TIE_SIDES, AvoidanceSection
+from companion.schema.service import CompanionConfig, SafetyConfig
+from guidance.limits import VehicleLimits
+from guidance.scenario import AvoidanceSettings
+
+
+def avoidance_settings(
+    section: AvoidanceSection,
+    *,
+    nav_gain: float | None = None,
+    b1_per_s: float | None = None,
+    side: str | None = None,
+    resume: bool = True,
+) -> AvoidanceSettings:
+    """How the ownship avoids, from an ``avoidance:`` section and (a scenario's ``law:``) the
+    law's parameters fixed as given: N, b1 (1/s), the side (right, left) and whether the
+    cruise velocity is resumed once clear."""
+    return AvoidanceSettings(
+        separation_margin_m=section.separation_margin_m,
+        alert_horizon_s=section.alert_horizon_s,
+        alert_confirm_s=section.alert_confirm_s,
+        clear_hysteresis_s=section.clear_hysteresis_s,
+        replan_velocity_tolerance_m_s=section.replan_velocity_tolerance_m_s,
+        allow_vertical=section.allow_vertical,
+        tie_side=TIE_SIDES[section.tie_break],
+        recover_load_fraction=section.recover_load_fraction,
+        fixed_nav_gain=nav_gain,
+        fixed_b1_per_s=b1_per_s,
+        fixed_side=None if side is None else TIE_SIDES[side],
+        resume=resume,
+    )
+
+
+def avoider_config(
+    avoidance: AvoidanceSettings,
+    limits: VehicleLimits,
+    *,
+    velocity_time_constant_s: float,
+    safety: SafetyConfig | None = None,
+) -> AvoiderConfig:
+    """The avoider's settings: how it avoids, what the airframe can fly, the autopilot's
+    velocity response (s) and, for the service, its ``safety:`` section (a simulation has no
+    stale data, pilot or excluded mode: the core's defaults)."""
+    stops = {}
+    if safety is not None:
+        stops = dict(
+            state_timeout_s=safety.state_timeout_s,
+            retake_after_pilot_override=safety.retake_after_pilot_override,
+            excluded_modes=tuple(safety.excluded_modes),
+            takeover_timeout_s=safety.takeover_timeout_s,
+        )
+    a = avoidance
+    return AvoiderConfig(
+        limits=limits,
+        separation_margin_m=a.separation_margin_m,
+        alert_horizon_s=a.alert_horizon_s,
+        alert_confirm_s=a.alert_confirm_s,
+        clear_hysteresis_s=a.clear_hysteresis_s,
+        replan_velocity_tolerance_m_s=a.replan_velocity_tolerance_m_s,
+        allow_vertical=a.allow_vertical,
+        tie_side=a.tie_side,
+        velocity_time_constant_s=velocity_time_constant_s,
+        recover_load_fraction=a.recover_load_fraction,
+        resume=a.resume,
+        fixed_nav_gain=a.fixed_nav_gain,
+        fixed_b1_per_s=a.fixed_b1_per_s,
+        fixed_side=a.fixed_side,
+        synthesis=a.synthesis,
+        **stops,
+    )
+
+
+def world_settings(cfg: CompanionConfig) -> WorldSettings:
+    """The track table's settings from a service configuration."""
+    s = cfg.safety
+    return WorldSettings(
+        ownship_radius_m=cfg.vehicle.radius_m,
+        intruder_radius_m=cfg.avoidance.intruder_radius_m,
+        track_timeout_s=s.track_timeout_s,
+        heartbeat_timeout_s=s.heartbeat_timeout_s,
+        max_tracks=s.max_tracks,
+        max_track_range_m=s.max_track_range_m,
+    )
+
+
+def ingest_settings(cfg: CompanionConfig) -> IngestSettings:
+    """What ingest accepts, from a service configuration."""
+    return IngestSettings(
+        target_system=cfg.connection.target_system,
+        ownship_icao=cfg.traffic.ownship_icao,
+        max_track_speed_m_s=cfg.safety.max_track_speed_m_s,
+    )
+
+
+def session_settings(cfg: CompanionConfig) -> SessionSettings:
+    """The handshake's and the pacing's settings, from a service configuration."""
+    c, v = cfg.connection, cfg.vehicle
+    return SessionSettings(
+        setpoint_rate_hz=c.setpoint_rate_hz,
+        status_text=cfg.logging.status_text,
+        collision_messages=cfg.logging.collision_messages,
+        position_rate_hz=c.position_rate_hz,
+        attitude_rate_hz=c.attitude_rate_hz,
+        limits=cfg.limits,
+        max_bank_rad=math.radians(v.max_bank_deg),
+        velocity_time_constant_s=v.velocity_time_constant_s,
+    )
+
+
+def vehicle_settings(cfg: CompanionConfig) -> VehicleSettings:
+    """The airframe and autopilot kind, from a service configuration."""
+    return VehicleSettings(frame=cfg.vehicle.frame, flavour=cfg.vehicle.flavour)
+
+
+def service_avoider_config(cfg: CompanionConfig) -> AvoiderConfig:
+    """The avoider's settings from a service configuration (through :func:`avoider_config`)."""
+    return avoider_config(
+        avoidance_settings(cfg.avoidance),
+        cfg.limits,
+        velocity_time_constant_s=cfg.vehicle.velocity_time_constant_s,
+        safety=cfg.safety,
+    )
+
+
+def core_config(cfg: CompanionConfig) -> CoreConfig:
+    """The sans-I/O core's settings from a service configuration."""
+    return CoreConfig(
+        avoider=service_avoider_config(cfg),
+        world=world_settings(cfg),
+        ingest=ingest_settings(cfg),
+        session=session_settings(cfg),
+        clock=ClockSettings(),
+        vehicle=vehicle_settings(cfg),
+    )
