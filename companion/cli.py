@@ -14,7 +14,7 @@ def _simulate(args: argparse.Namespace) -> int:
     from companion.evaluation.closed_loop import fly
     from companion.offline.scenario_file import load_scenario
     from companion.offline.simreport import format_table, summarise
-    from guidance.scenario import ScenarioError
+    from companion.schema.scenario import ScenarioError
 
     try:
         scenario = load_scenario(args.scenario)
@@ -43,7 +43,7 @@ def _demo(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from companion.offline.demo import run_demo, table
-    from guidance.scenario import ScenarioError
+    from companion.schema.scenario import ScenarioError
 
     try:
         s = asyncio.run(run_demo(args.flavour, args.scenario, args.speedup, Path(args.out)))
@@ -149,6 +149,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     import time
 
     from companion.evaluation.campaign import LOGICS, CampaignError, load_campaign
+    from companion.evaluation.encounters import EncounterModelError
     from companion.evaluation.evaluate import (
         ProgressBar,
         format_table,
@@ -204,7 +205,7 @@ def _evaluate(args: argparse.Namespace) -> int:
                 progress=bar,
             )
             where = f"{args.workers or 'all'} local worker(s)"
-    except (RuntimeError, OSError) as exc:
+    except (RuntimeError, OSError, EncounterModelError) as exc:
         print(f"angleshift evaluate: {exc}", file=sys.stderr)
         return 2
     elapsed = time.perf_counter() - start

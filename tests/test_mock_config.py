@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from companion.offline.live import daemon_config_for
-from guidance.scenario import ScenarioError
+from companion.schema.scenario import ScenarioError
 from sitl_mock import MockConfigError, mock_config_from_dict
 from sitl_mock.modes import Flavour, Frame
 from sitl_mock.scenarios import load_mock_config

@@ -13,9 +13,8 @@ own decision code (``companion.core.avoider.step``) in
 
 from __future__ import annotations
 
-import math
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, fields, replace
+from collections.abc import Sequence
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -27,12 +26,12 @@ from companion.evaluation.closed_loop import SimAutopilot, avoider_config
 from companion.evaluation.encounters import (
     Encounter,
     EncounterModel,
-    EncounterModelError,
     draw_encounter,
-    encounter_model_from_dict,
+    encounter_model,
 )
 from companion.evaluation.metrics import RunMetrics, Volume, run_metrics
-from companion.schema.yamlfile import read_yaml
+from companion.schema.campaign import CampaignError, parse_campaign
+from companion.schema.yamlfile import file_label, read_yaml
 from guidance.sim import simulate_batch
 
 LOGICS = ("unequipped", "perpendicular", "plain_pn", "greedy_vo", "paper", "angleshift")
@@ -44,30 +43,26 @@ AVOIDER_LOGICS = {
     "angleshift": Logic.ANGLESHIFT,
 }
 PRESET_DIR = Path(__file__).with_name("campaigns")
-RISK_VOLUMES = ("standard", "small_uas")
-
-
-class CampaignError(ValueError):
-    """A campaign file that cannot be run, with the key at fault in its message."""
 
 
 @dataclass(frozen=True)
 class BaselineSettings:
-    """How the compared logics are set up. Units in the names."""
+    """How the compared logics are set up (a campaign file's ``baselines:``; the keys' defaults
+    and bounds are in ``companion.schema.campaign``). Units in the names."""
 
-    separation_margin_m: float = 0.0
+    separation_margin_m: float
     """Margin of paper, plain_pn and greedy_vo: 0, the protected circle itself, as the paper
     flies it (the margin is part of what angleshift adds)."""
-    nav_gain: float = 4.0
+    nav_gain: float
     """N of paper and plain_pn (the paper's cases use 4)."""
-    fail_distance_xy_m: float | None = None
-    """perpendicular's horizontal fail distance; default the protected radius plus
+    fail_distance_xy_m: float | None
+    """perpendicular's horizontal fail distance; None: the protected radius plus
     angleshift's margin."""
-    fail_distance_z_m: float | None = None
-    """perpendicular's vertical fail distance; default as the horizontal one."""
-    fail_time_s: float | None = None
-    """perpendicular's look-ahead; default angleshift's alert horizon."""
-    recovery_s: float = 2.0
+    fail_distance_z_m: float | None
+    """perpendicular's vertical fail distance; None: as the horizontal one."""
+    fail_time_s: float | None
+    """perpendicular's look-ahead; None: angleshift's alert horizon."""
+    recovery_s: float
     """perpendicular resumes the mission after this long without a threat."""
 
 
@@ -76,11 +71,11 @@ class Campaign:
     """Everything a campaign is run with."""
 
     model: EncounterModel
-    small_uas_nmac: Volume = field(default_factory=lambda: Volume(10.0, 5.0))
-    risk_volume: str = "standard"
-    """Which NMAC volume the risk ratio counts: the standard 500 ft / 100 ft or the small-UAS
-    one."""
-    baselines: BaselineSettings = field(default_factory=BaselineSettings)
+    small_uas_nmac: Volume
+    risk_volume: str
+    """Which NMAC volume the risk ratio counts: ``standard`` (500 ft / 100 ft) or
+    ``small_uas``."""
+    baselines: BaselineSettings
 
     @property
     def name(self) -> str:
@@ -102,84 +97,36 @@ def presets() -> dict[str, Path]:
     return {p.stem: p for p in sorted(PRESET_DIR.glob("*.yaml"))}
 
 
-def _positive(section: Mapping, where: str, key: str, default, allow_zero=False):
-    value = section.get(key, default)
-    if value is None:
-        return None
-    ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-    if not ok or value < 0 or (value == 0 and not allow_zero):
-        must = ">= 0" if allow_zero else "> 0"
-        raise CampaignError(f"campaign: '{where}.{key}' = {value!r}: must be a number {must}")
-    return float(value)
-
-
-def _section(data: Mapping, key: str, allowed: set[str]) -> Mapping:
-    section = data.get(key) or {}
-    if not isinstance(section, Mapping):
-        raise CampaignError(f"campaign: '{key}' = {section!r}: must be a mapping")
-    for k in section:
-        if k not in allowed:
-            raise CampaignError(
-                f"campaign: unknown key '{key}.{k}' (allowed: {', '.join(sorted(allowed))})"
-            )
-    return section
-
-
-def campaign_from_dict(data: Mapping[str, Any], default_name: str = "campaign") -> Campaign:
-    """Validate a parsed campaign document; raises CampaignError naming the key and the fix."""
-    if not isinstance(data, Mapping):
-        raise CampaignError(f"campaign: must be a mapping, got {data!r}")
-    metrics = _section(
-        data,
-        "metrics",
-        {"small_uas_nmac_horizontal_m", "small_uas_nmac_vertical_m", "risk_ratio_volume"},
-    )
-    base_keys = {f.name for f in fields(BaselineSettings)}
-    baselines = _section(data, "baselines", base_keys)
-    rest = {k: v for k, v in data.items() if k not in ("metrics", "baselines")}
-    try:
-        model = encounter_model_from_dict(rest, default_name)
-    except EncounterModelError as exc:
-        raise CampaignError(str(exc).replace("encounter model:", "campaign:", 1)) from None
-    volume = metrics.get("risk_ratio_volume", "standard")
-    if volume not in RISK_VOLUMES:
-        raise CampaignError(
-            f"campaign: 'metrics.risk_ratio_volume' = {volume!r}: must be one of "
-            f"{', '.join(RISK_VOLUMES)}"
-        )
-    small = Volume(
-        _positive(metrics, "metrics", "small_uas_nmac_horizontal_m", 10.0),
-        _positive(metrics, "metrics", "small_uas_nmac_vertical_m", 5.0),
-    )
-    defaults = BaselineSettings()
-    settings = BaselineSettings(
-        separation_margin_m=_positive(
-            baselines, "baselines", "separation_margin_m", defaults.separation_margin_m, True
+def campaign_from_dict(
+    data: Any, default_name: str = "campaign", where: str = "campaign"
+) -> Campaign:
+    """The campaign a parsed campaign document (from file ``where``) describes; a bad one
+    raises CampaignError, one line naming the key, its value and what is allowed."""
+    doc = parse_campaign(data, where)
+    m, b = doc.metrics, doc.baselines
+    return Campaign(
+        model=encounter_model(doc, doc.name if doc.name is not None else default_name),
+        small_uas_nmac=Volume(m.small_uas_nmac_horizontal_m, m.small_uas_nmac_vertical_m),
+        risk_volume=m.risk_ratio_volume,
+        baselines=BaselineSettings(
+            separation_margin_m=b.separation_margin_m,
+            nav_gain=b.nav_gain,
+            fail_distance_xy_m=b.fail_distance_xy_m,
+            fail_distance_z_m=b.fail_distance_z_m,
+            fail_time_s=b.fail_time_s,
+            recovery_s=b.recovery_s,
         ),
-        nav_gain=_positive(baselines, "baselines", "nav_gain", defaults.nav_gain),
-        fail_distance_xy_m=_positive(baselines, "baselines", "fail_distance_xy_m", None),
-        fail_distance_z_m=_positive(baselines, "baselines", "fail_distance_z_m", None),
-        fail_time_s=_positive(baselines, "baselines", "fail_time_s", None),
-        recovery_s=_positive(baselines, "baselines", "recovery_s", defaults.recovery_s, True),
     )
-    if settings.nav_gain <= 2.0:
-        raise CampaignError(
-            f"campaign: 'baselines.nav_gain' = {settings.nav_gain}: must be > 2 (section 3.1)"
-        )
-    return Campaign(model=model, small_uas_nmac=small, risk_volume=volume, baselines=settings)
 
 
 def load_campaign(target: str) -> Campaign:
     """A preset name (``small-uas``, ``fast-aircraft``) or a campaign YAML path."""
     path = Path(target)
-    if not path.exists() and target in presets():
+    if target in presets() and not path.exists():
         path = presets()[target]
     hint = f" (or use a preset: {', '.join(presets())})"
     data = read_yaml(path, CampaignError, hint)
-    try:
-        return campaign_from_dict(data, default_name=path.stem)
-    except CampaignError as exc:
-        raise CampaignError(f"{path}: {exc}") from None
+    return campaign_from_dict(data, default_name=path.stem, where=file_label(path))
 
 
 # ----- flying ----------------------------------------------------------------------------
@@ -204,7 +151,7 @@ def controller_for(logic: str, encounter: Encounter, campaign: Campaign):
             velocity_time_constant_s=cfg.velocity_time_constant_s,
         )
     if logic not in AVOIDER_LOGICS:
-        raise CampaignError(f"unknown logic {logic!r} (known: {', '.join(LOGICS)})")
+        raise ValueError(f"unknown logic {logic!r} (known: {', '.join(LOGICS)})")
     kind = AVOIDER_LOGICS[logic]
     if kind is not Logic.ANGLESHIFT:
         cfg = replace(

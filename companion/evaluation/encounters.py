@@ -14,25 +14,18 @@ internally, degrees in the YAML (``*_deg`` keys).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 
+from companion.schema.campaign import CampaignFile
+from companion.schema.mapping import avoidance_settings
 from guidance.limits import VehicleLimits
-from guidance.scenario import (
-    AvoidanceSettings,
-    Body,
-    Scenario,
-    ScenarioError,
-    avoidance_from_dict,
-    limits_from_dict,
-)
+from guidance.scenario import AvoidanceSettings, Body, Scenario
 
 
 class EncounterModelError(ValueError):
-    """An encounter model that cannot be drawn from, with the key at fault in its message."""
+    """An encounter model that cannot be drawn from: the message says which range to widen."""
 
 
 @dataclass(frozen=True)
@@ -48,34 +41,36 @@ class Interval:
 
 @dataclass(frozen=True)
 class EncounterModel:
-    """Ranges every encounter is drawn from. Units in the names."""
+    """Ranges every encounter is drawn from (a campaign file's ``encounter:`` section and its
+    simulator settings; the keys' defaults and bounds are in ``companion.schema.campaign``).
+    Units in the names."""
 
-    name: str = "encounters"
-    step_s: float = 0.1
-    tail_s: float = 15.0
+    name: str
+    step_s: float
+    tail_s: float
     """Flown after the last closest approach, so that the hand-back is seen."""
-    velocity_time_constant_s: float = 0.3
-    intruder_count: tuple[int, int] = (1, 1)
-    ownship_speed_m_s: Interval = Interval(5.0, 15.0)
-    ownship_climb_rate_m_s: Interval = Interval(0.0, 0.0)
-    ownship_heading_rad: Interval = Interval(0.0, 2 * math.pi)
-    intruder_speed_m_s: Interval = Interval(3.0, 20.0)
-    intruder_climb_rate_m_s: Interval = Interval(-2.0, 2.0)
-    relative_heading_rad: Interval = Interval(-math.pi, math.pi)
+    velocity_time_constant_s: float
+    intruder_count: tuple[int, int]
+    ownship_speed_m_s: Interval
+    ownship_climb_rate_m_s: Interval
+    ownship_heading_rad: Interval
+    intruder_speed_m_s: Interval
+    intruder_climb_rate_m_s: Interval
+    relative_heading_rad: Interval
     """Intruder heading minus ownship heading."""
-    horizontal_miss_m: Interval = Interval(0.0, 40.0)
+    horizontal_miss_m: Interval
     """Unequipped horizontal miss distance, unsigned (the side is drawn)."""
-    vertical_miss_m: Interval = Interval(-10.0, 10.0)
+    vertical_miss_m: Interval
     """Unequipped intruder height above the ownship at horizontal closest approach, m."""
-    time_to_cpa_s: Interval = Interval(30.0, 40.0)
-    ownship_radius_m: float = 5.0
-    intruder_radius_m: float = 10.0
-    altitude_m: float = 100.0
-    min_start_range_m: float | None = None
+    time_to_cpa_s: Interval
+    ownship_radius_m: float
+    intruder_radius_m: float
+    altitude_m: float
+    min_start_range_m: float | None
     """An intruder is redrawn if it would start closer than this (a slow overtaker can take
-    TCPA to close from inside the protected radius); default twice the protected radius."""
-    limits: VehicleLimits = field(default_factory=VehicleLimits)
-    avoidance: AvoidanceSettings = field(default_factory=AvoidanceSettings)
+    TCPA to close from inside the protected radius); None: twice the protected radius."""
+    limits: VehicleLimits
+    avoidance: AvoidanceSettings
 
     @property
     def protected_radius_m(self) -> float:
@@ -190,112 +185,38 @@ def draw_encounter(model: EncounterModel, seed: int, index: int) -> Encounter:
     )
 
 
-# ----- the YAML ---------------------------------------------------------------------------
+# ----- from a campaign file ----------------------------------------------------------------
 
-_RANGE_KEYS = {
-    "ownship_speed_m_s": ("ownship_speed_m_s", 1.0, 0.0),
-    "ownship_climb_rate_m_s": ("ownship_climb_rate_m_s", 1.0, None),
-    "ownship_heading_deg": ("ownship_heading_rad", math.pi / 180.0, None),
-    "intruder_speed_m_s": ("intruder_speed_m_s", 1.0, 0.0),
-    "intruder_climb_rate_m_s": ("intruder_climb_rate_m_s", 1.0, None),
-    "relative_heading_deg": ("relative_heading_rad", math.pi / 180.0, None),
-    "horizontal_miss_m": ("horizontal_miss_m", 1.0, 0.0),
-    "vertical_miss_m": ("vertical_miss_m", 1.0, None),
-    "time_to_cpa_s": ("time_to_cpa_s", 1.0, 0.0),
-}
-_SCALAR_KEYS = {"ownship_radius_m", "intruder_radius_m", "altitude_m", "min_start_range_m"}
-_TOP_KEYS = {
-    "name",
-    "step_s",
-    "tail_s",
-    "velocity_time_constant_s",
-    "encounter",
-    "limits",
-    "avoidance",
-}
+_DEG = math.pi / 180.0
 
 
-def _fail(where: str, value: Any, must: str) -> EncounterModelError:
-    return EncounterModelError(f"encounter model: '{where}' = {value!r}: {must}")
+def _interval(pair: tuple[float, float], scale: float = 1.0) -> Interval:
+    return Interval(pair[0] * scale, pair[1] * scale)
 
 
-def _finite(value: Any) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-
-
-def _positive(data: Mapping, key: str, default: float, where: str) -> float:
-    value = data.get(key, default)
-    if not _finite(value) or value <= 0:
-        raise _fail(f"{where}{key}", value, "must be a number > 0")
-    return float(value)
-
-
-def _interval(value: Any, where: str, scale: float, low: float | None) -> Interval:
-    if _finite(value):
-        value = [value, value]
-    if not (isinstance(value, list | tuple) and len(value) == 2 and all(map(_finite, value))):
-        raise _fail(where, value, "must be a number or [low, high]")
-    a, b = float(value[0]), float(value[1])
-    if a > b:
-        raise _fail(where, value, "low must not exceed high")
-    if low is not None and a < low:
-        raise _fail(where, value, f"must be >= {low}")
-    return Interval(a * scale, b * scale)
-
-
-def encounter_model_from_dict(
-    data: Mapping[str, Any], default_name: str = "encounters"
-) -> EncounterModel:
-    """Validate a parsed encounter-model document (the keys a campaign file shares with it);
-    raises :class:`EncounterModelError` naming the key, the value and what is allowed."""
-    if not isinstance(data, Mapping):
-        raise EncounterModelError(f"encounter model: must be a mapping, got {data!r}")
-    for key in data:
-        if key not in _TOP_KEYS:
-            raise EncounterModelError(
-                f"encounter model: unknown key '{key}' (allowed: {', '.join(sorted(_TOP_KEYS))})"
-            )
-    enc = data.get("encounter") or {}
-    if not isinstance(enc, Mapping):
-        raise _fail("encounter", enc, "must be a mapping")
-    allowed = set(_RANGE_KEYS) | _SCALAR_KEYS | {"intruders"}
-    for key in enc:
-        if key not in allowed:
-            raise EncounterModelError(
-                f"encounter model: unknown key 'encounter.{key}' "
-                f"(allowed: {', '.join(sorted(allowed))})"
-            )
-    base = EncounterModel()
-    kwargs: dict[str, Any] = {}
-    for key, (attr, scale, low) in _RANGE_KEYS.items():
-        if key in enc:
-            kwargs[attr] = _interval(enc[key], f"encounter.{key}", scale, low)
-    for key in _SCALAR_KEYS:
-        if key in enc:
-            kwargs[key] = _positive(enc, key, getattr(base, key), "encounter.")
-    given = enc.get("intruders", list(base.intruder_count))
-    count = given
-    if isinstance(count, int) and not isinstance(count, bool):
-        count = [count, count]
-    ok = isinstance(count, list | tuple) and len(count) == 2
-    ok = ok and all(isinstance(c, int) and not isinstance(c, bool) for c in count)
-    if not ok or not 1 <= count[0] <= count[1]:
-        raise _fail("encounter.intruders", given, "must be a count >= 1 or [min, max] counts")
-    kwargs["intruder_count"] = (int(count[0]), int(count[1]))
-    try:
-        limits = limits_from_dict(data.get("limits") or {})
-        avoidance = avoidance_from_dict(data.get("avoidance") or {})
-    except ScenarioError as exc:
-        raise EncounterModelError(str(exc).replace("scenario:", "encounter model:", 1)) from None
-    tau = data.get("velocity_time_constant_s", base.velocity_time_constant_s)
-    if not _finite(tau) or tau < 0:
-        raise _fail("velocity_time_constant_s", tau, "must be a number >= 0")
+def encounter_model(doc: CampaignFile, name: str) -> EncounterModel:
+    """The encounter model a validated campaign file describes (degrees become radians);
+    ``name`` is the campaign's."""
+    e = doc.encounter
     return EncounterModel(
-        name=str(data.get("name", default_name)),
-        step_s=_positive(data, "step_s", base.step_s, ""),
-        tail_s=_positive(data, "tail_s", base.tail_s, ""),
-        velocity_time_constant_s=float(tau),
-        limits=limits,
-        avoidance=avoidance,
-        **kwargs,
+        name=name,
+        step_s=doc.step_s,
+        tail_s=doc.tail_s,
+        velocity_time_constant_s=doc.velocity_time_constant_s,
+        intruder_count=e.intruders,
+        ownship_speed_m_s=_interval(e.ownship_speed_m_s),
+        ownship_climb_rate_m_s=_interval(e.ownship_climb_rate_m_s),
+        ownship_heading_rad=_interval(e.ownship_heading_deg, _DEG),
+        intruder_speed_m_s=_interval(e.intruder_speed_m_s),
+        intruder_climb_rate_m_s=_interval(e.intruder_climb_rate_m_s),
+        relative_heading_rad=_interval(e.relative_heading_deg, _DEG),
+        horizontal_miss_m=_interval(e.horizontal_miss_m),
+        vertical_miss_m=_interval(e.vertical_miss_m),
+        time_to_cpa_s=_interval(e.time_to_cpa_s),
+        ownship_radius_m=e.ownship_radius_m,
+        intruder_radius_m=e.intruder_radius_m,
+        altitude_m=e.altitude_m,
+        min_start_range_m=e.min_start_range_m,
+        limits=doc.limits,
+        avoidance=avoidance_settings(doc.avoidance),
     )

@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 
 from companion.core.avoider import Action, Decision
+from companion.schema.scenario import parse_avoidance
 from companion.service.config import CompanionConfig, ConnectionConfig
 from companion.service.daemon import Daemon
 from guidance.limits import VehicleLimits
-from guidance.scenario import avoidance_from_dict
 from sitl_mock import MockAutopilot
 from sitl_mock.config import MockConfig
 
@@ -129,15 +129,18 @@ class LiveResult:
 
 
 def daemon_config_for(mock: MockConfig, base: CompanionConfig | None = None) -> CompanionConfig:
-    """A daemon configuration matching the scenario's vehicle (limits, radii, margin).
+    """A daemon configuration matching the scenario's vehicle (limits, radii) and its
+    ``avoidance:`` section: the keys the file gives replace ``base``'s, the rest stay.
 
     The mock reads the vehicle and the traffic; the scenario's ``avoidance:`` section is the
     companion's, carried unread by the mock, and is validated here by the companion's reader.
-    Raises ScenarioError (one line) for a bad ``avoidance:`` section."""
+    The tracks get the largest intruder's radius (ADS-B carries none). Raises ScenarioError
+    (one line) for a bad ``avoidance:`` section."""
     sc = mock.scenario
     base = base or CompanionConfig()
     radius = max((b.radius_m for b in sc.intruders), default=base.avoidance.intruder_radius_m)
-    av = avoidance_from_dict(mock.companion_sections.get("avoidance") or {})
+    given = mock.companion_sections.get("avoidance") or {}
+    av = parse_avoidance(given)
     lim = sc.limits
     limits = VehicleLimits(
         max_load_factor_g=lim.max_load_factor_g,
@@ -160,9 +163,7 @@ def daemon_config_for(mock: MockConfig, base: CompanionConfig | None = None) -> 
         avoidance=replace(
             base.avoidance,
             intruder_radius_m=radius,
-            separation_margin_m=av.separation_margin_m,
-            alert_horizon_s=av.alert_horizon_s,
-            allow_vertical=av.allow_vertical,
+            **{key: getattr(av, key) for key in given},
         ),
     )
 

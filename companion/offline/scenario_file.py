@@ -4,11 +4,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from companion.schema.yamlfile import read_yaml
+from companion.schema.scenario import ScenarioError, parse_scenario
+from companion.schema.yamlfile import file_label, read_yaml
 from guidance.paper import PAPER_CASES
-from guidance.scenario import Scenario, ScenarioError, scenario_from_dict
+from guidance.scenario import Scenario
 
 BUILTIN_DIR = Path(__file__).with_name("scenarios")
+
+__all__ = ["BUILTIN_DIR", "ScenarioError", "builtin_scenarios", "load_scenario"]
 
 
 def builtin_scenarios() -> dict[str, Path]:
@@ -24,13 +27,8 @@ def load_scenario(target: str) -> Scenario:
     if target in PAPER_CASES:
         return PAPER_CASES[target]()
     path = Path(target)
-    if not path.exists() and target in builtin_scenarios():
+    if target in builtin_scenarios() and not path.exists():
         path = builtin_scenarios()[target]
     known = ", ".join([*PAPER_CASES, *builtin_scenarios()])
     data = read_yaml(path, ScenarioError, f" (or use a built-in one: {known})")
-    if not isinstance(data, dict):
-        raise ScenarioError(f"scenario {target!r}: must be a YAML mapping of scenario keys")
-    try:
-        return scenario_from_dict(data, default_name=path.stem)
-    except ScenarioError as exc:
-        raise ScenarioError(f"{path}: {exc}") from None
+    return parse_scenario(data, where=file_label(path), default_name=path.stem)

@@ -21,3 +21,4 @@ limits:
 avoidance:
   separation_margin_m: 10
   alert_horizon_s: 30
+  alert_confirm_s: 0            # act on the first tick a threat is seen

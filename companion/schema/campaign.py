@@ -1,0 +1,286 @@
+"""Campaign files: every key declared once with its unit, default and range.
+
+A campaign is an encounter model (``encounter:``: the ranges speeds, headings, climb rates and
+the unequipped miss distances are drawn from; the simulator's ``step_s``, ``tail_s`` and the
+vehicle's response), the shared ``limits:`` and ``avoidance:`` sections, ``metrics:`` (the
+small-UAS collision volume, and which volume the risk ratio counts) and ``baselines:`` (the
+settings of the logics compared against). :func:`parse_campaign` gives the validated
+:class:`CampaignFile`; ``companion.evaluation`` builds its encounter model and campaign from it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from functools import cache
+from typing import Annotated, Any, Literal
+
+from pydantic import AfterValidator, BeforeValidator, Field, TypeAdapter, ValidationError
+
+from companion.schema.errors import FileError, KeyProblem, one_line
+from companion.schema.fields import SECTION, NameText, choice, label, number, whole
+from companion.schema.scenario import MAX_STEPS
+from companion.schema.sections import NULL_IS_EMPTY, AvoidanceSection, Limits
+from guidance.limits import VehicleLimits
+
+
+class CampaignError(FileError):
+    """A campaign file that cannot be run, with the key at fault in its message."""
+
+
+def _pair(value: Any) -> Any:
+    # A constant is written as one number: the range [x, x].
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        return [value, value]
+    return value
+
+
+def _ordered(pair: tuple[float, float]) -> tuple[float, float]:
+    if pair[0] > pair[1]:
+        raise KeyProblem("", pair, "must be [low, high]: low must not exceed high")
+    return pair
+
+
+def _range(low: float, high: float, unit: str, doc: str) -> Any:
+    """A range drawn uniformly: [low, high], or one number for a constant, within bounds."""
+    item = Annotated[float, number(low, high, unit, doc)]
+    return Annotated[
+        tuple[item, item],
+        Field(
+            description=doc,
+            json_schema_extra={
+                "allowed": f"a number or [low, high], each from {low:g} to {high:g} ({unit})",
+                "unit": unit,
+            },
+        ),
+        BeforeValidator(_pair),
+        AfterValidator(_ordered),
+    ]
+
+
+IntruderCount = Annotated[
+    tuple[
+        Annotated[int, whole(1, 32, "Intruders in one encounter.")],
+        Annotated[int, whole(1, 32, "Intruders in one encounter.")],
+    ],
+    Field(
+        description="How many intruders an encounter has: a count, or [min, max] (drawn).",
+        json_schema_extra={"allowed": "a count or [min, max], each a whole number from 1 to 32"},
+    ),
+    BeforeValidator(_pair),
+    AfterValidator(_ordered),
+]
+
+Speeds = _range(0.0, 600.0, "m/s", "Speed.")
+ClimbRates = _range(-100.0, 100.0, "m/s", "Climb rate, positive up.")
+Headings = _range(-360.0, 360.0, "deg", "Heading, clockwise from north.")
+
+
+@dataclass(frozen=True)
+class EncounterSection:
+    """``encounter:``, the ranges every encounter is drawn from."""
+
+    __pydantic_config__ = SECTION
+
+    intruders: IntruderCount = (1, 1)
+    ownship_speed_m_s: Annotated[Speeds, Field(description="Ownship speed.")] = (5.0, 15.0)
+    ownship_climb_rate_m_s: Annotated[ClimbRates, Field(description="Ownship climb rate.")] = (
+        0.0,
+        0.0,
+    )
+    ownship_heading_deg: Annotated[Headings, Field(description="Ownship heading.")] = (
+        0.0,
+        360.0,
+    )
+    intruder_speed_m_s: Annotated[Speeds, Field(description="Intruder speed.")] = (3.0, 20.0)
+    intruder_climb_rate_m_s: Annotated[ClimbRates, Field(description="Intruder climb rate.")] = (
+        -2.0,
+        2.0,
+    )
+    relative_heading_deg: Annotated[
+        Headings, Field(description="Intruder heading minus ownship heading.")
+    ] = (-180.0, 180.0)
+    horizontal_miss_m: _range(
+        0.0, 100_000.0, "m", "Unequipped horizontal miss distance, unsigned (the side is drawn)."
+    ) = (0.0, 40.0)
+    vertical_miss_m: _range(
+        -10_000.0,
+        10_000.0,
+        "m",
+        "Unequipped intruder height above the ownship at horizontal closest approach.",
+    ) = (-10.0, 10.0)
+    time_to_cpa_s: _range(
+        0.0, 3_600.0, "s", "Unequipped time to closest approach (start beyond the alert horizon)."
+    ) = (30.0, 40.0)
+    ownship_radius_m: Annotated[
+        float, number(0.1, 10_000.0, "m", "The ownship's protected radius.")
+    ] = 5.0
+    intruder_radius_m: Annotated[
+        float, number(0.1, 10_000.0, "m", "Each intruder's protected radius.")
+    ] = 10.0
+    altitude_m: Annotated[float, number(0.1, 20_000.0, "m", "The ownship's starting altitude.")] = (
+        100.0
+    )
+    min_start_range_m: (
+        Annotated[
+            float,
+            number(
+                0.1,
+                1_000_000.0,
+                "m",
+                "An intruder is drawn again if it would start closer; null: twice the "
+                "protected radius.",
+            ),
+        ]
+        | None
+    ) = None
+
+
+@dataclass(frozen=True)
+class MetricsSection:
+    """``metrics:``, the volumes the collision rates count."""
+
+    __pydantic_config__ = SECTION
+
+    small_uas_nmac_horizontal_m: Annotated[
+        float, number(0.1, 10_000.0, "m", "The small-UAS collision volume's horizontal radius.")
+    ] = 10.0
+    small_uas_nmac_vertical_m: Annotated[
+        float, number(0.1, 10_000.0, "m", "The small-UAS collision volume's half height.")
+    ] = 5.0
+    risk_ratio_volume: Annotated[
+        Literal["standard", "small_uas"],
+        choice("The NMAC volume the risk ratio counts: standard (500 ft / 100 ft) or small_uas."),
+    ] = "standard"
+
+
+@dataclass(frozen=True)
+class BaselinesSection:
+    """``baselines:``, how the logics compared against are set up."""
+
+    __pydantic_config__ = SECTION
+
+    separation_margin_m: Annotated[
+        float,
+        number(
+            0.0,
+            1_000.0,
+            "m",
+            "Margin of paper, plain_pn and greedy_vo (0: the protected circle itself, as the "
+            "paper flies it).",
+        ),
+    ] = 0.0
+    nav_gain: Annotated[
+        float,
+        number(2.0, 100.0, "", "N of paper and plain_pn, above 2 (section 3.1).", above=True),
+    ] = 4.0
+    fail_distance_xy_m: (
+        Annotated[
+            float,
+            number(
+                0.1,
+                100_000.0,
+                "m",
+                "perpendicular's horizontal fail distance; null: the protected radius plus "
+                "the avoidance margin.",
+            ),
+        ]
+        | None
+    ) = None
+    fail_distance_z_m: (
+        Annotated[
+            float,
+            number(
+                0.1, 100_000.0, "m", "perpendicular's vertical fail distance; null: as horizontal."
+            ),
+        ]
+        | None
+    ) = None
+    fail_time_s: (
+        Annotated[
+            float,
+            number(0.1, 3_600.0, "s", "perpendicular's look-ahead; null: the alert horizon."),
+        ]
+        | None
+    ) = None
+    recovery_s: Annotated[
+        float,
+        number(0.0, 600.0, "s", "perpendicular resumes the mission after this long clear."),
+    ] = 2.0
+
+
+def _own_radii(value: Any) -> Any:
+    if isinstance(value, Mapping) and "intruder_radius_m" in value:
+        raise KeyProblem(
+            "intruder_radius_m",
+            value["intruder_radius_m"],
+            "is for the service's tracks: in a campaign it is encounter.intruder_radius_m",
+        )
+    return value
+
+
+@dataclass(frozen=True)
+class CampaignFile:
+    """A campaign file."""
+
+    __pydantic_config__ = SECTION
+
+    name: Annotated[NameText, label("The campaign's name (default: the file's).")] | None = None
+    step_s: Annotated[float, number(0.001, 10.0, "s", "The simulator's step.")] = 0.1
+    tail_s: Annotated[
+        float,
+        number(
+            0.0,
+            600.0,
+            "s",
+            "Flown after the last closest approach, so that the hand-back is seen.",
+            above=True,
+        ),
+    ] = 15.0
+    velocity_time_constant_s: Annotated[
+        float, number(0.0, 30.0, "s", "The ownship's first-order velocity response.")
+    ] = 0.3
+    encounter: Annotated[EncounterSection, NULL_IS_EMPTY] = field(default_factory=EncounterSection)
+    limits: Annotated[Limits, Field(description="What the airframe can fly.")] = field(
+        default_factory=VehicleLimits
+    )
+    avoidance: Annotated[
+        AvoidanceSection,
+        NULL_IS_EMPTY,
+        BeforeValidator(_own_radii),
+        Field(description="How the companion avoids (as the service)."),
+    ] = field(default_factory=AvoidanceSection)
+    metrics: Annotated[MetricsSection, NULL_IS_EMPTY] = field(default_factory=MetricsSection)
+    baselines: Annotated[BaselinesSection, NULL_IS_EMPTY] = field(default_factory=BaselinesSection)
+
+
+def _steps(doc: CampaignFile) -> CampaignFile:
+    longest_s = doc.encounter.time_to_cpa_s[1] + doc.tail_s
+    if longest_s / doc.step_s > MAX_STEPS:
+        raise KeyProblem(
+            "step_s",
+            doc.step_s,
+            f"makes more than {MAX_STEPS} steps of the longest encounter ({longest_s:g} s): "
+            "raise it",
+        )
+    return doc
+
+
+@cache
+def _adapter() -> TypeAdapter:
+    return TypeAdapter(Annotated[CampaignFile, AfterValidator(_steps)])
+
+
+@cache
+def campaign_schema() -> dict[str, Any]:
+    """The JSON schema of a campaign file (what the errors and the docs read)."""
+    return _adapter().json_schema()
+
+
+def parse_campaign(data: Any, where: str = "campaign") -> CampaignFile:
+    """Validate a parsed campaign document (from file ``where``); a bad one raises
+    :class:`CampaignError`, one line."""
+    try:
+        return _adapter().validate_python(data)
+    except ValidationError as exc:
+        raise CampaignError(one_line(exc, campaign_schema(), data, where)) from None
