@@ -1,4 +1,5 @@
-# angleshift configuration: every key, with its default. Units are in the names.
+# angleshift configuration: every key, with its default. Units are in the names; every key's
+# range and meaning are in docs/configuration.md.
 # Validate with: angleshift check-config /etc/angleshift/angleshift.yaml
 
 connection:

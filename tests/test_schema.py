@@ -1,5 +1,5 @@
-"""The file schemas: one declaration per key, one set of avoidance defaults, the example written
-from them, and the checks of what a configuration names on the machine."""
+"""The file schemas: one declaration per key, one set of avoidance defaults, the documents and
+the example written from them, and the checks of what a configuration names on the machine."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ import yaml
 from companion.cli import main
 from companion.core.settings import AvoiderConfig
 from companion.core.world import WorldSettings
+from companion.schema import reference
 from companion.schema.campaign import CampaignError, parse_campaign
 from companion.schema.mapping import avoidance_settings, core_config
 from companion.schema.scenario import ScenarioError, parse_scenario
@@ -78,7 +79,7 @@ def test_the_core_gets_every_key_of_the_service_configuration():
     assert core.vehicle.frame == "multirotor"
 
 
-# ----- the example ---------------------------------------------------------------------------
+# ----- the example and the documents ----------------------------------------------------------
 
 
 def _schema_keys() -> set[str]:
@@ -95,6 +96,25 @@ def test_the_example_configuration_is_valid_and_writes_every_key_with_its_defaul
     written = {f"{section}.{key}" for section, body in data.items() for key in body}
     assert written == _schema_keys()
     assert load_config(EXAMPLE) == CompanionConfig()
+
+
+@pytest.mark.parametrize(
+    ("document", "kind"),
+    [
+        ("docs/configuration.md", "service"),
+        ("docs/scenarios.md", "scenario"),
+        ("docs/evaluation.md", "campaign"),
+    ],
+)
+def test_the_documents_list_every_key_with_its_current_default_and_range(document, kind):
+    text = (ROOT / document).read_text(encoding="utf-8")
+    assert f"<!-- keys: {kind} -->" in text
+    assert reference.rewrite(text) == text, f"run python -m companion.schema.reference {document}"
+    if kind == "service":
+        for key in _schema_keys():
+            assert f"| `{key.split('.')[1]}` |" in text, key
+        assert "| `heartbeat_rate_hz` | Hz | `1.0` | a number from 0.1 to 10 |" in text
+        assert "| `max_load_factor_g` | g | `0.5` | a number from 0.05 to 10 |" in text
 
 
 # ----- reading the file -----------------------------------------------------------------------
