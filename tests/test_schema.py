@@ -284,3 +284,32 @@ def test_an_empty_scenario_file_is_named(tmp_path):
     with pytest.raises(ScenarioError) as info:
         parse_scenario(None, "s.yaml")
     assert str(info.value).startswith("s.yaml: must be a mapping (keys: duration_s, ownship, ")
+
+
+def test_a_path_the_system_cannot_take_is_one_line(tmp_path):
+    long = tmp_path / ("x" * 300) / "ts"
+    path = write(tmp_path, f"signing: {{state_file: {long}}}\n")
+    message = check(path)
+    assert message.startswith(f"{path}: 'signing.state_file' = '{tmp_path}/xxxx")
+    assert message.endswith("xxxx/ts': cannot be looked at (File name too long)")
+    assert "..." in message and len(message) < 400  # the value cut short
+
+
+def test_flown_live_the_scenarios_avoidance_keys_replace_the_configurations():
+    from dataclasses import replace
+
+    from companion.offline.live import daemon_config_for
+    from sitl_mock import mock_config_from_dict
+
+    mock = mock_config_from_dict(
+        {**MINIMAL_SCENARIO, "avoidance": {"alert_confirm_s": 0, "separation_margin_m": 7}}, "px4"
+    )
+    base = CompanionConfig()
+    base = replace(base, avoidance=replace(base.avoidance, clear_hysteresis_s=4.0))
+    av = daemon_config_for(mock, base).avoidance
+    assert (av.alert_confirm_s, av.separation_margin_m) == (0.0, 7.0)  # the file's
+    assert (av.clear_hysteresis_s, av.alert_horizon_s) == (4.0, 30.0)  # the configuration's
+    assert av.intruder_radius_m == 5.0  # the intruder's own (its default radius)
+    with pytest.raises(ScenarioError) as info:
+        daemon_config_for(mock_config_from_dict({**MINIMAL_SCENARIO, "avoidance": [1]}, "px4"))
+    assert str(info.value).startswith("scenario: 'avoidance' = [1]: must be a mapping (keys: ")

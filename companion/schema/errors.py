@@ -124,6 +124,7 @@ class SchemaWalker:
                 return node
 
     def child(self, node: Mapping[str, Any], part: str | int) -> Mapping[str, Any] | None:
+        """The schema of key or index ``part`` of ``node``, or None if it has none."""
         node = self.resolve(node)
         if isinstance(part, int):
             items = node.get("items") or (node.get("prefixItems") or [None])[0]
@@ -132,6 +133,7 @@ class SchemaWalker:
         return self.resolve(props[part]) if part in props else None
 
     def at(self, loc: Sequence[str | int]) -> Mapping[str, Any]:
+        """The schema of the value at ``loc`` from the top ({} if the schema has none)."""
         node: Mapping[str, Any] | None = self.resolve(self.root)
         for part in loc:
             node = self.child(node, part) if node is not None else None

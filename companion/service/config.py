@@ -88,6 +88,19 @@ def _cannot_write(directory: Path) -> str | None:
     return None
 
 
+def _cannot_keep(state: Path) -> str | None:
+    """Why the signing timestamp cannot be kept in ``state`` (written to a temporary file
+    beside it, then renamed over it), or None."""
+    try:
+        if state.is_dir():
+            return f"{str(state)!r} is a directory: name the file inside it"
+        if not state.parent.is_dir():
+            return "its directory does not exist"
+    except OSError as exc:
+        return f"cannot be looked at ({exc.strerror})"
+    return _cannot_write(state.parent)
+
+
 def _check_files(cfg: CompanionConfig, where: str) -> None:
     """The files and directories the configuration names, as the service will use them."""
     s, r = cfg.signing, cfg.recording
@@ -96,17 +109,8 @@ def _check_files(cfg: CompanionConfig, where: str) -> None:
             load_signing_key(s.key_file)  # fail now, naming the key, not at first use
         except KeyFileError as exc:
             raise ConfigError(f"{where}: {str(exc).removeprefix('config: ')}") from None
-    if s.state_file:
-        state = Path(s.state_file)
-        why = (
-            f"{str(state)!r} is a directory: name the file inside it"
-            if state.is_dir()
-            else _cannot_write(state.parent)
-            if state.parent.is_dir()
-            else "its directory does not exist"
-        )
-        if why:
-            raise ConfigError(problem(where, "signing.state_file", s.state_file, why))
+    if s.state_file and (why := _cannot_keep(Path(s.state_file))):
+        raise ConfigError(problem(where, "signing.state_file", s.state_file, why))
     if r.record_tlog and (why := _cannot_write(recording_directory(cfg))):
         fix = "make it writable by the service's user, or set recording.record_tlog: false"
         raise ConfigError(problem(where, "recording.directory", r.directory, f"{why}: {fix}"))
