@@ -80,8 +80,8 @@ def _simulate(args: argparse.Namespace) -> int:
     from companion.evaluation.closed_loop import fly
     from companion.offline.scenario_file import load_scenario
     from companion.offline.simreport import format_table, summarise
+    from companion.schema.scenario import ScenarioError
     from guidance.paper import PAPER_CASES
-    from guidance.scenario import ScenarioError
 
     try:
         scenario = load_scenario(args.scenario)
@@ -134,10 +134,10 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _check_config(args: argparse.Namespace) -> int:
-    from companion.service.config import ConfigError, load_config
+    from companion.service.config import ConfigError, check_config
 
     try:
-        cfg = load_config(args.file)
+        cfg = check_config(args.file)
     except ConfigError as exc:
         raise Fail(str(exc)) from None
     print(
@@ -241,6 +241,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     import time
 
     from companion.evaluation.campaign import LOGICS, CampaignError, load_campaign
+    from companion.evaluation.encounters import EncounterModelError
     from companion.evaluation.evaluate import (
         Progress,
         format_table,
@@ -294,7 +295,7 @@ def _evaluate(args: argparse.Namespace) -> int:
                 progress=progress,
             )
             where = f"{args.workers or 'all'} local worker(s)"
-    except (RuntimeError, OSError) as exc:
+    except (RuntimeError, OSError, EncounterModelError) as exc:
         raise Fail(str(exc)) from None
     elapsed = time.perf_counter() - start
     summary = summarise_campaign(cols, campaign, args.seed, args.bootstrap)

@@ -408,11 +408,15 @@ class Progress:
     ``every_s`` seconds (so that a campaign run by a script or a CI job is not silent)."""
 
     def __init__(
-        self, total: int, stream: TextIO = sys.stderr, bar: bool = False, every_s: float = 10.0
+        self,
+        total: int,
+        stream: TextIO | None = None,
+        bar: bool = False,
+        every_s: float = 10.0,
     ):
         self.total = total
         self.done = 0
-        self.stream = stream
+        self.stream = stream if stream is not None else sys.stderr  # the one current now
         self.bar = bar
         self.every_s = every_s
         self.start = time.perf_counter()
