@@ -7,8 +7,13 @@ handshake and every fault can be tested without a socket and a replay reproduces
 * The take-over: setpoints start at once; the companion's mode (PX4 OFFBOARD, ArduPilot GUIDED)
   is asked for after the flavour's prestream (PX4 enters OFFBOARD only while setpoints flow) and
   again every ``mode_retry_s`` until the vehicle shows it.
-* Setpoints: every ``1 / setpoint_rate_hz`` of vehicle time while avoiding or recovering; they
-  stop at once on a STOP. ``last_setpoint_s`` is what the avoider's failsafe rule measures.
+* Setpoints: every ``1 / setpoint_rate_hz`` of vehicle time while avoiding or recovering, each
+  a new value: a step from the last one toward what the avoider commands, no larger than the
+  load factor and the tangential limit allow over that period (``guidance.limits.shape_command``
+  about the last setpoint). Whatever the avoider's command does at a phase change (take-over,
+  re-plan, recovery, hand-back), the setpoints never imply more than the limits through any
+  response. They stop at once on a STOP. ``last_setpoint_s`` is what the avoider's failsafe
+  rule measures.
 * The hand-back: the restored mode is asked for at once and again every ``mode_retry_s`` while
   the recovery setpoints keep PX4 from failing safe meanwhile.
 * STATUSTEXT to the GCS, built from the decision's fields (never parsed back from prose), split
@@ -33,7 +38,7 @@ from companion.core.autopilot import Adapter
 from companion.core.avoider import Action, Cause, Decision, Event, State
 from companion.core.clock import VehicleClock
 from companion.core.scene import Scene, TrackSource
-from guidance.limits import VehicleLimits
+from guidance.limits import VehicleLimits, shape_command
 
 STATUS_PREFIX = "angleshift: "
 STATUSTEXT_CHUNK = 50
@@ -68,6 +73,9 @@ class Session:
         self.vehicle_mode = ""
         self.streaming = False
         self.setpoint: NDArray[np.float64] | None = None
+        """What the avoider commands now (NED m/s): where the setpoints are heading."""
+        self.sent: NDArray[np.float64] | None = None
+        """The last setpoint sent in this stream (NED m/s), None at the start of one."""
         self.pending_mode: str | None = None
         self.last_setpoint_s: float | None = None
         self.setpoints_sent = 0
@@ -150,8 +158,9 @@ class Session:
             self.pending_mode = self.adapter.companion_mode if self.adapter else None
             if self.pending_mode == self.vehicle_mode:
                 self.pending_mode = None  # still ours (suspended in GUIDED, say)
+            if not self.streaming:
+                self._next_setpoint_s = None  # a new stream: its first setpoint goes at once
             self.streaming = True
-            self._next_setpoint_s = None  # the first setpoint goes at once, below
             word = "resuming" if d.previous is State.SUSPENDED else "avoiding"
             out += self._status(t, "plan", mav.MAV_SEVERITY_WARNING, self._plan_text(d, word))
         elif a is Action.REPLAN:
@@ -180,15 +189,17 @@ class Session:
         if d.velocity_cmd_m_s is not None and d.state in (State.AVOIDING, State.RECOVERING):
             self.setpoint = d.velocity_cmd_m_s
             if a is Action.TAKE_OVER:
-                out += self._stream(t)
+                out += self._stream(t)  # at once if the stream starts now, else when due
         elif d.state not in (State.AVOIDING, State.RECOVERING):
             self.streaming = False
             self.setpoint = None
+            self.sent = None
         return out
 
     def _stop(self) -> None:
         self.streaming = False
         self.setpoint = None
+        self.sent = None
         self.pending_mode = None
         self._next_setpoint_s = None
 
@@ -253,14 +264,29 @@ class Session:
         self.setpoints_sent += 1
         return [msg]
 
-    def _setpoint_message(self, t_s: float):
-        if self.setpoint is None or self.adapter is None:
+    def _next_setpoint(self, t_s: float) -> NDArray[np.float64] | None:
+        """The setpoint to send at ``t_s``: the first of a stream is the avoider's command
+        (shaped about the vehicle's velocity); each next one steps toward it within the limits
+        over the time since the last."""
+        if self.setpoint is None:
             return None
+        if self.sent is None or self.last_setpoint_s is None:
+            return self.setpoint
+        dt = max(t_s - self.last_setpoint_s, 1e-3)
+        return shape_command(self.setpoint, self.sent, self.settings.limits, dt)
+
+    def _setpoint_message(self, t_s: float):
+        if self.adapter is None:
+            return None
+        setpoint = self._next_setpoint(t_s)
+        if setpoint is None:
+            return None
+        self.sent = setpoint
         s = self.settings
         return self.adapter.setpoint(
             self.target_system,
             self.clock.boot_ms(t_s),
-            self.setpoint,
+            setpoint,
             self._own_velocity,
             s.limits,
             s.max_bank_rad,

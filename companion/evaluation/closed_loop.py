@@ -12,6 +12,7 @@ from companion.core.avoider import Action, AvoiderState, Decision, State, step
 from companion.core.scene import Ownship, Scene, TrackSource, VehicleStatus
 from companion.core.settings import AvoiderConfig
 from companion.schema import mapping
+from guidance.limits import shape_command
 from guidance.scenario import Scenario
 from guidance.sim import ControlOutput, SimResult, simulate
 
@@ -80,6 +81,11 @@ class SimAutopilot:
             self.mode = "POSCTL"
         if self.mode == COMPANION_MODE and decision.velocity_cmd_m_s is not None:
             cmd = decision.velocity_cmd_m_s
+            staged = self.config.shapes_commands  # the compared logics send theirs as given
+            if staged and self._last_cmd is not None and self.commanding and self.commanding[-1]:
+                # The setpoint stage the session applies: a step from the last setpoint
+                # within the limits over one period (companion.core.session).
+                cmd = shape_command(cmd, self._last_cmd, self.config.limits, sc.step_s)
         elif self.mode == COMPANION_MODE and self._last_cmd is not None:
             cmd = self._last_cmd
         elif self.mode == "POSCTL":
