@@ -60,7 +60,24 @@ class Adapter:
     @property
     def params_wanted(self) -> tuple[str, ...]:
         """The parameters the companion reads at connection."""
-        return ("COM_OF_LOSS_T",) if self.flavour == "px4" else ("GUID_TIMEOUT",)
+        if self.flavour == "px4":
+            return ("COM_OF_LOSS_T", "MPC_XY_CRUISE")
+        return ("GUID_TIMEOUT", "WPNAV_SPEED")
+
+    @property
+    def mission_mode(self) -> str:
+        """The mode that flies the mission."""
+        return "MISSION" if self.flavour == "px4" else "AUTO"
+
+    @property
+    def mission_speed_m_s(self) -> float | None:
+        """The speed the mission flies its legs at, as the vehicle said (None: not known)."""
+        if self.fixed_wing:
+            return None  # an airspeed (set by the fixed-wing interface), not a ground speed
+        if self.flavour == "px4":
+            return self.params.get("MPC_XY_CRUISE")
+        cm_s = self.params.get("WPNAV_SPEED")
+        return None if cm_s is None else cm_s / 100.0
 
     @property
     def companion_mode(self) -> str:

@@ -45,7 +45,8 @@ NOT_AUTOPILOTS = {
 
 @dataclass(frozen=True)
 class OwnshipFix:
-    """GLOBAL_POSITION_INT of the autopilot: vehicle time s, deg, m AMSL, NED m/s."""
+    """GLOBAL_POSITION_INT of the autopilot: vehicle time s, deg, m AMSL, NED m/s, and the
+    height above home (m) the autopilot reports (relative_alt)."""
 
     t_s: float
     lat_deg: float
@@ -53,6 +54,7 @@ class OwnshipFix:
     alt_m: float
     velocity_m_s: NDArray[np.float64]
     heading_rad: float | None
+    height_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -307,7 +309,11 @@ class Ingest:
             )
             return [PositionStamp(t)]
         heading = None if msg.hdg == 65535 else math.radians(msg.hdg / 100.0)
-        return [OwnshipFix(t, ll[0], ll[1], msg.alt / 1000.0, vel, heading)]
+        height = msg.relative_alt / 1000.0
+        if not -1000.0 <= height <= 20_000.0:
+            self.reject("GLOBAL_POSITION_INT", "relative_alt", height, "not a height", "ownship")
+            height = None
+        return [OwnshipFix(t, ll[0], ll[1], msg.alt / 1000.0, vel, heading, height)]
 
     def _other_system(self, msg):
         who = f"MAV{msg.get_srcSystem()}"

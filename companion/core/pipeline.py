@@ -35,6 +35,7 @@ from companion.core.ingest import (
     PositionStamp,
     TrafficReport,
 )
+from companion.core.mission import MissionReader
 from companion.core.session import Session, SessionSettings
 from companion.core.settings import AvoiderConfig
 from companion.core.world import OwnTransponder, World, WorldSettings
@@ -99,6 +100,7 @@ class Pipeline:
         self.ingest = Ingest(config.ingest)
         self.world = World(config.world, companion_mode_of=self.is_companion_mode)
         self.session = Session(config.session, self.clock)
+        self.mission = MissionReader()
         self.adapter: Adapter | None = None
         self.state = AvoiderState()
         self.mode = ""
@@ -197,6 +199,7 @@ class Pipeline:
                         out.messages += self.session.connected(
                             self.adapter, self.ingest.autopilot_system or 1
                         )
+                        out.messages += self.mission.start(self.clock.now(), self._autopilot())
                 if isinstance(ev, PositionStamp):
                     continue
                 self.world.update(ev, self.clock.t_s)
@@ -246,6 +249,8 @@ class Pipeline:
                     {"mode": self.session.pending_mode, "result": msg.result},
                 )
             )
+        if msg.get_type().startswith("MISSION_") and self._from_autopilot(msg):
+            out.messages += self.mission.handle(msg, self.clock.now())
         if msg.get_type() == "PARAM_VALUE" and self.adapter is not None:
             self._param(msg)
         if decide and not self.stopped:
@@ -283,6 +288,8 @@ class Pipeline:
                 )
             )
             out.messages += self.session.connected(self.adapter, hb.system_id)
+            self.mission = MissionReader(skip_home=flavour == "ardupilot")
+            out.messages += self.mission.start(self.clock.now(), self._autopilot())
         if hb.mode != self.mode:
             if self.mode:
                 out.notices.append(
@@ -311,12 +318,34 @@ class Pipeline:
         )
 
     # ----- deciding -----------------------------------------------------------------------
+    def _autopilot(self) -> tuple[int, int]:
+        return (self.ingest.autopilot_system or 1, self.ingest.autopilot_component)
+
+    def _from_autopilot(self, msg) -> bool:
+        return (msg.get_srcSystem(), msg.get_srcComponent()) == self._autopilot()
+
+    def _mission(self) -> dict:
+        """What the scene says of the mission: its mode, the course to its next item, its
+        speed and that item's height above home."""
+        if self.adapter is None:
+            return {}
+        out: dict = {
+            "mission_mode": self.adapter.mission_mode,
+            "mission_speed_m_s": self.adapter.mission_speed_m_s,
+        }
+        w = self.world
+        if w.ownship is not None and w.origin is not None and w.home_alt_m is not None:
+            course, height = self.mission.next_leg(w.ownship.position_m, w.origin, w.home_alt_m)
+            out.update(mission_course=course, mission_height_m=height)
+        return out
+
     def scene(self, t_s: float):
-        """The scene at vehicle time ``t_s``, with the companion's own setpoint gap."""
+        """The scene at vehicle time ``t_s``, with the companion's own setpoint gap and what it
+        knows of the mission."""
         last = self.session.last_setpoint_s
         gap = math.inf if last is None else max(t_s - last, 0.0)
         failsafe = self.adapter.failsafe_gap_s if self.adapter else None
-        return self.world.scene(t_s, gap, failsafe)
+        return self.world.scene(t_s, gap, failsafe, self._mission())
 
     def decide(self, t_s: float) -> Output:
         """One avoider step at vehicle time ``t_s``, and what the session sends on it."""
@@ -353,6 +382,7 @@ class Pipeline:
             if stale:
                 out.extend(self.decide(t_s))
         out.messages += self.session.tick(t_s)
+        out.messages += self.mission.tick(t_s)
         return self._with_session_notes(out)
 
     def _decide_interval_s(self) -> float:

@@ -34,12 +34,14 @@ class TrackSource(StrEnum):
 
 @dataclass(frozen=True)
 class Ownship:
-    """Ownship state at vehicle time ``t_s``: NED m, m/s, yaw rad (None: unknown)."""
+    """Ownship state at vehicle time ``t_s``: NED m, m/s, yaw rad (None: unknown), and the
+    height above home the autopilot reports, m (None: unknown)."""
 
     t_s: float
     position_m: NDArray[np.float64]
     velocity_m_s: NDArray[np.float64]
     yaw_rad: float | None = None
+    height_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -70,6 +72,14 @@ class VehicleStatus:
     failsafe_gap_s: float | None = None
     """The setpoint gap after which this autopilot leaves the companion's mode by itself (PX4:
     COM_OF_LOSS_T); None when it never does (ArduPilot: a GUIDED timeout keeps the mode)."""
+    mission_mode: str = ""
+    """The flavour's mission mode (PX4 MISSION, ArduPilot AUTO)."""
+    mission_course: NDArray[np.float64] | None = None
+    """Unit vector (NED) toward the mission's next navigation item, if the mission is known."""
+    mission_speed_m_s: float | None = None
+    """The speed the mission flies its legs at, if the autopilot said (WPNAV_SPEED, ...)."""
+    mission_height_m: float | None = None
+    """The next navigation item's height above home, m, if the mission is known."""
 
 
 @dataclass(frozen=True)

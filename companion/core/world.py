@@ -80,6 +80,8 @@ class World:
         self.settings = settings
         self.companion_mode_of = companion_mode_of or (lambda mode: mode in ("OFFBOARD", "GUIDED"))
         self.origin: tuple[float, float, float] | None = None
+        self.home_alt_m: float | None = None
+        """Home's altitude AMSL, m: what the heights and relative mission items are above."""
         self.ownship: Ownship | None = None
         self.yaw_rad: float | None = None
         self.heartbeat: Heartbeat | None = None
@@ -104,7 +106,9 @@ class World:
             if self.origin is None:
                 self.origin = (event.lat_deg, event.lon_deg, event.alt_m)
             pos = geodetic_to_ned(event.lat_deg, event.lon_deg, event.alt_m, self.origin)
-            self.ownship = Ownship(t_s, pos, event.velocity_m_s, self.yaw_rad)
+            self.ownship = Ownship(t_s, pos, event.velocity_m_s, self.yaw_rad, event.height_m)
+            if event.height_m is not None:
+                self.home_alt_m = event.alt_m - event.height_m
         elif isinstance(event, AttitudeFix):
             self.yaw_rad = event.yaw_rad
         elif isinstance(event, Heartbeat):
@@ -113,6 +117,7 @@ class World:
         elif isinstance(event, LandedState):
             self.landed = event.landed
         elif isinstance(event, HomePosition):
+            self.home_alt_m = event.alt_m
             if self.origin is None:
                 self.origin = (event.lat_deg, event.lon_deg, event.alt_m)
         elif isinstance(event, TrafficReport):
@@ -226,6 +231,7 @@ class World:
         t_s: float,
         setpoint_gap_s: float = math.inf,
         failsafe_gap_s: float | None = None,
+        mission: dict | None = None,
     ) -> Scene:
         """The world predicted to vehicle time ``t_s``; tracks too old are dropped first."""
         s = self.settings
@@ -246,7 +252,7 @@ class World:
         )
         own = self.ownship
         if own is not None and own.yaw_rad is None and self.yaw_rad is not None:
-            own = Ownship(own.t_s, own.position_m, own.velocity_m_s, self.yaw_rad)
+            own = Ownship(own.t_s, own.position_m, own.velocity_m_s, self.yaw_rad, own.height_m)
         status = VehicleStatus(
             armed=bool(hb and hb.armed),
             landed=self.landed,
@@ -255,6 +261,7 @@ class World:
             heartbeat_ok=hb_ok,
             setpoint_gap_s=setpoint_gap_s,
             failsafe_gap_s=failsafe_gap_s,
+            **(mission or {}),
         )
         return Scene(
             t_s=t_s,
