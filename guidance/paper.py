@@ -73,6 +73,9 @@ def paper_2d() -> Scenario:
             # The paper turns counter-clockwise in its frame: a left turn (side -1) in NED.
             fixed_side=-1,
             resume=False,
+            # The paper's space has no ground and no altitude band.
+            min_altitude_agl_m=-math.inf,
+            altitude_band_m=math.inf,
         ),
     )
 
@@ -100,6 +103,8 @@ def paper_3d() -> Scenario:
             # sigma_1 = pi/4 - asin(2 R_P / R0): clockwise in the paper's frame, right in NED.
             fixed_side=1,
             resume=False,
+            min_altitude_agl_m=-math.inf,
+            altitude_band_m=math.inf,
         ),
     )
 

@@ -60,6 +60,10 @@ class AvoidanceSettings:
     """Side taken when both tangents need the same shift: +1 right (rules of the air), -1 left."""
     recover_load_fraction: float = 0.5
     """Turning back toward the course uses this share of the load-factor limit."""
+    min_altitude_agl_m: float = 5.0
+    """No command takes the vehicle below this height above the ground (z = 0), m."""
+    altitude_band_m: float = 10.0
+    """Nor further than this from the altitudes of the avoidance, m."""
     fixed_nav_gain: float | None = None
     """With fixed_b1_per_s: fly these parameters as given (the paper's cases) instead of
     synthesising them."""

@@ -41,6 +41,8 @@ avoidance:
   allow_vertical: false         # also consider climbing or descending over/under
   tie_break: right              # side when both tangents need the same shift (rules of the air)
   recover_load_fraction: 0.5    # turning back toward the course uses this share of the limit
+  min_altitude_agl_m: 5.0       # never commanded below this height above home
+  altitude_band_m: 10.0         # nor further than this from the avoidance's altitudes
 
 safety:
   state_timeout_s: 0.5          # ownship state older than this: stop commanding at once

@@ -57,6 +57,7 @@ from companion.core.planning import (
     plan_avoidance,
     plan_summary,
     recovery_command,
+    resume_velocity,
 )
 from companion.core.scene import Scene, TrackSource
 from companion.core.settings import AvoiderConfig, Logic
@@ -473,9 +474,7 @@ def _clear_to_resume(k: _Tick) -> _Fired | None:
     st, scene, cfg, v = k.st, k.scene, k.cfg, k.scene.vehicle
     if not cfg.resume:
         return None
-    resume = st.resume_velocity_m_s
-    if resume is None:
-        resume = scene.ownship.velocity_m_s
+    resume = resume_velocity(scene, st.resume_velocity_m_s, st.restore_mode)
     if st.state is State.AVOIDING:
         plan = st.plan
         done = plan is None or plan.reached_s is not None or plan.escape
@@ -709,7 +708,8 @@ def _transition(k: _Tick, fired: _Fired) -> tuple[Decision, AvoiderState]:
         command = avoidance_command(scene, new.plan, new.last_command_m_s, cfg)
         new = replace(new, plan=command.plan, last_command_m_s=command.velocity_m_s)
     elif nxt is State.RECOVERING and scene.ownship is not None:
-        command = recovery_command(scene, new.resume_velocity_m_s, cfg)
+        resume = resume_velocity(scene, new.resume_velocity_m_s, new.restore_mode)
+        command = recovery_command(scene, resume, cfg)
     restore = None
     if nxt is State.RECOVERING:
         restore = new.restore_mode

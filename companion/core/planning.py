@@ -52,6 +52,8 @@ class Plan:
     once converged on the tangent, positive clockwise seen from above (a right turn)."""
     climb_change_m_s: float = 0.0
     """The planned change of vertical speed, m/s, positive up (vertical-plane resolutions)."""
+    start_height_m: float | None = None
+    """The vehicle's height above home when planned, m (the altitude band's centre)."""
     reached_s: float | None = None
     escape: bool = False
 
@@ -107,6 +109,7 @@ def _new_plan(scene: Scene, aim: AimPoint, reason: str, params, bounds, synth) -
         track_velocity_m_s=scene.velocity_m_s[row].copy(),
         heading_shift_rad=heading_change_rad(own.velocity_m_s, after),
         climb_change_m_s=float(own.velocity_m_s[2] - after[2]),
+        start_height_m=own.height_m,
     )
 
 
@@ -236,6 +239,53 @@ def escape_plan(scene: Scene, row: int, cfg: AvoiderConfig) -> Plan:
     return replace(plan, escape=True)
 
 
+ALTITUDE_GUARD_GAIN_PER_S = 0.5
+"""Vertical speed (m/s) per metre the vehicle is inside the altitude guard's margin: it meets a
+bound of the altitude band (or the floor) exponentially, never crossing it."""
+
+
+def guard_altitude(
+    cmd_m_s: NDArray[np.float64], scene: Scene, reference_m: float | None, cfg: AvoiderConfig
+) -> NDArray[np.float64]:
+    """The command with its vertical part held inside the altitude band (NED m/s): never below
+    ``min_altitude_agl_m`` above home, nor further than ``altitude_band_m`` below or above the
+    reference height (the avoidance's start) and the mission's next item. Unchanged when the
+    vehicle's height is unknown."""
+    own = scene.ownship
+    h = own.height_m if own is not None else None
+    if h is None:
+        return cmd_m_s
+    heights = [x for x in (reference_m, scene.vehicle.mission_height_m) if x is not None]
+    if not heights:
+        heights = [h]
+    low = max(cfg.min_altitude_agl_m, min(heights) - cfg.altitude_band_m)
+    high = max(heights) + cfg.altitude_band_m
+    k = ALTITUDE_GUARD_GAIN_PER_S
+    # NED: a positive vertical speed descends. Descend at most k (h - low), climb at most
+    # k (high - h): below the floor that forces a climb, above the band a descent.
+    vz = min(max(float(cmd_m_s[2]), -k * (high - h)), k * (h - low))
+    if vz == cmd_m_s[2]:
+        return cmd_m_s
+    out = np.array(cmd_m_s, dtype=float)
+    out[2] = vz
+    return out
+
+
+def resume_velocity(
+    scene: Scene, taken_m_s: NDArray[np.float64] | None, restore_mode: str | None
+) -> NDArray[np.float64]:
+    """The velocity the vehicle flies once handed back (NED m/s): when it goes back to its
+    mission and the mission is known, the mission's next leg at its speed (the speed it was
+    taken at if the autopilot did not say); else the velocity it was taken at."""
+    own = scene.ownship
+    base = taken_m_s if taken_m_s is not None else own.velocity_m_s
+    v = scene.vehicle
+    if restore_mode and restore_mode == v.mission_mode and v.mission_course is not None:
+        speed = v.mission_speed_m_s or float(np.sqrt(base @ base))
+        return v.mission_course * speed
+    return base
+
+
 @dataclass(frozen=True)
 class Command:
     """One tick's velocity setpoint (NED m/s) and what produced it."""
@@ -285,6 +335,7 @@ def avoidance_command(
             phase = "edge"
         elif phase == "law":
             angles = (float(ls.theta_rad), float(ls.psi_cmd_rad))
+    raw = guard_altitude(np.asarray(raw, dtype=float), scene, plan.start_height_m, cfg)
     if cfg.shapes_commands:
         cmd = shape_command(raw, own.velocity_m_s, cfg.limits, cfg.velocity_time_constant_s)
     else:
@@ -295,11 +346,12 @@ def avoidance_command(
 def recovery_command(
     scene: Scene, resume_velocity_m_s: NDArray | None, cfg: AvoiderConfig
 ) -> Command:
-    """Back toward the course the vehicle was taken from, gently (a fraction of the load
-    factor), until the autopilot shows the restored mode (PX4 would fail safe out of OFFBOARD
-    without setpoints meanwhile)."""
+    """Back toward the course the vehicle will fly once handed back (``resume_velocity``),
+    gently (a fraction of the load factor), until the autopilot shows the restored mode (PX4
+    would fail safe out of OFFBOARD without setpoints meanwhile); inside the altitude band."""
     own = scene.ownship
     target = resume_velocity_m_s if resume_velocity_m_s is not None else own.velocity_m_s
+    target = guard_altitude(np.asarray(target, dtype=float), scene, own.height_m, cfg)
     gentle = replace(
         cfg.limits, max_load_factor_g=cfg.recover_load_fraction * cfg.limits.max_load_factor_g
     )

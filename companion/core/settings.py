@@ -55,6 +55,11 @@ class AvoiderConfig:
     """After an internal error stopped the commanding, wait this long before planning again."""
     recover_load_fraction: float = 0.5
     """Turning back toward the course is flown at this fraction of the load-factor limit."""
+    min_altitude_agl_m: float = 5.0
+    """No command takes the vehicle below this height above home while the companion has it."""
+    altitude_band_m: float = 10.0
+    """Nor further than this above or below the altitudes of the avoidance: the height it was
+    taken at and, when the mission is known, its next item's."""
     replan_min_interval_s: float = 1.0
     retake_after_pilot_override: bool = False
     excluded_modes: tuple[str, ...] = ("LAND", "TAKEOFF", "RTL", "QLAND", "AUTOLAND")

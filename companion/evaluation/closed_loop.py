@@ -55,7 +55,8 @@ class SimAutopilot:
         # The simulator replaces (never mutates) its arrays between steps: no copies needed.
         scene = Scene(
             t_s=t_s,
-            ownship=Ownship(t_s, own_pos, own_vel),
+            # The simulated ground is z = 0: the height above home is -z.
+            ownship=Ownship(t_s, own_pos, own_vel, height_m=-float(own_pos[2])),
             vehicle=VehicleStatus(
                 armed=True,
                 landed=False,

@@ -182,3 +182,21 @@ class AvoidanceSection:
             above=True,
         ),
     ] = _CORE.recover_load_fraction
+    min_altitude_agl_m: Annotated[
+        float,
+        number(
+            0.0,
+            1000.0,
+            "m",
+            "No command takes the vehicle below this height above home while the companion has it.",
+        ),
+    ] = _CORE.min_altitude_agl_m
+    altitude_band_m: Annotated[
+        float,
+        number(
+            1.0,
+            1000.0,
+            "m",
+            "Nor further than this from the height it was taken at and the mission's next item's.",
+        ),
+    ] = _CORE.altitude_band_m

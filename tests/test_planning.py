@@ -1,0 +1,59 @@
+"""Planning over a scene: the altitude guard and the course the hand-back aims at."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from companion.core.planning import guard_altitude, resume_velocity
+from companion.core.scene import Ownship, Scene, VehicleStatus
+from companion.core.settings import AvoiderConfig
+
+CFG = AvoiderConfig(min_altitude_agl_m=5.0, altitude_band_m=10.0)
+
+
+def _scene(height_m, **vehicle) -> Scene:
+    own = Ownship(0.0, np.zeros(3), np.array([8.0, 0.0, 0.0]), height_m=height_m)
+    return Scene(0.0, own, VehicleStatus(**vehicle))
+
+
+@pytest.mark.parametrize(
+    ("height", "reference", "vz_in", "vz_out"),
+    [
+        (30.0, 30.0, 2.0, 2.0),  # inside the band: the command as it is
+        (21.0, 30.0, 2.0, 0.5),  # a metre above the band's floor: descend no faster than 0.5
+        (19.0, 30.0, 0.0, -0.5),  # below the band: climb back
+        (42.0, 30.0, -1.0, 1.0),  # above it: descend back
+        (6.0, 8.0, 2.0, 0.5),  # the floor above home wins over the band
+        (3.0, 8.0, 0.0, -1.0),  # below the floor: climb
+    ],
+)
+def test_the_altitude_guard_keeps_the_vehicle_in_its_band(height, reference, vz_in, vz_out):
+    cmd = guard_altitude(np.array([8.0, 0.0, vz_in]), _scene(height), reference, CFG)
+    assert cmd[2] == pytest.approx(vz_out)
+    assert cmd[:2].tolist() == [8.0, 0.0]
+
+
+def test_the_guard_leaves_a_vehicle_of_unknown_height_alone():
+    cmd = np.array([8.0, 0.0, 2.0])
+    assert guard_altitude(cmd, _scene(None), 30.0, CFG) is cmd
+
+
+def test_the_mission_height_widens_the_band():
+    # Taken at 30 m on a leg to a waypoint at 60 m: climbing toward it stays allowed.
+    cmd = guard_altitude(np.array([8.0, 0.0, -2.0]), _scene(55.0, mission_height_m=60.0), 30.0, CFG)
+    assert cmd[2] == -2.0
+
+
+def test_handed_back_to_its_mission_the_vehicle_is_expected_on_the_missions_next_leg():
+    east = np.array([0.0, 1.0, 0.0])
+    scene = _scene(30.0, mission_mode="AUTO", mission_course=east, mission_speed_m_s=10.0)
+    taken = np.array([8.0, 0.0, 0.0])
+    np.testing.assert_allclose(resume_velocity(scene, taken, "AUTO"), [0.0, 10.0, 0.0])
+    # Another mode, or no mission known: the velocity it was taken at.
+    np.testing.assert_allclose(resume_velocity(scene, taken, "LOITER"), taken)
+    bare = _scene(30.0, mission_mode="AUTO")
+    np.testing.assert_allclose(resume_velocity(bare, taken, "AUTO"), taken)
+    # No speed said: the speed it was taken at, along the leg.
+    slow = _scene(30.0, mission_mode="AUTO", mission_course=east)
+    np.testing.assert_allclose(resume_velocity(slow, taken, "AUTO"), [0.0, 8.0, 0.0])
