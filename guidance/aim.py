@@ -231,7 +231,9 @@ def choose_aim_point(
             out_of_plane = rel_v[k] - basis.from_plane(v2)
             for s in sides:
                 theta0 = float(cone.tangent_rad[0, 0 if s < 0 else 1])
-                new_rel = basis.from_plane(unit_vector(theta0) * speed2) + out_of_plane
+                along = basis.from_plane(unit_vector(theta0))
+                rel_speed = _speed_on_tangent(along, out_of_plane + vo[k], speed2, limits)
+                new_rel = along * rel_speed + out_of_plane
                 shift = _angle_between(rel_v[k], new_rel)
                 own_after = new_rel + vo[k]
                 alert_radius = radius + ALERT_MARGIN_FRACTION * margin_m
@@ -250,7 +252,7 @@ def choose_aim_point(
                         angle_shift_rad=shift,
                         aim_offset_m=tangent_pt - p[k],
                         range_to_aim_m=float(cone.tangent_length_m[0]),
-                        rel_speed_in_plane_m_s=speed2,
+                        rel_speed_in_plane_m_s=rel_speed,
                         rel_vel_out_of_plane_m_s=out_of_plane,
                         aim_radius_m=rho,
                         own_velocity_after_m_s=own_after,
@@ -333,6 +335,31 @@ def escape_velocity(
     # Clearances within a centimetre are a tie: then the heading nearest "away" wins.
     score = np.round(worst, 2) + 1e-4 * (cand @ away) / speed
     return cand[int(np.argmax(score))]
+
+
+def _speed_on_tangent(
+    along: NDArray, rest: NDArray, rel_speed: float, limits: VehicleLimits
+) -> float:
+    """The relative speed (m/s) to fly along the tangent ``along`` (a unit NED vector): the
+    paper's, the current relative speed kept, unless that asks the ownship for a speed outside
+    its band (``rest`` is the rest of the ownship velocity, the intruder's and the out-of-plane
+    part); then the relative speed that puts the ownship at the band's edge on the same tangent,
+    if there is one. The turn onto the tangent is the same; only its speed differs, and the law
+    holds that speed as it holds the paper's."""
+    own = along * rel_speed + rest
+    speed = float(np.sqrt(own @ own))
+    if limits.min_speed_m_s - 1e-9 <= speed <= limits.max_speed_m_s + 1e-9:
+        return rel_speed
+    target = limits.max_speed_m_s if speed > limits.max_speed_m_s else limits.min_speed_m_s
+    # |lambda * along + rest| = target: the root with lambda > 0 nearest the kept speed.
+    b = float(along @ rest)
+    disc = b * b - float(rest @ rest) + target * target
+    if disc < 0.0 or not np.isfinite(target):
+        return rel_speed
+    roots = [r for r in (-b + np.sqrt(disc), -b - np.sqrt(disc)) if r > 1e-6]
+    if not roots:
+        return rel_speed
+    return float(min(roots, key=lambda r: abs(r - rel_speed)))
 
 
 def _angle_between(a: NDArray, b: NDArray) -> float:

@@ -1,6 +1,7 @@
 import math
 
 import numpy as np
+import pytest
 
 from guidance.aim import Plane, choose_aim_point
 from guidance.limits import VehicleLimits
@@ -60,10 +61,24 @@ def test_vertical_tangent_wins_when_the_intruder_is_mostly_above_or_below():
     assert both.aim.own_velocity_after_m_s[2] < 0  # climbing
 
 
-def test_no_candidate_within_the_speed_limit_says_why():
+def test_a_tangent_the_kept_relative_speed_cannot_fly_is_flown_at_the_speed_limit():
     slow = VehicleLimits(max_load_factor_g=1.0, max_speed_m_s=10.5)
-    # A fast intruder overtaking from straight behind: each tangent needs 12 m/s or more.
+    # A fast intruder overtaking from straight behind: keeping the relative speed, each tangent
+    # needs 12 m/s or more; at the ownship's 10.5 m/s the relative velocity still lies on it.
     choice = choose_aim_point(OWN_V, [[-100.0, 0.0, 0.0]], [[40.0, 0.0, 0.0]], 20.0, [True], slow)
+    aim = choice.aim
+    assert aim is not None
+    assert np.linalg.norm(aim.own_velocity_after_m_s) == pytest.approx(10.5)
+    rel = aim.own_velocity_after_m_s - np.array([40.0, 0.0, 0.0])
+    assert np.linalg.norm(rel) == pytest.approx(aim.rel_speed_in_plane_m_s)
+    heading = np.arctan2(rel[1], rel[0])  # on the tangent the aim point is on
+    assert abs(((heading - aim.theta0_rad) + np.pi) % (2 * np.pi) - np.pi) < 1e-9
+
+
+def test_no_candidate_within_the_speed_limit_says_why():
+    crawl = VehicleLimits(max_load_factor_g=1.0, max_speed_m_s=0.5)
+    # Too slow to put the relative velocity on either tangent at any speed it can fly.
+    choice = choose_aim_point(OWN_V, [[-100.0, 0.0, 0.0]], [[40.0, 0.0, 0.0]], 20.0, [True], crawl)
     assert choice.aim is None
     assert "outside the limits" in choice.reason
 
