@@ -21,6 +21,7 @@ after GUID_TIMEOUT but keeps the mode, so every change out of GUIDED is someone 
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,6 +29,7 @@ from numpy.typing import NDArray
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from companion.core.autopilot_limits import MULTIROTOR_PARAMS
 from guidance.frames import G_M_S2
 from guidance.limits import VehicleLimits
 
@@ -59,10 +61,27 @@ class Adapter:
 
     @property
     def params_wanted(self) -> tuple[str, ...]:
-        """The parameters the companion reads at connection."""
+        """The parameters the companion reads at connection: the failsafe's, the mission's
+        speed, and the limits the autopilot applies to the companion's commands."""
+        limits = () if self.fixed_wing else MULTIROTOR_PARAMS.get(self.flavour, ())
         if self.flavour == "px4":
-            return ("COM_OF_LOSS_T", "MPC_XY_CRUISE")
-        return ("GUID_TIMEOUT", "WPNAV_SPEED")
+            return ("COM_OF_LOSS_T", "MPC_XY_CRUISE", *limits)
+        return ("GUID_TIMEOUT", *dict.fromkeys(("WPNAV_SPEED", *limits)))
+
+    def decode_param(self, value: float, param_type: int) -> float:
+        """A PARAM_VALUE's value as a number: PX4 sends integer parameters bytewise (the int's
+        bits in the float field), ArduPilot casts them."""
+        ints = (
+            mav.MAV_PARAM_TYPE_INT8,
+            mav.MAV_PARAM_TYPE_INT16,
+            mav.MAV_PARAM_TYPE_INT32,
+            mav.MAV_PARAM_TYPE_UINT8,
+            mav.MAV_PARAM_TYPE_UINT16,
+            mav.MAV_PARAM_TYPE_UINT32,
+        )
+        if self.flavour == "px4" and param_type in ints:
+            return float(struct.unpack("<i", struct.pack("<f", value))[0])
+        return float(value)
 
     @property
     def mission_mode(self) -> str:

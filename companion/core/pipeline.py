@@ -17,11 +17,12 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from companion.core.autopilot import Adapter
+from companion.core.autopilot_limits import autopilot_caps, tighter
 from companion.core.avoider import AvoiderState, Decision, Event, inject, step
 from companion.core.clock import ClockSettings, VehicleClock, Verdict
 from companion.core.ingest import (
@@ -96,6 +97,9 @@ class Pipeline:
 
     def __init__(self, config: CoreConfig = CoreConfig()) -> None:
         self.config = config
+        self.configured_limits = config.avoider.limits
+        """The limits of the configuration; the avoider plans with the tighter of these and
+        the autopilot's own (``companion.core.autopilot_limits``)."""
         self.clock = VehicleClock(config.clock)
         self.ingest = Ingest(config.ingest)
         self.world = World(config.world, companion_mode_of=self.is_companion_mode)
@@ -252,7 +256,7 @@ class Pipeline:
         if msg.get_type().startswith("MISSION_") and self._from_autopilot(msg):
             out.messages += self.mission.handle(msg, self.clock.now())
         if msg.get_type() == "PARAM_VALUE" and self.adapter is not None:
-            self._param(msg)
+            out.notices += self._param(msg)
         if decide and not self.stopped:
             out.extend(self.decide(self.clock.now()))
         return self._with_session_notes(out)
@@ -303,11 +307,30 @@ class Pipeline:
         self.session.mode_seen(hb.mode)
         return out
 
-    def _param(self, msg) -> None:
+    def _param(self, msg) -> list[Notice]:
+        """A parameter the companion asked for; the limits it plans with follow the
+        autopilot's own when they are tighter."""
         name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
         name = name.split("\x00", 1)[0]
-        if name in self.adapter.params_wanted and math.isfinite(msg.param_value):
-            self.adapter.params[name] = float(msg.param_value)
+        if name not in self.adapter.params_wanted or not math.isfinite(msg.param_value):
+            return []
+        self.adapter.params[name] = self.adapter.decode_param(msg.param_value, msg.param_type)
+        caps = autopilot_caps(self.adapter.flavour, self.adapter.fixed_wing, self.adapter.params)
+        limits = tighter(self.configured_limits, caps)
+        if limits == self.config.avoider.limits:
+            return []
+        self.config = replace(
+            self.config,
+            avoider=replace(self.config.avoider, limits=limits),
+            session=replace(self.config.session, limits=limits),
+        )
+        self.session.settings = self.config.session
+        lowered = {
+            k: round(getattr(limits, k), 3)
+            for k in caps
+            if getattr(limits, k) < getattr(self.configured_limits, k)
+        }
+        return [Notice("autopilot_limits", logging.INFO, {**lowered, "from": name})]
 
     @staticmethod
     def _is_mode_refusal(msg) -> bool:
