@@ -96,8 +96,10 @@ def track_velocity_1(
 
     It wants ``(cmd - v) / max(tau, dt)`` (first-order, or dead-beat with tau = 0), gets that
     clamped by :func:`limit_acceleration_1`, and the new velocity is held to the top speed
-    (scaled along itself, which only lowers the normal part). Returns (new velocity m/s, the
-    acceleration applied m/s^2, the acceleration wanted m/s^2)."""
+    (scaled along itself, which only lowers the normal part) and, for a vehicle with a minimum
+    speed (a fixed-wing: it turns, it does not slow below its stall margin), at or above the
+    minimum (raised along the old velocity, which leaves the normal part as it was). Returns
+    (new velocity m/s, the acceleration applied m/s^2, the acceleration wanted m/s^2)."""
     c = limit_velocity_1(cmd, lim)
     lag = max(time_constant_s, dt_s)
     want = ((c[0] - v[0]) / lag, (c[1] - v[1]) / lag, (c[2] - v[2]) / lag)
@@ -108,6 +110,15 @@ def track_velocity_1(
         s = lim.max_speed_m_s / speed
         new = (new[0] * s, new[1] * s, new[2] * s)
         acc = ((new[0] - v[0]) / dt_s, (new[1] - v[1]) / dt_s, (new[2] - v[2]) / dt_s)
+    elif speed < lim.min_speed_m_s:
+        v_speed = norm3(v)
+        if v_speed > MOVING_SPEED_M_S:
+            vh = (v[0] / v_speed, v[1] / v_speed, v[2] / v_speed)
+            b = dot3(new, vh)
+            # |new + d vh| = min speed, d >= 0: the speed made up along the old velocity.
+            d = -b + math.sqrt(max(b * b - speed * speed + lim.min_speed_m_s**2, 0.0))
+            new = (new[0] + d * vh[0], new[1] + d * vh[1], new[2] + d * vh[2])
+            acc = ((new[0] - v[0]) / dt_s, (new[1] - v[1]) / dt_s, (new[2] - v[2]) / dt_s)
     return new, acc, want
 
 

@@ -60,6 +60,11 @@ def track_velocity(v, cmd, dt, lim, tau):
     if speed > lim.max_speed_m_s:
         new = new * (lim.max_speed_m_s / speed)
         acc = (new - v) / dt
+    elif speed < lim.min_speed_m_s and np.linalg.norm(v) > 1e-3:
+        vh = v / np.linalg.norm(v)  # the speed made up along the old velocity
+        b = float(new @ vh)
+        new = new + (-b + math.sqrt(max(b * b - speed**2 + lim.min_speed_m_s**2, 0.0))) * vh
+        acc = (new - v) / dt
     return new, acc, want
 
 
