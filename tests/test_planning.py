@@ -57,3 +57,17 @@ def test_handed_back_to_its_mission_the_vehicle_is_expected_on_the_missions_next
     # No speed said: the speed it was taken at, along the leg.
     slow = _scene(30.0, mission_mode="AUTO", mission_course=east)
     np.testing.assert_allclose(resume_velocity(slow, taken, "AUTO"), [0.0, 8.0, 0.0])
+
+
+def test_when_no_turn_onto_a_tangent_fits_the_limits_the_plan_is_the_escape():
+    from companion.core.planning import plan_avoidance
+    from companion.core.scene import Track
+    from guidance.limits import VehicleLimits
+
+    stiff = AvoiderConfig(limits=VehicleLimits(max_load_factor_g=0.05, max_speed_m_s=12.0))
+    own = Ownship(0.0, np.zeros(3), np.array([8.0, 0.0, 0.0]), height_m=30.0)
+    head_on = Track("X", np.array([120.0, 1.0, 0.0]), np.array([-8.0, 0.0, 0.0]), 10.0)
+    scene = Scene.of(0.0, own, VehicleStatus(), [head_on], ownship_radius_m=5.0)
+    plan, why = plan_avoidance(scene, ("X",), stiff)
+    assert plan is not None and plan.escape
+    assert why.startswith("escaping X: no turn onto a tangent fits (infeasible:")

@@ -200,13 +200,18 @@ def plan_avoidance(
             replace(cfg.synthesis, time_constant_s=cfg.velocity_time_constant_s),
         )
         params = synth.params
+        if not synth.feasible:
+            # No (N, b1) flies onto the tangent within the limits and clear of every track:
+            # the least bad of them would be shaped into something the law never meant.
+            # Escape instead (re-chosen every tick), as documented.
+            row = aim.track_index
+            why = f"escaping {scene.ids[row]}: no turn onto a tangent fits ({synth.reason})"
+            return escape_plan(scene, row, cfg), why[:300]
     plan = _new_plan(scene, aim, choice.reason, params, bounds, synth)
     txt = (
         f"avoiding {plan.track_id}: {plan.turn_word} "
         f"{abs(math.degrees(plan.heading_shift_rad)):.0f} deg, B in {aim.t_reach_s:.1f} s"
     )
-    if synth is not None and not synth.feasible:
-        txt += f" ({synth.reason})"
     return plan, txt + fallback
 
 
