@@ -17,7 +17,7 @@ the union of the collision cones. The one of smallest angle shift wins; its trac
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import StrEnum
 
 import numpy as np
@@ -57,8 +57,10 @@ class PlaneBasis:
     e2: NDArray[np.float64]
     e3: NDArray[np.float64]
 
+    _to: NDArray[np.float64] = field(init=False, repr=False, compare=False)
+    """(3, 2): NED -> plane by one product (the decision loop calls these every tick)."""
+
     def __post_init__(self) -> None:
-        # (3, 2): NED -> plane by one product (the decision loop calls these every tick).
         object.__setattr__(self, "_to", np.stack([self.e1, self.e2], axis=1))
 
     def to_plane(self, vec: ArrayLike) -> NDArray[np.float64]:
@@ -238,7 +240,7 @@ def choose_aim_point(
                 own_after = new_rel + vo[k]
                 alert_radius = radius + ALERT_MARGIN_FRACTION * margin_m
                 ok, why, depth = _check_candidate(
-                    own_after, k, p, vo, alert_radius, horizon_s, limits
+                    own_after, int(k), p, vo, alert_radius, horizon_s, limits
                 )
                 tangent_pt = basis.from_plane(cone.tangent_point_m[0, 0 if s < 0 else 1])
                 candidates.append(Candidate(int(k), plane, s, shift, ok, why))

@@ -24,14 +24,15 @@ closer in, the sight angle to B is ill-conditioned and the law has nothing left 
 
 @dataclass(frozen=True)
 class LawState:
-    """The law's quantities at one instant; arrays broadcast over any leading axes."""
+    """The law's quantities at one instant; arrays broadcast over any leading axes (numpy
+    scalars for one ownship and one (N, b1))."""
 
-    theta_rad: NDArray[np.float64]
+    theta_rad: NDArray[np.float64] | np.float64
     """In-plane sight angle from the ownship to B."""
-    psi_cmd_rad: NDArray[np.float64]
+    psi_cmd_rad: NDArray[np.float64] | np.float64
     """Commanded in-plane relative-velocity angle (eq 13, or theta0 once B is reached)."""
-    range_to_aim_m: NDArray[np.float64]
-    reached: NDArray[np.bool_]
+    range_to_aim_m: NDArray[np.float64] | np.float64
+    reached: NDArray[np.bool_] | np.bool_
     own_velocity_cmd_m_s: NDArray[np.float64]
     """Ownship velocity command, NED m/s (eq 27-28: v_rel + v_obs)."""
 

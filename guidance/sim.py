@@ -192,7 +192,7 @@ def simulate_batch(
         results.append(
             SimResult(
                 scenario=sc,
-                t_s=np.arange(m) * dt,
+                t_s=np.arange(m, dtype=np.float64) * dt,
                 own_pos_m=pos_h[:m, e].copy(),
                 own_vel_m_s=vel_h[:m, e].copy(),
                 own_accel_m_s2=_last_zero(acc_h[:m, e]),
