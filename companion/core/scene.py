@@ -30,6 +30,13 @@ class TrackSource(StrEnum):
     """Another MAVLink system's GLOBAL_POSITION_INT: the id is ``MAV<system id>``."""
     SIMULATED = "simulated"
     """A body of a simulated encounter."""
+    REMOTE_ID = "remote_id"
+    """OPEN_DRONE_ID_LOCATION of another drone: the id is ``RID-`` and its UAS id or MAC."""
+    UTM = "utm"
+    """UTM_GLOBAL_POSITION: the id is ``UTM-`` and its UAS id."""
+    OBSTACLE = "obstacle"
+    """A return of a proximity sensor (OBSTACLE_DISTANCE, OBSTACLE_DISTANCE_3D), static: the id
+    is ``OBS-<sensor component>-<sector>``."""
 
 
 @dataclass(frozen=True)
