@@ -35,8 +35,15 @@ from companion.core.ingest import (
     PositionStamp,
     TrafficReport,
 )
+from companion.core.scene import TrackSource
 from companion.core.session import Session, SessionSettings
 from companion.core.settings import AvoiderConfig
+from companion.core.sources import (
+    ObstaclePoint,
+    ObstacleScan,
+    remote_id_track_id,
+    utm_track_id,
+)
 from companion.core.world import OwnTransponder, World, WorldSettings
 
 log = logging.getLogger("angleshift.pipeline")
@@ -87,7 +94,7 @@ class Output:
         self.notices += other.notices
 
 
-TRAFFIC = ("ADSB_VEHICLE",)
+TRAFFIC = ("ADSB_VEHICLE", "OPEN_DRONE_ID_LOCATION", "UTM_GLOBAL_POSITION")
 
 
 class Pipeline:
@@ -97,7 +104,11 @@ class Pipeline:
         self.config = config
         self.clock = VehicleClock(config.clock)
         self.ingest = Ingest(config.ingest)
-        self.world = World(config.world, companion_mode_of=self.is_companion_mode)
+        self.world = World(
+            config.world,
+            companion_mode_of=self.is_companion_mode,
+            flavour_of=lambda: self.adapter.flavour if self.adapter else None,
+        )
         self.session = Session(config.session, self.clock)
         self.adapter: Adapter | None = None
         self.state = AvoiderState()
@@ -149,13 +160,18 @@ class Pipeline:
 
     @staticmethod
     def _traffic_key(m) -> tuple:
-        if m.get_type() == "ADSB_VEHICLE":
+        name = m.get_type()
+        if name == "ADSB_VEHICLE":
             return ("adsb", m.ICAO_address)
+        if name == "OPEN_DRONE_ID_LOCATION":
+            return ("id", remote_id_track_id(m))
+        if name == "UTM_GLOBAL_POSITION":
+            return ("id", utm_track_id(m))
         return ("mav", m.get_srcSystem())
 
     def _traffic_priority(self, m) -> tuple:
         key = self._traffic_key(m)
-        tid = f"{key[1]:06X}" if key[0] == "adsb" else f"MAV{key[1]}"
+        tid = {"adsb": f"{key[1]:06X}", "id": key[1]}.get(key[0], f"MAV{key[1]}")
         if tid in self.state.threat_ids:
             return (0, 0.0)
         entry = self.world.tracks.get(tid)
@@ -222,18 +238,12 @@ class Pipeline:
             if isinstance(ev, Heartbeat):
                 out.extend(self._heartbeat(ev))
             new_track = isinstance(ev, TrafficReport) and ev.id not in self.world.tracks
-            notice = self.world.update(ev, self.clock.now())
+            created = self.world.obstacles.created
+            notice = self.world.update(ev, self._event_time(ev))
             if isinstance(notice, OwnTransponder):
-                out.notices.append(
-                    Notice(
-                        "own_transponder",
-                        logging.WARNING,
-                        {
-                            "track": notice.id,
-                            "fix": f"set traffic.ownship_icao: 0x{notice.number:06X}",
-                        },
-                    )
-                )
+                out.notices.append(self._own_notice(notice))
+            if self.world.obstacles.created > created and self.world.ownship is not None:
+                decide = True  # a new obstacle, like a new track, does not wait
             # Decide at once on a track never seen before: a new intruder should not wait for
             # the next position report.
             if new_track and ev.id in self.world.tracks and self.world.ownship is not None:
@@ -251,6 +261,25 @@ class Pipeline:
         if decide and not self.stopped:
             out.extend(self.decide(self.clock.now()))
         return self._with_session_notes(out)
+
+    def _event_time(self, ev) -> float:
+        """The vehicle time an event belongs to: an attitude's or a scan's own stamp when it
+        maps onto the clock (a scan no later than now), else now."""
+        now = self.clock.now()
+        t = None
+        if isinstance(ev, AttitudeFix):
+            t = self.clock.map(ev.t_s)
+        elif isinstance(ev, ObstacleScan | ObstaclePoint) and ev.t_boot_s is not None:
+            t = self.clock.map(ev.t_boot_s)
+        return now if t is None else min(t, now)
+
+    @staticmethod
+    def _own_notice(notice: OwnTransponder) -> Notice:
+        if notice.source is TrackSource.REMOTE_ID:
+            fix = f"set traffic.ownship_remote_id: {notice.id}"
+        else:
+            fix = f"set traffic.ownship_icao: 0x{notice.number:06X}"
+        return Notice("own_transponder", logging.WARNING, {"track": notice.id, "fix": fix})
 
     def _with_session_notes(self, out: Output) -> Output:
         out.notices += [Notice(n, logging.INFO, f) for n, f in self.session.take_notes()]

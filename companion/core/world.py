@@ -6,14 +6,22 @@ predicted at constant velocity to the decision time and dropped after ``track_ti
 without a report. The table holds at most ``max_tracks``: beyond that the farthest track (at its
 last report) goes, found in O(log n) through a heap, and is counted. A track that sits on the
 ownship and moves with it for ``own_transponder_confirm_s`` is the vehicle's own transponder: it
-is never given to the avoider, and the world says so once with its address.
+is never given to the avoider, and the world says so once with its address; the same holds
+for a Remote ID track (the vehicle's own broadcast heard by its own receiver).
+
+Remote ID and UTM reports are tracks like ADS-B's, in the same table. Proximity-sensor returns
+are static obstacle points (``companion.core.obstacles``) placed from where the vehicle was and
+which way it faced at the scan's time (the latest ATTITUDE at or before it), expiring after
+``obstacle_timeout_s``, at most ``max_obstacles``; the scene gives them to the avoider as tracks
+with zero velocity and their own protected radius ``obstacle_radius_m``.
 """
 
 from __future__ import annotations
 
 import heapq
 import math
-from collections import OrderedDict
+from collections import OrderedDict, deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,7 +35,9 @@ from companion.core.ingest import (
     OwnshipFix,
     TrafficReport,
 )
+from companion.core.obstacles import ObstacleMap
 from companion.core.scene import Ownship, Scene, TrackSource, VehicleStatus
+from companion.core.sources import ObstacleFrame, ObstaclePoint, ObstacleScan
 from guidance.frames import geodetic_to_ned
 
 
@@ -49,6 +59,21 @@ class WorldSettings:
     """... for this long."""
     seen_ids_max: int = 1000
     """How many distinct track ids are remembered (for the reports)."""
+    obstacle_radius_m: float = 2.0
+    """Protected radius given to each proximity-sensor return (a static point)."""
+    obstacle_timeout_s: float = 5.0
+    """A return not seen again for this long is dropped."""
+    max_obstacles: int = 100
+    """Beyond this many returns the farthest goes."""
+
+
+OWN_DETECTED = (TrackSource.ADSB, TrackSource.REMOTE_ID)
+"""Sources whose reports may be the vehicle's own transmitter heard by its own receiver."""
+HISTORY_S = 2.0
+"""How far back the vehicle's positions and attitudes are kept, to place a scan where and as
+the vehicle was when it was taken ..."""
+HISTORY_MAX = 256
+"""... and at most this many of each (whatever their rate)."""
 
 
 @dataclass
@@ -67,17 +92,27 @@ class TrackEntry:
 
 @dataclass(frozen=True)
 class OwnTransponder:
-    """A notice: track ``id`` is the vehicle's own transponder (``number`` its ICAO address)."""
+    """A notice: track ``id`` is the vehicle's own transponder (``number`` its ICAO address),
+    or its own Remote ID broadcast (source REMOTE_ID)."""
 
     id: str
     number: int
+    source: TrackSource = TrackSource.ADSB
 
 
 class World:
     """The ownship, the vehicle's status and the track table."""
 
-    def __init__(self, settings: WorldSettings = WorldSettings(), companion_mode_of=None) -> None:
+    def __init__(
+        self,
+        settings: WorldSettings = WorldSettings(),
+        companion_mode_of=None,
+        flavour_of: Callable[[], str | None] | None = None,
+    ) -> None:
         self.settings = settings
+        self.flavour_of = flavour_of or (lambda: self.heartbeat.flavour if self.heartbeat else None)
+        """The autopilot's flavour (px4, ardupilot), which decides what an unset scan frame
+        means."""
         self.companion_mode_of = companion_mode_of or (lambda mode: mode in ("OFFBOARD", "GUIDED"))
         self.origin: tuple[float, float, float] | None = None
         self.ownship: Ownship | None = None
@@ -96,6 +131,11 @@ class World:
         self.out_of_range = 0
         self.own_ids: set[str] = set()
         self._own_since: dict[str, float] = {}
+        self.obstacles = ObstacleMap(settings.obstacle_timeout_s, settings.max_obstacles)
+        self.unplaced_scans = 0
+        """Scans that could not be placed (no position, or a body frame and no attitude)."""
+        self._fixes: deque[tuple[float, NDArray, NDArray]] = deque(maxlen=HISTORY_MAX)
+        self._attitudes: deque[tuple[float, float, float, float]] = deque(maxlen=HISTORY_MAX)
 
     # ----- events --------------------------------------------------------------------------
     def update(self, event, t_s: float) -> OwnTransponder | None:
@@ -105,8 +145,11 @@ class World:
                 self.origin = (event.lat_deg, event.lon_deg, event.alt_m)
             pos = geodetic_to_ned(event.lat_deg, event.lon_deg, event.alt_m, self.origin)
             self.ownship = Ownship(t_s, pos, event.velocity_m_s, self.yaw_rad)
+            self._remember_state(self._fixes, (t_s, pos, event.velocity_m_s))
         elif isinstance(event, AttitudeFix):
             self.yaw_rad = event.yaw_rad
+            att = (t_s, event.roll_rad, event.pitch_rad, event.yaw_rad)
+            self._remember_state(self._attitudes, att)
         elif isinstance(event, Heartbeat):
             self.heartbeat = event
             self.heartbeat_t_s = t_s
@@ -117,7 +160,45 @@ class World:
                 self.origin = (event.lat_deg, event.lon_deg, event.alt_m)
         elif isinstance(event, TrafficReport):
             return self._traffic(event, t_s)
+        elif isinstance(event, ObstacleScan | ObstaclePoint):
+            self._obstacle(event, t_s)
         return None
+
+    # ----- proximity sensors ---------------------------------------------------------------
+    def _remember_state(self, history: deque, entry: tuple) -> None:
+        if history and entry[0] < history[-1][0]:
+            history.clear()  # time went back (a reboot re-anchored): the old ones are another's
+        history.append(entry)
+        while history and entry[0] - history[0][0] > HISTORY_S:
+            history.popleft()
+
+    @staticmethod
+    def _at(history: deque, t_s: float) -> tuple | None:
+        """The latest entry at or before ``t_s`` (else the oldest), None when empty."""
+        for entry in reversed(history):
+            if entry[0] <= t_s:
+                return entry
+        return history[0] if history else None
+
+    def _obstacle(self, ev: ObstacleScan | ObstaclePoint, t_s: float) -> None:
+        """Place a scan taken at vehicle time ``t_s``: from the vehicle's position then (its
+        last fix moved on by its velocity) and the latest attitude at or before it."""
+        fix = self._at(self._fixes, t_s)
+        frame = ev.frame
+        if frame is ObstacleFrame.UNSET:
+            frame = ObstacleFrame.BODY if self.flavour_of() == "ardupilot" else ObstacleFrame.NORTH
+        att = self._at(self._attitudes, t_s) if frame is ObstacleFrame.BODY else None
+        if fix is None or (frame is ObstacleFrame.BODY and att is None):
+            self.unplaced_scans += 1
+            return
+        t_fix, pos, vel = fix
+        own = pos + vel * (t_s - t_fix)
+        if isinstance(ev, ObstacleScan):
+            # A scan is a horizontal slice: only the heading turns it.
+            self.obstacles.add_scan(ev, t_s, own, att[3] if att is not None else 0.0)
+        else:
+            rot = _body_to_ned(*att[1:]) if att is not None else np.eye(3)
+            self.obstacles.add_point(ev, t_s, own, rot)
 
     def _traffic(self, ev: TrafficReport, t_s: float) -> OwnTransponder | None:
         if self.origin is None or ev.id in self.own_ids:
@@ -175,7 +256,7 @@ class World:
         """Hold back a report that coincides with the ownship and moves with it; after
         ``own_transponder_confirm_s`` of that it is the vehicle's own transponder."""
         s = self.settings
-        if not s.detect_own_transponder or ev.source is not TrackSource.ADSB:
+        if not s.detect_own_transponder or ev.source not in OWN_DETECTED:
             return None
         near = (
             math.hypot(rel[0], rel[1]) < s.own_transponder_distance_m
@@ -191,7 +272,7 @@ class World:
             return None
         del self._own_since[ev.id]
         self.own_ids.add(ev.id)
-        return OwnTransponder(ev.id, ev.number)
+        return OwnTransponder(ev.id, ev.number, ev.source)
 
     def _remember(self, track_id: str) -> None:
         if track_id in self.seen_ids:
@@ -232,12 +313,15 @@ class World:
         for tid in [k for k, tr in self.tracks.items() if t_s - tr.t_s > s.track_timeout_s]:
             del self.tracks[tid]
         entries = list(self.tracks.values())
+        obstacles = self.obstacles.current(t_s)
         k = len(entries)
-        pos = np.empty((k, 3))
-        vel = np.empty((k, 3))
+        pos = np.empty((k + len(obstacles), 3))
+        vel = np.zeros((k + len(obstacles), 3))
         for i, e in enumerate(entries):
             pos[i] = e.position_m + e.velocity_m_s * max(t_s - e.t_s, 0.0)
             vel[i] = e.velocity_m_s
+        for i, o in enumerate(obstacles, start=k):
+            pos[i] = o.position_m  # static: zero velocity
         hb = self.heartbeat
         hb_ok = (
             hb is not None
@@ -260,10 +344,30 @@ class World:
             t_s=t_s,
             ownship=own,
             vehicle=status,
-            ids=tuple(e.id for e in entries),
+            ids=tuple(e.id for e in entries) + tuple(o.id for o in obstacles),
             position_m=pos,
             velocity_m_s=vel,
-            radius_m=np.full(k, s.ownship_radius_m + s.intruder_radius_m),
-            sources=tuple(e.source for e in entries),
-            numbers=tuple(e.number for e in entries),
+            radius_m=np.concatenate(
+                [
+                    np.full(k, s.ownship_radius_m + s.intruder_radius_m),
+                    np.full(len(obstacles), s.ownship_radius_m + s.obstacle_radius_m),
+                ]
+            ),
+            sources=tuple(e.source for e in entries) + (TrackSource.OBSTACLE,) * len(obstacles),
+            numbers=tuple(e.number for e in entries) + tuple(o.number for o in obstacles),
         )
+
+
+def _body_to_ned(roll_rad: float, pitch_rad: float, yaw_rad: float) -> NDArray[np.float64]:
+    """The rotation (3x3) of a body FRD vector into NED, for the vehicle's Euler angles (rad):
+    yaw, then pitch, then roll (ATTITUDE's)."""
+    cr, sr = math.cos(roll_rad), math.sin(roll_rad)
+    cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
+    cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
+    return np.array(
+        [
+            [cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy],
+            [cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy],
+            [-sp, sr * cp, cr * cp],
+        ]
+    )
