@@ -41,6 +41,7 @@ avoidance:
   allow_vertical: false         # also consider climbing or descending over/under
   tie_break: right              # side when both tangents need the same shift (rules of the air)
   recover_load_fraction: 0.5    # turning back toward the course uses this share of the limit
+  obstacle_radius_m: 2.0        # protected radius given to each proximity-sensor return
 
 safety:
   state_timeout_s: 0.5          # ownship state older than this: stop commanding at once
@@ -49,12 +50,15 @@ safety:
   max_tracks: 100               # beyond this the farthest track is evicted
   max_track_range_m: 20000.0    # tracks farther away are ignored
   max_track_speed_m_s: 350.0    # a report claiming more is rejected
+  obstacle_timeout_s: 5.0       # a proximity-sensor return not seen again for this long goes
+  max_obstacles: 100            # beyond this the farthest proximity-sensor return goes
   retake_after_pilot_override: false   # after a pilot or GCS mode change, keep off the vehicle
   takeover_timeout_s: 3.0       # the vehicle must show OFFBOARD/GUIDED within this
   excluded_modes: [LAND, TAKEOFF, RTL, QLAND, AUTOLAND, MANUAL, STABILIZE, ACRO]
 
 traffic:
   ownship_icao: null            # the vehicle's own transponder, e.g. 0x4CA1E2 (dropped)
+  ownship_remote_id: null       # the vehicle's own Remote ID, as the log names it (dropped)
 
 logging:
   format: kv                    # kv | json, one line per event on stderr

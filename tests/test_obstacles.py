@@ -13,6 +13,8 @@ from companion.core.pipeline import CoreConfig, Pipeline
 from companion.core.scene import TrackSource
 from companion.core.sources import ObstacleFrame, ObstaclePoint, ObstacleScan
 from companion.core.world import OwnTransponder, World, WorldSettings
+from companion.schema.mapping import core_config
+from companion.schema.service import parse_config
 from guidance.frames import ned_to_geodetic
 
 ORIGIN = (47.0, 8.0, 500.0)
@@ -221,3 +223,19 @@ def test_a_new_obstacle_is_decided_on_at_once():
     assert pipe.world.scene(10.0).ids == ("OBS-158-0",)
     out = feed(mav.MAVLink_obstacle_distance_message(0, 0, ahead, 5, 20, 4000, 0, 0, 12), 158)
     assert out.decisions == []  # the same point again: the next position decides
+
+
+def test_the_new_keys_reach_the_world_and_ingest():
+    cfg = parse_config(
+        {
+            "avoidance": {"obstacle_radius_m": 3.5},
+            "safety": {"obstacle_timeout_s": 2.0, "max_obstacles": 40},
+            "traffic": {"ownship_remote_id": "RID-024D4F434B01"},
+        }
+    )
+    core = core_config(cfg)
+    assert (core.world.obstacle_radius_m, core.world.obstacle_timeout_s) == (3.5, 2.0)
+    assert core.world.max_obstacles == 40
+    assert core.ingest.ownship_remote_id == "RID-024D4F434B01"
+    defaults = core_config(parse_config(None)).world
+    assert (defaults.obstacle_radius_m, defaults.obstacle_timeout_s) == (2.0, 5.0)

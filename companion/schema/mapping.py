@@ -98,6 +98,9 @@ def world_settings(cfg: CompanionConfig) -> WorldSettings:
         heartbeat_timeout_s=s.heartbeat_timeout_s,
         max_tracks=s.max_tracks,
         max_track_range_m=s.max_track_range_m,
+        obstacle_radius_m=cfg.avoidance.obstacle_radius_m,
+        obstacle_timeout_s=s.obstacle_timeout_s,
+        max_obstacles=s.max_obstacles,
     )
 
 
@@ -107,6 +110,7 @@ def ingest_settings(cfg: CompanionConfig) -> IngestSettings:
         target_system=cfg.connection.target_system,
         ownship_icao=cfg.traffic.ownship_icao,
         max_track_speed_m_s=cfg.safety.max_track_speed_m_s,
+        ownship_remote_id=cfg.traffic.ownship_remote_id,
     )
 
 

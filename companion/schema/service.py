@@ -17,6 +17,7 @@ from typing import Annotated, Any, Literal
 from pydantic import AfterValidator, BeforeValidator, Field, TypeAdapter, ValidationError
 
 from companion.core.settings import AvoiderConfig
+from companion.core.world import WorldSettings
 from companion.schema.errors import FileError, KeyProblem, one_line
 from companion.schema.fields import (
     SECTION,
@@ -31,6 +32,7 @@ from companion.schema.sections import NULL_IS_EMPTY, AvoidanceSection, limits_ty
 from guidance.limits import VehicleLimits
 
 _CORE = AvoiderConfig()
+_WORLD = WorldSettings()
 
 
 class ConfigError(FileError):
@@ -154,6 +156,26 @@ SERVICE_LIMITS = VehicleLimits(
 ServiceLimits = limits_type("ServiceLimits", SERVICE_LIMITS)
 
 
+# ----- avoidance: (the shared section, and the service's own keys) -------------------------
+
+
+@dataclass(frozen=True)
+class ServiceAvoidance(AvoidanceSection):
+    """``avoidance:`` of the service: the shared keys, and the radius of the obstacles its
+    proximity sensors see (scenario and campaign files have no such sensor)."""
+
+    obstacle_radius_m: Annotated[
+        float,
+        number(
+            0.1,
+            1_000.0,
+            "m",
+            "Protected radius given to each proximity-sensor return (OBSTACLE_DISTANCE, "
+            "OBSTACLE_DISTANCE_3D), a static point.",
+        ),
+    ] = _WORLD.obstacle_radius_m
+
+
 # ----- safety: -------------------------------------------------------------------------------
 
 
@@ -188,6 +210,13 @@ class SafetyConfig:
     max_track_speed_m_s: Annotated[
         float, number(1.0, 1_000.0, "m/s", "A traffic report claiming more is rejected.")
     ] = 350.0
+    obstacle_timeout_s: Annotated[
+        float,
+        number(0.1, 600.0, "s", "A proximity-sensor return not seen again for this long goes."),
+    ] = _WORLD.obstacle_timeout_s
+    max_obstacles: Annotated[
+        int, whole(1, 10_000, "Beyond this many proximity-sensor returns the farthest goes.")
+    ] = _WORLD.max_obstacles
     retake_after_pilot_override: Annotated[
         bool,
         flag(
@@ -240,6 +269,18 @@ class TrafficConfig:
                 json_schema_extra={"allowed": _ICAO_ALLOWED},
             ),
             BeforeValidator(_icao_text),
+        ]
+        | None
+    ) = None
+    ownship_remote_id: (
+        Annotated[
+            str,
+            text(
+                "The vehicle's own Remote ID as its receiver hears it (RID-... as the log names "
+                "it): its OPEN_DRONE_ID_LOCATION reports are dropped. null: none.",
+                44,
+                allowed="the id_or_mac the log names: RID- and up to 40 characters",
+            ),
         ]
         | None
     ) = None
@@ -327,7 +368,7 @@ class CompanionConfig:
     connection: Annotated[ConnectionConfig, NULL_IS_EMPTY] = field(default_factory=ConnectionConfig)
     vehicle: Annotated[VehicleConfig, NULL_IS_EMPTY] = field(default_factory=VehicleConfig)
     limits: ServiceLimits = field(default_factory=lambda: SERVICE_LIMITS)
-    avoidance: Annotated[AvoidanceSection, NULL_IS_EMPTY] = field(default_factory=AvoidanceSection)
+    avoidance: Annotated[ServiceAvoidance, NULL_IS_EMPTY] = field(default_factory=ServiceAvoidance)
     safety: Annotated[SafetyConfig, NULL_IS_EMPTY] = field(default_factory=SafetyConfig)
     traffic: Annotated[TrafficConfig, NULL_IS_EMPTY] = field(default_factory=TrafficConfig)
     logging: Annotated[LoggingConfig, NULL_IS_EMPTY] = field(default_factory=LoggingConfig)
