@@ -14,12 +14,18 @@ mock:
   ownship_icao: 0xC0FFEE     # also report the vehicle's own transponder as ADSB_VEHICLE
   traffic: {rate_hz: 2, dropout_probability: 0, position_noise_m: 0, velocity_noise_m_s: 0,
             latency_s: 0, seed: 1}
-  report: {X1: system}       # per intruder: adsb (default) or system (GLOBAL_POSITION_INT of
-                             # its own system id, as ArduPilot reports other vehicles)
+  report: {X1: system}       # per intruder: adsb (default), system (GLOBAL_POSITION_INT of
+                             # its own system id, as ArduPilot reports other vehicles),
+                             # remote_id (OPEN_DRONE_ID_LOCATION from the vehicle's own Remote
+                             # ID receiver) or utm (UTM_GLOBAL_POSITION from its own system id)
   absent: {X1: [[20, 30]]}   # per intruder: vehicle-time windows with no reports
   params: {COM_OF_LOSS_T: 0.5}
   rates_hz: {ATTITUDE: 20}   # telemetry rates, by message name
   signing: {key_hex: 0123...ef, require: true}   # MAVLink 2 signing (32-byte key, hex)
+  obstacles: [{id: POLE, position_m: [200, 0], radius_m: 3}]   # static columns, north/east m
+  proximity: {rate_hz: 10, sectors: 72, increment_deg: 5, angle_offset_deg: 0,
+              min_distance_m: 0.2, max_distance_m: 40, component_id: 158, frame: body_frd}
+                             # OBSTACLE_DISTANCE of the obstacles (frame: body_frd | local_ned)
 ```
 
 The keys, defaults and ranges are declared in :mod:`sitl_mock.schema`; what one key cannot say
@@ -40,6 +46,7 @@ from sitl_mock.airframe import Airframe, MockLimits
 from sitl_mock.encounter import Body, Encounter, Manoeuvre
 from sitl_mock.modes import Flavour, Frame, ModeTable
 from sitl_mock.params import ParamStore
+from sitl_mock.proximity import Obstacle, ProximityConfig
 from sitl_mock.schema import (
     COMPANION_SECTIONS,
     DEFAULT_HOME,
@@ -89,6 +96,10 @@ class MockConfig:
     require_signed: bool = False
     companion_sections: Mapping[str, Any] = field(default_factory=dict)
     """The file's sections that the companion reads (``avoidance:``), as parsed, unread here."""
+    obstacles: tuple[Obstacle, ...] = ()
+    """Static columns only the proximity sensor sees."""
+    proximity: ProximityConfig | None = None
+    """The vehicle's proximity sensor (None: it has none)."""
 
 
 def _vector3(values: list[float]) -> np.ndarray:
@@ -156,6 +167,32 @@ def _params(m: MockIn, flavour: Flavour) -> dict[str, float]:
     return dict(m.params or {})
 
 
+def _obstacles(m: MockIn) -> tuple[Obstacle, ...]:
+    return tuple(
+        Obstacle(o.id or f"obstacle{i + 1}", np.array(o.position_m, dtype=float), o.radius_m)
+        for i, o in enumerate(m.obstacles or ())
+    )
+
+
+def _proximity(m: MockIn) -> ProximityConfig | None:
+    p = m.proximity
+    if p is None:
+        return None
+    if p.sectors * p.increment_deg > 360.0 + 1e-9:
+        raise fail(
+            "mock.proximity.sectors",
+            p.sectors,
+            f"times increment_deg = {p.increment_deg:g} must not exceed 360 deg",
+        )
+    if not p.min_distance_m < p.max_distance_m:
+        raise fail(
+            "mock.proximity.min_distance_m",
+            p.min_distance_m,
+            f"must be below max_distance_m = {p.max_distance_m:g}",
+        )
+    return ProximityConfig(**p.model_dump())
+
+
 def _signing(s: SigningIn) -> tuple[bytes | None, bool]:
     return (bytes.fromhex(s.key_hex) if s.key_hex is not None else None), s.require
 
@@ -215,4 +252,6 @@ def mock_config_from_dict(
         signing_key=key,
         require_signed=require,
         companion_sections={k: data[k] for k in COMPANION_SECTIONS if data.get(k) is not None},
+        obstacles=_obstacles(m),
+        proximity=_proximity(m),
     )

@@ -33,6 +33,7 @@ from sitl_mock.geodesy import ned_to_geodetic
 from sitl_mock.mission_protocol import MissionServer
 from sitl_mock.modes import ModeTable
 from sitl_mock.params import ParamStore
+from sitl_mock.proximity import ProximitySensor
 from sitl_mock.telemetry import STREAM_IDS, STREAMS, Telemetry
 from sitl_mock.tlog import TlogWriter
 from sitl_mock.traffic import Intruder, Traffic
@@ -142,7 +143,7 @@ class MockAutopilot:
         if config.mission_m:
             self.stack.set_mission(self._mission_items(config.mission_m))
         self.codec = self._codec(SYSTEM_ID)
-        self._other_codecs: dict[int, mav.MAVLink] = {}
+        self._other_codecs: dict[tuple[int, int], mav.MAVLink] = {}
         self.telemetry = Telemetry(self.stack, self.codec)
         self.missions = MissionServer(self.stack, self.codec, self._send)
         intruders = []
@@ -160,6 +161,9 @@ class MockAutopilot:
                 )
             )
         self.traffic = Traffic(intruders, config.traffic, config.home)
+        self.proximity = (
+            ProximitySensor(config.proximity, config.obstacles) if config.proximity else None
+        )
         self.rates_hz = {name: config.rates_hz.get(name, 0.0) for name in STREAMS}
         self._next_due = dict.fromkeys(STREAMS, 0.0)
         self._next_own_adsb = 0.0
@@ -189,8 +193,8 @@ class MockAutopilot:
         """Called after every sim step (for recording a flight's truth)."""
         self.reached: list[tuple[float, int]] = []
 
-    def _codec(self, sysid: int) -> mav.MAVLink:
-        codec = mav.MAVLink(None, sysid, COMPONENT_ID)
+    def _codec(self, sysid: int, compid: int = COMPONENT_ID) -> mav.MAVLink:
+        codec = mav.MAVLink(None, sysid, compid)
         if self.config.signing_key is not None:
             codec.signing.secret_key = self.config.signing_key
             codec.signing.sign_outgoing = True
@@ -355,8 +359,13 @@ class MockAutopilot:
             self._send(STREAMS[name](self.telemetry, self.boot_s))
             nxt = self._next_due[name] + 1.0 / rate
             self._next_due[name] = nxt if nxt > self.t_s else self.t_s + 1.0 / rate
-        for msg, sysid in self.traffic.due(self.t_s, self.codec):
-            self._send(msg, sysid)
+        for msg, sysid, compid in self.traffic.due_from(self.t_s, self.codec):
+            self._send(msg, sysid, compid)
+        if self.proximity is not None:
+            v = self.vehicle
+            scan = self.proximity.due(self.t_s, self.boot_s, v.pos, v.yaw, self.codec)
+            if scan is not None:
+                self._send(scan, SYSTEM_ID, self.proximity.config.component_id)
         self._own_transponder()
         self._other_heartbeats()
         self.missions.tick(time.monotonic())
@@ -420,12 +429,14 @@ class MockAutopilot:
             self._send(hb, it.system_id)
 
     # ----- sending ------------------------------------------------------------------------
-    def _send(self, msg, sysid: int = 0) -> None:
+    def _send(self, msg, sysid: int = 0, compid: int = 0) -> None:
+        """Send ``msg`` as system ``sysid``, component ``compid`` (0: the autopilot's)."""
         codec = self.codec
-        if sysid and sysid != SYSTEM_ID:
-            if sysid not in self._other_codecs:
-                self._other_codecs[sysid] = self._codec(sysid)
-            codec = self._other_codecs[sysid]
+        key = (sysid or SYSTEM_ID, compid or COMPONENT_ID)
+        if key != (SYSTEM_ID, COMPONENT_ID):
+            if key not in self._other_codecs:
+                self._other_codecs[key] = self._codec(*key)
+            codec = self._other_codecs[key]
         buf = msg.pack(codec)
         delivered = False
         for link in self.links:

@@ -132,6 +132,32 @@ class TrafficIn(Strict):
     simulated_flag: bool = True
 
 
+class ObstacleIn(Strict):
+    """A static vertical column that only the proximity sensor sees."""
+
+    id: Text | None = None
+    position_m: Annotated[
+        list[Coordinate],
+        Field(min_length=2, max_length=2, json_schema_extra={"allowed": "[north, east]"}),
+    ]
+    radius_m: float = Field(1.0, gt=0.0, le=1_000.0)
+
+
+class ProximityIn(Strict):
+    """The vehicle's proximity sensor: OBSTACLE_DISTANCE of the obstacles."""
+
+    rate_hz: float = Field(10.0, ge=0.1, le=100.0)
+    sectors: int = Field(72, ge=1, le=72)
+    increment_deg: float = Field(5.0, gt=0.0, le=360.0)
+    angle_offset_deg: float = Field(0.0, ge=-360.0, le=360.0)
+    """Bearing of element 0, clockwise."""
+    min_distance_m: float = Field(0.2, ge=0.0, le=600.0)
+    max_distance_m: float = Field(40.0, gt=0.0, le=600.0)
+    component_id: int = Field(158, ge=1, le=255)
+    """158: MAV_COMP_ID_PERIPHERAL; a companion's depth camera is often 195 or 158."""
+    frame: Literal["body_frd", "local_ned"] = "body_frd"
+
+
 class SigningIn(Strict):
     key_hex: str | None = Field(
         None,
@@ -153,7 +179,9 @@ class MockIn(Strict):
     cruise_speed_m_s: float | None = Field(None, ge=0.0, le=600.0)
     ownship_icao: int | None = Field(None, ge=1, le=0xFFFFFF)
     traffic: TrafficIn | None = None
-    report: dict[str, Literal["adsb", "system"]] | None = Field(None, max_length=256)
+    report: dict[str, Literal["adsb", "system", "remote_id", "utm"]] | None = Field(
+        None, max_length=256
+    )
     absent: dict[str, Annotated[list[Window], Field(max_length=100)]] | None = Field(
         None, max_length=256
     )
@@ -162,6 +190,8 @@ class MockIn(Strict):
     )
     rates_hz: dict[StreamName, Annotated[float, Field(ge=0.0, le=500.0)]] | None = None
     signing: SigningIn | None = None
+    obstacles: list[ObstacleIn] | None = Field(None, max_length=256)
+    proximity: ProximityIn | None = None
 
 
 class ScenarioIn(Strict):

@@ -1,5 +1,14 @@
 """Scripted traffic: intruders from the scenario, reported as ADSB_VEHICLE (or as other MAVLink
-systems' GLOBAL_POSITION_INT), with configurable rate, dropouts, noise and latency."""
+systems' GLOBAL_POSITION_INT, as Remote ID OPEN_DRONE_ID_LOCATION from the vehicle's own
+receiver, or as UTM_GLOBAL_POSITION), with configurable rate, dropouts, noise and latency.
+
+Remote ID and UTM reports carry their own time: the mock's UTC is ``UTC_AT_START_S`` plus the
+sim time. Remote ID is encoded as the standard says: course cdeg (36100 unknown), speeds cm/s
+(saturated at 254.25 m/s and +-62 m/s), the geodetic and barometric altitudes (the mock has
+no geoid and a standard atmosphere: both are its altitude), accuracy classes, seconds after
+the UTC hour; id_or_mac is the sender's MAC (six bytes). UTM states its fields' validity in
+its flags, its accuracies as standard deviations, and its uas_id as binary bytes.
+"""
 
 from __future__ import annotations
 
@@ -13,6 +22,26 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from sitl_mock.encounter import Body
 from sitl_mock.geodesy import ned_to_geodetic
+
+UTC_AT_START_S = 1_735_689_600.0
+"""The mock's UTC at sim time 0: 2025-01-01 00:00:00."""
+ODID_RECEIVER = (0, mav.MAV_COMP_ID_ODID_TXRX_1)
+"""Who republishes other drones' Remote ID: a receiver on the vehicle's own system (0: the
+mock's own system id)."""
+UTM_FLAGS = (
+    mav.UTM_DATA_AVAIL_FLAGS_TIME_VALID
+    | mav.UTM_DATA_AVAIL_FLAGS_UAS_ID_AVAILABLE
+    | mav.UTM_DATA_AVAIL_FLAGS_POSITION_AVAILABLE
+    | mav.UTM_DATA_AVAIL_FLAGS_ALTITUDE_AVAILABLE
+    | mav.UTM_DATA_AVAIL_FLAGS_RELATIVE_ALTITUDE_AVAILABLE
+    | mav.UTM_DATA_AVAIL_FLAGS_HORIZONTAL_VELO_AVAILABLE
+    | mav.UTM_DATA_AVAIL_FLAGS_VERTICAL_VELO_AVAILABLE
+)
+
+HORIZONTAL_CLASSES = ((12, 1.0), (11, 3.0), (10, 10.0), (9, 30.0), (8, 92.6), (7, 185.2))
+"""MAV_ODID_HOR_ACC classes from the finest, with their bounds (m)."""
+VERTICAL_CLASSES = ((6, 1.0), (5, 3.0), (4, 10.0), (3, 25.0), (2, 45.0), (1, 150.0))
+SPEED_CLASSES = ((4, 0.3), (3, 1.0), (2, 3.0), (1, 10.0))
 
 ADSB_VALID_FLAGS = (
     mav.ADSB_FLAGS_VALID_COORDS
@@ -62,7 +91,7 @@ class Intruder:
     body: Body
     icao: int
     callsign: str
-    report: str  # "adsb" or "system"
+    report: str  # "adsb", "system", "remote_id" or "utm"
     system_id: int
     position_m: np.ndarray
     velocity_m_s: np.ndarray
@@ -95,6 +124,11 @@ class Traffic:
 
     def due(self, t_s: float, codec) -> list[tuple[object, int]]:
         """Messages to send now, each with the system id to send it as."""
+        return [(msg, sysid) for msg, sysid, _ in self.due_from(t_s, codec)]
+
+    def due_from(self, t_s: float, codec) -> list[tuple[object, int, int]]:
+        """Messages to send now, each with the system and component id to send it as (0: the
+        mock's own)."""
         cfg = self.config
         reports = []
         for it in self.intruders:
@@ -127,6 +161,10 @@ class Traffic:
         lat, lon, alt = geo
         ground = math.hypot(vel[0], vel[1])
         course = math.degrees(math.atan2(vel[1], vel[0])) % 360.0
+        if it.report == "remote_id":
+            return (self._remote_id(it, geo, vel, t_s, codec), *ODID_RECEIVER)
+        if it.report == "utm":
+            return self._utm(it, geo, vel, t_s, codec), it.system_id, mav.MAV_COMP_ID_AUTOPILOT1
         if it.report == "system":
             msg = codec.global_position_int_encode(
                 int(t_s * 1000) & 0xFFFFFFFF,
@@ -139,7 +177,7 @@ class Traffic:
                 round(vel[2] * 100),
                 round(course * 100) % 36000,
             )
-            return msg, it.system_id
+            return msg, it.system_id, 0
         flags = ADSB_VALID_FLAGS | (mav.ADSB_FLAGS_SIMULATED if self.config.simulated_flag else 0)
         msg = codec.adsb_vehicle_encode(
             it.icao,
@@ -156,4 +194,68 @@ class Traffic:
             flags,
             1200,
         )
-        return msg, 0
+        return msg, 0, 0
+
+    def _remote_id(self, it: Intruder, geo, vel, t_s: float, codec):
+        lat, lon, alt = geo
+        ground = math.hypot(vel[0], vel[1])
+        # A drone that hovers has no course over ground.
+        direction = (
+            round(math.degrees(math.atan2(vel[1], vel[0])) % 360.0 * 100) % 36000
+            if ground >= 0.01
+            else 36100
+        )
+        mac = [0x02, 0x4D, 0x4F, 0x43, 0x4B, (it.icao & 0xFF)] + [0] * 14
+        return codec.open_drone_id_location_encode(
+            0,
+            0,
+            mac,
+            mav.MAV_ODID_STATUS_AIRBORNE,
+            direction,
+            min(round(ground * 100), 25425),
+            max(-6200, min(6200, round(-vel[2] * 100))),
+            round(float(lat) * 1e7),
+            round(float(lon) * 1e7),
+            float(alt),
+            float(alt),
+            mav.MAV_ODID_HEIGHT_REF_OVER_TAKEOFF,
+            float(alt) - self.home[2],
+            self._odid_class(self.config.position_noise_m * 2.448, HORIZONTAL_CLASSES),
+            self._odid_class(self.config.position_noise_m * 1.96, VERTICAL_CLASSES),
+            mav.MAV_ODID_VER_ACC_10_METER,
+            self._odid_class(self.config.velocity_noise_m_s * 1.96, SPEED_CLASSES),
+            (UTC_AT_START_S + t_s) % 3600.0,
+            mav.MAV_ODID_TIME_ACC_0_1_SECOND,
+        )
+
+    @staticmethod
+    def _odid_class(bound: float, classes: tuple[tuple[int, float], ...]) -> int:
+        """The finest Remote ID accuracy class whose bound the 95 % error stays within (0,
+        unknown, when none of these does)."""
+        for code, limit in classes:
+            if bound < limit:
+                return code
+        return 0
+
+    def _utm(self, it: Intruder, geo, vel, t_s: float, codec):
+        lat, lon, alt = geo
+        uas_id = [0xA5, 0x5A, *it.icao.to_bytes(3, "big")] + [0] * 13
+        cm_s = [max(-32768, min(32767, round(v * 100))) for v in vel]
+        return codec.utm_global_position_encode(
+            int((UTC_AT_START_S + t_s) * 1e6),
+            uas_id,
+            round(float(lat) * 1e7),
+            round(float(lon) * 1e7),
+            round(float(alt) * 1000),
+            round((float(alt) - self.home[2]) * 1000),
+            *cm_s,
+            round(max(self.config.position_noise_m, 1.0) * 1000),
+            round(max(self.config.position_noise_m, 1.0) * 1000),
+            round(max(self.config.velocity_noise_m_s, 0.1) * 100),
+            0,
+            0,
+            0,
+            min(round(100 / self.config.rate_hz), 0xFFFF),
+            mav.UTM_FLIGHT_STATE_AIRBORNE,
+            UTM_FLAGS,
+        )

@@ -642,7 +642,9 @@ class Ingest:
         """The name a proximity sensor of the vehicle's own system goes by, or None (counted)
         for another system's: scans are read only from the vehicle's own system, any
         component (an autopilot's own sensors, a companion's depth camera)."""
-        if self.autopilot_system is None or msg.get_srcSystem() != self.autopilot_system:
+        if self.autopilot_system is None:
+            return None  # whose own system is not known yet
+        if msg.get_srcSystem() != self.autopilot_system:
             self.stats.foreign_obstacles += 1
             return None
         return f"MAV{msg.get_srcSystem()}/{msg.get_srcComponent()}"
