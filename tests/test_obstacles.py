@@ -223,6 +223,10 @@ def test_a_new_obstacle_is_decided_on_at_once():
     assert pipe.world.scene(10.0).ids == ("OBS-158-0",)
     out = feed(mav.MAVLink_obstacle_distance_message(0, 0, ahead, 5, 20, 4000, 0, 0, 12), 158)
     assert out.decisions == []  # the same point again: the next position decides
+    right = [0xFFFF] * 18 + [1500] + [0xFFFF] * 53
+    out = feed(mav.MAVLink_obstacle_distance_message(0, 0, right, 5, 20, 4000, 0, 0, 12), 158)
+    assert out.decisions == []  # new, but one decision per position at most
+    assert pipe.world.scene(10.0).ids == ("OBS-158-0", "OBS-158-18")
 
 
 def test_the_new_keys_reach_the_world_and_ingest():

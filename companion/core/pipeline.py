@@ -117,6 +117,7 @@ class Pipeline:
         self.last_decision_s = -math.inf
         self.shed = 0
         self.dropped_stamps = 0
+        self._obstacle_decided_s: float | None = None
         self.stopped = False
         """Set by ``shutdown``: messages are still read (the mode, for the hand-back), nothing
         is decided any more."""
@@ -242,8 +243,15 @@ class Pipeline:
             notice = self.world.update(ev, self._event_time(ev))
             if isinstance(notice, OwnTransponder):
                 out.notices.append(self._own_notice(notice))
-            if self.world.obstacles.created > created and self.world.ownship is not None:
-                decide = True  # a new obstacle, like a new track, does not wait
+            if (
+                self.world.obstacles.created > created
+                and self.world.ownship is not None
+                and self.clock.now() != self._obstacle_decided_s
+            ):
+                # A new obstacle, like a new track, does not wait for the next position; once
+                # per position at most, so that a burst of a sensor's points is one decision.
+                self._obstacle_decided_s = self.clock.now()
+                decide = True
             # Decide at once on a track never seen before: a new intruder should not wait for
             # the next position report.
             if new_track and ev.id in self.world.tracks and self.world.ownship is not None:
