@@ -7,12 +7,16 @@ and the same eq 13 the avoider flies (``guidance.engagement.law_state_1``), agai
 nearby track on its straight course, in one compiled loop (numba). A candidate is feasible when
 
 * the law never asks for more than ``load_factor_headroom * max_load_factor_g`` (so the vehicle
-  flies the law exactly, unsaturated) and no velocity command is outside the limits,
+  flies the law's turn exactly, unsaturated),
 * the ownship reaches B within the prediction window,
 * no track's protected radius is entered,
 * b1 is above the eq 15 lower bound (the deviation has settled below epsilon at B).
 
-Among the feasible ones the lowest predicted peak load factor wins: the smoothest manoeuvre.
+A velocity command outside the speed or climb limits is flown clamped, as the prediction flies
+it through the vehicle model (a vehicle cruising at its top speed cannot go faster during the
+turn): such a candidate is feasible when the above hold, but one whose commands all stay inside
+the limits is preferred. Among those the lowest predicted peak load factor wins: the smoothest
+manoeuvre.
 """
 
 from __future__ import annotations
@@ -351,10 +355,14 @@ def synthesize(
     reached = ~np.isnan(pred.time_to_aim_s)
     fits_load = pred.peak_load_factor_g <= load_cap
     clear = pred.min_clearance_m >= 0.0
-    feasible = reached & fits_load & clear & pred.within_limits
+    # A command outside the speed or climb limits is flown clamped, as the prediction flies
+    # it (the vehicle model clamps it): still feasible, but one flown exactly is preferred.
+    feasible = reached & fits_load & clear
     count = int(feasible.sum())
     if count:
-        idx = int(np.flatnonzero(feasible)[np.argmin(pred.peak_load_factor_g[feasible])])
+        rows = np.flatnonzero(feasible)
+        order = np.lexsort((pred.peak_load_factor_g[rows], ~pred.within_limits[rows]))
+        idx = int(rows[order[0]])
         reason = (
             f"N={n_all[idx]:g} b1={b1_all[idx]:.4g}/s: lowest predicted peak "
             f"{pred.peak_load_factor_g[idx]:.2f} g (limit {limits.max_load_factor_g:g} g) of "
