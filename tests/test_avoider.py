@@ -551,3 +551,18 @@ def test_no_sequence_of_scenes_reaches_a_pair_outside_the_table(ticks):
         if d.velocity_cmd_m_s is not None:
             v = d.velocity_cmd_m_s
             assert np.all(np.isfinite(v)) and np.linalg.norm(v) <= LIM.max_speed_m_s + 1e-9
+
+
+def test_an_escape_for_want_of_a_feasible_turn_is_planned_again():
+    from companion.core.planning import escape_plan
+
+    s = avoiding()
+    provisional = replace(escape_plan(ours(0.1), 0, CFG), provisional=True)
+    s = replace(s, plan=provisional, last_plan_s=0.1)
+    d, s = step(ours(0.5), s, CFG)
+    assert d.event is not Event.REPLAN  # within replan_min_interval_s
+    d, s = step(ours(1.2), s, CFG)
+    assert d.event is Event.REPLAN and not s.plan.escape  # a turn onto a tangent now fits
+    inside = replace(escape_plan(ours(0.1), 0, CFG), provisional=False)
+    d, _ = step(ours(2.5), replace(s, plan=inside, last_plan_s=0.0), CFG)
+    assert d.event is not Event.REPLAN  # a true escape is re-chosen every tick instead

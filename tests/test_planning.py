@@ -69,5 +69,5 @@ def test_when_no_turn_onto_a_tangent_fits_the_limits_the_plan_is_the_escape():
     head_on = Track("X", np.array([120.0, 1.0, 0.0]), np.array([-8.0, 0.0, 0.0]), 10.0)
     scene = Scene.of(0.0, own, VehicleStatus(), [head_on], ownship_radius_m=5.0)
     plan, why = plan_avoidance(scene, ("X",), stiff)
-    assert plan is not None and plan.escape
+    assert plan is not None and plan.escape and plan.provisional
     assert why.startswith("escaping X: no turn onto a tangent fits (infeasible:")

@@ -443,11 +443,13 @@ def _still_yielded(k: _Tick) -> _Fired | None:
 def _replan(k: _Tick) -> _Fired | None:
     st, scene, cfg = k.st, k.scene, k.cfg
     plan = st.plan
-    if plan is None or plan.escape or scene.t_s - st.last_plan_s < cfg.replan_min_interval_s:
+    if plan is None or scene.t_s - st.last_plan_s < cfg.replan_min_interval_s:
         return None
+    if plan.escape and not plan.provisional:
+        return None  # inside a protected circle: the escape is re-chosen every tick
     row = scene.index(plan.track_id)
-    why = None
-    if row is not None:
+    why = "no feasible turn yet: planning again" if plan.provisional else None
+    if why is None and row is not None:
         change = scene.velocity_m_s[row] - plan.track_velocity_m_s
         if float(np.sqrt(change @ change)) > cfg.replan_velocity_tolerance_m_s:
             why = f"{plan.track_id} manoeuvred: re-planning"

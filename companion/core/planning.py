@@ -56,6 +56,9 @@ class Plan:
     """The vehicle's height above home when planned, m (the altitude band's centre)."""
     reached_s: float | None = None
     escape: bool = False
+    provisional: bool = False
+    """An escape flown for want of a feasible turn, not because a track is inside its circle:
+    planned again every ``replan_min_interval_s`` (a turn may have become feasible)."""
 
     @property
     def turn_word(self) -> str:
@@ -206,7 +209,7 @@ def plan_avoidance(
             # Escape instead (re-chosen every tick), as documented.
             row = aim.track_index
             why = f"escaping {scene.ids[row]}: no turn onto a tangent fits ({synth.reason})"
-            return escape_plan(scene, row, cfg), why[:300]
+            return replace(escape_plan(scene, row, cfg), provisional=True), why[:300]
     plan = _new_plan(scene, aim, choice.reason, params, bounds, synth)
     txt = (
         f"avoiding {plan.track_id}: {plan.turn_word} "
