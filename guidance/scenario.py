@@ -72,6 +72,8 @@ class AvoidanceSettings:
     """Force this side (the paper's cases), or None for the minimum shift."""
     resume: bool = True
     """Return to the cruise velocity once clear; the paper's cases end on the tangent."""
+    early_hand_back: bool = True
+    """Return before the aim point once no track threatens and the course back is clear."""
     synthesis: SynthesisConfig = field(default_factory=SynthesisConfig)
 
 

@@ -93,6 +93,10 @@ class Synthesis:
     candidates: int
     feasible_candidates: int
     reason: str
+    flyable: bool = False
+    """The chosen candidate reaches B within the load-factor cap. When infeasible only for
+    clearance it is the one of those with the most clearance: flown and planned again soon
+    rather than escaped."""
 
 
 def near_tracks(
@@ -375,6 +379,10 @@ def synthesize(
         short = np.maximum(-pred.min_clearance_m, 0.0) / max(aim.aim_radius_m, 1e-9)
         badness = over + short + np.where(reached, 0.0, 1.0) + np.where(pred.within_limits, 0, 1)
         idx = int(np.argmin(badness))
+        flyable = reached & fits_load
+        if flyable.any():
+            margin = np.nan_to_num(pred.min_clearance_m[flyable], nan=-np.inf)
+            idx = int(np.flatnonzero(flyable)[np.argmax(margin)])
         why = []
         if not reached.any():
             why.append("B not reached in the window")
@@ -401,4 +409,5 @@ def synthesize(
         candidates=int(n_all.size),
         feasible_candidates=count,
         reason=reason,
+        flyable=bool(count) or bool((reached & fits_load).any()),
     )

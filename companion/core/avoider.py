@@ -223,6 +223,8 @@ class AvoiderState:
     since_s: float = 0.0
     threat_since_s: float | None = None
     release_since_s: float | None = None
+    quiet_since_s: float | None = None
+    """Since when no track threatens on the current velocity (the binding track included)."""
     threat_ids: tuple[str, ...] = ()
     plan: Plan | None = None
     restore_mode: str | None = None
@@ -480,7 +482,13 @@ def _clear_to_resume(k: _Tick) -> _Fired | None:
     if st.state is State.AVOIDING:
         plan = st.plan
         done = plan is None or plan.reached_s is not None or plan.escape
-        if not (done or scene.index(plan.track_id) is None):
+        quiet = (
+            cfg.early_hand_back
+            and not k.threats
+            and st.quiet_since_s is not None
+            and scene.t_s - st.quiet_since_s >= cfg.clear_hysteresis_s - 1e-9
+        )
+        if not (done or quiet or scene.index(plan.track_id) is None):
             return None
     else:  # suspended: the threat has passed while the companion was stopped
         ours = v.companion_mode or (st.fallback_mode is not None and v.mode == st.fallback_mode)
@@ -772,6 +780,14 @@ def _timers(k: _Tick) -> AvoiderState:
         release = None
     elif st.threat_ids and release is None:
         release = t
-    if (ids, threat_since, release) == (st.threat_ids, st.threat_since_s, st.release_since_s):
+    quiet = None if k.threats else (st.quiet_since_s if st.quiet_since_s is not None else t)
+    old = (st.threat_ids, st.threat_since_s, st.release_since_s, st.quiet_since_s)
+    if (ids, threat_since, release, quiet) == old:
         return st
-    return replace(st, threat_ids=ids, threat_since_s=threat_since, release_since_s=release)
+    return replace(
+        st,
+        threat_ids=ids,
+        threat_since_s=threat_since,
+        release_since_s=release,
+        quiet_since_s=quiet,
+    )

@@ -57,8 +57,8 @@ class Plan:
     reached_s: float | None = None
     escape: bool = False
     provisional: bool = False
-    """An escape flown for want of a feasible turn, not because a track is inside its circle:
-    planned again every ``replan_min_interval_s`` (a turn may have become feasible)."""
+    """Flown for want of a feasible turn (an escape, or the turn predicted closest to clear):
+    planned again every ``replan_min_interval_s`` (a feasible turn may have appeared)."""
 
     @property
     def turn_word(self) -> str:
@@ -203,14 +203,19 @@ def plan_avoidance(
             replace(cfg.synthesis, time_constant_s=cfg.velocity_time_constant_s),
         )
         params = synth.params
-        if not synth.feasible:
-            # No (N, b1) flies onto the tangent within the limits and clear of every track:
-            # the least bad of them would be shaped into something the law never meant.
-            # Escape instead (re-chosen every tick), as documented.
+        if not synth.flyable:
+            # No (N, b1) flies onto the tangent within the load-factor limit: the least bad
+            # would be shaped into something the law never meant. Escape instead (re-chosen
+            # every tick), as documented, and plan again soon.
             row = aim.track_index
             why = f"escaping {scene.ids[row]}: no turn onto a tangent fits ({synth.reason})"
             return replace(escape_plan(scene, row, cfg), provisional=True), why[:300]
     plan = _new_plan(scene, aim, choice.reason, params, bounds, synth)
+    if synth is not None and not synth.feasible:
+        # Flyable, but predicted short of clearance from some track flying straight: the
+        # turn with the most clearance is flown and planned again every re-plan interval.
+        plan = replace(plan, provisional=True)
+        fallback += f" (predicted {-synth.predicted_min_clearance_m:.1f} m short of clearance: planning again)"
     txt = (
         f"avoiding {plan.track_id}: {plan.turn_word} "
         f"{abs(math.degrees(plan.heading_shift_rad)):.0f} deg, B in {aim.t_reach_s:.1f} s"

@@ -64,6 +64,10 @@ class AvoiderConfig:
     retake_after_pilot_override: bool = False
     excluded_modes: tuple[str, ...] = ("LAND", "TAKEOFF", "RTL", "QLAND", "AUTOLAND")
     resume: bool = True
+    early_hand_back: bool = True
+    """Hand back before the aim point once every threat has been gone ``clear_hysteresis_s`` and
+    the course back is clear (a far aim point otherwise keeps the vehicle long after the
+    encounter is over)."""
     fixed_nav_gain: float | None = None
     fixed_b1_per_s: float | None = None
     fixed_side: int | None = None

@@ -200,3 +200,10 @@ class AvoidanceSection:
             "Nor further than this from the height it was taken at and the mission's next item's.",
         ),
     ] = _CORE.altitude_band_m
+    early_hand_back: Annotated[
+        bool,
+        flag(
+            "Hand back before the tangent point once no track has threatened for "
+            "clear_hysteresis_s and the course back is clear.",
+        ),
+    ] = _CORE.early_hand_back
