@@ -23,6 +23,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from sitl_mock.aero import AeroModel
 from sitl_mock.modes import Frame
 
 STANDARD_GRAVITY_M_S2 = 9.80665
@@ -73,6 +74,8 @@ class Airframe:
     """Fixed-wing cruise airspeed (no wind: airspeed = ground speed)."""
     battery_capacity_s: float = 1800.0
     """Endurance at hover/cruise, s: sets the reported battery state."""
+    aero: AeroModel = field(default_factory=AeroModel)
+    """A fixed-wing's aerodynamics, flown in the companion's mode (:mod:`sitl_mock.aero`)."""
 
     def flown_limits(self) -> MockLimits:
         """The limits the physics applies. A fixed-wing turns by banking, and a coordinated

@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from sitl_mock.aero import AeroModel
 from sitl_mock.airframe import Airframe, MockLimits
 from sitl_mock.encounter import Body, Encounter, Manoeuvre
 from sitl_mock.modes import Flavour, Frame, ModeTable
@@ -144,8 +145,8 @@ def _per_intruder_keys(m: MockIn, ids: list[str]) -> None:
                 raise fail(f"mock.absent.{key}[{i}]", [start, end], "must end after it starts")
 
 
-def _params(m: MockIn, flavour: Flavour) -> dict[str, float]:
-    known = ParamStore.defaults(flavour).values
+def _params(m: MockIn, flavour: Flavour, frame: Frame) -> dict[str, float]:
+    known = ParamStore.defaults(flavour, frame).values
     for name in m.params or {}:
         if name not in known:
             raise fail(
@@ -154,6 +155,17 @@ def _params(m: MockIn, flavour: Flavour) -> dict[str, float]:
                 f"not a {flavour} parameter of the mock (it has {', '.join(known)})",
             )
     return dict(m.params or {})
+
+
+def _aero(m: MockIn, limits: MockLimits, cruise_m_s: float) -> AeroModel:
+    """A fixed-wing's aerodynamics: its cruise, stall speed and level pitch (a stall speed is
+    kept below the cruise: an airframe that cannot fly its own cruise is not one to mock)."""
+    stall = m.stall_speed_m_s if m.stall_speed_m_s is not None else 0.8 * limits.min_speed_m_s
+    return AeroModel(
+        cruise_speed_m_s=max(cruise_m_s, 1.0),
+        stall_speed_m_s=max(min(stall, 0.95 * cruise_m_s), 0.1),
+        level_pitch_rad=math.radians(m.level_pitch_deg),
+    )
 
 
 def _signing(s: SigningIn) -> tuple[bytes | None, bool]:
@@ -185,6 +197,7 @@ def mock_config_from_dict(
     _per_intruder_keys(m, [b.id for b in scenario.intruders])
     home = m.home or HomeIn()
     cruise = float(np.linalg.norm(scenario.ownship.velocity_m_s)) or 15.0
+    cruise = m.cruise_speed_m_s if m.cruise_speed_m_s is not None else cruise
     airframe = Airframe(
         frame=frame,
         limits=scenario.limits,
@@ -194,7 +207,8 @@ def mock_config_from_dict(
             else max(scenario.velocity_time_constant_s, 0.3)
         ),
         max_bank_rad=math.radians(m.max_bank_deg),
-        cruise_speed_m_s=m.cruise_speed_m_s if m.cruise_speed_m_s is not None else cruise,
+        cruise_speed_m_s=cruise,
+        aero=_aero(m, scenario.limits, cruise),
     )
     key, require = _signing(m.signing or SigningIn())
     return MockConfig(
@@ -209,7 +223,7 @@ def mock_config_from_dict(
         traffic=TrafficConfig(**(m.traffic or TrafficIn()).model_dump()),
         report=dict(m.report or {}),
         absent={k: tuple((a, b) for a, b in w) for k, w in (m.absent or {}).items()},
-        params=_params(m, fl),
+        params=_params(m, fl, frame),
         rates_hz={**DEFAULT_RATES_HZ, **(m.rates_hz or {})},
         step_s=min(scenario.step_s, 0.02),
         signing_key=key,

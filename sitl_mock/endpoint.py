@@ -31,8 +31,8 @@ from sitl_mock.config import MockConfig
 from sitl_mock.flightstack import FlightStack, MissionItem, Setpoint, int_param
 from sitl_mock.geodesy import ned_to_geodetic
 from sitl_mock.mission_protocol import MissionServer
-from sitl_mock.modes import ModeTable
-from sitl_mock.params import ParamStore
+from sitl_mock.modes import Frame, ModeTable
+from sitl_mock.params import ParamStore, fixed_wing_values
 from sitl_mock.telemetry import STREAM_IDS, STREAMS, Telemetry
 from sitl_mock.tlog import TlogWriter
 from sitl_mock.traffic import Intruder, Traffic
@@ -47,6 +47,7 @@ COMPONENT_ID = mav.MAV_COMP_ID_AUTOPILOT1
 # SET_POSITION_TARGET_* type_mask bits (POSITION_TARGET_TYPEMASK).
 POS_IGNORE = 0b111
 VEL_IGNORE = 0b111000
+ACC_IGNORE = 0b111000000
 YAW_IGNORE = 1024
 
 BOOT_STATUS_S = 1.0
@@ -112,13 +113,15 @@ class MockAutopilot:
         self.record_path = Path(record) if record else None
         self.table = ModeTable(config.flavour, config.airframe.frame)
         sc = config.scenario
-        params = ParamStore.defaults(config.flavour)
+        params = ParamStore.defaults(config.flavour, config.airframe.frame)
         cruise = float(np.linalg.norm(sc.ownship.velocity_m_s[:2]))
         if cruise > 0.5:
             if config.flavour.value == "px4":
                 params.values["MPC_XY_CRUISE"] = cruise
             else:
                 params.values["WPNAV_SPEED"] = cruise * 100.0
+        if config.airframe.frame is Frame.FIXED_WING:
+            params.values.update(fixed_wing_values(config.flavour, config.airframe))
         for k, v in config.params.items():
             if k not in params.values:
                 raise ValueError(f"mock.params: unknown parameter {k!r} for {config.flavour}")
@@ -269,6 +272,12 @@ class MockAutopilot:
         for codec in (self.codec, *self._other_codecs.values()):
             codec.seq = 0
         log.info("sitl_mock: rebooted at %.2f s of sim time", self.t_s)
+
+    def engine_failure(self, thrust_fraction: float = 0.0) -> None:
+        """A fixed-wing's engine loses thrust (all of it by default): flown by its forces in the
+        companion's mode, it can then hold its airspeed only by giving up height."""
+        self.vehicle.thrust_fraction = max(0.0, min(1.0, float(thrust_fraction)))
+        log.info("sitl_mock: engine at %.0f %% thrust at %.2f s", 100 * thrust_fraction, self.t_s)
 
     @property
     def address(self) -> tuple[str, int]:
@@ -508,7 +517,7 @@ class MockAutopilot:
             self._command(msg, msg.command, p)
         elif name == "COMMAND_INT":
             p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z)
-            self._command(msg, msg.command, p)
+            self._command(msg, msg.command, p, msg.frame)
         elif name == "SET_MODE":
             mode = self.table.from_set_mode(msg.base_mode, msg.custom_mode)
             result = self.stack.request_mode(mode, self.t_s)
@@ -525,7 +534,7 @@ class MockAutopilot:
         elif name == "SET_ATTITUDE_TARGET":
             self._setpoint_attitude(msg)
 
-    def _command(self, msg, command: int, p: tuple[float, ...]) -> None:
+    def _command(self, msg, command: int, p: tuple[float, ...], frame: int | None = None) -> None:
         self.commands_seen.append((msg.get_srcComponent(), command))
         if command == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
             name = STREAM_IDS.get(int_param(p[0]))
@@ -570,7 +579,7 @@ class MockAutopilot:
         if command == mav.MAV_CMD_REQUEST_PROTOCOL_VERSION:
             self._ack(msg, command, mav.MAV_RESULT_UNSUPPORTED)
             return
-        result = self.stack.command(command, p, self.t_s)
+        result = self.stack.command(command, p, self.t_s, frame)
         if result == mav.MAV_RESULT_UNSUPPORTED:
             self.stats["unsupported_commands"] += 1
         self._ack(msg, command, result)
@@ -608,6 +617,7 @@ class MockAutopilot:
         v = self.vehicle
         pos = np.array([msg.x, msg.y, msg.z]) if not mask & POS_IGNORE else None
         vel = np.array([msg.vx, msg.vy, msg.vz]) if not mask & VEL_IGNORE else None
+        acc = np.array([msg.afx, msg.afy, msg.afz]) if not mask & ACC_IGNORE else None
         yaw = None if mask & YAW_IGNORE else float(msg.yaw)
         used = [x for x in (pos, vel) if x is not None] + ([yaw] if yaw is not None else [])
         if not used or not all(np.all(np.isfinite(x)) for x in used):
@@ -626,10 +636,13 @@ class MockAutopilot:
         ):
             pos = None if pos is None else v.pos + rot @ pos
             vel = None if vel is None else rot @ vel
+            acc = None if acc is None else rot @ acc
         else:
             self.stats["ignored_setpoints"] += 1
             return
-        sp = Setpoint(self.t_s, velocity_m_s=vel, position_m=pos, yaw_rad=yaw)
+        sp = Setpoint(
+            self.t_s, velocity_m_s=vel, position_m=pos, yaw_rad=yaw, accel_m_s2=acc, frame=frame
+        )
         if not self.stack.offer_setpoint(sp):
             self.stats["ignored_setpoints"] += 1
 
@@ -648,17 +661,22 @@ class MockAutopilot:
                 self.stats["ignored_setpoints"] += 1
                 return
         vel = np.array([msg.vx, msg.vy, msg.vz]) if not mask & VEL_IGNORE else None
+        acc = np.array([msg.afx, msg.afy, msg.afz]) if not mask & ACC_IGNORE else None
         yaw = None if mask & YAW_IGNORE else float(msg.yaw)
         used = [x for x in (pos, vel) if x is not None] + ([yaw] if yaw is not None else [])
         if not used or not all(np.all(np.isfinite(x)) for x in used):
             self.stats["ignored_setpoints"] += 1
             return
-        if not self.stack.offer_setpoint(Setpoint(self.t_s, vel, pos, yaw)):
+        sp = Setpoint(self.t_s, vel, pos, yaw, accel_m_s2=acc, frame=msg.coordinate_frame)
+        if not self.stack.offer_setpoint(sp):
             self.stats["ignored_setpoints"] += 1
 
     def _setpoint_attitude(self, msg) -> None:
         q = [float(x) for x in msg.q]
-        if msg.type_mask & 128 or not all(map(math.isfinite, [*q, msg.thrust])):
+        # Only a fixed-wing's own reading looks further into a mask with ATTITUDE_IGNORE set
+        # (ArduPlane takes axes from it; PX4 goes to its body-rate branch, not flown here).
+        ignored = msg.type_mask & 128 and self.stack.fw is None
+        if ignored or not all(map(math.isfinite, [*q, msg.thrust])):
             self.stats["ignored_setpoints"] += 1
             return
         n = math.sqrt(sum(x * x for x in q))
@@ -669,7 +687,8 @@ class MockAutopilot:
         roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
         pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
         yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-        att = AttitudeTarget(roll, pitch, yaw, max(0.0, min(1.0, float(msg.thrust))))
+        thrust = max(0.0, min(1.0, float(msg.thrust)))
+        att = AttitudeTarget(roll, pitch, yaw, thrust, msg.type_mask)
         if not self.stack.offer_setpoint(Setpoint(self.t_s, attitude=att)):
             self.stats["ignored_setpoints"] += 1
 

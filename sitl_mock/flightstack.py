@@ -11,7 +11,9 @@ Rules kept from the real autopilots (see the README's mock section):
 * Disarming in the air is refused unless forced; a landed vehicle disarms itself after the
   flavour's delay; RTL climbs to the return altitude, flies home and lands.
 * A fixed-wing cannot hover: "hold" is an orbit of the hold point, and it ignores velocity
-  setpoints (neither PX4 nor ArduPlane fly them); it takes attitude and position targets.
+  setpoints (neither PX4 nor ArduPlane fly them). In the companion's mode its setpoints and
+  commands are read the flavour's way (:mod:`sitl_mock.fw_offboard`: ArduPlane's GUIDED,
+  PX4's fixed-wing OFFBOARD) and flown by its forces (:mod:`sitl_mock.aero`).
 """
 
 from __future__ import annotations
@@ -23,10 +25,12 @@ import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from sitl_mock.fw_offboard import ArduPlaneGuided, FixedWingOffboard, Px4FixedWingOffboard
 from sitl_mock.geodesy import geodetic_to_ned
 from sitl_mock.modes import Behaviour, Flavour, Frame, ModeTable
 from sitl_mock.params import ParamStore
-from sitl_mock.vehicle import AttitudeTarget, Vehicle
+from sitl_mock.setpoints import Setpoint
+from sitl_mock.vehicle import Vehicle
 
 FORCE_DISARM_MAGIC = 21196
 
@@ -36,21 +40,17 @@ def int_param(value: float) -> int:
     return int(value) if math.isfinite(value) else 0
 
 
+GUIDED_SLEW_COMMANDS = (
+    mav.MAV_CMD_GUIDED_CHANGE_SPEED,
+    mav.MAV_CMD_GUIDED_CHANGE_ALTITUDE,
+    mav.MAV_CMD_GUIDED_CHANGE_HEADING,
+)
+"""ArduPlane's GUIDED adjustments: COMMAND_INT only, in GUIDED only, no timeout."""
+
 HOLD_GAIN_PER_S = 0.8
 """Position-hold and position-target loop gain: velocity m/s per metre of error."""
 LOITER_RADIUS_M = 60.0
 """Fixed-wing orbit radius."""
-
-
-@dataclass(frozen=True)
-class Setpoint:
-    """An offboard/guided target, in NED SI, stamped with the sim time it arrived."""
-
-    time_s: float
-    velocity_m_s: NDArray[np.float64] | None = None
-    position_m: NDArray[np.float64] | None = None
-    yaw_rad: float | None = None
-    attitude: AttitudeTarget | None = None
 
 
 @dataclass(frozen=True)
@@ -105,6 +105,12 @@ class FlightStack:
         self.events = StackEvents()
         self.fixed_wing_velocity_warned = False
         self.mode_changes: list[tuple[float, str, str]] = []
+        self.fw: FixedWingOffboard | None = None
+        """A fixed-wing's reading of the companion's setpoints, the flavour's way."""
+        if vehicle.airframe.frame is Frame.FIXED_WING:
+            kind = ArduPlaneGuided if table.flavour is Flavour.ARDUPILOT else Px4FixedWingOffboard
+            self.fw = kind(params, vehicle.airframe.aero, home[2])
+            self.fw.enter(vehicle.pos)
 
     # ----- what the endpoint reports -----------------------------------------------------
     @property
@@ -170,6 +176,8 @@ class FlightStack:
         self.mode_source = source
         b = self.table.behaviour(name)
         self.hold_point = self.vehicle.pos.copy()
+        if self.fw is not None:
+            self.fw.enter(self.vehicle.pos)  # every mode change clears the companion's targets
         if b is Behaviour.RTL:
             self.rtl_phase = "climb"
         if b is Behaviour.OFFBOARD and self.table.flavour is Flavour.ARDUPILOT:
@@ -186,8 +194,15 @@ class FlightStack:
         return any(self._nav_item(i) for i in self.mission)
 
     # ----- commands -----------------------------------------------------------------------
-    def command(self, command: int, p: tuple[float, ...], t_s: float) -> int:
-        """A COMMAND_LONG/COMMAND_INT that the stack handles; returns the MAV_RESULT."""
+    def command(
+        self, command: int, p: tuple[float, ...], t_s: float, frame: int | None = None
+    ) -> int:
+        """A COMMAND_LONG (``frame`` None) or COMMAND_INT (its frame) that the stack handles;
+        returns the MAV_RESULT."""
+        if isinstance(self.fw, ArduPlaneGuided):
+            result = self._plane_guided_command(command, p, t_s, frame)
+            if result is not None:
+                return result
         if command == mav.MAV_CMD_COMPONENT_ARM_DISARM:
             return self._arm_disarm(p[0] > 0.5, int_param(p[1]) == FORCE_DISARM_MAGIC, t_s)
         if command == mav.MAV_CMD_DO_SET_MODE:
@@ -210,6 +225,33 @@ class FlightStack:
         if command == mav.MAV_CMD_DO_CHANGE_SPEED:
             return mav.MAV_RESULT_ACCEPTED
         return mav.MAV_RESULT_UNSUPPORTED
+
+    def _plane_guided_command(
+        self, command: int, p: tuple[float, ...], t_s: float, frame: int | None
+    ) -> int | None:
+        """ArduPlane's GUIDED commands (CHANGE_HEADING / _SPEED / _ALTITUDE, DO_REPOSITION):
+        COMMAND_INT only, FAILED outside GUIDED; None for any other command."""
+        assert isinstance(self.fw, ArduPlaneGuided)
+        guided = self.behaviour is Behaviour.OFFBOARD
+        if command == mav.MAV_CMD_DO_REPOSITION:
+            if frame is None:
+                return mav.MAV_RESULT_UNSUPPORTED
+            target = self.item_position(frame, int_param(p[4]), int_param(p[5]), p[6])
+            change = int_param(p[1]) & mav.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
+            if target is None or not math.isfinite(p[6]):
+                return mav.MAV_RESULT_DENIED
+            if not guided and not change:
+                return mav.MAV_RESULT_FAILED
+            self._enter(self.table.offboard_mode(), t_s, "gcs")
+            self.fw.reposition(target)
+            return mav.MAV_RESULT_ACCEPTED
+        if command not in GUIDED_SLEW_COMMANDS:
+            return None
+        if frame is None:
+            return mav.MAV_RESULT_UNSUPPORTED
+        if not guided:
+            return mav.MAV_RESULT_FAILED
+        return self.fw.command(command, p, frame)
 
     def _arm_disarm(self, arm: bool, force: bool, t_s: float) -> int:
         if arm:
@@ -266,6 +308,8 @@ class FlightStack:
             return False
         if self.table.flavour is Flavour.ARDUPILOT and self.behaviour is not Behaviour.OFFBOARD:
             return False  # ArduPilot only takes guided targets in GUIDED
+        if self.fw is not None and not self.fw.offer(sp, self.vehicle.pos):
+            return False
         self.setpoint = sp
         return True
 
@@ -354,6 +398,9 @@ class FlightStack:
             self._offboard_lost(t_s)
             self._fly_hold(dt, self.hold_point)
             return
+        if self.fw is not None:
+            self._fly_fixed_wing(dt, t_s)
+            return
         if sp is None:
             self._fly_hold(dt, self.hold_point)
             return
@@ -374,15 +421,21 @@ class FlightStack:
                 v.step_velocity(dt, sp.velocity_m_s, sp.yaw_rad)
             return
         if sp.position_m is not None:
-            if v.airframe.frame is Frame.FIXED_WING:
-                v.step_velocity(dt, self._orbit_velocity(sp.position_m))
-                return
             cmd = self._hold_velocity(sp.position_m, v.airframe.limits.max_speed_m_s)
             if sp.velocity_m_s is not None:
                 cmd = cmd + sp.velocity_m_s
             v.step_velocity(dt, cmd, sp.yaw_rad)
             if self.takeoff_alt_m is not None and abs(v.pos[2] + self.takeoff_alt_m) < 0.3:
                 self.takeoff_alt_m = None
+
+    def _fly_fixed_wing(self, dt: float, t_s: float) -> None:
+        # The forces fly the aircraft; the flavour's loops read the companion's setpoints.
+        v = self.vehicle
+        s = v.aero_state()
+        climb = s.airspeed_m_s * math.sin(s.gamma_rad)
+        v.step_aero(dt, self.fw.controls(s, climb, v.aero_accel_m_s2, t_s, dt))
+        self.events.texts += self.fw.texts
+        self.fw.texts.clear()
 
     def _guided_expired(self, t_s: float) -> None:
         # ArduPilot: the guided target timed out; stop and hold where we are.

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from sitl_mock.modes import Flavour
+from sitl_mock.modes import Flavour, Frame
 
 REAL = mav.MAV_PARAM_TYPE_REAL32
 INT = mav.MAV_PARAM_TYPE_INT32
@@ -52,6 +52,61 @@ ARDUPILOT_PARAMS: dict[str, tuple[int, float]] = {
 }
 
 
+# A fixed-wing's own, on top of the flavour's (the airframe-dependent values are set from the
+# scenario when the mock starts: speeds, bank and climb limits, cruise).
+ARDUPLANE_PARAMS: dict[str, tuple[int, float]] = {
+    "AIRSPEED_MIN": (REAL, 9.0),  # m/s: TECS's floor, stall prevention, CHANGE_SPEED's bounds
+    "AIRSPEED_MAX": (REAL, 22.0),
+    "AIRSPEED_CRUISE": (REAL, 12.0),  # m/s: GUIDED's TECS speed unless changed
+    "ROLL_LIMIT_DEG": (REAL, 45.0),
+    "PTCH_LIM_MAX_DEG": (REAL, 20.0),
+    "PTCH_LIM_MIN_DEG": (REAL, -25.0),
+    "PTCH_TRIM_DEG": (REAL, 0.0),  # added to every pitch demand, a forced one included
+    "TECS_CLMB_MAX": (REAL, 5.0),
+    "TECS_SINK_MAX": (REAL, 5.0),
+    "TRIM_THROTTLE": (INT, 50),  # percent; a forced throttle is flown only above 1
+    "WP_LOITER_RAD": (REAL, 60.0),
+    "GUIDED_P": (REAL, 5000.0),  # centidegrees of bank per rad of heading error
+    "STALL_PREVENTION": (INT, 1),
+}
+
+PX4_FW_PARAMS: dict[str, tuple[int, float]] = {
+    "FW_AIRSPD_MIN": (REAL, 10.0),
+    "FW_AIRSPD_TRIM": (REAL, 15.0),  # m/s: the offboard path's TECS speed
+    "FW_AIRSPD_MAX": (REAL, 20.0),
+    "FW_R_LIM": (REAL, 50.0),
+    "FW_P_LIM_MAX": (REAL, 30.0),
+    "FW_P_LIM_MIN": (REAL, -30.0),
+    "FW_T_CLMB_MAX": (REAL, 5.0),
+    "FW_T_SINK_MAX": (REAL, 5.0),
+    "NAV_LOITER_RAD": (REAL, 80.0),
+}
+
+
+def fixed_wing_values(flavour: Flavour, airframe) -> dict[str, float]:
+    """A fixed-wing's parameters as its airframe sets them (``sitl_mock.airframe.Airframe``):
+    the speed band, the cruise, the bank limit and the climb and sink limits."""
+    lim = airframe.limits
+    bank = math.degrees(airframe.max_bank_rad)
+    if flavour is Flavour.PX4:
+        return {
+            "FW_AIRSPD_MIN": lim.min_speed_m_s,
+            "FW_AIRSPD_TRIM": airframe.cruise_speed_m_s,
+            "FW_AIRSPD_MAX": lim.max_speed_m_s,
+            "FW_R_LIM": bank,
+            "FW_T_CLMB_MAX": lim.max_climb_rate_m_s,
+            "FW_T_SINK_MAX": lim.max_descent_rate_m_s,
+        }
+    return {
+        "AIRSPEED_MIN": lim.min_speed_m_s,
+        "AIRSPEED_MAX": lim.max_speed_m_s,
+        "AIRSPEED_CRUISE": airframe.cruise_speed_m_s,
+        "ROLL_LIMIT_DEG": bank,
+        "TECS_CLMB_MAX": lim.max_climb_rate_m_s,
+        "TECS_SINK_MAX": lim.max_descent_rate_m_s,
+    }
+
+
 @dataclass
 class ParamStore:
     """Parameter values in the order they are listed, with the flavour's encoding."""
@@ -61,8 +116,10 @@ class ParamStore:
     types: dict[str, int]
 
     @classmethod
-    def defaults(cls, flavour: Flavour) -> ParamStore:
+    def defaults(cls, flavour: Flavour, frame: Frame = Frame.MULTIROTOR) -> ParamStore:
         table = PX4_PARAMS if flavour is Flavour.PX4 else ARDUPILOT_PARAMS
+        if frame is Frame.FIXED_WING:
+            table = {**table, **(PX4_FW_PARAMS if flavour is Flavour.PX4 else ARDUPLANE_PARAMS)}
         return cls(
             flavour,
             {k: float(v) for k, (_, v) in table.items()},

@@ -151,6 +151,10 @@ class MockIn(Strict):
     time_constant_s: float | None = Field(None, ge=0.01, le=30.0)
     max_bank_deg: float = Field(35.0, ge=1.0, le=80.0)
     cruise_speed_m_s: float | None = Field(None, ge=0.0, le=600.0)
+    level_pitch_deg: float = Field(-3.4, ge=-20.0, le=20.0)
+    """Fixed-wing: the body pitch that flies level at cruise speed."""
+    stall_speed_m_s: float | None = Field(None, gt=0.0, le=600.0)
+    """Fixed-wing: where the wing stops lifting 1 g; none: 0.8 x limits.min_speed_m_s."""
     ownship_icao: int | None = Field(None, ge=1, le=0xFFFFFF)
     traffic: TrafficIn | None = None
     report: dict[str, Literal["adsb", "system"]] | None = Field(None, max_length=256)

@@ -10,7 +10,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from sitl_mock.flightstack import FlightStack
 from sitl_mock.geodesy import ned_to_geodetic
-from sitl_mock.modes import Flavour
+from sitl_mock.modes import Flavour, Frame
 
 SENSORS = (
     mav.MAV_SYS_STATUS_SENSOR_3D_GYRO
@@ -149,8 +149,18 @@ class Telemetry:
         ground = math.hypot(v.vel[0], v.vel[1])
         _, _, alt = self._geo()
         throttle = 0 if not self.stack.armed else min(100, 45 + round(ground * 2))
+        airspeed = ground
+        if v.airframe.frame is Frame.FIXED_WING:
+            airspeed = v.airspeed_m_s  # no wind: the speed through the air, climbs included
+            if v.aero is not None:
+                throttle = round(100 * v.aero.throttle)
         return self.codec.vfr_hud_encode(
-            ground, ground, round(math.degrees(v.yaw) % 360) % 360, throttle, alt, -float(v.vel[2])
+            airspeed,
+            ground,
+            round(math.degrees(v.yaw) % 360) % 360,
+            throttle,
+            alt,
+            -float(v.vel[2]),
         )
 
     def extended_sys_state(self, t_s: float):

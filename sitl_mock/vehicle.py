@@ -1,10 +1,13 @@
 """The mock's vehicle: a point mass in the local NED frame, flown within its airframe's limits.
 
 A multirotor chases a velocity target through its autopilot's first-order response and can
-hover. A fixed-wing cannot: it flies at or above its minimum airspeed, and it turns only by
-banking, the turn pulling g tan(bank) across its path within both its bank limit and its load
-factor. What the airframe grants of each demand is :mod:`sitl_mock.airframe`'s business; this
-module keeps the state, the ground, and the attitude that the telemetry reports.
+hover. A fixed-wing cannot: in its autopilot's own modes it flies at or above its minimum
+airspeed, turning only by banking, the turn pulling g tan(bank) across its path within both its
+bank limit and its load factor. What the airframe grants of each demand is
+:mod:`sitl_mock.airframe`'s business. In the companion's mode a fixed-wing is flown by its
+forces instead (:meth:`Vehicle.step_aero`, :mod:`sitl_mock.aero`): attitude, throttle and
+rudder demands, and what lift, thrust and drag make of them. This module keeps the state, the
+ground, and the attitude that the telemetry reports.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from sitl_mock import aero
 from sitl_mock.airframe import (
     STANDARD_GRAVITY_M_S2,
     Airframe,
@@ -35,6 +39,8 @@ class AttitudeTarget:
     pitch_rad: float
     yaw_rad: float
     thrust: float
+    type_mask: int = 0b111
+    """The message's type_mask, as sent (each flavour reads it its own way)."""
 
 
 class Vehicle:
@@ -57,6 +63,12 @@ class Vehicle:
         self.load_factor_g = 0.0
         self.max_load_factor_seen_g = 0.0
         self.energy_used_s = 0.0
+        self.aero: aero.AeroState | None = None
+        """A fixed-wing flown by its forces (in the companion's mode), else None."""
+        self.aero_accel_m_s2 = 0.0
+        """Acceleration along the flight path over the last step flown by its forces."""
+        self.thrust_fraction = 1.0
+        """Of the engine's thrust, what is left (a fault hook: 0 is an engine failure)."""
 
     @property
     def speed_m_s(self) -> float:
@@ -68,6 +80,7 @@ class Vehicle:
     def step_velocity(self, dt: float, target_m_s: ArrayLike, yaw_rad: float | None = None) -> None:
         """Chase a velocity target (NED m/s) for one step of ``dt`` s; ``yaw_rad`` is a
         multirotor's heading target (a fixed-wing points where it flies)."""
+        self.aero = None
         target = np.asarray(target_m_s, dtype=float)
         if self.on_ground:
             if target[2] >= -0.05:  # nothing asks it up: it stays where it sits
@@ -80,18 +93,52 @@ class Vehicle:
         self._move(dt, new_v, accel, yaw_rad)
 
     def step_attitude(self, dt: float, att: AttitudeTarget) -> None:
-        """Fly an attitude target for one step of ``dt`` s: the acceleration that attitude and
-        thrust give, as far as the airframe allows."""
-        if self.airframe.frame is Frame.FIXED_WING:
-            demand = self._fixed_wing_attitude_demand(att)
-        else:
-            demand = self._multirotor_attitude_demand(att)
-            if self.on_ground and demand[2] >= 0.0:  # not enough thrust to lift off
-                self._sit(dt, att.yaw_rad)
-                return
-            self.on_ground = False
+        """Fly a multirotor's attitude target for one step of ``dt`` s: the acceleration that
+        attitude and thrust give, as far as the airframe allows. (A fixed-wing's attitude is
+        its autopilot's business: :meth:`step_aero`.)"""
+        self.aero = None
+        demand = self._multirotor_attitude_demand(att)
+        if self.on_ground and demand[2] >= 0.0:  # not enough thrust to lift off
+            self._sit(dt, att.yaw_rad)
+            return
+        self.on_ground = False
         new_v, accel = accelerate(self.vel, demand, dt, self.limits)
         self._move(dt, new_v, accel, att.yaw_rad)
+
+    @property
+    def airspeed_m_s(self) -> float:
+        """Airspeed, m/s (no wind: the speed through the air is the speed over the ground)."""
+        return self.aero.airspeed_m_s if self.aero is not None else self.speed_m_s
+
+    def aero_state(self) -> aero.AeroState:
+        """The fixed-wing's state as its forces see it: trimmed from the present flight the
+        first time the forces take over from the autopilot's own velocity loop."""
+        if self.aero is None:
+            self.aero = aero.trimmed(self.pos, self.vel, self.roll, self.airframe.aero)
+            self.aero_accel_m_s2 = 0.0
+        return self.aero
+
+    def step_aero(self, dt: float, controls: aero.AeroControls) -> None:
+        """Fly one step of ``dt`` s of a fixed-wing under attitude, throttle and rudder demands:
+        the forces decide what it does (:mod:`sitl_mock.aero`)."""
+        before = self.aero_state()
+        after = aero.step(before, controls, dt, self.airframe.aero, self.thrust_fraction)
+        self.aero = after
+        self.aero_accel_m_s2 = (after.airspeed_m_s - before.airspeed_m_s) / dt
+        new_v = after.velocity_m_s
+        accel = (new_v - self.vel) / dt
+        self.load_factor_g = load_factor_g(accel, self.vel)
+        self.max_load_factor_seen_g = max(self.max_load_factor_seen_g, self.load_factor_g)
+        self.accel = accel
+        self.vel = new_v
+        self.pos = after.position_m.copy()
+        self.energy_used_s += dt
+        rates = np.array([after.bank_rad - self.roll, after.pitch_rad - self.pitch, 0.0])
+        heading = after.heading_rad(self.airframe.aero)
+        rates[2] = (heading - self.yaw + math.pi) % (2 * math.pi) - math.pi
+        self.roll, self.pitch = after.bank_rad, after.pitch_rad
+        self.yaw = (heading + math.pi) % (2 * math.pi) - math.pi
+        self.rates = rates / dt
 
     def _multirotor_attitude_demand(self, att: AttitudeTarget) -> NDArray[np.float64]:
         # Tilting points the thrust: pitching nose-down accelerates forward, rolling right
@@ -101,26 +148,6 @@ class Vehicle:
         c, s = math.cos(att.yaw_rad), math.sin(att.yaw_rad)
         return np.array(
             [forward * c - right * s, forward * s + right * c, -2.0 * G * (att.thrust - 0.5)]
-        )
-
-    def _fixed_wing_attitude_demand(self, att: AttitudeTarget) -> NDArray[np.float64]:
-        # A coordinated turn: at bank b the lift pulls g tan(b) toward the lower wing (a
-        # positive roll is a right turn). Thrust sets the airspeed across the speed band and
-        # pitch the flight-path angle; the autopilot closes both with its time constant.
-        tau = self.airframe.time_constant_s
-        lim = self.airframe.limits
-        course = math.atan2(self.vel[1], self.vel[0])
-        ahead = np.array([math.cos(course), math.sin(course), 0.0])
-        right_wing = np.array([-math.sin(course), math.cos(course), 0.0])
-        bank = min(max(att.roll_rad, -self.airframe.max_bank_rad), self.airframe.max_bank_rad)
-        airspeed = lim.min_speed_m_s + min(max(att.thrust, 0.0), 1.0) * (
-            lim.max_speed_m_s - lim.min_speed_m_s
-        )
-        climb = airspeed * math.sin(att.pitch_rad)
-        return (
-            G * math.tan(bank) * right_wing
-            + (airspeed - self.speed_m_s) / tau * ahead
-            + np.array([0.0, 0.0, (-climb - self.vel[2]) / tau])
         )
 
     def _as_fixed_wing_flies(self, target: NDArray) -> NDArray[np.float64]:

@@ -60,6 +60,15 @@ class Client:
         ack = await self.recv("COMMAND_ACK", timeout, lambda m: m.command == command)
         return ack.result
 
+    async def command_int(
+        self, command: int, *params: float, frame: int = 0, z: float = 0.0, timeout: float = 3.0
+    ) -> int:
+        """A COMMAND_INT (params 1-4, x = y = 0, ``z``); its ACK's result."""
+        p = list(params) + [0.0] * (4 - len(params))
+        self.send(self.codec.command_int_encode(1, 1, frame, command, 0, 0, *p, 0, 0, z))
+        ack = await self.recv("COMMAND_ACK", timeout, lambda m: m.command == command)
+        return ack.result
+
     def heartbeat(self) -> None:
         self.send(self.codec.heartbeat_encode(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0))
 

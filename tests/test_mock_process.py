@@ -54,8 +54,8 @@ def test_bad_scenario_is_one_line_and_status_2(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.strip() == (
         "sitl_mock: scenario: unknown key 'mock.flavor' (allowed: absent, cruise_speed_m_s, "
-        "flavour, frame, home, max_bank_deg, mission_m, mode, ownship_icao, params, rates_hz, "
-        "report, signing, start, time_constant_s, traffic)"
+        "flavour, frame, home, level_pitch_deg, max_bank_deg, mission_m, mode, ownship_icao, "
+        "params, rates_hz, report, signing, stall_speed_m_s, start, time_constant_s, traffic)"
     )
 
 
