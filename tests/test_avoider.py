@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import companion.core.avoider as avoider
+from companion.core.airframe_guard import Limit, Violation
 from companion.core.avoider import (
     INJECTED,
     RULES,
@@ -60,6 +61,8 @@ def test_a_nan_command_is_refused():
 # ----- scenes ------------------------------------------------------------------------------
 
 HEAD_ON = Track("X", np.array([300.0, 1.0, 0.0]), np.array([-8.0, 0.0, 0.0]), 10.0)
+STALLING = Violation(Limit.AIRSPEED_LOW, 12.5, 15.0, 0.1)
+"""What the airframe guard says of a fixed-wing slowing below its floor."""
 FAR = Track("F", np.array([3000.0, 3000.0, 0.0]), np.array([0.0, 0.0, 0.0]), 10.0)
 
 
@@ -186,6 +189,11 @@ def _rows():
             scene(3.5),
             CFG,
         ),
+        (State.AVOIDING, Event.AIRFRAME_LIMIT): lambda mp: (
+            avoiding(),
+            ours(0.3, airframe=STALLING),
+            CFG,
+        ),
         (State.AVOIDING, Event.REPLAN): lambda mp: (
             avoiding(),
             ours(1.5, (replace(HEAD_ON, velocity_m_s=np.array([-8.0, 3.0, 0.0])),)),
@@ -224,6 +232,11 @@ def _rows():
             CFG,
         ),
         (State.RECOVERING, Event.HANDED_BACK): lambda mp: (recovering(), scene(0.3, ()), CFG),
+        (State.RECOVERING, Event.AIRFRAME_LIMIT): lambda mp: (
+            recovering(),
+            ours(0.3, airframe=STALLING),
+            CFG,
+        ),
         (State.RECOVERING, Event.INELIGIBLE): lambda mp: (
             recovering(),
             ours(0.3, **disarmed),
@@ -551,3 +564,24 @@ def test_no_sequence_of_scenes_reaches_a_pair_outside_the_table(ticks):
         if d.velocity_cmd_m_s is not None:
             v = d.velocity_cmd_m_s
             assert np.all(np.isfinite(v)) and np.linalg.norm(v) <= LIM.max_speed_m_s + 1e-9
+
+
+def test_an_airframe_limit_stops_the_commanding_and_falls_back_to_the_mode_taken_from():
+    d, s = step(ours(0.3, airframe=STALLING), avoiding(), CFG)
+    assert (d.event, d.action, d.state) == (Event.AIRFRAME_LIMIT, Action.FALL_BACK, State.YIELDED)
+    assert d.restore_mode == "MISSION" and d.velocity_cmd_m_s is None
+    assert d.violation is STALLING and "airspeed 12.5 m/s below 15.0" in d.reason
+    assert d.summary()["airframe"] == "airspeed_low"
+    # Off the vehicle for the encounter, even where a pilot's override would be retaken.
+    cfg = replace(CFG, retake_after_pilot_override=True)
+    d, s = step(scene(0.5, mode="MISSION"), s, cfg)
+    assert (d.event, d.state) == (Event.STILL_YIELDED, State.YIELDED)
+    # Once that encounter is over, a new threat is acted on as ever.
+    d, s = step(scene(1.0, (FAR,), mode="MISSION"), replace(s, threat_ids=()), cfg)
+    assert d.state is State.CLEAR and not s.airframe_fallback
+
+
+def test_the_airframe_fallback_can_be_a_named_safe_mode():
+    cfg = replace(CFG, airframe_fallback_mode="RTL")
+    d, _ = step(ours(0.3, airframe=STALLING), avoiding(cfg), cfg)
+    assert (d.action, d.restore_mode) == (Action.FALL_BACK, "RTL")

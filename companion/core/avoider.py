@@ -37,6 +37,12 @@ The rules, in order:
    only when its closest approach is outside the wider release radius for
    ``clear_hysteresis_s`` (FADING meanwhile).
 
+Right after rule 3, while commanding (avoiding or recovering): AIRFRAME_LIMIT, the airframe
+guard (``companion.core.airframe_guard``) saw the vehicle break a limit of its airframe for
+long enough (a fixed-wing's airspeed, altitude band, bank, or a turn not followed): stop
+commanding and FALL_BACK to the autopilot's own safe mode (``airframe_fallback_mode``, or the
+mode the vehicle was taken from), and keep off the vehicle for the rest of that encounter.
+
 The guidance maths (cone, aim point, parameter synthesis, eq 13) is in ``guidance``, the
 planning over a scene in ``companion.core.planning``; this module only sequences them.
 """
@@ -51,6 +57,7 @@ from enum import StrEnum
 import numpy as np
 from numpy.typing import NDArray
 
+from companion.core.airframe_guard import Violation
 from companion.core.planning import (
     Plan,
     avoidance_command,
@@ -98,6 +105,7 @@ class Event(StrEnum):
     OVERRIDE = "override"
     AUTOPILOT_FAILSAFE = "autopilot_failsafe"
     TAKEOVER_FAILED = "takeover_failed"
+    AIRFRAME_LIMIT = "airframe_limit"
     HANDED_BACK = "handed_back"
     HOLD_OFF = "hold_off"
     STILL_YIELDED = "still_yielded"
@@ -120,6 +128,7 @@ class Action(StrEnum):
     REPLAN = "replan"  # a new plan from here, keep commanding
     HAND_BACK = "hand_back"  # restore the mode the vehicle was taken from
     STOP = "stop"  # stop commanding at once (and say why)
+    FALL_BACK = "fall_back"  # stop commanding, ask for the autopilot's safe mode (and say why)
     RELEASE = "release"  # the encounter is over: forget it
     RELINQUISH = "relinquish"  # the service stops: stop commanding, restore the mode if ours
 
@@ -167,6 +176,7 @@ TABLE: dict[tuple[State, Event], tuple[State, Action]] = {
     (_S.AVOIDING, _E.OVERRIDE): (_S.YIELDED, _A.STOP),
     (_S.AVOIDING, _E.AUTOPILOT_FAILSAFE): (_S.SUSPENDED, _A.STOP),
     (_S.AVOIDING, _E.TAKEOVER_FAILED): (_S.SUSPENDED, _A.STOP),
+    (_S.AVOIDING, _E.AIRFRAME_LIMIT): (_S.YIELDED, _A.FALL_BACK),
     (_S.AVOIDING, _E.REPLAN): (_S.AVOIDING, _A.REPLAN),
     (_S.AVOIDING, _E.NO_BETTER_PLAN): (_S.AVOIDING, _A.COMMAND),
     (_S.AVOIDING, _E.CLEAR_TO_RESUME): (_S.RECOVERING, _A.HAND_BACK),
@@ -180,6 +190,7 @@ TABLE: dict[tuple[State, Event], tuple[State, Action]] = {
     (_S.RECOVERING, _E.OVERRIDE): (_S.CLEAR, _A.RELEASE),
     (_S.RECOVERING, _E.AUTOPILOT_FAILSAFE): (_S.SUSPENDED, _A.STOP),
     (_S.RECOVERING, _E.HANDED_BACK): (_S.CLEAR, _A.RELEASE),
+    (_S.RECOVERING, _E.AIRFRAME_LIMIT): (_S.YIELDED, _A.FALL_BACK),
     (_S.RECOVERING, _E.INELIGIBLE): (_S.RECOVERING, _A.COMMAND),
     (_S.RECOVERING, _E.NO_FLYABLE_PLAN): (_S.RECOVERING, _A.COMMAND),
     (_S.RECOVERING, _E.THREAT_CONFIRMED): (_S.AVOIDING, _A.TAKE_OVER),
@@ -232,6 +243,9 @@ class AvoiderState:
     """The vehicle has shown the companion's mode since the take-over."""
     yielded_ids: tuple[str, ...] = ()
     """Tracks of the encounter the companion yielded: it is over only when they all open."""
+    airframe_fallback: bool = False
+    """Yielded to the autopilot's safe mode on an airframe limit: off the vehicle for the
+    encounter, whatever ``retake_after_pilot_override`` says."""
     last_plan_s: float = -math.inf
     resume_after_s: float = -math.inf
     """Suspended: no new take-over before this vehicle time."""
@@ -273,6 +287,8 @@ class Decision:
     """In-plane sight angle to B while the law runs (eq 13's theta_Bu)."""
     psi_cmd_rad: float | None = None
     """The relative-velocity angle eq 13 commands."""
+    violation: Violation | None = None
+    """For AIRFRAME_LIMIT: the limit the vehicle broke."""
 
     @property
     def transition(self) -> bool:
@@ -314,6 +330,10 @@ class Decision:
             out["restore_mode"] = self.restore_mode
         if self.cause is not None:
             out["cause"] = self.cause.value
+        if self.violation is not None:
+            out["airframe"] = self.violation.limit.value
+            out["airframe_value"] = round(self.violation.value, 3)
+            out["airframe_bound"] = round(self.violation.bound, 3)
         return out
 
 
@@ -421,6 +441,13 @@ def _takeover_failed(k: _Tick) -> _Fired | None:
     )
 
 
+def _airframe_limit(k: _Tick) -> _Fired | None:
+    v = k.scene.vehicle.airframe
+    if v is None:
+        return None
+    return _Fired(Event.AIRFRAME_LIMIT, f"airframe limit: {v.text()}: falling back")
+
+
 def _handed_back(k: _Tick) -> _Fired | None:
     if k.scene.vehicle.mode == k.st.restore_mode:
         return _Fired(Event.HANDED_BACK, f"handed back to {k.scene.vehicle.mode}")
@@ -434,7 +461,8 @@ def _hold_off(k: _Tick) -> _Fired | None:
 
 
 def _still_yielded(k: _Tick) -> _Fired | None:
-    if k.cfg.retake_after_pilot_override or not still_closing(k.scene, k.st.yielded_ids):
+    retake = k.cfg.retake_after_pilot_override and not k.st.airframe_fallback
+    if retake or not still_closing(k.scene, k.st.yielded_ids):
         return None
     return _Fired(Event.STILL_YIELDED, "yielded: the encounter goes on", k.best)
 
@@ -556,6 +584,12 @@ RULES: tuple[Rule, ...] = (
         _takeover_failed,
     ),
     Rule(
+        "airframe_limit",
+        frozenset({State.AVOIDING, State.RECOVERING}),
+        frozenset({Event.AIRFRAME_LIMIT}),
+        _airframe_limit,
+    ),
+    Rule(
         "handed_back", frozenset({State.RECOVERING}), frozenset({Event.HANDED_BACK}), _handed_back
     ),
     Rule("hold_off", frozenset({State.SUSPENDED}), frozenset({Event.HOLD_OFF}), _hold_off),
@@ -662,6 +696,7 @@ def _transition(k: _Tick, fired: _Fired) -> tuple[Decision, AvoiderState]:
                 else own.velocity_m_s.copy()
             ),
             resume_after_s=-math.inf,
+            airframe_fallback=False,
         )
     elif action is Action.REPLAN:
         changes.update(plan=fired.plan, last_plan_s=t)
@@ -702,7 +737,10 @@ def _transition(k: _Tick, fired: _Fired) -> tuple[Decision, AvoiderState]:
             last_command_m_s=None,
             yielded_ids=(),
             suspended_ours=False,
+            airframe_fallback=False,
         )
+    if action is Action.FALL_BACK:
+        changes["airframe_fallback"] = True
     new = _update(new, state=nxt, **changes)
     command = None
     if nxt is State.AVOIDING and new.plan is not None and scene.ownship is not None:
@@ -715,6 +753,8 @@ def _transition(k: _Tick, fired: _Fired) -> tuple[Decision, AvoiderState]:
         restore = new.restore_mode
     elif action is Action.RELINQUISH:
         restore = st.restore_mode
+    elif action is Action.FALL_BACK:
+        restore = cfg.airframe_fallback_mode or st.restore_mode or "LOITER"
     threat = fired.threat if fired.threat is not None else k.best
     row = scene.index(threat.id) if threat is not None else None
     decision = Decision(
@@ -741,6 +781,7 @@ def _transition(k: _Tick, fired: _Fired) -> tuple[Decision, AvoiderState]:
         phase="" if command is None else command.phase,
         sight_angle_rad=None if command is None else command.sight_angle_rad,
         psi_cmd_rad=None if command is None else command.psi_cmd_rad,
+        violation=vehicle.airframe if fired.event is Event.AIRFRAME_LIMIT else None,
     )
     return decision, new
 

@@ -64,6 +64,13 @@ class AttitudeFix:
 
 
 @dataclass(frozen=True)
+class AirspeedFix:
+    """VFR_HUD of the autopilot: its airspeed, m/s (VFR_HUD carries no time of its own)."""
+
+    airspeed_m_s: float
+
+
+@dataclass(frozen=True)
 class PositionStamp:
     """A position of the autopilot with nothing usable in it: its time still counts."""
 
@@ -239,6 +246,11 @@ class Ingest:
                 self.reject(name, "roll/pitch/yaw", vals, "not finite")
                 return []
             return [AttitudeFix(msg.time_boot_ms / 1000.0, *vals)]
+        if name == "VFR_HUD":
+            if not (math.isfinite(msg.airspeed) and 0.0 <= msg.airspeed <= 150.0):
+                self.reject(name, "airspeed", msg.airspeed, "not within [0, 150] m/s")
+                return []
+            return [AirspeedFix(float(msg.airspeed))]
         if name == "EXTENDED_SYS_STATE":
             return [LandedState(msg.landed_state == mav.MAV_LANDED_STATE_ON_GROUND)]
         if name == "HOME_POSITION":

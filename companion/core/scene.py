@@ -18,6 +18,7 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import NDArray
 
+from companion.core.airframe_guard import Violation
 from guidance.cone import ClosestApproach, closest_approach
 
 
@@ -40,6 +41,9 @@ class Ownship:
     position_m: NDArray[np.float64]
     velocity_m_s: NDArray[np.float64]
     yaw_rad: float | None = None
+    roll_rad: float | None = None
+    airspeed_m_s: float | None = None
+    """The autopilot's airspeed (VFR_HUD), m/s; None: not reported (recently)."""
 
 
 @dataclass(frozen=True)
@@ -64,6 +68,8 @@ class VehicleStatus:
     mode: str = ""
     companion_mode: bool = False
     """The vehicle shows the companion's own mode (PX4 OFFBOARD, ArduPilot GUIDED)."""
+    airframe: Violation | None = None
+    """A limit the airframe guard saw the vehicle break while commanded (fixed-wings)."""
     heartbeat_ok: bool = True
     setpoint_gap_s: float = math.inf
     """Vehicle seconds since the companion's last setpoint (inf: none sent)."""
@@ -86,6 +92,8 @@ class Scene:
     """Combined protected radius of the ownship with each track, m."""
     sources: tuple[TrackSource, ...] = ()
     numbers: tuple[int, ...] = ()
+    origin: tuple[float, float, float] | None = None
+    """The NED frame's origin: latitude deg, longitude deg, altitude m AMSL (None: no fix)."""
 
     @property
     def count(self) -> int:

@@ -64,6 +64,9 @@ class AvoiderConfig:
     fixed_side: int | None = None
     synthesis: SynthesisConfig = field(default_factory=SynthesisConfig)
     logic: Logic = Logic.ANGLESHIFT
+    airframe_fallback_mode: str = ""
+    """The mode asked for when the airframe guard stops the commanding; "": the mode the
+    vehicle was taken from."""
 
     @property
     def shapes_commands(self) -> bool:

@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from companion.core.ingest import (
+    AirspeedFix,
     AttitudeFix,
     Heartbeat,
     HomePosition,
@@ -49,6 +50,8 @@ class WorldSettings:
     """... for this long."""
     seen_ids_max: int = 1000
     """How many distinct track ids are remembered (for the reports)."""
+    airspeed_timeout_s: float = 2.0
+    """An airspeed (VFR_HUD) older than this is not given to the scene."""
 
 
 @dataclass
@@ -82,6 +85,9 @@ class World:
         self.origin: tuple[float, float, float] | None = None
         self.ownship: Ownship | None = None
         self.yaw_rad: float | None = None
+        self.roll_rad: float | None = None
+        self.airspeed_m_s: float | None = None
+        self.airspeed_t_s = -math.inf
         self.heartbeat: Heartbeat | None = None
         self.heartbeat_t_s: float | None = None
         self.landed = False
@@ -107,6 +113,10 @@ class World:
             self.ownship = Ownship(t_s, pos, event.velocity_m_s, self.yaw_rad)
         elif isinstance(event, AttitudeFix):
             self.yaw_rad = event.yaw_rad
+            self.roll_rad = event.roll_rad
+        elif isinstance(event, AirspeedFix):
+            self.airspeed_m_s = event.airspeed_m_s
+            self.airspeed_t_s = t_s
         elif isinstance(event, Heartbeat):
             self.heartbeat = event
             self.heartbeat_t_s = t_s
@@ -245,8 +255,16 @@ class World:
             and t_s - self.heartbeat_t_s <= s.heartbeat_timeout_s
         )
         own = self.ownship
-        if own is not None and own.yaw_rad is None and self.yaw_rad is not None:
-            own = Ownship(own.t_s, own.position_m, own.velocity_m_s, self.yaw_rad)
+        if own is not None:
+            fresh = t_s - self.airspeed_t_s <= s.airspeed_timeout_s
+            own = Ownship(
+                own.t_s,
+                own.position_m,
+                own.velocity_m_s,
+                own.yaw_rad if own.yaw_rad is not None else self.yaw_rad,
+                self.roll_rad,
+                self.airspeed_m_s if fresh else None,
+            )
         status = VehicleStatus(
             armed=bool(hb and hb.armed),
             landed=self.landed,
@@ -266,4 +284,5 @@ class World:
             radius_m=np.full(k, s.ownship_radius_m + s.intruder_radius_m),
             sources=tuple(e.source for e in entries),
             numbers=tuple(e.number for e in entries),
+            origin=self.origin,
         )
