@@ -16,12 +16,13 @@ connection:
   reconnect_max_s: 10.0         # longest wait between attempts to reopen a failed link
 
 vehicle:
-  frame: multirotor             # multirotor | fixed_wing (fixed-wing gets attitude setpoints)
+  frame: multirotor             # multirotor | fixed_wing (turns; its autopilot keeps speed, height)
   flavour: auto                 # auto (from the heartbeat) | px4 | ardupilot
   radius_m: 5.0                 # the ownship's protected radius
   velocity_time_constant_s: 0.3 # the autopilot's velocity response; setpoints never imply more
                                 # than max_load_factor_g through it
   max_bank_deg: 35.0            # fixed-wing bank limit
+  min_airspeed_margin_m_s: 2.0  # fixed-wing airspeed held at least this above min_speed_m_s
 
 limits:
   max_load_factor_g: 0.5        # acceleration normal to the velocity, gravity excluded
@@ -51,6 +52,11 @@ safety:
   max_track_speed_m_s: 350.0    # a report claiming more is rejected
   retake_after_pilot_override: false   # after a pilot or GCS mode change, keep off the vehicle
   takeover_timeout_s: 3.0       # the vehicle must show OFFBOARD/GUIDED within this
+  altitude_band_m: 25.0         # fixed-wing further than this from the altitude held: fall back
+  airframe_confirm_s: 1.0       # fixed-wing airspeed, altitude or bank outside limits this long
+  bank_tolerance_deg: 10.0      # bank beyond vehicle.max_bank_deg by more: a violation
+  turn_follow_timeout_s: 4.0    # a turn asked for and not flown this long: a violation
+  airframe_fallback: restore    # restore (the mode taken from) | loiter | rtl
   excluded_modes: [LAND, TAKEOFF, RTL, QLAND, AUTOLAND, MANUAL, STABILIZE, ACRO]
 
 traffic:

@@ -149,8 +149,16 @@ async def test_fixed_wing_avoids_by_turning_within_its_bank_limit(flavour, geome
     assert result.took_over and result.handed_back
     speeds = np.linalg.norm(np.array(result.truth.own_vel_m_s), axis=1)
     assert speeds.min() >= 14 - 1e-6  # it never slowed to a hover
-    assert result.mock.received_names.get("SET_ATTITUDE_TARGET", 0) > 20
-    assert result.mock.received_names.get("SET_POSITION_TARGET_LOCAL_NED", 0) == 0
+    # Turns, the autopilot keeping speed and height: ArduPlane's GUIDED commands, PX4's path.
+    got = result.mock.received_names
+    assert got.get("SET_ATTITUDE_TARGET", 0) == 0
+    assert got.get("SET_POSITION_TARGET_LOCAL_NED", 0) == 0
+    if flavour == "ardupilot":
+        assert got.get("COMMAND_INT", 0) > 5
+    else:
+        assert got.get("SET_POSITION_TARGET_GLOBAL_INT", 0) > 20
+    altitude = -np.array(result.truth.own_pos_m)[:, 2]
+    assert np.abs(altitude - 60.0).max() < 2.0
 
 
 async def test_no_threat_means_the_daemon_never_takes_the_vehicle():

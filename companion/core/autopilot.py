@@ -4,9 +4,12 @@
   mode 6); hand-back restores the previous mode by its main/sub mode (MISSION: 4/4).
 * ArduPilot: GUIDED (Copter 4, Plane 15) is asked for, then setpoints follow; hand-back
   restores the previous mode number (AUTO resumes the mission at its current item).
-* Multirotors get velocity setpoints (SET_POSITION_TARGET_LOCAL_NED); fixed-wings get attitude
-  setpoints (SET_ATTITUDE_TARGET): a bank angle for the turn the velocity command needs, held
-  within the bank and load-factor limits, pitch for the climb, thrust for the speed.
+* Multirotors get velocity setpoints (SET_POSITION_TARGET_LOCAL_NED).
+* Fixed-wings are given a turn and keep their autopilot's own speed and height control (TECS;
+  docs/fixed-wing.md says why): ArduPlane GUIDED takes MAV_CMD_GUIDED_CHANGE_HEADING (a course
+  over ground, with the lateral acceleration limit), _CHANGE_SPEED and _CHANGE_ALTITUDE as
+  COMMAND_INT; PX4 OFFBOARD takes a path, SET_POSITION_TARGET_GLOBAL_INT with a position on
+  it, its direction as the velocity, and the turn's acceleration normal to it.
 
 Mode numbers come from pymavlink's tables. The adapters build message objects; the link packs
 and signs them.
@@ -16,6 +19,8 @@ avoider tells their failsafe from a pilot (``failsafe_gap_s``): PX4 leaves OFFBO
 COM_OBL_RC_ACT mode once no setpoint has arrived for COM_OF_LOSS_T (1 s by default; read from
 the vehicle at connection); ArduPilot's GUIDED stops obeying a velocity or attitude target
 after GUID_TIMEOUT but keeps the mode, so every change out of GUIDED is someone else's.
+ArduPlane's CHANGE_HEADING has no timeout at all: the service ends it itself
+(``release_heading``) when it stops commanding.
 """
 
 from __future__ import annotations
@@ -28,13 +33,12 @@ from numpy.typing import NDArray
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from guidance.frames import G_M_S2
-from guidance.limits import VehicleLimits
-
 # Velocity only, yaw ignored, yaw rate ignored (POSITION_TARGET_TYPEMASK).
 VELOCITY_TYPE_MASK = 0b0000_1101_1100_0111
-# Body rates ignored: attitude and thrust used.
-ATTITUDE_TYPE_MASK = 0b0000_0111
+# A fixed-wing path: position, velocity and acceleration used, yaw and yaw rate ignored ...
+PATH_TYPE_MASK = 0b0000_1100_0000_0000
+# ... or, flying straight, the acceleration ignored too (a zero one has no curvature).
+LINE_TYPE_MASK = 0b0000_1101_1100_0000
 
 
 PX4_OFFBOARD_LOSS_DEFAULT_S = 1.0
@@ -60,7 +64,22 @@ class Adapter:
     @property
     def params_wanted(self) -> tuple[str, ...]:
         """The parameters the companion reads at connection."""
-        return ("COM_OF_LOSS_T",) if self.flavour == "px4" else ("GUID_TIMEOUT",)
+        if self.flavour == "px4":
+            return ("COM_OF_LOSS_T",)
+        if self.fixed_wing:
+            return ("GUIDED_P", "AIRSPEED_MIN", "AIRSPEED_MAX", "ROLL_LIMIT_DEG")
+        return ("GUID_TIMEOUT",)
+
+    @property
+    def commands_turns(self) -> bool:
+        """Whether this autopilot is given turns as commands (ArduPlane's CHANGE_HEADING) that
+        stand until replaced or ended, rather than a stream of setpoints."""
+        return self.fixed_wing and self.flavour != "px4"
+
+    def param(self, name: str) -> float | None:
+        """A parameter read from the vehicle, or None."""
+        value = self.params.get(name)
+        return value if value is not None and math.isfinite(value) else None
 
     @property
     def companion_mode(self) -> str:
@@ -95,35 +114,11 @@ class Adapter:
             target_system, mav.MAV_COMP_ID_AUTOPILOT1, mav.MAV_CMD_DO_SET_MODE, 0, *p, 0, 0, 0, 0
         )
 
-    def setpoint(
-        self,
-        target_system: int,
-        time_boot_ms: int,
-        velocity_m_s: NDArray,
-        own_velocity_m_s: NDArray,
-        limits: VehicleLimits,
-        max_bank_rad: float,
-        time_constant_s: float,
-    ):
-        """The setpoint message realising a velocity command (NED m/s)."""
+    def setpoint(self, target_system: int, time_boot_ms: int, velocity_m_s: NDArray):
+        """The multirotor's velocity setpoint (NED m/s)."""
         v = np.asarray(velocity_m_s, dtype=float)
         if not np.all(np.isfinite(v)):
             raise ValueError(f"setpoint {v.tolist()} is not finite")
-        if self.fixed_wing:
-            roll, pitch, yaw, thrust = velocity_to_attitude(
-                v, own_velocity_m_s, limits, max_bank_rad, time_constant_s
-            )
-            return mav.MAVLink_set_attitude_target_message(
-                time_boot_ms,
-                target_system,
-                mav.MAV_COMP_ID_AUTOPILOT1,
-                ATTITUDE_TYPE_MASK,
-                euler_to_quaternion(roll, pitch, yaw),
-                0.0,
-                0.0,
-                0.0,
-                thrust,
-            )
         return mav.MAVLink_set_position_target_local_ned_message(
             time_boot_ms,
             target_system,
@@ -143,45 +138,92 @@ class Adapter:
             0.0,
         )
 
+    # ----- fixed-wings: ArduPlane GUIDED ---------------------------------------------------
+    def _command_int(self, target_system: int, command: int, *p: float, frame: int = 0):
+        p1, p2, p3, p4, z = (*p, 0.0, 0.0, 0.0, 0.0, 0.0)[:5]
+        for value in (p1, p2, p3, p4, z):
+            if not math.isfinite(value):
+                raise ValueError(f"command {command} parameter {value} is not finite")
+        return mav.MAVLink_command_int_message(
+            target_system, mav.MAV_COMP_ID_AUTOPILOT1, frame, command, 0, 0, p1, p2, p3, p4, 0, 0, z
+        )
 
-def velocity_to_attitude(
-    cmd_m_s: NDArray,
-    vel_m_s: NDArray,
-    limits: VehicleLimits,
-    max_bank_rad: float,
-    time_constant_s: float,
-) -> tuple[float, float, float, float]:
-    """Attitude (roll, pitch, yaw rad; thrust 0..1) for a fixed-wing to fly a velocity command.
+    def change_heading(self, target_system: int, course_rad: float, lateral_limit_m_s2: float):
+        """MAV_CMD_GUIDED_CHANGE_HEADING: hold a course over ground (rad), turning within a
+        lateral acceleration (m/s^2)."""
+        deg = math.degrees(course_rad) % 360.0
+        return self._command_int(
+            target_system,
+            mav.MAV_CMD_GUIDED_CHANGE_HEADING,
+            float(mav.HEADING_TYPE_COURSE_OVER_GROUND),
+            0.0 if deg >= 360.0 else deg,
+            lateral_limit_m_s2,
+        )
 
-    The turn needed is the command's horizontal change normal to the current track, over the
-    response time; its acceleration is held to the bank limit and the load factor, and the bank
-    is that of a coordinated turn, atan(a / g). Pitch is the commanded flight-path angle; thrust
-    maps the commanded speed onto the speed band.
-    """
-    v = np.asarray(vel_m_s, dtype=float)
-    c = np.asarray(cmd_m_s, dtype=float)
-    course = math.atan2(v[1], v[0])
-    normal = np.array([-math.sin(course), math.cos(course)])
-    a_lat = float((c[:2] - v[:2]) @ normal) / max(time_constant_s, 1e-3)
-    a_cap = min(G_M_S2 * math.tan(max_bank_rad), limits.max_normal_accel_m_s2)
-    a_lat = max(-a_cap, min(a_cap, a_lat))
-    roll = math.atan2(a_lat, G_M_S2)
-    speed = float(np.linalg.norm(c))
-    horiz = math.hypot(c[0], c[1])
-    pitch = math.atan2(-c[2], max(horiz, 1e-3))
-    lo, hi = limits.min_speed_m_s, limits.max_speed_m_s
-    thrust = 0.5 if not math.isfinite(hi) else (speed - lo) / max(hi - lo, 1e-6)
-    return roll, pitch, course, max(0.0, min(1.0, thrust))
+    def release_heading(self, target_system: int):
+        """MAV_CMD_GUIDED_CHANGE_HEADING with HEADING_TYPE_DEFAULT: the heading the service
+        held ends, and GUIDED goes back to circling its target (which has no timeout
+        otherwise)."""
+        return self._command_int(
+            target_system, mav.MAV_CMD_GUIDED_CHANGE_HEADING, float(mav.HEADING_TYPE_DEFAULT)
+        )
 
+    def change_speed(self, target_system: int, airspeed_m_s: float, accel_m_s2: float):
+        """MAV_CMD_GUIDED_CHANGE_SPEED: TECS's airspeed (m/s), ramped at ``accel_m_s2``."""
+        return self._command_int(
+            target_system,
+            mav.MAV_CMD_GUIDED_CHANGE_SPEED,
+            float(mav.SPEED_TYPE_AIRSPEED),
+            airspeed_m_s,
+            accel_m_s2,
+        )
 
-def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> list[float]:
-    """[w, x, y, z] of a ZYX (yaw, pitch, roll) rotation."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return [
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    ]
+    def change_altitude(self, target_system: int, altitude_amsl_m: float, rate_m_s: float):
+        """MAV_CMD_GUIDED_CHANGE_ALTITUDE: TECS's altitude (m AMSL), moved at ``rate_m_s``."""
+        return self._command_int(
+            target_system,
+            mav.MAV_CMD_GUIDED_CHANGE_ALTITUDE,
+            0.0,
+            0.0,
+            rate_m_s,
+            0.0,
+            altitude_amsl_m,
+            frame=mav.MAV_FRAME_GLOBAL,
+        )
+
+    # ----- fixed-wings: PX4 OFFBOARD ----------------------------------------------------------
+    def path_setpoint(
+        self,
+        target_system: int,
+        time_boot_ms: int,
+        lat_deg: float,
+        lon_deg: float,
+        altitude_amsl_m: float,
+        velocity_ne_m_s: tuple[float, float],
+        accel_ne_m_s2: tuple[float, float] | None,
+    ):
+        """SET_POSITION_TARGET_GLOBAL_INT for a fixed-wing path: the line through (lat, lon)
+        along ``velocity_ne_m_s`` at the altitude (m AMSL), curving with the acceleration
+        normal to it (PX4: radius = |v|^2 / a_n), straight when ``accel_ne_m_s2`` is None."""
+        values = (lat_deg, lon_deg, altitude_amsl_m, *velocity_ne_m_s, *(accel_ne_m_s2 or ()))
+        if not all(math.isfinite(x) for x in values):
+            raise ValueError(f"path setpoint {values} is not finite")
+        ax, ay = accel_ne_m_s2 if accel_ne_m_s2 is not None else (0.0, 0.0)
+        return mav.MAVLink_set_position_target_global_int_message(
+            time_boot_ms,
+            target_system,
+            mav.MAV_COMP_ID_AUTOPILOT1,
+            mav.MAV_FRAME_GLOBAL_INT,
+            PATH_TYPE_MASK if accel_ne_m_s2 is not None else LINE_TYPE_MASK,
+            round(lat_deg * 1e7),
+            round(lon_deg * 1e7),
+            float(altitude_amsl_m),
+            float(velocity_ne_m_s[0]),
+            float(velocity_ne_m_s[1]),
+            0.0,
+            float(ax),
+            float(ay),
+            0.0,
+            0.0,
+            0.0,
+        )

@@ -17,12 +17,13 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from companion.core.airframe_guard import GuardSettings, GuardState, Sample, observe
 from companion.core.autopilot import Adapter
-from companion.core.avoider import AvoiderState, Decision, Event, inject, step
+from companion.core.avoider import AvoiderState, Decision, Event, State, inject, step
 from companion.core.clock import ClockSettings, VehicleClock, Verdict
 from companion.core.ingest import (
     AttitudeFix,
@@ -35,6 +36,7 @@ from companion.core.ingest import (
     PositionStamp,
     TrafficReport,
 )
+from companion.core.scene import Scene
 from companion.core.session import Session, SessionSettings
 from companion.core.settings import AvoiderConfig
 from companion.core.world import OwnTransponder, World, WorldSettings
@@ -62,6 +64,9 @@ class CoreConfig:
     vehicle: VehicleSettings = field(default_factory=VehicleSettings)
     traffic_budget: int = 200
     """Traffic messages handled per batch under overload; the rest are shed."""
+    guard: GuardSettings | None = None
+    """The airframe guard's limits for a fixed-wing; None: the session's limits and bank
+    limit with the guard's own defaults."""
 
 
 @dataclass(frozen=True)
@@ -109,6 +114,14 @@ class Pipeline:
         self.stopped = False
         """Set by ``shutdown``: messages are still read (the mode, for the hand-back), nothing
         is decided any more."""
+        s = config.session
+        self.guard_settings = config.guard or GuardSettings(
+            min_airspeed_m_s=s.limits.min_speed_m_s,
+            max_airspeed_m_s=s.limits.max_speed_m_s,
+            max_bank_rad=s.max_bank_rad,
+            altitude_band_m=s.altitude_band_m,
+        )
+        self.guard = GuardState()
 
     def is_companion_mode(self, mode: str) -> bool:
         return self.adapter.is_companion_mode(mode) if self.adapter else False
@@ -320,7 +333,7 @@ class Pipeline:
 
     def decide(self, t_s: float) -> Output:
         """One avoider step at vehicle time ``t_s``, and what the session sends on it."""
-        scene = self.scene(t_s)
+        scene = self._guarded(self.scene(t_s))
         try:
             decision, self.state = step(scene, self.state, self.config.avoider)
         except Exception:  # a bug must stop the commanding, not the service
@@ -333,7 +346,53 @@ class Pipeline:
                 "internal error in the decision step: stopped commanding",
             )
         self.last_decision_s = t_s
-        return self._with_session_notes(Output([decision], self.session.decided(decision, scene)))
+        out = Output([decision], self.session.decided(decision, scene))
+        if decision.violation is not None:
+            v = decision.violation
+            out.notices.append(
+                Notice(
+                    "airframe_limit",
+                    logging.WARNING,
+                    {
+                        "t": round(t_s, 3),
+                        "limit": v.limit.value,
+                        "value": round(v.value, 3),
+                        "bound": round(v.bound, 3),
+                        "since": round(v.since_s, 3),
+                        "fallback_mode": decision.restore_mode,
+                    },
+                )
+            )
+        return self._with_session_notes(out)
+
+    def _guarded(self, scene: Scene) -> Scene:
+        """The scene with what the airframe guard saw: a fixed-wing's airspeed, altitude band,
+        bank and turn, checked while the companion commands it (``core.airframe_guard``)."""
+        fw, own = self.session.fixed_wing, scene.ownship
+        commanding = self.state.state in (State.AVOIDING, State.RECOVERING)
+        if fw is None or own is None or scene.origin is None:
+            commanding = False
+        if not (commanding and scene.vehicle.companion_mode):
+            self.guard = GuardState()
+            return scene
+        v = own.velocity_m_s
+        ground = math.hypot(v[0], v[1])
+        airspeed = own.airspeed_m_s
+        if airspeed is None:
+            airspeed = math.sqrt(float(v @ v))  # no airspeed reported: no wind assumed
+        sample = Sample(
+            t_s=scene.t_s,
+            airspeed_m_s=airspeed,
+            altitude_m=scene.origin[2] - float(own.position_m[2]),
+            altitude_target_m=fw.altitude_m,
+            course_rad=math.atan2(v[1], v[0]) if ground > 1.0 else None,
+            roll_rad=own.roll_rad,
+            wanted_turn_rate_rad_s=None if fw.turn is None else fw.turn.turn_rate_rad_s,
+        )
+        verdict, self.guard = observe(self.guard, sample, self.guard_settings)
+        if verdict is None:
+            return scene
+        return replace(scene, vehicle=replace(scene.vehicle, airframe=verdict))
 
     def tick(self, t_s: float) -> Output:
         """Vehicle time ``t_s`` has come (between messages): notice stale data, pace the

@@ -17,6 +17,15 @@ handshake and every fault can be tested without a socket and a replay reproduces
   ``collision_period_s`` while it lasts.
 * At connection: the streams the companion needs (SET_MESSAGE_INTERVAL) and the parameters
   that set the autopilot's failsafe (PARAM_REQUEST_READ).
+* A fixed-wing keeps its autopilot's own speed and height control (``companion.core.fixed_wing``):
+  at the take-over the session holds the altitude and airspeed the vehicle has (within the
+  band and the stall margin). PX4 gets the path stream at the setpoint rate. ArduPlane gets
+  commands, one per setpoint period at most and only while it shows GUIDED (they are refused
+  outside it): CHANGE_HEADING when its course target moves by ``heading_resend_rad`` and at
+  least every ``command_refresh_s``, CHANGE_ALTITUDE and CHANGE_SPEED at the take-over and
+  every ``command_refresh_s``. CHANGE_HEADING has no timeout, so when the commanding stops
+  with the vehicle still in GUIDED, the heading is released (HEADING_TYPE_DEFAULT: ArduPlane
+  circles its GUIDED target) and the GCS is told.
 """
 
 from __future__ import annotations
@@ -32,7 +41,17 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from companion.core.autopilot import Adapter
 from companion.core.avoider import Action, Cause, Decision, Event, State
 from companion.core.clock import VehicleClock
+from companion.core.fixed_wing import (
+    GUIDED_P_DEFAULT,
+    Turn,
+    airspeed_target_m_s,
+    altitude_step_m,
+    heading_target_rad,
+    turn_of,
+)
 from companion.core.scene import Scene, TrackSource
+from guidance.aim import Plane
+from guidance.frames import ned_to_geodetic, wrap_pi
 from guidance.limits import VehicleLimits
 
 STATUS_PREFIX = "angleshift: "
@@ -55,6 +74,35 @@ class SessionSettings:
     limits: VehicleLimits = field(default_factory=VehicleLimits)
     max_bank_rad: float = math.radians(35.0)
     velocity_time_constant_s: float = 0.3
+    min_airspeed_margin_m_s: float = 2.0
+    """A fixed-wing's airspeed is held at least this far above ``limits.min_speed_m_s``."""
+    altitude_band_m: float = 25.0
+    """A fixed-wing's held altitude never leaves half of this from the take-over altitude."""
+    heading_resend_rad: float = math.radians(3.0)
+    command_refresh_s: float = 1.0
+    """ArduPlane: each standing command (heading, altitude, speed) is sent again this often."""
+    airspeed_rate_hz: float = 5.0
+    """VFR_HUD (the airspeed) asked of a fixed-wing's autopilot."""
+
+
+@dataclass
+class FixedWingHold:
+    """What the session holds of a fixed-wing while it commands it (from the take-over)."""
+
+    takeover_altitude_m: float
+    """m AMSL."""
+    altitude_m: float
+    """The altitude held, m AMSL."""
+    airspeed_m_s: float
+    climb_rate_m_s: float = 0.0
+    """A vertical plan's climb (m/s up) until its aim point is reached; 0 otherwise."""
+    decided_s: float = 0.0
+    turn: Turn | None = None
+    """The turn last asked for."""
+    heading_sent: tuple[float, float] | None = None
+    """(vehicle s, course target rad) of the last CHANGE_HEADING."""
+    altitude_sent: tuple[float, float] | None = None
+    speed_sent: tuple[float, float] | None = None
 
 
 class Session:
@@ -85,6 +133,8 @@ class Session:
         self._scene: Scene | None = None
         self._avoiding = False
         self._threat_ids: tuple[str, ...] = ()
+        self.fixed_wing: FixedWingHold | None = None
+        """While commanding a fixed-wing: what is held and what was last asked for."""
 
     # ----- the autopilot ------------------------------------------------------------------
     def connected(self, adapter: Adapter, target_system: int) -> list:
@@ -98,6 +148,8 @@ class Session:
             mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
             mav.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
         }
+        if adapter.fixed_wing:
+            rates[mav.MAVLINK_MSG_ID_VFR_HUD] = s.airspeed_rate_hz  # the airspeed
         out: list = [
             mav.MAVLink_command_long_message(
                 target_system,
@@ -145,6 +197,7 @@ class Session:
             cpa = f": CPA {d.threat.cpa_distance_m:.0f} m in {d.threat.cpa_time_s:.0f} s"
             out += self._status(t, "alert", mav.MAV_SEVERITY_WARNING, f"ALERT {d.threat.id}{cpa}")
         elif a is Action.TAKE_OVER:
+            self.fixed_wing = self._hold(scene, t)
             self._takeover_s = t
             self._last_mode_request_s = -math.inf
             self.pending_mode = self.adapter.companion_mode if self.adapter else None
@@ -161,6 +214,7 @@ class Session:
             self._last_mode_request_s = -math.inf
             out += self._request_mode(t)
         elif a is Action.STOP:
+            out += self._end_turn(t)
             self._stop()
             out += self._status(t, "stop", mav.MAV_SEVERITY_CRITICAL, stop_text(d), force=True)
         elif a is Action.RELEASE:
@@ -170,6 +224,7 @@ class Session:
                 )
             self._stop()
         elif a is Action.RELINQUISH:
+            out += self._end_turn(t)
             self._stop()
             if d.restore_mode and self.adapter and self.adapter.is_companion_mode(d.vehicle_mode):
                 self.pending_mode = d.restore_mode
@@ -177,8 +232,16 @@ class Session:
                 text = f"stopping: handing back to {d.restore_mode}"
                 out += self._status(t, "stop", mav.MAV_SEVERITY_WARNING, text, force=True)
                 out += self._request_mode(t)
+        elif a is Action.FALL_BACK:
+            out += self._end_turn(t)
+            self._stop()
+            self.pending_mode = d.restore_mode
+            self._last_mode_request_s = -math.inf
+            out += self._status(t, "stop", mav.MAV_SEVERITY_CRITICAL, stop_text(d), force=True)
+            out += self._request_mode(t)
         if d.velocity_cmd_m_s is not None and d.state in (State.AVOIDING, State.RECOVERING):
             self.setpoint = d.velocity_cmd_m_s
+            self._hold_altitude(d, t)
             if a is Action.TAKE_OVER:
                 out += self._stream(t)
         elif d.state not in (State.AVOIDING, State.RECOVERING):
@@ -191,6 +254,124 @@ class Session:
         self.setpoint = None
         self.pending_mode = None
         self._next_setpoint_s = None
+        self.fixed_wing = None
+
+    # ----- fixed-wings --------------------------------------------------------------------
+    def _hold(self, scene: Scene, t_s: float) -> FixedWingHold | None:
+        """What a fixed-wing taken now is to hold: its altitude, and its airspeed within the
+        band above the stall margin (and the autopilot's own band, where read)."""
+        own = scene.ownship
+        if self.adapter is None or not self.adapter.fixed_wing or own is None:
+            return None
+        if scene.origin is None:
+            return None
+        altitude = scene.origin[2] - float(own.position_m[2])
+        speed = own.airspeed_m_s
+        if speed is None:
+            speed = float(np.linalg.norm(own.velocity_m_s))
+        ap = self.adapter
+        band = (ap.param("AIRSPEED_MIN"), ap.param("AIRSPEED_MAX"))
+        s = self.settings
+        airspeed = airspeed_target_m_s(speed, s.limits, s.min_airspeed_margin_m_s, band)
+        return FixedWingHold(altitude, altitude, airspeed, decided_s=t_s)
+
+    def _hold_altitude(self, d: Decision, t_s: float) -> None:
+        """A vertical plan moves the held altitude at its climb rate until its aim point is
+        reached; the rest of the time it stays where the take-over found it."""
+        fw = self.fixed_wing
+        if fw is None:
+            return
+        plan = d.plan
+        climb = 0.0
+        vertical = plan is not None and plan.aim.basis.plane is Plane.VERTICAL
+        if vertical and plan.reached_s is None and d.state is State.AVOIDING:
+            climb = -float(plan.aim.own_velocity_after_m_s[2])
+        s = self.settings
+        fw.altitude_m = altitude_step_m(
+            fw.altitude_m,
+            fw.takeover_altitude_m,
+            climb,
+            t_s - fw.decided_s,
+            s.limits,
+            s.altitude_band_m,
+        )
+        fw.climb_rate_m_s = climb
+        fw.decided_s = t_s
+
+    def _end_turn(self, t_s: float) -> list:
+        """ArduPlane, still in GUIDED with a heading of ours standing: release it (it has no
+        timeout) and say so."""
+        fw, ap = self.fixed_wing, self.adapter
+        if fw is None or ap is None or fw.heading_sent is None or not ap.commands_turns:
+            return []
+        if not ap.is_companion_mode(self.vehicle_mode):
+            return []  # a mode change has cleared it already
+        fw.heading_sent = None
+        self.notes.append(("heading_released", {"t": round(t_s, 3), "mode": self.vehicle_mode}))
+        text = "heading released: GUIDED circles its target"
+        out = [ap.release_heading(self.target_system)]
+        return out + self._status(t_s, "release", mav.MAV_SEVERITY_WARNING, text, force=True)
+
+    def _fixed_wing_message(self, t_s: float):
+        """The fixed-wing's message due now, if any: PX4's path setpoint, or the one ArduPlane
+        command most due."""
+        fw, ap, scene = self.fixed_wing, self.adapter, self._scene
+        if fw is None or ap is None or scene is None or scene.ownship is None:
+            return None
+        s = self.settings
+        own = scene.ownship
+        turn = turn_of(
+            self.setpoint, own.velocity_m_s, s.velocity_time_constant_s, s.limits, s.max_bank_rad
+        )
+        fw.turn = turn
+        if not ap.commands_turns:
+            return self._path(t_s, turn, scene)
+        if not ap.is_companion_mode(self.vehicle_mode):
+            return None  # refused outside GUIDED: wait until the vehicle shows it
+        target = heading_target_rad(turn, ap.param("GUIDED_P") or GUIDED_P_DEFAULT)
+        sent = fw.heading_sent
+        if (
+            sent is None
+            or abs(float(wrap_pi(target - sent[1]))) > s.heading_resend_rad
+            or t_s - sent[0] >= s.command_refresh_s
+        ):
+            fw.heading_sent = (t_s, target)
+            return ap.change_heading(self.target_system, target, turn.lateral_limit_m_s2)
+        alt = fw.altitude_sent
+        if alt is None or abs(fw.altitude_m - alt[1]) > 1.0 or t_s - alt[0] >= s.command_refresh_s:
+            fw.altitude_sent = (t_s, fw.altitude_m)
+            rate = min(s.limits.max_climb_rate_m_s, s.limits.max_descent_rate_m_s)
+            return ap.change_altitude(self.target_system, fw.altitude_m, rate)
+        spd = fw.speed_sent
+        if spd is None or t_s - spd[0] >= s.command_refresh_s:
+            fw.speed_sent = (t_s, fw.airspeed_m_s)
+            return ap.change_speed(
+                self.target_system, fw.airspeed_m_s, s.limits.max_tangential_accel_m_s2
+            )
+        return None
+
+    def _path(self, t_s: float, turn: Turn, scene: Scene):
+        """PX4: the line through the aircraft along its course at the held altitude, curving
+        with the turn (a velocity of the ground speed, so that PX4's |v|^2 / a_n is the turn's
+        radius)."""
+        if scene.origin is None:
+            return None
+        own = scene.ownship
+        lat, lon, _ = ned_to_geodetic(own.position_m, scene.origin)
+        c, s_ = math.cos(turn.course_rad), math.sin(turn.course_rad)
+        speed = max(turn.ground_speed_m_s, 1.0)
+        accel = None
+        if abs(turn.lateral_accel_m_s2) > 0.05:
+            accel = (-s_ * turn.lateral_accel_m_s2, c * turn.lateral_accel_m_s2)
+        return self.adapter.path_setpoint(
+            self.target_system,
+            self.clock.boot_ms(t_s),
+            float(lat),
+            float(lon),
+            self.fixed_wing.altitude_m,
+            (speed * c, speed * s_),
+            accel,
+        )
 
     @staticmethod
     def _plan_text(d: Decision, word: str) -> str:
@@ -256,16 +437,9 @@ class Session:
     def _setpoint_message(self, t_s: float):
         if self.setpoint is None or self.adapter is None:
             return None
-        s = self.settings
-        return self.adapter.setpoint(
-            self.target_system,
-            self.clock.boot_ms(t_s),
-            self.setpoint,
-            self._own_velocity,
-            s.limits,
-            s.max_bank_rad,
-            s.velocity_time_constant_s,
-        )
+        if self.adapter.fixed_wing:
+            return self._fixed_wing_message(t_s)
+        return self.adapter.setpoint(self.target_system, self.clock.boot_ms(t_s), self.setpoint)
 
     def _collision(self, t_s: float) -> list:
         s = self.settings
@@ -344,6 +518,8 @@ def statustext_chunks(severity: int, text: str, status_id: int) -> list:
 
 def stop_text(d: Decision) -> str:
     """The GCS's line for a decision that stops the commanding, from its fields."""
+    if d.event is Event.AIRFRAME_LIMIT and d.violation is not None:
+        return f"stopped: {d.violation.text()}: {d.restore_mode or 'autopilot'} takes over"
     if d.event is Event.OVERRIDE:
         return f"yielding: {d.vehicle_mode} chosen by a pilot or GCS"
     if d.event is Event.AUTOPILOT_FAILSAFE:

@@ -9,7 +9,9 @@ set it.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
+from companion.core.airframe_guard import GuardSettings
 from companion.core.clock import ClockSettings
 from companion.core.ingest import IngestSettings
 from companion.core.pipeline import CoreConfig, VehicleSettings
@@ -66,6 +68,7 @@ def avoider_config(
             retake_after_pilot_override=safety.retake_after_pilot_override,
             excluded_modes=tuple(safety.excluded_modes),
             takeover_timeout_s=safety.takeover_timeout_s,
+            airframe_fallback_mode=FALLBACK_MODES[safety.airframe_fallback],
         )
     a = avoidance
     return AvoiderConfig(
@@ -85,6 +88,33 @@ def avoider_config(
         fixed_side=a.fixed_side,
         synthesis=a.synthesis,
         **stops,
+    )
+
+
+FALLBACK_MODES = {"restore": "", "loiter": "LOITER", "rtl": "RTL"}
+"""``safety.airframe_fallback`` as the mode name asked for ("": the mode taken from)."""
+
+
+def flown_limits(cfg: CompanionConfig) -> VehicleLimits:
+    """The limits the service plans and commands with: a fixed wing's load factor is also held
+    to the g tan(bank) of its bank limit (a coordinated turn pulls no more)."""
+    if cfg.vehicle.frame != "fixed_wing":
+        return cfg.limits
+    bank_g = math.tan(math.radians(cfg.vehicle.max_bank_deg))
+    return replace(cfg.limits, max_load_factor_g=min(cfg.limits.max_load_factor_g, bank_g))
+
+
+def guard_settings(cfg: CompanionConfig) -> GuardSettings:
+    """The airframe guard's limits (a fixed wing's, while commanded), from a configuration."""
+    s = cfg.safety
+    return GuardSettings(
+        min_airspeed_m_s=cfg.limits.min_speed_m_s,
+        max_airspeed_m_s=cfg.limits.max_speed_m_s,
+        max_bank_rad=math.radians(cfg.vehicle.max_bank_deg),
+        altitude_band_m=s.altitude_band_m,
+        bank_tolerance_rad=math.radians(s.bank_tolerance_deg),
+        confirm_s=s.airframe_confirm_s,
+        follow_timeout_s=s.turn_follow_timeout_s,
     )
 
 
@@ -119,9 +149,11 @@ def session_settings(cfg: CompanionConfig) -> SessionSettings:
         collision_messages=cfg.logging.collision_messages,
         position_rate_hz=c.position_rate_hz,
         attitude_rate_hz=c.attitude_rate_hz,
-        limits=cfg.limits,
+        limits=flown_limits(cfg),
         max_bank_rad=math.radians(v.max_bank_deg),
         velocity_time_constant_s=v.velocity_time_constant_s,
+        min_airspeed_margin_m_s=v.min_airspeed_margin_m_s,
+        altitude_band_m=cfg.safety.altitude_band_m,
     )
 
 
@@ -134,7 +166,7 @@ def service_avoider_config(cfg: CompanionConfig) -> AvoiderConfig:
     """The avoider's settings from a service configuration (through :func:`avoider_config`)."""
     return avoider_config(
         avoidance_settings(cfg.avoidance),
-        cfg.limits,
+        flown_limits(cfg),
         velocity_time_constant_s=cfg.vehicle.velocity_time_constant_s,
         safety=cfg.safety,
     )
@@ -149,4 +181,5 @@ def core_config(cfg: CompanionConfig) -> CoreConfig:
         session=session_settings(cfg),
         clock=ClockSettings(),
         vehicle=vehicle_settings(cfg),
+        guard=guard_settings(cfg),
     )

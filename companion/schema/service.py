@@ -119,7 +119,10 @@ class VehicleConfig:
 
     frame: Annotated[
         Literal["multirotor", "fixed_wing"],
-        choice("multirotor or fixed_wing (a fixed wing gets attitude setpoints)."),
+        choice(
+            "multirotor or fixed_wing (a fixed wing is given turns; its autopilot keeps its "
+            "speed and height)."
+        ),
     ] = "multirotor"
     flavour: Annotated[
         Literal["auto", "px4", "ardupilot"],
@@ -137,6 +140,16 @@ class VehicleConfig:
         ),
     ] = _CORE.velocity_time_constant_s
     max_bank_deg: Annotated[float, number(1.0, 80.0, "deg", "A fixed wing's bank limit.")] = 35.0
+    min_airspeed_margin_m_s: Annotated[
+        float,
+        number(
+            0.0,
+            50.0,
+            "m/s",
+            "A fixed wing's airspeed is held at least this far above limits.min_speed_m_s "
+            "(and the autopilot's own minimum).",
+        ),
+    ] = 2.0
 
 
 # ----- limits: (the shared section, starting from a small multirotor) ------------------------
@@ -199,6 +212,49 @@ class SafetyConfig:
         float,
         number(0.1, 60.0, "s", "The vehicle must show OFFBOARD/GUIDED within this."),
     ] = _CORE.takeover_timeout_s
+    altitude_band_m: Annotated[
+        float,
+        number(
+            2.0,
+            1000.0,
+            "m",
+            "A fixed wing further than this from the altitude held: stop commanding and fall "
+            "back (a vertical plan moves the held altitude by at most half of it).",
+        ),
+    ] = 25.0
+    airframe_confirm_s: Annotated[
+        float,
+        number(
+            0.1,
+            30.0,
+            "s",
+            "A fixed wing's airspeed, altitude or bank outside its limits for this long: stop "
+            "commanding and fall back.",
+        ),
+    ] = 1.0
+    bank_tolerance_deg: Annotated[
+        float,
+        number(
+            0.0, 45.0, "deg", "Bank beyond vehicle.max_bank_deg by more than this: a violation."
+        ),
+    ] = 10.0
+    turn_follow_timeout_s: Annotated[
+        float,
+        number(
+            0.5,
+            60.0,
+            "s",
+            "A fixed wing asked to turn that turns less than a quarter as fast, or the other "
+            "way, for this long: stop commanding and fall back.",
+        ),
+    ] = 4.0
+    airframe_fallback: Annotated[
+        Literal["restore", "loiter", "rtl"],
+        choice(
+            "The mode asked for when a fixed wing breaks an airframe limit: restore (the mode it "
+            "was taken from), loiter or rtl."
+        ),
+    ] = "restore"
     excluded_modes: Annotated[
         tuple[ModeName, ...],
         Field(
