@@ -3,7 +3,8 @@
 * **TECS** (total energy control): throttle supplies the total energy rate that the height and
   speed targets need (climb within the climb and sink limits, speed change within a ramp);
   pitch shares it between height and speed, and gives speed priority when the throttle is at
-  a stop (out of thrust it trades height for airspeed rather than stall). It knows its own
+  a stop (out of thrust and slow it gives up the height target and glides at its airspeed
+  rather than stall). It knows its own
   airframe: the body pitch it asks for is the flight path it wants plus the angle of attack
   that lifts the load at the present speed.
 * **Course to bank**: a proportional bank demand on the course error (the turn the shorter
@@ -91,8 +92,10 @@ class Tecs:
             self.integral += self.integral_gain_per_s * error * dt
             self.integral = max(-0.3, min(0.3, self.integral))
         # Pitch: the flight path for the climb; at a throttle stop, or slow, speed comes first.
-        gamma_d = math.asin(max(-0.9, min(0.9, climb_d / v)))
+        # Out of thrust and slow (TECS's underspeed), the height is given up altogether.
         saturated = throttle in (limits.throttle_min, limits.throttle_max) and raw != throttle
+        underspeed = raw > limits.throttle_max and v < speed_target_m_s - 1.0
+        gamma_d = 0.0 if underspeed else math.asin(max(-0.9, min(0.9, climb_d / v)))
         weight = 1.0 if saturated or v < limits.min_airspeed_m_s else 0.15
         gamma_d -= weight * (accel_d - accel_m_s2) / G
         pitch = gamma_d + trim_alpha_rad(v, load, model)

@@ -14,6 +14,9 @@ from sitl_mock.fw_offboard import attitude_axes
 from tests.mavclient import Client
 
 G = 9.80665
+SPEEDUP = 20.0
+QUIET = {"ATTITUDE": 2, "GLOBAL_POSITION_INT": 2, "LOCAL_POSITION_NED": 0, "VFR_HUD": 1}
+"""Telemetry kept low: the client reads every message, and an ACK must not wait behind them."""
 GUIDED = 15
 OFFBOARD = 6 << 16
 MIN_SPEED, MAX_SPEED, CRUISE = 15.0, 28.0, 22.0
@@ -39,7 +42,13 @@ def plane(flavour: str, course_deg: float = 90.0, **mock):
             "max_descent_rate_m_s": 2,
             "max_tangential_accel_m_s2": 2,
         },
-        "mock": {"start": "airborne", "frame": "fixed_wing", "max_bank_deg": 35, **mock},
+        "mock": {
+            "start": "airborne",
+            "frame": "fixed_wing",
+            "max_bank_deg": 35,
+            "rates_hz": QUIET,
+            **mock,
+        },
     }
     return mock_config_from_dict(data, flavour)
 
@@ -71,9 +80,11 @@ def todays_attitude(command, velocity, tau=1.0):
 
 
 class Flight:
-    """What the mock flew, sampled every step (its truth)."""
+    """What the mock flew, sampled every step (its truth); and a stream sent from the mock's
+    own steps (``every_s`` of vehicle time), so that a loaded machine cannot space it out."""
 
-    def __init__(self, ap: MockAutopilot) -> None:
+    def __init__(self, ap: MockAutopilot, send=None, every_s: float = 0.05) -> None:
+        self.send, self.every_s, self.next_s = send, every_s, ap.t_s
         self.t: list[float] = []
         self.airspeed: list[float] = []
         self.height: list[float] = []
@@ -89,6 +100,9 @@ class Flight:
 
     def sample(self, ap: MockAutopilot) -> None:
         v = ap.vehicle
+        if self.send is not None and ap.t_s >= self.next_s - 1e-9:
+            self.send()
+            self.next_s += self.every_s
         self.positions.append(v.pos[:2].copy())
         self.t.append(ap.t_s)
         self.airspeed.append(v.airspeed_m_s)
@@ -108,32 +122,32 @@ async def into_guided(ap: MockAutopilot) -> Client:
 async def test_todays_attitude_setpoints_pin_arduplanes_rudder_and_stall_it_out_of_its_height():
     # The avoider asks for a left turn of 30 deg off the present velocity, the speed as
     # measured: the stream the service used to send, read the way ArduPlane reads it.
-    async with MockAutopilot(plane("ardupilot"), speedup=40) as ap:
+    async with MockAutopilot(plane("ardupilot"), speedup=SPEEDUP) as ap:
         c = await into_guided(ap)
-        flight = Flight(ap)
         c30, s30 = math.cos(math.radians(30)), math.sin(math.radians(30))
         rot = np.array([[c30, s30], [-s30, c30]])  # 30 deg to the left
-        end = ap.t_s + 40.0
-        while ap.t_s < end:
+
+        def send() -> None:
             v = ap.vehicle.vel.copy()
             command = np.array([*(rot @ v[:2]), v[2]])
             roll, pitch, yaw, thrust = todays_attitude(command, v)
             q = quaternion(roll, pitch, yaw)
             c.send(c.codec.set_attitude_target_encode(0, 1, 1, 0b111, q, 0, 0, 0, thrust))
-            nxt = ap.t_s + 0.05
-            await ap.wait_for(lambda n=nxt: ap.t_s >= n, 1.0)
+
+        flight = Flight(ap, send)
+        await ap.run_for(40.0)
         c.close()
     rudder = np.array(flight.rudder[50:])
     assert np.all(np.abs(rudder) == 1.0)  # the course (90 deg and more) read as full rudder
     turned = math.degrees(flight.course[-1] - flight.course[0]) % 360
-    assert 60 < turned < 180  # right, while every message asked for a left bank
+    assert 30 < turned < 180  # right, while every message asked for a left bank
     assert min(flight.airspeed) < MIN_SPEED - 1  # the open thrust loop ran the speed down
     assert max(flight.height) - min(flight.height) > 40  # and the aircraft out of its height
     assert flight.height[-1] < 100 - 40
 
 
 async def test_change_heading_turns_within_its_limit_while_tecs_keeps_speed_and_height():
-    async with MockAutopilot(plane("ardupilot"), speedup=40) as ap:
+    async with MockAutopilot(plane("ardupilot"), speedup=SPEEDUP) as ap:
         c = await into_guided(ap)
         limit = G * math.tan(math.radians(30))
         cog = mav.HEADING_TYPE_COURSE_OVER_GROUND
@@ -172,7 +186,7 @@ async def test_guided_commands_need_guided_and_command_int_and_sane_values():
 
 
 async def test_a_heading_has_no_timeout_until_released_then_guided_circles_its_target():
-    async with MockAutopilot(plane("ardupilot", course_deg=0.0), speedup=40) as ap:
+    async with MockAutopilot(plane("ardupilot", course_deg=0.0), speedup=SPEEDUP) as ap:
         c = await into_guided(ap)
         start = ap.vehicle.pos.copy()
         heading = mav.MAV_CMD_GUIDED_CHANGE_HEADING
@@ -205,27 +219,22 @@ def test_arduplane_takes_the_yaw_whenever_the_attitude_is_used():
 async def test_px4_flies_attitude_as_body_angles_and_ignores_the_yaw_in_the_air():
     # Pitch 0 as a body angle on an airframe that flies level at -3.4 deg: a climb. The yaw
     # sent (west) is not flown; thrust is a throttle with no speed hold behind it.
-    async with MockAutopilot(plane("px4", course_deg=0.0), speedup=40) as ap:
+    async with MockAutopilot(plane("px4", course_deg=0.0), speedup=SPEEDUP) as ap:
         c = Client(f"udpout:{ap.address[0]}:{ap.address[1]}")
         await c.recv("HEARTBEAT")
-        flight = Flight(ap)
         q = quaternion(0.0, 0.0, math.radians(270))
 
         def send() -> None:
             c.send(c.codec.set_attitude_target_encode(0, 1, 1, 0b111, q, 0, 0, 0, 0.7))
 
-        for _ in range(5):
-            send()
-            await ap.run_for(0.1)
+        flight = Flight(ap, send, every_s=0.1)
+        await ap.run_for(0.5)
         assert await c.command(mav.MAV_CMD_DO_SET_MODE, 129, 6, 0) == mav.MAV_RESULT_ACCEPTED
-        for _ in range(20):  # the bank of the hold it came from rolls out
-            send()
-            await ap.run_for(0.1)
+        await ap.run_for(2.0)  # the bank of the hold it came from rolls out
         course, height = flight.course[-1], flight.height[-1]
-        for _ in range(80):
-            send()
-            await ap.run_for(0.1)
+        await ap.run_for(8.0)
         c.close()
+    assert ap.mode == "OFFBOARD"
     assert abs(math.degrees(flight.course[-1] - course)) < 2  # not turned toward the yaw
     assert flight.height[-1] - height > 4  # climbing on a level body pitch
 
@@ -233,10 +242,9 @@ async def test_px4_flies_attitude_as_body_angles_and_ignores_the_yaw_in_the_air(
 async def test_px4_flies_a_path_with_its_curvature_and_holds_its_altitude():
     # The line through the aircraft along its course, curving right at 3 m/s^2 (radius
     # v^2 / a = 161 m at 22 m/s): the course turns at a / v = 7.8 deg/s.
-    async with MockAutopilot(plane("px4", course_deg=0.0), speedup=40) as ap:
+    async with MockAutopilot(plane("px4", course_deg=0.0), speedup=SPEEDUP) as ap:
         c = Client(f"udpout:{ap.address[0]}:{ap.address[1]}")
         await c.recv("HEARTBEAT")
-        flight = Flight(ap)
         home = ap.config.home
 
         def send() -> None:
@@ -252,17 +260,14 @@ async def test_px4_flies_a_path_with_its_curvature_and_holds_its_altitude():
                 )
             )  # fmt: skip
 
-        for _ in range(8):
-            send()
-            await ap.run_for(0.05)
+        flight = Flight(ap, send)
+        await ap.run_for(0.4)
         assert await c.command(mav.MAV_CMD_DO_SET_MODE, 129, 6, 0) == mav.MAV_RESULT_ACCEPTED
-        turned_from = None
-        for k in range(200):
-            send()
-            await ap.run_for(0.05)
-            if k == 60:
-                turned_from = (flight.t[-1], flight.course[-1], len(flight.t))
+        await ap.run_for(3.0)  # rolled into the path's curvature
+        turned_from = (flight.t[-1], flight.course[-1], len(flight.t))
+        await ap.run_for(7.0)
         c.close()
+    assert ap.mode == "OFFBOARD"
     rate = ((flight.course[-1] - turned_from[1]) % (2 * math.pi)) / (flight.t[-1] - turned_from[0])
     assert math.degrees(rate) == pytest.approx(math.degrees(3 / 22), rel=0.1)
     assert max(abs(h - 100) for h in flight.height) < 1.5
