@@ -95,7 +95,8 @@ class State(StrEnum):
     """Stopped by a fault (stale data, a lost heartbeat, the autopilot's failsafe, a refused
     take-over, an internal error) in the middle of an encounter: planning again when it can."""
     YIELDED = "yielded"
-    """A pilot or a GCS took the vehicle: hands off for the rest of that encounter."""
+    """A pilot or a GCS took the vehicle, or the airframe guard gave it to the autopilot's
+    safe mode: hands off for the rest of that encounter."""
 
 
 class Event(StrEnum):

@@ -320,9 +320,10 @@ class Session:
             return None
         s = self.settings
         own = scene.ownship
-        turn = turn_of(
-            self.setpoint, own.velocity_m_s, s.velocity_time_constant_s, s.limits, s.max_bank_rad
-        )
+        bank = s.max_bank_rad
+        if (roll_limit := ap.param("ROLL_LIMIT_DEG")) is not None and roll_limit > 0:
+            bank = min(bank, math.radians(roll_limit))  # ArduPlane's own clamp, if lower
+        turn = turn_of(self.setpoint, own.velocity_m_s, s.velocity_time_constant_s, s.limits, bank)
         fw.turn = turn
         if not ap.commands_turns:
             return self._path(t_s, turn, scene)

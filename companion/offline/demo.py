@@ -18,6 +18,27 @@ class DemoError(Exception):
     """The demo cannot run (a bad scenario); the message is one line naming the fix."""
 
 
+class AirframeLog:
+    """A fixed-wing's airspeed (m/s), altitude (m) and bank (rad) as the mock flew them, every
+    step: what its limits are checked against."""
+
+    def __init__(self) -> None:
+        self.rows: list[tuple[float, float, float, float]] = []
+
+    def record(self, ap, daemon) -> None:
+        v = ap.vehicle
+        self.rows.append((ap.t_s, v.airspeed_m_s, -float(v.pos[2]), v.roll))
+
+    def figures(self, since_s: float) -> dict:
+        """Ranges from vehicle time ``since_s`` (the take-over) to the end of the flight."""
+        rows = np.array([r for r in self.rows if r[0] >= since_s] or self.rows)
+        return {
+            "airspeed_m_s": [float(rows[:, 1].min()), float(rows[:, 1].max())],
+            "altitude_m": [float(rows[:, 2].min()), float(rows[:, 2].max())],
+            "max_bank_deg": float(np.degrees(np.abs(rows[:, 3]).max())),
+        }
+
+
 def resolve_scenario(name: str | None) -> Path:
     """A built-in scenario name (demo, demo-multi, ...) or a file path."""
     if name is None:
@@ -29,8 +50,9 @@ def resolve_scenario(name: str | None) -> Path:
     raise DemoError(f"scenario {name!r}: no such file (built-in: {', '.join(builtin_scenarios())})")
 
 
-def summary(result: LiveResult, flavour: str) -> dict:
-    """The figures the demo prints and writes to summary.json."""
+def summary(result: LiveResult, flavour: str, airframe: AirframeLog | None = None) -> dict:
+    """The figures the demo prints and writes to summary.json (a fixed-wing's airspeed,
+    altitude and bank from the take-over on, when ``airframe`` recorded them)."""
     radius = result.protected_radius_m
     sep = result.separation_m.min(axis=0)
     worst = int(np.argmin(sep - radius))
@@ -68,7 +90,19 @@ def summary(result: LiveResult, flavour: str) -> dict:
         "wall_time_s": result.wall_s,
         "setpoints_sent": result.daemon.setpoints_sent,
         "statustext": result.daemon.statustexts,
+        **_fixed_wing(result, airframe),
     }
+
+
+def _fixed_wing(result: LiveResult, airframe: AirframeLog | None) -> dict:
+    if airframe is None or not airframe.rows:
+        return {}
+    lim = result.mock.config.scenario.limits
+    episodes = result.episodes()
+    figures = airframe.figures(episodes[0][0] if episodes else 0.0)
+    figures["airspeed_limits_m_s"] = [lim.min_speed_m_s, lim.max_speed_m_s]
+    figures["bank_limit_deg"] = math.degrees(result.mock.config.airframe.max_bank_rad)
+    return {"fixed_wing": figures}
 
 
 def table(s: dict) -> str:
@@ -95,12 +129,25 @@ def table(s: dict) -> str:
             + ("; " if s["planned_heading_shifts"] else "")
             + f"{math.degrees(s['heading_shift_rad']):.1f} deg flown at most",
         ),
+        *_fixed_wing_rows(s.get("fixed_wing")),
         ("time avoiding", f"{s['avoiding_s']:.1f} s"),
         ("mission resumed", yes[s["mission_resumed"]]),
         ("vehicle time / wall", f"{s['vehicle_time_s']:.0f} s in {s['wall_time_s']:.1f} s"),
     ]
     w = max(len(k) for k, _ in rows)
     return "\n".join(f"  {k.ljust(w)}  {v}" for k, v in rows)
+
+
+def _fixed_wing_rows(fw: dict | None) -> list[tuple[str, str]]:
+    if fw is None:
+        return []
+    (lo, hi), (amin, amax) = fw["airspeed_m_s"], fw["airspeed_limits_m_s"]
+    (hlo, hhi) = fw["altitude_m"]
+    return [
+        ("airspeed", f"{lo:.1f} to {hi:.1f} m/s from the take-over (limits {amin:g}-{amax:g})"),
+        ("altitude", f"{hlo:.1f} to {hhi:.1f} m"),
+        ("max bank", f"{fw['max_bank_deg']:.0f} deg (limit {fw['bank_limit_deg']:.0f} deg)"),
+    ]
 
 
 def plot(result: LiveResult, path: Path) -> None:
@@ -180,10 +227,15 @@ async def run_demo(flavour: str, scenario: str | None, speedup: float, out_dir: 
         f"angleshift demo: {config.scenario.name}, {flavour}, {speedup:g}x real time",
         file=sys.stderr,
     )
+    airframe = AirframeLog() if config.airframe.frame.value == "fixed_wing" else None
     result = await fly_live(
-        config, speedup=speedup, record=out_dir / "flight.tlog", progress=progress
+        config,
+        speedup=speedup,
+        record=out_dir / "flight.tlog",
+        progress=progress,
+        during=None if airframe is None else airframe.record,
     )
-    s = summary(result, flavour)
+    s = summary(result, flavour, airframe)
     s["files"] = ["flight.tlog", "summary.json"]
     try:
         plot(result, out_dir / "flight.png")
