@@ -38,17 +38,10 @@ import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from companion.core import fixed_wing as fw_math
 from companion.core.autopilot import Adapter
 from companion.core.avoider import Action, Cause, Decision, Event, State
 from companion.core.clock import VehicleClock
-from companion.core.fixed_wing import (
-    GUIDED_P_DEFAULT,
-    Turn,
-    airspeed_target_m_s,
-    altitude_step_m,
-    heading_target_rad,
-    turn_of,
-)
 from companion.core.scene import Scene, TrackSource
 from guidance.aim import Plane
 from guidance.frames import ned_to_geodetic, wrap_pi
@@ -97,7 +90,7 @@ class FixedWingHold:
     climb_rate_m_s: float = 0.0
     """A vertical plan's climb (m/s up) until its aim point is reached; 0 otherwise."""
     decided_s: float = 0.0
-    turn: Turn | None = None
+    turn: fw_math.Turn | None = None
     """The turn last asked for."""
     heading_sent: tuple[float, float] | None = None
     """(vehicle s, course target rad) of the last CHANGE_HEADING."""
@@ -272,7 +265,7 @@ class Session:
         ap = self.adapter
         band = (ap.param("AIRSPEED_MIN"), ap.param("AIRSPEED_MAX"))
         s = self.settings
-        airspeed = airspeed_target_m_s(speed, s.limits, s.min_airspeed_margin_m_s, band)
+        airspeed = fw_math.airspeed_target_m_s(speed, s.limits, s.min_airspeed_margin_m_s, band)
         return FixedWingHold(altitude, altitude, airspeed, decided_s=t_s)
 
     def _hold_altitude(self, d: Decision, t_s: float) -> None:
@@ -287,7 +280,7 @@ class Session:
         if vertical and plan.reached_s is None and d.state is State.AVOIDING:
             climb = -float(plan.aim.own_velocity_after_m_s[2])
         s = self.settings
-        fw.altitude_m = altitude_step_m(
+        fw.altitude_m = fw_math.altitude_step_m(
             fw.altitude_m,
             fw.takeover_altitude_m,
             climb,
@@ -323,13 +316,15 @@ class Session:
         bank = s.max_bank_rad
         if (roll_limit := ap.param("ROLL_LIMIT_DEG")) is not None and roll_limit > 0:
             bank = min(bank, math.radians(roll_limit))  # ArduPlane's own clamp, if lower
-        turn = turn_of(self.setpoint, own.velocity_m_s, s.velocity_time_constant_s, s.limits, bank)
+        turn = fw_math.turn_of(
+            self.setpoint, own.velocity_m_s, s.velocity_time_constant_s, s.limits, bank
+        )
         fw.turn = turn
         if not ap.commands_turns:
             return self._path(t_s, turn, scene)
         if not ap.is_companion_mode(self.vehicle_mode):
             return None  # refused outside GUIDED: wait until the vehicle shows it
-        target = heading_target_rad(turn, ap.param("GUIDED_P") or GUIDED_P_DEFAULT)
+        target = fw_math.heading_target_rad(turn, ap.param("GUIDED_P") or fw_math.GUIDED_P_DEFAULT)
         sent = fw.heading_sent
         if (
             sent is None
@@ -351,7 +346,7 @@ class Session:
             )
         return None
 
-    def _path(self, t_s: float, turn: Turn, scene: Scene):
+    def _path(self, t_s: float, turn: fw_math.Turn, scene: Scene):
         """PX4: the line through the aircraft along its course at the held altitude, curving
         with the turn (a velocity of the ground speed, so that PX4's |v|^2 / a_n is the turn's
         radius)."""
