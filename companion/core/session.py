@@ -23,9 +23,10 @@ handshake and every fault can be tested without a socket and a replay reproduces
   commands, one per setpoint period at most and only while it shows GUIDED (they are refused
   outside it): CHANGE_HEADING when its course target moves by ``heading_resend_rad`` and at
   least every ``command_refresh_s``, CHANGE_ALTITUDE and CHANGE_SPEED at the take-over and
-  every ``command_refresh_s``. CHANGE_HEADING has no timeout, so when the commanding stops
-  with the vehicle still in GUIDED, the heading is released (HEADING_TYPE_DEFAULT: ArduPlane
-  circles its GUIDED target) and the GCS is told.
+  every ``command_refresh_s`` (the altitude also when the held altitude moves by a metre).
+  CHANGE_HEADING has no timeout, so when the commanding stops with the vehicle still in
+  GUIDED, the heading is released (HEADING_TYPE_DEFAULT: ArduPlane circles its GUIDED target)
+  and the GCS is told.
 """
 
 from __future__ import annotations
@@ -87,9 +88,8 @@ class FixedWingHold:
     altitude_m: float
     """The altitude held, m AMSL."""
     airspeed_m_s: float
-    climb_rate_m_s: float = 0.0
-    """A vertical plan's climb (m/s up) until its aim point is reached; 0 otherwise."""
     decided_s: float = 0.0
+    """When the held altitude was last moved (vehicle s)."""
     turn: fw_math.Turn | None = None
     """The turn last asked for."""
     heading_sent: tuple[float, float] | None = None
@@ -288,7 +288,6 @@ class Session:
             s.limits,
             s.altitude_band_m,
         )
-        fw.climb_rate_m_s = climb
         fw.decided_s = t_s
 
     def _end_turn(self, t_s: float) -> list:
