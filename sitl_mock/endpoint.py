@@ -9,9 +9,10 @@ message carries the autopilot's boot clock (``time_boot_ms``), which is the sim 
 arrives, malformed or not, is counted and never raised.
 
 Fault hooks for resilience tests: :meth:`MockAutopilot.reboot` (an autopilot reboot in flight),
-and stopping one MockAutopilot and starting another on the same ``udpin`` address (the mock
-process restarting): :meth:`MockAutopilot.stop` closes every socket, and the address is free
-again at once.
+:meth:`MockAutopilot.engine_failure` (a fixed-wing losing its thrust), and stopping one
+MockAutopilot and starting another on the same ``udpin`` address (the mock process
+restarting): :meth:`MockAutopilot.stop` closes every socket, and the address is free again at
+once.
 """
 
 from __future__ import annotations
