@@ -16,12 +16,13 @@ connection:
   reconnect_max_s: 10.0         # longest wait between attempts to reopen a failed link
 
 vehicle:
-  frame: multirotor             # multirotor | fixed_wing (fixed-wing gets attitude setpoints)
+  frame: multirotor             # multirotor | fixed_wing (turns; its autopilot keeps speed, height)
   flavour: auto                 # auto (from the heartbeat) | px4 | ardupilot
   radius_m: 5.0                 # the ownship's protected radius
   velocity_time_constant_s: 0.3 # the autopilot's velocity response; setpoints never imply more
                                 # than max_load_factor_g through it
   max_bank_deg: 35.0            # fixed-wing bank limit
+  min_airspeed_margin_m_s: 2.0  # fixed-wing airspeed held at least this above min_speed_m_s
 
 limits:
   max_load_factor_g: 0.5        # acceleration normal to the velocity, gravity excluded
@@ -43,6 +44,7 @@ avoidance:
   recover_load_fraction: 0.5    # turning back toward the course uses this share of the limit
   min_altitude_agl_m: 5.0       # never commanded below this height above home
   altitude_band_m: 10.0         # nor further than this from the avoidance's altitudes
+  early_hand_back: true         # hand back before the tangent point once clear of every track
   obstacle_radius_m: 2.0        # protected radius given to each proximity-sensor return
 
 safety:
@@ -56,6 +58,11 @@ safety:
   max_obstacles: 100            # beyond this the farthest proximity-sensor return goes
   retake_after_pilot_override: false   # after a pilot or GCS mode change, keep off the vehicle
   takeover_timeout_s: 3.0       # the vehicle must show OFFBOARD/GUIDED within this
+  max_altitude_error_m: 25.0    # fixed-wing further than this from the altitude held: fall back
+  airframe_confirm_s: 1.0       # fixed-wing airspeed, altitude or bank outside limits this long
+  bank_tolerance_deg: 10.0      # bank beyond vehicle.max_bank_deg by more: a violation
+  turn_follow_timeout_s: 4.0    # a turn asked for and not flown this long: a violation
+  airframe_fallback: restore    # restore (the mode taken from) | loiter | rtl
   excluded_modes: [LAND, TAKEOFF, RTL, QLAND, AUTOLAND, MANUAL, STABILIZE, ACRO]
 
 traffic:

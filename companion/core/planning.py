@@ -215,7 +215,8 @@ def plan_avoidance(
         # Flyable, but predicted short of clearance from some track flying straight: the
         # turn with the most clearance is flown and planned again every re-plan interval.
         plan = replace(plan, provisional=True)
-        fallback += f" (predicted {-synth.predicted_min_clearance_m:.1f} m short of clearance: planning again)"
+        short = -synth.predicted_min_clearance_m
+        fallback += f" (predicted {short:.1f} m short of clearance: planning again)"
     txt = (
         f"avoiding {plan.track_id}: {plan.turn_word} "
         f"{abs(math.degrees(plan.heading_shift_rad)):.0f} deg, B in {aim.t_reach_s:.1f} s"

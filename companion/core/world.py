@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from companion.core.ingest import (
+    AirspeedFix,
     AttitudeFix,
     Heartbeat,
     HomePosition,
@@ -65,6 +66,8 @@ class WorldSettings:
     """A return not seen again for this long is dropped."""
     max_obstacles: int = 100
     """Beyond this many returns the farthest goes."""
+    airspeed_timeout_s: float = 2.0
+    """An airspeed (VFR_HUD) older than this is not given to the scene."""
 
 
 OWN_DETECTED = (TrackSource.ADSB, TrackSource.REMOTE_ID)
@@ -119,6 +122,9 @@ class World:
         """Home's altitude AMSL, m: what the heights and relative mission items are above."""
         self.ownship: Ownship | None = None
         self.yaw_rad: float | None = None
+        self.roll_rad: float | None = None
+        self.airspeed_m_s: float | None = None
+        self.airspeed_t_s = -math.inf
         self.heartbeat: Heartbeat | None = None
         self.heartbeat_t_s: float | None = None
         self.landed = False
@@ -154,6 +160,10 @@ class World:
             self.yaw_rad = event.yaw_rad
             att = (t_s, event.roll_rad, event.pitch_rad, event.yaw_rad)
             self._remember_state(self._attitudes, att)
+            self.roll_rad = event.roll_rad
+        elif isinstance(event, AirspeedFix):
+            self.airspeed_m_s = event.airspeed_m_s
+            self.airspeed_t_s = t_s
         elif isinstance(event, Heartbeat):
             self.heartbeat = event
             self.heartbeat_t_s = t_s
@@ -335,8 +345,17 @@ class World:
             and t_s - self.heartbeat_t_s <= s.heartbeat_timeout_s
         )
         own = self.ownship
-        if own is not None and own.yaw_rad is None and self.yaw_rad is not None:
-            own = Ownship(own.t_s, own.position_m, own.velocity_m_s, self.yaw_rad, own.height_m)
+        if own is not None:
+            fresh = t_s - self.airspeed_t_s <= s.airspeed_timeout_s
+            own = Ownship(
+                own.t_s,
+                own.position_m,
+                own.velocity_m_s,
+                own.yaw_rad if own.yaw_rad is not None else self.yaw_rad,
+                own.height_m,
+                self.roll_rad,
+                self.airspeed_m_s if fresh else None,
+            )
         status = VehicleStatus(
             armed=bool(hb and hb.armed),
             landed=self.landed,
@@ -362,6 +381,7 @@ class World:
             ),
             sources=tuple(e.source for e in entries) + (TrackSource.OBSTACLE,) * len(obstacles),
             numbers=tuple(e.number for e in entries) + tuple(o.number for o in obstacles),
+            origin=self.origin,
         )
 
 
