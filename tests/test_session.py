@@ -140,3 +140,47 @@ def test_a_long_status_text_is_sent_as_mavlink_2_chunks_of_one_id():
     assert statustext_chunks(mav.MAV_SEVERITY_INFO, "short", 8)[0].id == 0
     exact = statustext_chunks(mav.MAV_SEVERITY_INFO, "y" * 100, 9)
     assert [len(c.text) for c in exact] == [50, 50, 0]  # an empty chunk says it has ended
+
+
+def _plan(track: str = "X1"):
+    from companion.core.planning import plan_avoidance
+    from companion.core.settings import AvoiderConfig
+
+    own = Ownship(0.0, np.zeros(3), np.array([8.0, 0.0, 0.0]))
+    scene = Scene(
+        0.0,
+        own,
+        VehicleStatus(),
+        ids=(track,),
+        position_m=np.array([[300.0, 5.0, 0.0]]),
+        velocity_m_s=np.array([[-8.0, 0.0, 0.0]]),
+        radius_m=np.array([15.0]),
+    )
+    plan, why = plan_avoidance(scene, (track,), AvoiderConfig(limits=LIM))
+    assert plan is not None, why
+    return plan
+
+
+def _texts(messages) -> list[str]:
+    return [m.text for m in messages if m.get_type() == "STATUSTEXT"]
+
+
+def test_a_replan_to_much_the_same_turn_is_not_said_again():
+    from dataclasses import replace
+
+    s = _session()
+    plan = _plan()
+    take = replace(_decision(0.0, Action.TAKE_OVER, State.AVOIDING, [8, 0, 0]), plan=plan)
+    assert len(_texts(s.decided(take, _scene(0)))) == 1
+    said = []
+    for k in range(1, 8):  # every 3 s, beyond the per-kind interval
+        t = 3.0 * k
+        again = replace(plan, heading_shift_rad=plan.heading_shift_rad * (1 + 0.01 * k))
+        d = replace(_decision(t, Action.REPLAN, State.AVOIDING, [8, 0, 0]), plan=again)
+        said += _texts(s.decided(d, _scene(t)))
+    assert said == []
+    other = replace(_decision(30.0, Action.REPLAN, State.AVOIDING, [8, 0, 0]), plan=_plan("X2"))
+    assert _texts(s.decided(other, _scene(30.0))) == [
+        f"angleshift: replan X2: {other.plan.turn_word} "
+        f"{abs(math.degrees(other.plan.heading_shift_rad)):.0f} deg"
+    ]

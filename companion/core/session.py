@@ -68,6 +68,9 @@ class SessionSettings:
     collision_messages: bool = True
     status_min_interval_s: float = 2.0
     """At most one STATUSTEXT of a kind (alert, plan, hand-back) this often; stops always."""
+    plan_text_change_deg: float = 10.0
+    """A re-plan is said when its track or way of turning changes, or its heading shift by at
+    least this much from the plan last said."""
     position_rate_hz: float = 10.0
     attitude_rate_hz: float = 20.0
     limits: VehicleLimits = field(default_factory=VehicleLimits)
@@ -130,6 +133,9 @@ class Session:
         self._next_setpoint_s: float | None = None
         self._next_collision_s = -math.inf
         self._last_status: dict[str, float] = {}
+        self._said_plan: tuple[str, str, float] | None = None
+        """The plan last said (track, turn word, heading shift in deg): a re-plan to much the
+        same turn is not said again."""
         self._status_id = 0
         self._scene: Scene | None = None
         self._avoiding = False
@@ -207,8 +213,10 @@ class Session:
             self.streaming = True
             word = "resuming" if d.previous is State.SUSPENDED else "avoiding"
             out += self._status(t, "plan", mav.MAV_SEVERITY_WARNING, self._plan_text(d, word))
-        elif a is Action.REPLAN:
+            self._said_plan = self._plan_key(d)
+        elif a is Action.REPLAN and self._plan_changed(d):
             out += self._status(t, "plan", mav.MAV_SEVERITY_WARNING, self._plan_text(d, "replan"))
+            self._said_plan = self._plan_key(d)
         elif a is Action.HAND_BACK:
             self.pending_mode = d.restore_mode
             self._last_mode_request_s = -math.inf
@@ -376,6 +384,21 @@ class Session:
             (speed * c, speed * s_),
             accel,
         )
+
+    @staticmethod
+    def _plan_key(d: Decision) -> tuple[str, str, float] | None:
+        plan = d.plan
+        if plan is None:
+            return None
+        return (plan.track_id, plan.turn_word, math.degrees(plan.heading_shift_rad))
+
+    def _plan_changed(self, d: Decision) -> bool:
+        """Whether a re-plan is worth saying: another track, another way of turning, or a
+        heading shift more than ``plan_text_change_deg`` away from the one last said."""
+        new, old = self._plan_key(d), self._said_plan
+        if new is None or old is None or new[:2] != old[:2]:
+            return True
+        return abs(new[2] - old[2]) >= self.settings.plan_text_change_deg
 
     @staticmethod
     def _plan_text(d: Decision, word: str) -> str:
