@@ -58,6 +58,8 @@ safety:
   max_obstacles: 100            # beyond this the farthest proximity-sensor return goes
   retake_after_pilot_override: false   # after a pilot or GCS mode change, keep off the vehicle
   takeover_timeout_s: 3.0       # the vehicle must show OFFBOARD/GUIDED within this
+  follow_tolerance_m_s: 2.0     # avoiding, flown velocity this far off the command (beyond lag) ...
+  follow_timeout_s: 2.0         # ... this long: plan again from the flown state
   max_altitude_error_m: 25.0    # fixed-wing further than this from the altitude held: fall back
   airframe_confirm_s: 1.0       # fixed-wing airspeed, altitude or bank outside limits this long
   bank_tolerance_deg: 10.0      # bank beyond vehicle.max_bank_deg by more: a violation

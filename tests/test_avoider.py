@@ -600,3 +600,35 @@ def test_the_airframe_fallback_can_be_a_named_safe_mode():
     cfg = replace(CFG, airframe_fallback_mode="RTL")
     d, _ = step(ours(0.3, airframe=STALLING), avoiding(cfg), cfg)
     assert (d.action, d.restore_mode) == (Action.FALL_BACK, "RTL")
+
+
+def test_a_vehicle_not_following_the_command_is_planned_for_again_from_its_flown_state():
+    s = avoiding()
+    cmd = s.intended_m_s
+    lag = LIM.max_normal_accel_m_s2 * CFG.velocity_time_constant_s
+    # Following within the response's lag plus the tolerance: no watch.
+    near = cmd + np.array([0.0, lag + 0.5 * CFG.follow_tolerance_m_s, 0.0])
+    d, s1 = step(ours(0.5, own_v=tuple(near)), replace(s, last_plan_s=-10.0), CFG)
+    assert s1.off_command_since_s is None and d.event is not Event.REPLAN
+    # Held 4 m/s slower than asked (an autopilot's own speed cap, say).
+    slow = tuple(cmd * (1.0 - 4.0 / np.linalg.norm(cmd)))
+    s = replace(s, last_plan_s=-10.0)
+    t = 0.5
+    while True:
+        d, s = step(ours(t, own_v=slow), s, CFG)
+        if d.event is Event.REPLAN:
+            break
+        assert t < 0.5 + CFG.follow_timeout_s + 0.2, "never planned again"
+        t = round(t + 0.1, 9)
+    assert t >= 0.5 + CFG.follow_timeout_s - 1e-9
+    assert "off the command" in d.reason and "from the flown state" in d.reason
+    assert s.off_command_since_s is None  # the watch starts again on the new plan
+
+
+def test_the_follow_watch_can_be_turned_off():
+    cfg = replace(CFG, follow_tolerance_m_s=math.inf)
+    s = avoiding(cfg)
+    slow = tuple(s.intended_m_s * 0.2)
+    for k in range(40):
+        d, s = step(ours(0.5 + 0.1 * k, own_v=slow), s, cfg)
+        assert "off the command" not in d.reason

@@ -243,6 +243,11 @@ class AvoiderState:
     """The mode the vehicle was taken from: the hand-back restores it (kept across stops)."""
     resume_velocity_m_s: NDArray[np.float64] | None = None
     last_command_m_s: NDArray[np.float64] | None = None
+    intended_m_s: NDArray[np.float64] | None = None
+    """Avoiding: the velocity the plan asked for at the last tick (unshaped)."""
+    off_command_since_s: float | None = None
+    """Avoiding: since when the vehicle has flown further from what the plan asks than its
+    response explains (the follow watch)."""
     companion_mode_seen: bool = False
     """The vehicle has shown the companion's mode since the take-over."""
     yielded_ids: tuple[str, ...] = ()
@@ -480,6 +485,13 @@ def _replan(k: _Tick) -> _Fired | None:
         return None  # inside a protected circle: the escape is re-chosen every tick
     row = scene.index(plan.track_id)
     why = "no feasible turn yet: planning again" if plan.provisional else None
+    off = st.off_command_since_s
+    if why is None and off is not None and scene.t_s - off >= cfg.follow_timeout_s - 1e-9:
+        miss = float(np.linalg.norm(scene.ownship.velocity_m_s - st.intended_m_s))
+        why = (
+            f"vehicle {miss:.1f} m/s off the command for {scene.t_s - off:.1f} s: "
+            "planning again from the flown state"
+        )
     if why is None and row is not None:
         change = scene.velocity_m_s[row] - plan.track_velocity_m_s
         if float(np.sqrt(change @ change)) > cfg.replan_velocity_tolerance_m_s:
@@ -709,7 +721,7 @@ def _transition(k: _Tick, fired: _Fired) -> tuple[Decision, AvoiderState]:
             airframe_fallback=False,
         )
     elif action is Action.REPLAN:
-        changes.update(plan=fired.plan, last_plan_s=t)
+        changes.update(plan=fired.plan, last_plan_s=t, off_command_since_s=None)
     elif fired.event is Event.NO_BETTER_PLAN:
         changes["last_plan_s"] = t  # try again after the interval, not every tick
     if nxt in (State.AVOIDING, State.RECOVERING) and vehicle.companion_mode:
@@ -724,6 +736,7 @@ def _transition(k: _Tick, fired: _Fired) -> tuple[Decision, AvoiderState]:
             suspended_ours=vehicle.companion_mode,
             plan=None,
             last_command_m_s=None,
+            intended_m_s=None,
         )
     if fired.event is Event.AUTOPILOT_FAILSAFE:
         changes.update(fallback_mode=vehicle.mode, suspended_ours=True)
@@ -734,6 +747,7 @@ def _transition(k: _Tick, fired: _Fired) -> tuple[Decision, AvoiderState]:
             yielded_ids=tuple(dict.fromkeys(ids)),
             plan=None,
             last_command_m_s=None,
+            intended_m_s=None,
             restore_mode=None,
             resume_velocity_m_s=None,
             fallback_mode=None,
@@ -745,6 +759,7 @@ def _transition(k: _Tick, fired: _Fired) -> tuple[Decision, AvoiderState]:
             fallback_mode=None,
             plan=None,
             last_command_m_s=None,
+            intended_m_s=None,
             yielded_ids=(),
             suspended_ours=False,
             airframe_fallback=False,
@@ -755,7 +770,12 @@ def _transition(k: _Tick, fired: _Fired) -> tuple[Decision, AvoiderState]:
     command = None
     if nxt is State.AVOIDING and new.plan is not None and scene.ownship is not None:
         command = avoidance_command(scene, new.plan, new.last_command_m_s, cfg)
-        new = replace(new, plan=command.plan, last_command_m_s=command.velocity_m_s)
+        new = replace(
+            new,
+            plan=command.plan,
+            last_command_m_s=command.velocity_m_s,
+            intended_m_s=command.intended_m_s,
+        )
     elif nxt is State.RECOVERING and scene.ownship is not None:
         resume = resume_velocity(scene, new.resume_velocity_m_s, new.restore_mode)
         command = recovery_command(scene, resume, cfg)
@@ -823,8 +843,9 @@ def _timers(k: _Tick) -> AvoiderState:
     elif st.threat_ids and release is None:
         release = t
     quiet = None if k.threats else (st.quiet_since_s if st.quiet_since_s is not None else t)
+    off = _off_command_since(k)
     old = (st.threat_ids, st.threat_since_s, st.release_since_s, st.quiet_since_s)
-    if (ids, threat_since, release, quiet) == old:
+    if (ids, threat_since, release, quiet) == old and off == st.off_command_since_s:
         return st
     return replace(
         st,
@@ -832,4 +853,21 @@ def _timers(k: _Tick) -> AvoiderState:
         threat_since_s=threat_since,
         release_since_s=release,
         quiet_since_s=quiet,
+        off_command_since_s=off,
     )
+
+
+def _off_command_since(k: _Tick) -> float | None:
+    """The follow watch: since when the vehicle, avoiding on a turn (not an escape), has flown
+    further from the last command than its response explains; None while it follows."""
+    st, cfg, own = k.st, k.cfg, k.scene.ownship
+    cmd = st.intended_m_s
+    if st.state is not State.AVOIDING or cmd is None or own is None or st.plan is None:
+        return None
+    if st.plan.escape or not math.isfinite(cfg.follow_tolerance_m_s):
+        return None
+    lag = cfg.limits.max_normal_accel_m_s2 * cfg.velocity_time_constant_s
+    miss = own.velocity_m_s - cmd
+    if float(np.sqrt(miss @ miss)) <= cfg.follow_tolerance_m_s + lag:
+        return None
+    return st.off_command_since_s if st.off_command_since_s is not None else k.scene.t_s

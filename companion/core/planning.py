@@ -311,6 +311,9 @@ class Command:
     plan: Plan | None
     sight_angle_rad: float | None = None
     psi_cmd_rad: float | None = None
+    intended_m_s: NDArray[np.float64] | None = None
+    """The velocity the plan asks for now, within the limits but not shaped about the
+    vehicle's own (what a vehicle that follows flies)."""
 
 
 def avoidance_command(
@@ -350,11 +353,12 @@ def avoidance_command(
         elif phase == "law":
             angles = (float(ls.theta_rad), float(ls.psi_cmd_rad))
     raw = guard_altitude(np.asarray(raw, dtype=float), scene, plan.start_height_m, cfg)
+    intended = limit_velocity(raw, cfg.limits)
     if cfg.shapes_commands:
         cmd = shape_command(raw, own.velocity_m_s, cfg.limits, cfg.velocity_time_constant_s)
     else:
-        cmd = limit_velocity(raw, cfg.limits)
-    return Command(cmd, phase, plan, *angles)
+        cmd = intended
+    return Command(cmd, phase, plan, *angles, intended_m_s=intended)
 
 
 def recovery_command(

@@ -61,6 +61,12 @@ class AvoiderConfig:
     """Nor further than this above or below the altitudes of the avoidance: the height it was
     taken at and, when the mission is known, its next item's."""
     replan_min_interval_s: float = 1.0
+    follow_tolerance_m_s: float = 2.0
+    """While avoiding, the vehicle's velocity further than this from the command, beyond the
+    lag its response explains (``max_normal_accel`` times ``velocity_time_constant_s``) ...
+    (infinite: not watched; a fixed wing's turns are watched by the airframe guard)"""
+    follow_timeout_s: float = 2.0
+    """... for longer than this: the plan is made again from the flown state."""
     retake_after_pilot_override: bool = False
     excluded_modes: tuple[str, ...] = ("LAND", "TAKEOFF", "RTL", "QLAND", "AUTOLAND")
     resume: bool = True

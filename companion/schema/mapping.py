@@ -71,6 +71,8 @@ def avoider_config(
             retake_after_pilot_override=safety.retake_after_pilot_override,
             excluded_modes=tuple(safety.excluded_modes),
             takeover_timeout_s=safety.takeover_timeout_s,
+            follow_tolerance_m_s=safety.follow_tolerance_m_s,
+            follow_timeout_s=safety.follow_timeout_s,
             airframe_fallback_mode=FALLBACK_MODES[safety.airframe_fallback],
         )
     a = avoidance
@@ -174,12 +176,17 @@ def vehicle_settings(cfg: CompanionConfig) -> VehicleSettings:
 
 def service_avoider_config(cfg: CompanionConfig) -> AvoiderConfig:
     """The avoider's settings from a service configuration (through :func:`avoider_config`)."""
-    return avoider_config(
+    config = avoider_config(
         avoidance_settings(cfg.avoidance),
         flown_limits(cfg),
         velocity_time_constant_s=cfg.vehicle.velocity_time_constant_s,
         safety=cfg.safety,
     )
+    if cfg.vehicle.frame == "fixed_wing":
+        # Its autopilot holds the airspeed and flies turns, not velocities: the airframe
+        # guard watches how it follows instead.
+        config = replace(config, follow_tolerance_m_s=math.inf)
+    return config
 
 
 def core_config(cfg: CompanionConfig) -> CoreConfig:

@@ -241,6 +241,20 @@ class SafetyConfig:
         float,
         number(0.1, 60.0, "s", "The vehicle must show OFFBOARD/GUIDED within this."),
     ] = _CORE.takeover_timeout_s
+    follow_tolerance_m_s: Annotated[
+        float,
+        number(
+            0.1,
+            50.0,
+            "m/s",
+            "While avoiding, a multirotor flying further than this from the command (beyond "
+            "the lag of its response) ...",
+        ),
+    ] = _CORE.follow_tolerance_m_s
+    follow_timeout_s: Annotated[
+        float,
+        number(0.1, 60.0, "s", "... for longer than this: plan again from the flown state."),
+    ] = _CORE.follow_timeout_s
     max_altitude_error_m: Annotated[
         float,
         number(
