@@ -71,7 +71,9 @@ def test_random_encounters_keep_separation_and_the_limit_and_end_on_the_tangent(
     intruder, own = encounter(t_cpa, miss, speed, heading, own_speed)
     # The feasible envelope: seen in time (well outside the circle) and closing at a real speed.
     assume(np.linalg.norm(intruder.position_m) > 3.0 * (15.0 + margin))
-    res = fly(scenario([intruder], own, separation_margin_m=margin, alert_horizon_s=30.0))
+    # Flown to B, not handed back before it once clear: the law's own end is what is checked.
+    avoid = dict(separation_margin_m=margin, alert_horizon_s=30.0, early_hand_back=False)
+    res = fly(scenario([intruder], own, **avoid))
     recs = engagements(res)
     assert recs, "a collision course must be engaged"
     rec = recs[-1]
@@ -148,3 +150,19 @@ def test_starting_inside_the_protected_circle_escapes_along_the_line_of_sight():
     assert res.separation_m[-1, 0] > 15.0
     assert res.max_load_factor_g <= LIM.max_load_factor_g + 1e-9
     assert res.controller.handed_back
+
+
+def test_the_vehicle_is_handed_back_before_a_far_aim_point_once_clear():
+    """A stationary obstacle dead ahead: the course back clears once the vehicle is aside,
+    before B is reached."""
+    intruder, own = encounter(25.0, 0.0, 0.0, 0.0, own_speed=7.0)
+    early = fly(scenario([intruder], own, duration=60.0))
+    late = fly(scenario([intruder], own, duration=60.0, early_hand_back=False))
+    for res in (early, late):
+        check_result(res)
+        assert res.controller.handed_back
+
+    def back(res):
+        return next(d.t_s for d in res.controller.decisions if d.action.name == "HAND_BACK")
+
+    assert back(early) < back(late)
