@@ -83,8 +83,8 @@ class Synthesis:
     """The parameters chosen for one engagement, or why none are feasible."""
 
     feasible: bool
-    params: LawParameters | None
-    """Chosen parameters; when infeasible, the least-bad candidate (for reports) or None."""
+    params: LawParameters
+    """Chosen parameters; when infeasible, the least-bad candidate (for reports)."""
     b1_bounds: tuple[float, float]
     """The eq 20 band (eq 15 lower, eq 19 upper), 1/s."""
     predicted_peak_load_factor_g: float

@@ -52,20 +52,21 @@ def autopilot_caps(flavour: str, fixed_wing: bool, params: dict[str, float]) -> 
             cap("max_load_factor_g", math.tan(math.radians(tilt)))
         return caps
     cm = 0.01
-    cap("max_speed_m_s", None if p("WPNAV_SPEED") is None else p("WPNAV_SPEED") * cm)
-    cap("max_climb_rate_m_s", None if p("WPNAV_SPEED_UP") is None else p("WPNAV_SPEED_UP") * cm)
-    cap("max_descent_rate_m_s", None if p("WPNAV_SPEED_DN") is None else p("WPNAV_SPEED_DN") * cm)
+
+    def scaled(name: str, by: float) -> float | None:
+        value = p(name)
+        return None if value is None else value * by
+
+    cap("max_speed_m_s", scaled("WPNAV_SPEED", cm))
+    cap("max_climb_rate_m_s", scaled("WPNAV_SPEED_UP", cm))
+    cap("max_descent_rate_m_s", scaled("WPNAV_SPEED_DN", cm))
     accel = p("WPNAV_ACCEL")  # cm/s^2: ArduCopter's whole horizontal acceleration
     if accel is not None:
         cap("max_load_factor_g", accel * cm / G_M_S2)
         cap("max_tangential_accel_m_s2", accel * cm)
     # The lean limit: PSC_ANGLE_MAX (deg) when set, else ANGLE_MAX (cdeg).
     lean = p("PSC_ANGLE_MAX")
-    lean_deg = (
-        lean
-        if lean is not None and lean > 0
-        else (None if p("ANGLE_MAX") is None else p("ANGLE_MAX") * 0.01)
-    )
+    lean_deg = lean if lean is not None and lean > 0 else scaled("ANGLE_MAX", 0.01)
     if lean_deg is not None and 0.0 < lean_deg < 90.0:
         cap("max_load_factor_g", math.tan(math.radians(lean_deg)))
     return caps

@@ -486,8 +486,10 @@ def _replan(k: _Tick) -> _Fired | None:
     row = scene.index(plan.track_id)
     why = "no feasible turn yet: planning again" if plan.provisional else None
     off = st.off_command_since_s
-    if why is None and off is not None and scene.t_s - off >= cfg.follow_timeout_s - 1e-9:
-        miss = float(np.linalg.norm(scene.ownship.velocity_m_s - st.intended_m_s))
+    wanted = st.intended_m_s
+    due = off is not None and scene.t_s - off >= cfg.follow_timeout_s - 1e-9
+    if why is None and off is not None and due and wanted is not None:
+        miss = float(np.linalg.norm(scene.own.velocity_m_s - wanted))
         why = (
             f"vehicle {miss:.1f} m/s off the command for {scene.t_s - off:.1f} s: "
             "planning again from the flown state"
@@ -529,7 +531,7 @@ def _clear_to_resume(k: _Tick) -> _Fired | None:
             and st.quiet_since_s is not None
             and scene.t_s - st.quiet_since_s >= cfg.clear_hysteresis_s - 1e-9
         )
-        if not (done or quiet or scene.index(plan.track_id) is None):
+        if not (done or quiet or plan is None or scene.index(plan.track_id) is None):
             return None
     else:  # suspended: the threat has passed while the companion was stopped
         ours = v.companion_mode or (st.fallback_mode is not None and v.mode == st.fallback_mode)
@@ -706,7 +708,7 @@ def _transition(k: _Tick, fired: _Fired) -> tuple[Decision, AvoiderState]:
         changes["since_s"] = t
     vehicle = scene.vehicle
     if action is Action.TAKE_OVER:
-        own = scene.ownship
+        own = scene.own
         changes.update(
             plan=fired.plan,
             last_plan_s=t,

@@ -219,12 +219,14 @@ class Pipeline:
                             )
                         )
                     continue
+                now_s = self.clock.t_s
+                assert now_s is not None  # an accepted position has set the vehicle clock
                 if verdict is Verdict.REBOOT:
                     out.notices.append(
                         Notice(
                             "autopilot_rebooted",
                             logging.WARNING,
-                            {"t": round(self.clock.t_s, 3), "reboots": self.clock.reboots},
+                            {"t": round(now_s, 3), "reboots": self.clock.reboots},
                         )
                     )
                     if self.adapter is not None:
@@ -234,7 +236,7 @@ class Pipeline:
                         out.messages += self.mission.start(self.clock.now(), self._autopilot())
                 if isinstance(ev, PositionStamp):
                     continue
-                self.world.update(ev, self.clock.t_s)
+                self.world.update(ev, now_s)
                 decide = True
                 continue
             if isinstance(ev, AttitudeFix) and self.clock.map(ev.t_s) is None:
@@ -360,10 +362,11 @@ class Pipeline:
         autopilot's own when they are tighter."""
         name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
         name = name.split("\x00", 1)[0]
-        if name not in self.adapter.params_wanted or not math.isfinite(msg.param_value):
+        ap = self.adapter
+        if ap is None or name not in ap.params_wanted or not math.isfinite(msg.param_value):
             return []
-        self.adapter.params[name] = self.adapter.decode_param(msg.param_value, msg.param_type)
-        caps = autopilot_caps(self.adapter.flavour, self.adapter.fixed_wing, self.adapter.params)
+        ap.params[name] = ap.decode_param(msg.param_value, msg.param_type)
+        caps = autopilot_caps(ap.flavour, ap.fixed_wing, ap.params)
         limits = tighter(self.configured_limits, caps)
         if limits == self.config.avoider.limits:
             return []
@@ -455,11 +458,10 @@ class Pipeline:
     def _guarded(self, scene: Scene) -> Scene:
         """The scene with what the airframe guard saw: a fixed-wing's airspeed, altitude band,
         bank and turn, checked while the companion commands it (``core.airframe_guard``)."""
-        fw, own = self.session.fixed_wing, scene.ownship
+        fw, own, origin = self.session.fixed_wing, scene.ownship, scene.origin
         commanding = self.state.state in (State.AVOIDING, State.RECOVERING)
-        if fw is None or own is None or scene.origin is None:
-            commanding = False
-        if not (commanding and scene.vehicle.companion_mode):
+        ours = commanding and scene.vehicle.companion_mode
+        if fw is None or own is None or origin is None or not ours:
             self.guard = GuardState()
             return scene
         v = own.velocity_m_s
@@ -470,7 +472,7 @@ class Pipeline:
         sample = Sample(
             t_s=scene.t_s,
             airspeed_m_s=airspeed,
-            altitude_m=scene.origin[2] - float(own.position_m[2]),
+            altitude_m=origin[2] - float(own.position_m[2]),
             altitude_target_m=fw.altitude_m,
             course_rad=math.atan2(v[1], v[0]) if ground > 1.0 else None,
             roll_rad=own.roll_rad,

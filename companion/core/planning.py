@@ -98,7 +98,7 @@ def plan_summary(plan: Plan) -> dict:
 
 
 def _new_plan(scene: Scene, aim: AimPoint, reason: str, params, bounds, synth) -> Plan:
-    own = scene.ownship
+    own = scene.own
     row = aim.track_index
     after = aim.own_velocity_after_m_s
     return Plan(
@@ -121,7 +121,7 @@ def plan_avoidance(
 ) -> tuple[Plan | None, str]:
     """Choose the aim point and the law's parameters from here; (None, why) if nothing is
     flyable. A track already inside its alert radius is escaped from instead."""
-    own = scene.ownship
+    own = scene.own
     rel = scene.rel_position_m
     vel = scene.velocity_m_s
     radius = scene.radius_m
@@ -265,7 +265,7 @@ def guard_altitude(
     ``min_altitude_agl_m`` above home, nor further than ``altitude_band_m`` below or above the
     reference height (the avoidance's start) and the mission's next item. Unchanged when the
     vehicle's height is unknown."""
-    own = scene.ownship
+    own = scene.own
     h = own.height_m if own is not None else None
     if h is None:
         return cmd_m_s
@@ -291,7 +291,7 @@ def resume_velocity(
     """The velocity the vehicle flies once handed back (NED m/s): when it goes back to its
     mission and the mission is known, the mission's next leg at its speed (the speed it was
     taken at if the autopilot did not say); else the velocity it was taken at."""
-    own = scene.ownship
+    own = scene.own
     base = taken_m_s if taken_m_s is not None else own.velocity_m_s
     v = scene.vehicle
     if restore_mode and restore_mode == v.mission_mode and v.mission_course is not None:
@@ -321,7 +321,7 @@ def avoidance_command(
 ) -> Command:
     """The velocity setpoint of this tick, shaped so that it never implies more than the
     load-factor limit through the autopilot's response, within speed and climb limits."""
-    own = scene.ownship
+    own = scene.own
     row = scene.index(plan.track_id)
     angles: tuple[float | None, float | None] = (None, None)
     if plan.escape:
@@ -367,7 +367,7 @@ def recovery_command(
     """Back toward the course the vehicle will fly once handed back (``resume_velocity``),
     gently (a fraction of the load factor), until the autopilot shows the restored mode (PX4
     would fail safe out of OFFBOARD without setpoints meanwhile); inside the altitude band."""
-    own = scene.ownship
+    own = scene.own
     target = resume_velocity_m_s if resume_velocity_m_s is not None else own.velocity_m_s
     target = guard_altitude(np.asarray(target, dtype=float), scene, own.height_m, cfg)
     gentle = replace(
@@ -383,7 +383,7 @@ def _cone_edge_velocity(
     """Greedy velocity obstacle: the ownship velocity that puts the relative velocity on the
     binding track's cone edge (the plan's side) from where the ownship is now."""
     choice = choose_aim_point(
-        scene.ownship.velocity_m_s,
+        scene.own.velocity_m_s,
         scene.rel_position_m[row][None, :],
         scene.velocity_m_s[row][None, :],
         scene.radius_m[row : row + 1],

@@ -118,6 +118,14 @@ class Scene:
         """How many tracks (K)."""
         return len(self.ids)
 
+    @property
+    def own(self) -> Ownship:
+        """The ownship, for what needs one (planning, commands): a scene without one is a
+        caller's error (the avoider stops on it before planning)."""
+        if self.ownship is None:
+            raise ValueError("the scene has no ownship state")
+        return self.ownship
+
     def index(self, track_id: str) -> int | None:
         """The row of track ``track_id``, or None."""
         try:

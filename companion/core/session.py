@@ -294,7 +294,7 @@ class Session:
         plan = d.plan
         climb = 0.0
         vertical = plan is not None and plan.aim.basis.plane is Plane.VERTICAL
-        if vertical and plan.reached_s is None and d.state is State.AVOIDING:
+        if plan is not None and vertical and plan.reached_s is None and d.state is State.AVOIDING:
             climb = -float(plan.aim.own_velocity_after_m_s[2])
         s = self.settings
         fw.altitude_m = fw_math.altitude_step_m(
@@ -326,6 +326,8 @@ class Session:
         command most due."""
         fw, ap, scene = self.fixed_wing, self.adapter, self._scene
         if fw is None or ap is None or scene is None or scene.ownship is None:
+            return None
+        if self.setpoint is None:
             return None
         s = self.settings
         own = scene.ownship
@@ -366,21 +368,22 @@ class Session:
         """PX4: the line through the aircraft along its course at the held altitude, curving
         with the turn (a velocity of the ground speed, so that PX4's |v|^2 / a_n is the turn's
         radius)."""
-        if scene.origin is None:
+        fw, ap = self.fixed_wing, self.adapter
+        if scene.origin is None or fw is None or ap is None:
             return None
-        own = scene.ownship
+        own = scene.own
         lat, lon, _ = ned_to_geodetic(own.position_m, scene.origin)
         c, s_ = math.cos(turn.course_rad), math.sin(turn.course_rad)
         speed = max(turn.ground_speed_m_s, 1.0)
         accel = None
         if abs(turn.lateral_accel_m_s2) > 0.05:
             accel = (-s_ * turn.lateral_accel_m_s2, c * turn.lateral_accel_m_s2)
-        return self.adapter.path_setpoint(
+        return ap.path_setpoint(
             self.target_system,
             self.clock.boot_ms(t_s),
             float(lat),
             float(lon),
-            self.fixed_wing.altitude_m,
+            fw.altitude_m,
             (speed * c, speed * s_),
             accel,
         )
