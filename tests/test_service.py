@@ -97,9 +97,9 @@ def test_example_config_is_valid_and_bad_keys_are_named(tmp_path):
             "unknown key 'safety.state_timeout' (did you mean 'safety.state_timeout_s'? allowed: "
             "state_timeout_s, heartbeat_timeout_s, track_timeout_s, max_tracks, "
             "max_track_range_m, max_track_speed_m_s, obstacle_timeout_s, max_obstacles, "
-            "retake_after_pilot_override, takeover_timeout_s, max_altitude_error_m, "
-            "airframe_confirm_s, bank_tolerance_deg, turn_follow_timeout_s, airframe_fallback, "
-            "excluded_modes)",
+            "retake_after_pilot_override, takeover_timeout_s, follow_tolerance_m_s, "
+            "follow_timeout_s, max_altitude_error_m, airframe_confirm_s, bank_tolerance_deg, "
+            "turn_follow_timeout_s, airframe_fallback, excluded_modes)",
         ),
         (
             {"limits": {"max_load_factor_g": -2}},
