@@ -4,11 +4,14 @@ loopback, faster than real time. Used by ``angleshift demo`` and the integration
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
@@ -167,6 +170,109 @@ def daemon_config_for(mock: MockConfig, base: CompanionConfig | None = None) -> 
     )
 
 
+class Route(Protocol):
+    """Something between the mock and the daemon (a relay in the tests): told where the mock
+    listens and how to read the vehicle's time, it gives the address the daemon sends to."""
+
+    async def start(
+        self, upstream: tuple[str, int], vehicle_time: Callable[[], float]
+    ) -> tuple[str, int]: ...
+
+    async def close(self) -> None: ...
+
+
+@dataclass
+class Flight:
+    """A live flight in progress, as a test's script sees it: the mock flying now (a new one
+    after ``restart_mock``), the daemon, the truth so far."""
+
+    mock: MockAutopilot
+    daemon: Daemon
+    truth: Truth
+    on_step: Callable[[MockAutopilot], None]
+    restarts: int = 0
+    threaded: bool = False
+
+    async def wait_until(self, predicate: Callable[[], bool], timeout_s: float = 60.0) -> None:
+        """Wait until ``predicate()`` holds (checked every couple of wall milliseconds), or
+        raise TimeoutError after ``timeout_s`` of sim time."""
+        deadline = self.mock.t_s + timeout_s
+        while not predicate():
+            if self.mock.t_s > deadline:
+                raise TimeoutError(f"not met within {timeout_s} s of sim time")
+            await asyncio.sleep(0.002)
+
+    async def restart_mock(self) -> MockAutopilot:
+        """The mock process restarts mid-flight: this mock stops and a new one starts on its
+        address. The new autopilot boots (boot clock from zero, its starting mode and stream
+        rates, no setpoint, no peer until the daemon speaks), while the vehicle and the traffic
+        fly on from where they were and sim time goes on."""
+        if self.threaded:
+            raise NotImplementedError("restart_mock: not with the mock in a thread of its own")
+        old = self.mock
+        host, port = old.address
+        new = MockAutopilot(old.config, connect=[f"udpin:{host}:{port}"], speedup=old.speedup)
+        # The physics are not the process: the same vehicle and traffic fly on.
+        new.stack.vehicle = old.stack.vehicle
+        new.stack.hold_point = old.vehicle.pos.copy()
+        new.traffic = old.traffic
+        new.t_s = new.boot_t0_s = old.t_s
+        new.reached = old.reached
+        await old.stop()
+        new.on_step = self.on_step
+        await new.start()
+        self.mock = new
+        self.restarts += 1
+        return new
+
+
+class MockThread:
+    """A MockAutopilot flying in a thread with its own event loop (``async with`` gives it): the
+    vehicle and its autopilot go on while the daemon's loop is stalled, as they would in a
+    process of their own."""
+
+    def __init__(self, config: MockConfig, speedup: float, record: str | Path | None) -> None:
+        self.args = (config, speedup, record)
+        self.mock: MockAutopilot | None = None
+        self._ready = threading.Event()
+        self._error: BaseException | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._stop: asyncio.Event | None = None
+        self._thread = threading.Thread(target=self._run, name="sitl_mock", daemon=True)
+
+    async def __aenter__(self) -> MockAutopilot:
+        self._thread.start()
+        await asyncio.to_thread(self._ready.wait)
+        if self._error is not None:
+            raise self._error
+        return self.mock
+
+    async def __aexit__(self, *exc) -> None:
+        if self._loop is not None and self._stop is not None:
+            self._loop.call_soon_threadsafe(self._stop.set)
+        await asyncio.to_thread(self._thread.join, 10.0)
+
+    def _run(self) -> None:
+        config, speedup, record = self.args
+
+        async def fly() -> None:
+            self._loop, self._stop = asyncio.get_running_loop(), asyncio.Event()
+            try:
+                self.mock = MockAutopilot(config, speedup=speedup, record=record)
+                await self.mock.start()
+            except BaseException as exc:  # told to the caller's thread, raised there
+                self._error = exc
+                return
+            finally:
+                self._ready.set()
+            try:
+                await self._stop.wait()
+            finally:
+                await self.mock.stop()
+
+        asyncio.run(fly())
+
+
 async def fly_live(
     mock_config: MockConfig,
     speedup: float = 10.0,
@@ -177,13 +283,30 @@ async def fly_live(
     during: Callable[[MockAutopilot, Daemon], None] | None = None,
     progress: Callable[[MockAutopilot, Daemon], None] | None = None,
     notifier=None,
+    via: Route | None = None,
+    script: Callable[[Flight], Awaitable[None]] | None = None,
+    mock_thread: bool = False,
 ) -> LiveResult:
     """Fly ``mock_config``'s scenario with the daemon in the loop; return the truth and the
     decisions. ``until`` ends the flight early; ``during`` is called every sim step (a test's
-    hook to interfere); ``progress`` about twice a wall-clock second."""
+    hook to interfere; in the mock's thread with ``mock_thread``); ``progress`` about twice a
+    wall-clock second. ``via`` puts a route (a relay) between the mock and the daemon;
+    ``script`` runs beside the flight with its ``Flight`` (to wait for a moment and interfere
+    then, restart the mock among others). ``mock_thread`` flies the mock in a thread of its
+    own instead of the daemon's event loop, so that a stall of that loop stalls only the
+    daemon (and a route)."""
     truth = Truth()
-    async with MockAutopilot(mock_config, speedup=speedup, record=record) as ap:
+    async with contextlib.AsyncExitStack() as stack:
+        ap = await stack.enter_async_context(
+            MockThread(mock_config, speedup, record)
+            if mock_thread
+            else MockAutopilot(mock_config, speedup=speedup, record=record)
+        )
         host, port = ap.address
+        flight: Flight | None = None
+        if via is not None:
+            host, port = await via.start((host, port), lambda: flight.mock.t_s)
+            stack.push_async_callback(via.close)
         cfg = daemon_config_for(mock_config, config)
         cfg = replace(
             cfg,
@@ -205,22 +328,43 @@ async def fly_live(
                 during(mock, daemon)
 
         ap.on_step = sample
+        flight = Flight(ap, daemon, truth, sample, threaded=mock_thread)
+        if not mock_thread:
+            # A restarted mock is stopped by the flight, not by the context that started it.
+            stack.push_async_callback(lambda: flight.mock.stop())
         stop = asyncio.Event()
         task = asyncio.create_task(daemon.run(stop))
+        side = asyncio.create_task(script(flight)) if script is not None else None
         end = duration_s if duration_s is not None else mock_config.scenario.duration_s
         wall0 = time.monotonic()
         next_progress = wall0
         try:
-            while ap.t_s < end:
-                if until is not None and until(ap, daemon):
+            while flight.mock.t_s < end:
+                mock = flight.mock
+                if until is not None and until(mock, daemon):
                     break
-                if task.done():
-                    task.result()  # the daemon died: raise its error
+                for t in (task, side):
+                    if t is not None and t.done():
+                        t.result()  # the daemon or the script died: raise its error
                 if progress is not None and time.monotonic() >= next_progress:
-                    progress(ap, daemon)
+                    progress(mock, daemon)
                     next_progress += 0.5
-                await ap.run_for(0.2)
+                if mock_thread:
+                    await asyncio.sleep(0.2 / speedup)
+                    continue
+                # A task, so that a mock stopped by a restart ends the wait, not the flight.
+                waiting = asyncio.ensure_future(mock.run_for(0.2))
+                try:
+                    await asyncio.wait({waiting})
+                finally:
+                    waiting.cancel()
         finally:
+            if side is not None:
+                side.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await side
             stop.set()
             await asyncio.wait_for(task, 10)
-        return LiveResult(ap, daemon, truth, list(daemon.decisions or []), time.monotonic() - wall0)
+        return LiveResult(
+            flight.mock, daemon, truth, list(daemon.decisions or []), time.monotonic() - wall0
+        )
