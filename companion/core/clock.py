@@ -18,7 +18,10 @@ The clock is defended:
 Between messages it is extrapolated with the observed ratio of vehicle time to the wall clock
 (1 on a real vehicle, N against a simulator N times faster), so that a silent link still ages
 the data. Every wall time is passed in (the core reads no clock): live it is the monotonic
-clock, in a replay the tlog's own timestamps.
+clock, in a replay the tlog's own timestamps. The wall times given to ``observe`` are when
+the positions arrived, so that the ratio is the vehicle's; the one given to ``now`` may leave
+out time the caller spent working since the last position (it was not time the link was
+silent, see ``companion.service.daemon``).
 """
 
 from __future__ import annotations
@@ -45,6 +48,10 @@ class ClockSettings:
     """A position stamp further than this from where the clock expects it needs confirming."""
     ratio_window_s: float = 5.0
     """Wall seconds over which the vehicle/wall ratio is estimated."""
+    ratio_min_wall_s: float = 0.2
+    """The first estimate is made after this many wall seconds of positions: until then the
+    ratio is taken as 1 (a simulator N times faster is extrapolated N times too slowly for its
+    first 0.2 s, 4 vehicle seconds at 20x)."""
 
 
 class VehicleClock:
@@ -133,7 +140,7 @@ class VehicleClock:
             self._anchor = (t_s, wall_s)
             return
         dv, dw = t_s - self._anchor[0], wall_s - self._anchor[1]
-        if dw > 0.2 and dv > 0:
+        if dw > self.settings.ratio_min_wall_s and dv > 0:
             self.ratio = dv / dw
         if dw > self.settings.ratio_window_s:  # keep the estimate recent: a speed-up can change
             self._anchor = (self._anchor[0] + 0.5 * dv, self._anchor[1] + 0.5 * dw)

@@ -89,12 +89,21 @@ class Daemon:
         self._shed_said_at = -math.inf
         self._busy_s = 0.0
         """Wall seconds spent in the daemon's own work (deciding, planning)."""
+        self._busy_at_fix_s = 0.0
+        """``_busy_s`` when the vehicle clock last accepted a position."""
 
-    def listening_time(self) -> float:
-        """The monotonic clock less the daemon's own busy time, s: the wall clock the vehicle
-        clock is extrapolated with. Time the daemon spent working was not time the link was
-        silent: what the autopilot sent meanwhile is waiting in the socket."""
-        return time.monotonic() - self._busy_s
+    def listening_time(self, wall_s: float | None = None) -> float:
+        """The monotonic clock (now, or ``wall_s``) less the daemon's own busy time since the
+        last position, s: the wall clock the vehicle clock is extrapolated with. Time the
+        daemon spent working was not time the link was silent: what the autopilot sent
+        meanwhile is waiting in the socket. (Positions are stamped with the monotonic clock
+        itself, so that the vehicle/wall ratio is the vehicle's, however busy the daemon.)"""
+        wall = time.monotonic() if wall_s is None else wall_s
+        return wall - (self._busy_s - self._busy_at_fix_s)
+
+    def vehicle_now(self, wall_s: float | None = None) -> float:
+        """The vehicle time now (or at ``wall_s``), extrapolated from the last position."""
+        return self.clock.now(self.listening_time(wall_s))
 
     # The pipeline's parts, as the daemon's.
     @property
@@ -136,7 +145,6 @@ class Daemon:
     # ----- inputs -------------------------------------------------------------------------
     def _feed(self, msgs: list) -> None:
         began = time.monotonic()
-        wall = began - self._busy_s
         ordered, shed = self.pipeline.order_batch(msgs)
         if shed:
             self.pipeline.shed += shed
@@ -154,11 +162,14 @@ class Daemon:
             if self.recorder is not None:
                 self.recorder.write(msg.get_msgbuf())  # in the order handled: replays the same
             had_autopilot = self.adapter is not None
+            fix = self.clock.t_s
             try:
-                out = self.pipeline.feed(msg, wall)
+                out = self.pipeline.feed(msg, began)
             except Exception:  # one message must never stop the reader
                 log.exception("handling %s failed", msg.get_type())
                 continue
+            if self.clock.t_s != fix:
+                self._busy_at_fix_s = self._busy_s  # this batch's work counts from ``began``
             if msg.get_type() == "GLOBAL_POSITION_INT" and self.world.ownship is not None:
                 self._last_fix_wall = began
             found = not had_autopilot and self.adapter is not None
@@ -171,7 +182,7 @@ class Daemon:
                 self.ready.set()
         if self.clock.t_s is not None:
             # What has come due by now goes out with what the messages caused.
-            self._tick(self.clock.now(wall))
+            self._tick(self.vehicle_now(began))
         self._busy_s += time.monotonic() - began
 
     def _tick(self, t_s: float) -> None:
@@ -217,7 +228,7 @@ class Daemon:
             if self.clock.t_s is None:
                 continue
             began = time.monotonic()
-            self._tick(self.clock.now(began - self._busy_s))
+            self._tick(self.vehicle_now(began))
             self._busy_s += time.monotonic() - began
 
     async def _heartbeat(self) -> None:
@@ -311,7 +322,7 @@ class Daemon:
     async def shutdown(self, wait_s: float = 1.0) -> None:
         """Stop commanding; if the vehicle is the companion's, ask for its mode back first."""
         self.notifier.stopping()
-        now = self.clock.now(self.listening_time())
+        now = self.vehicle_now()
         out = self.pipeline.shutdown(now)
         self._handle(out)
         restore = out.decisions[0].restore_mode if out.decisions else None
@@ -319,7 +330,7 @@ class Daemon:
         while restore and self.pipeline.mode != restore and time.monotonic() < deadline:
             await asyncio.sleep(0.02)
             self.link.poll()
-            self._handle(Output(messages=self.session.tick(self.clock.now(self.listening_time()))))
+            self._handle(Output(messages=self.session.tick(self.vehicle_now())))
         log_event(log, "stopping", mode=self.pipeline.mode)
 
 

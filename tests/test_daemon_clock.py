@@ -1,0 +1,64 @@
+"""The daemon's view of the vehicle clock: the vehicle/wall ratio learnt from when positions
+arrived however busy the daemon is, and its own work never taken for a silent link."""
+
+from __future__ import annotations
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+import companion.service.daemon as daemon_module
+from companion.service.config import CompanionConfig, ConnectionConfig
+from companion.service.daemon import Daemon
+
+SPEEDUP = 20.0
+
+
+def parsed(msg, system: int, component: int):
+    return mav.MAVLink(None, 0, 0).parse_buffer(msg.pack(mav.MAVLink(None, system, component)))[0]
+
+
+def heartbeat():
+    base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mav.MAV_MODE_FLAG_SAFETY_ARMED
+    msg = mav.MAVLink_heartbeat_message(
+        mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, base, 4 << 16 | 4 << 24, 4, 3
+    )
+    return parsed(msg, 1, mav.MAV_COMP_ID_AUTOPILOT1)
+
+
+def position(t_s: float):
+    msg = mav.MAVLink_global_position_int_message(
+        round(t_s * 1000), 473977420, 85455940, 518000, 30000, 800, 0, 0, 65535
+    )
+    return parsed(msg, 1, mav.MAV_COMP_ID_AUTOPILOT1)
+
+
+@pytest.fixture
+def busy_daemon(monkeypatch):
+    """A daemon (no sockets) on a fake monotonic clock, whose every message costs 2 ms."""
+    wall = {"now": 100.0}
+    monkeypatch.setattr(daemon_module.time, "monotonic", lambda: wall["now"])
+    d = Daemon(CompanionConfig(connection=ConnectionConfig(url="udpout:127.0.0.1:9")))
+    feed = d.pipeline.feed
+
+    def costly(msg, wall_s=None):
+        wall["now"] += 0.002
+        return feed(msg, wall_s)
+
+    d.pipeline.feed = costly
+    return d, wall
+
+
+def test_the_ratio_is_the_vehicles_however_busy_the_daemon_and_its_work_is_not_silence(
+    busy_daemon,
+):
+    d, wall = busy_daemon
+    d._feed([heartbeat()])
+    for i in range(100):  # 10 positions a vehicle second, 20 times faster than real time
+        wall["now"] = max(wall["now"], 100.0 + i * 0.1 / SPEEDUP)
+        d._feed([position(i * 0.1)])
+    # Each message cost 2 of every 5 wall ms: the vehicle still went 20 times the wall clock.
+    assert d.clock.ratio == pytest.approx(SPEEDUP, rel=0.05)
+    last = d.clock.t_s
+    assert d.vehicle_now() == pytest.approx(last, abs=0.05)  # our own work was not silence
+    wall["now"] += 0.025  # then 25 wall ms of a silent link: half a vehicle second
+    assert d.vehicle_now() == pytest.approx(last + 0.5, abs=0.05)
