@@ -14,9 +14,10 @@ The rules, in order:
 2. OVERRIDE / AUTOPILOT_FAILSAFE: the vehicle left the companion's mode without the companion
    asking. It was the autopilot's own setpoint-loss failsafe when the autopilot is one that
    leaves the mode by itself (PX4: OFFBOARD is left after COM_OF_LOSS_T without setpoints) and
-   the companion's setpoints had stopped for at least that long: then suspend and plan again
-   once the data is fresh. Otherwise (ArduPilot, whose GUIDED timeout keeps the mode, or PX4
-   while the setpoints flowed) a pilot or a GCS took the vehicle: yield, and do not take it
+   the vehicle may have gone that long without the companion's setpoints (none sent, or the
+   link silent: ``companion.core.coverage``): then suspend and plan again once the data is
+   fresh. Otherwise (ArduPilot, whose GUIDED timeout keeps the mode, or PX4 while the
+   setpoints and the data flowed) a pilot or a GCS took the vehicle: yield, and do not take it
    again for that encounter unless ``retake_after_pilot_override``.
 3. TAKEOVER_FAILED: the vehicle has not shown the companion's mode ``takeover_timeout_s``
    after the take-over began (the autopilot refused it): stop, suspend, try again after
@@ -262,7 +263,8 @@ class Decision:
     """For STALE: what was stale."""
     state_age_s: float | None = None
     setpoint_gap_s: float | None = None
-    """For AUTOPILOT_FAILSAFE and OVERRIDE: how long the companion's setpoints had stopped."""
+    """For AUTOPILOT_FAILSAFE and OVERRIDE: how long the vehicle may have gone without the
+    companion's setpoints (``VehicleStatus.setpoint_gap_s``)."""
     threat: Threat | None = None
     threat_source: TrackSource | None = None
     threat_number: int = 0

@@ -197,6 +197,7 @@ class Pipeline:
                         out.messages += self.session.connected(
                             self.adapter, self.ingest.autopilot_system or 1
                         )
+                self.session.coverage.heard(self.clock.t_s)
                 if isinstance(ev, PositionStamp):
                     continue
                 self.world.update(ev, self.clock.t_s)
@@ -312,9 +313,9 @@ class Pipeline:
 
     # ----- deciding -----------------------------------------------------------------------
     def scene(self, t_s: float):
-        """The scene at vehicle time ``t_s``, with the companion's own setpoint gap."""
-        last = self.session.last_setpoint_s
-        gap = math.inf if last is None else max(t_s - last, 0.0)
+        """The scene at vehicle time ``t_s``, with the gap the vehicle may have had in the
+        companion's setpoints since it last showed the companion's mode."""
+        gap = self.session.coverage.longest_gap_s(t_s, self.world.companion_mode_t_s)
         failsafe = self.adapter.failsafe_gap_s if self.adapter else None
         return self.world.scene(t_s, gap, failsafe)
 

@@ -66,7 +66,9 @@ class VehicleStatus:
     """The vehicle shows the companion's own mode (PX4 OFFBOARD, ArduPilot GUIDED)."""
     heartbeat_ok: bool = True
     setpoint_gap_s: float = math.inf
-    """Vehicle seconds since the companion's last setpoint (inf: none sent)."""
+    """The longest stretch, reaching past the last time the vehicle showed the companion's mode,
+    in which it may have had no setpoint from the companion (none sent, or the link silent;
+    ``companion.core.coverage``), vehicle s (inf: none sent)."""
     failsafe_gap_s: float | None = None
     """The setpoint gap after which this autopilot leaves the companion's mode by itself (PX4:
     COM_OF_LOSS_T); None when it never does (ArduPilot: a GUIDED timeout keeps the mode)."""

@@ -8,7 +8,8 @@ handshake and every fault can be tested without a socket and a replay reproduces
   is asked for after the flavour's prestream (PX4 enters OFFBOARD only while setpoints flow) and
   again every ``mode_retry_s`` until the vehicle shows it.
 * Setpoints: every ``1 / setpoint_rate_hz`` of vehicle time while avoiding or recovering; they
-  stop at once on a STOP. ``last_setpoint_s`` is what the avoider's failsafe rule measures.
+  stop at once on a STOP. Each is noted in ``coverage`` (``companion.core.coverage``), whose
+  gaps the avoider's failsafe rule measures.
 * The hand-back: the restored mode is asked for at once and again every ``mode_retry_s`` while
   the recovery setpoints keep PX4 from failing safe meanwhile.
 * STATUSTEXT to the GCS, built from the decision's fields (never parsed back from prose), split
@@ -32,6 +33,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from companion.core.autopilot import Adapter
 from companion.core.avoider import Action, Cause, Decision, Event, State
 from companion.core.clock import VehicleClock
+from companion.core.coverage import SetpointCoverage
 from companion.core.scene import Scene, TrackSource
 from guidance.limits import VehicleLimits
 
@@ -70,6 +72,8 @@ class Session:
         self.setpoint: NDArray[np.float64] | None = None
         self.pending_mode: str | None = None
         self.last_setpoint_s: float | None = None
+        self.coverage = SetpointCoverage()
+        """The setpoints sent (and, fed by the pipeline, the positions heard), as gaps."""
         self.setpoints_sent = 0
         self.texts: deque[str] = deque(maxlen=200)
         """The STATUSTEXT sent (whole texts), most recent last."""
@@ -250,6 +254,7 @@ class Session:
         if msg is None:
             return []
         self.last_setpoint_s = t_s
+        self.coverage.sent(t_s)
         self.setpoints_sent += 1
         return [msg]
 

@@ -84,6 +84,8 @@ class World:
         self.yaw_rad: float | None = None
         self.heartbeat: Heartbeat | None = None
         self.heartbeat_t_s: float | None = None
+        self.companion_mode_t_s: float | None = None
+        """When a heartbeat last showed the companion's own mode."""
         self.landed = False
         self.tracks: dict[str, TrackEntry] = {}
         self._far: list[tuple[float, int, str]] = []
@@ -110,6 +112,8 @@ class World:
         elif isinstance(event, Heartbeat):
             self.heartbeat = event
             self.heartbeat_t_s = t_s
+            if self.companion_mode_of(event.mode):
+                self.companion_mode_t_s = t_s
         elif isinstance(event, LandedState):
             self.landed = event.landed
         elif isinstance(event, HomePosition):

@@ -1,0 +1,86 @@
+"""The fault behaviour through the sans-I/O core, in milliseconds: hand-built messages into a
+``Pipeline`` on a simulated clock (tests/corefaults.py), the messages it sends asserted.
+
+The same faults are flown end to end through a fault-injecting relay in tests/test_faults.py.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from companion.core.coverage import SetpointCoverage
+from tests.corefaults import (
+    HOLD_MODE,
+    avoiding,
+    is_setpoint,
+)
+
+
+def stops(sim) -> list:
+    return [d for d in sim.decisions if d.action.value == "stop"]
+
+
+# ----- a silent link -----------------------------------------------------------------------
+def test_a_link_gap_stops_at_once_then_the_late_failsafe_heartbeat_is_the_autopilots():
+    sim = avoiding("px4")
+    sim.link = False  # both ways: positions, heartbeats and setpoints are lost
+    sim.run(1.2)
+    assert sim.events()[-1] == "stale" and sim.state == "suspended"
+    stale = stops(sim)[-1]
+    assert 0.5 <= stale.state_age_s <= 0.6  # stopped at the state timeout, decided on a tick
+    # PX4 has had no setpoint for over COM_OF_LOSS_T: it falls to Position. The link comes
+    # back; the first heartbeat that shows it is a second late, so the companion takes the
+    # vehicle again on fresh data first, while the last heartbeat still says OFFBOARD.
+    sim.mode = HOLD_MODE["px4"]
+    sim.link = True
+    sim.run(0.3)
+    assert sim.events()[-1] == "threat_confirmed" and sim.state == "avoiding"
+    sim.heartbeat()
+    sim.run(0.1)
+    d = next(d for d in reversed(sim.decisions) if d.event.value == "autopilot_failsafe")
+    assert d.setpoint_gap_s >= 1.2 and d.state.value == "suspended"
+    assert "override" not in sim.events()
+    assert any("autopilot failsafe to POSCTL" in t for t in sim.texts())
+    # Taken again, into OFFBOARD once the setpoints have streamed.
+    sim.run(1.5)
+    assert sim.state == "avoiding" and sim.mode == "OFFBOARD"
+
+
+def test_a_pilot_taking_the_vehicle_while_data_and_setpoints_flow_is_obeyed():
+    sim = avoiding("px4")
+    sim.mode = "ALTCTL"
+    sim.heartbeat()
+    sim.run(0.2)
+    assert sim.events()[-1] == "override" and sim.state == "yielded"
+    assert stops(sim)[-1].setpoint_gap_s < 0.2
+    n = len(sim.sent_of(is_setpoint))
+    sim.run(3.0)
+    assert len(sim.sent_of(is_setpoint)) == n and sim.state == "yielded"
+
+
+def test_ardupilot_leaving_guided_after_a_gap_is_a_pilot():
+    # GUIDED never fails safe by itself (GUID_TIMEOUT keeps the mode): a change is someone's.
+    sim = avoiding("ardupilot")
+    sim.link = False
+    sim.run(1.5)
+    sim.link = True
+    sim.mode = "LOITER"
+    sim.run(1.2)
+    assert "override" in sim.events() and "autopilot_failsafe" not in sim.events()
+    assert sim.state == "yielded"
+
+
+# ----- the coverage measure ----------------------------------------------------------------
+def test_the_setpoint_coverage_joins_a_silent_link_and_a_stopped_stream():
+    c = SetpointCoverage()
+    for i in range(20):
+        c.sent(i * 0.05)  # flowing until 0.95
+        c.heard(i * 0.1)  # positions until 1.9
+    for i in range(39, 60):
+        c.heard(i * 0.1)  # silent 1.9 .. 3.9
+    c.sent(3.95)  # the stream resumed after the companion stopped at 0.95
+    assert c.longest_gap_s(4.0) == pytest.approx(3.0)
+    assert c.longest_gap_s(4.0, since_s=4.0) == pytest.approx(0.05)  # nothing since then
+    assert SetpointCoverage().longest_gap_s(1.0) == math.inf
