@@ -176,6 +176,11 @@ def _rows():
             ours(0.3, mode="POSCTL", companion_mode=False, failsafe_gap_s=1.0),
             CFG,
         ),
+        (State.AVOIDING, Event.AUTOPILOT_REBOOTED): lambda mp: (
+            avoiding(),
+            ours(0.3, mode="POSCTL", companion_mode=False, companion_mode_s=0.1, rebooted_s=0.25),
+            CFG,
+        ),
         (State.AVOIDING, Event.AUTOPILOT_FAILSAFE): lambda mp: (
             avoiding(),
             ours(0.3, mode="POSCTL", companion_mode=False, failsafe_gap_s=1.0, setpoint_gap_s=1.2),
@@ -218,6 +223,11 @@ def _rows():
             ours(0.3, mode="POSCTL", companion_mode=False, failsafe_gap_s=1.0),
             CFG,
         ),
+        (State.RECOVERING, Event.AUTOPILOT_REBOOTED): lambda mp: (
+            recovering(),
+            ours(0.3, mode="LOITER", companion_mode=False, companion_mode_s=0.2, rebooted_s=0.3),
+            CFG,
+        ),
         (State.RECOVERING, Event.AUTOPILOT_FAILSAFE): lambda mp: (
             recovering(),
             ours(0.3, mode="POSCTL", companion_mode=False, failsafe_gap_s=1.0, setpoint_gap_s=2.0),
@@ -244,6 +254,11 @@ def _rows():
         (State.SUSPENDED, Event.OVERRIDE): lambda mp: (
             suspended(),
             scene(0.5, mode="ALTCTL", failsafe_gap_s=1.0, setpoint_gap_s=0.4),
+            CFG,
+        ),
+        (State.SUSPENDED, Event.AUTOPILOT_REBOOTED): lambda mp: (
+            suspended(),
+            scene(0.5, mode="POSCTL", companion_mode_s=0.1, rebooted_s=0.45),
             CFG,
         ),
         (State.SUSPENDED, Event.AUTOPILOT_FAILSAFE): lambda mp: (
@@ -447,6 +462,31 @@ def test_a_pilot_changing_mode_while_suspended_after_a_failsafe_is_a_pilot():
     assert d.event is Event.STALE  # stale first...
     d, s = step(scene(0.7, (), mode="ALTCTL", setpoint_gap_s=9.0, failsafe_gap_s=1.0), s, CFG)
     assert (d.event, d.state) == (Event.OVERRIDE, State.YIELDED)  # ... then the pilot's choice
+
+
+def test_a_restart_explains_the_mode_it_brought_and_nothing_after_it():
+    # Rebooted after the last heartbeat that showed OFFBOARD: the autopilot's doing.
+    d, s = step(
+        ours(0.5, mode="POSCTL", companion_mode=False, companion_mode_s=0.3, rebooted_s=0.45),
+        avoiding(),
+        CFG,
+    )
+    assert (d.event, d.state, s.fallback_mode) == (
+        Event.AUTOPILOT_REBOOTED,
+        State.SUSPENDED,
+        "POSCTL",
+    )
+    assert "autopilot restarted" in d.reason
+    # A later change of mode, with no new restart, is a pilot's.
+    d, s = step(scene(0.7, (), mode="ALTCTL", companion_mode_s=0.3, rebooted_s=0.45), s, CFG)
+    assert (d.event, d.state) == (Event.OVERRIDE, State.YIELDED)
+    # A restart before the vehicle last showed OFFBOARD explains nothing now.
+    d, _ = step(
+        ours(0.5, mode="POSCTL", companion_mode=False, companion_mode_s=0.3, rebooted_s=0.2),
+        avoiding(),
+        CFG,
+    )
+    assert d.event is Event.OVERRIDE
 
 
 def test_a_refused_take_over_is_tried_again_after_the_retry_delay():

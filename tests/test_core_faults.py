@@ -9,9 +9,11 @@ from __future__ import annotations
 import math
 
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from companion.core.coverage import SetpointCoverage
 from tests.corefaults import (
+    COMPANION_MODE,
     HOLD_MODE,
     avoiding,
     is_setpoint,
@@ -70,6 +72,41 @@ def test_ardupilot_leaving_guided_after_a_gap_is_a_pilot():
     sim.run(1.2)
     assert "override" in sim.events() and "autopilot_failsafe" not in sim.events()
     assert sim.state == "yielded"
+
+
+# ----- a reboot ----------------------------------------------------------------------------
+@pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
+def test_an_autopilot_reboot_suspends_and_the_vehicle_is_taken_again(flavour):
+    sim = avoiding(flavour)
+    before = sim.pipe.vehicle_time_s
+    sim.reboot()  # boot clock back to zero, BOOT heartbeat in the hold mode
+    sim.run(0.2)
+    assert "autopilot_rebooted" in sim.notice_names()
+    d = next(d for d in sim.decisions if d.event.value == "autopilot_rebooted")
+    assert d.action.value == "stop" and d.vehicle_mode == HOLD_MODE[flavour]
+    assert "override" not in sim.events()
+    assert any("autopilot restarted" in t for t in sim.texts())
+    # The continuous vehicle time went on; the streams the companion needs are asked again.
+    assert sim.pipe.vehicle_time_s > before and sim.pipe.clock.reboots == 1
+    intervals = sim.sent_of(
+        lambda m: m.get_type() == "COMMAND_LONG" and m.command == mav.MAV_CMD_SET_MESSAGE_INTERVAL
+    )
+    assert len(intervals) == 8  # at the connection, and again after the reboot
+    sim.run(3.0)
+    assert sim.state == "avoiding" and sim.mode == COMPANION_MODE[flavour]
+
+
+def test_an_autopilot_restarting_without_a_boot_heartbeat_is_a_restart_not_a_pilot():
+    # A new autopilot process on the same link: boot clock from zero, its mission mode, no
+    # BOOT state. The first position of the new time base is an outlier; the next confirms.
+    sim = avoiding("px4")
+    sim.reboot(announce=False)
+    sim.run(0.3)
+    assert sim.notice_names().count("clock_outlier") == 1
+    assert "autopilot_rebooted" in sim.notice_names()
+    assert "override" not in sim.events() and "autopilot_rebooted" in sim.events()
+    sim.run(3.0)
+    assert sim.state == "avoiding" and sim.mode == "OFFBOARD"
 
 
 # ----- the coverage measure ----------------------------------------------------------------

@@ -11,14 +11,16 @@ The rules, in order:
 1. STALE: no ownship state, the ownship state is older than ``state_timeout_s``, or the
    vehicle's heartbeat is lost. While commanding: stop at once (the autopilot's own failsafe
    then applies) and SUSPEND: a stop is not the end of the encounter.
-2. OVERRIDE / AUTOPILOT_FAILSAFE: the vehicle left the companion's mode without the companion
-   asking. It was the autopilot's own setpoint-loss failsafe when the autopilot is one that
-   leaves the mode by itself (PX4: OFFBOARD is left after COM_OF_LOSS_T without setpoints) and
-   the vehicle may have gone that long without the companion's setpoints (none sent, or the
-   link silent: ``companion.core.coverage``): then suspend and plan again once the data is
-   fresh. Otherwise (ArduPilot, whose GUIDED timeout keeps the mode, or PX4 while the
-   setpoints and the data flowed) a pilot or a GCS took the vehicle: yield, and do not take it
-   again for that encounter unless ``retake_after_pilot_override``.
+2. OVERRIDE / AUTOPILOT_REBOOTED / AUTOPILOT_FAILSAFE: the vehicle left the companion's mode
+   without the companion asking. It was the autopilot's doing when the autopilot restarted
+   since the vehicle last showed the companion's mode (a restarted autopilot comes up in its
+   own mode), or when it is one that leaves the mode by itself (PX4: OFFBOARD is left after
+   COM_OF_LOSS_T without setpoints) and the vehicle may have gone that long without the
+   companion's setpoints (none sent, or the link silent: ``companion.core.coverage``): then
+   suspend and plan again once the data is fresh. Otherwise (ArduPilot, whose GUIDED timeout
+   keeps the mode, or PX4 while the setpoints and the data flowed) a pilot or a GCS took the
+   vehicle: yield, and do not take it again for that encounter unless
+   ``retake_after_pilot_override``.
 3. TAKEOVER_FAILED: the vehicle has not shown the companion's mode ``takeover_timeout_s``
    after the take-over began (the autopilot refused it): stop, suspend, try again after
    ``takeover_retry_s`` while the threat lasts.
@@ -97,6 +99,7 @@ class Event(StrEnum):
     INTERNAL_ERROR = "internal_error"
     STALE = "stale"
     OVERRIDE = "override"
+    AUTOPILOT_REBOOTED = "autopilot_rebooted"
     AUTOPILOT_FAILSAFE = "autopilot_failsafe"
     TAKEOVER_FAILED = "takeover_failed"
     HANDED_BACK = "handed_back"
@@ -166,6 +169,7 @@ TABLE: dict[tuple[State, Event], tuple[State, Action]] = {
     (_S.AVOIDING, _E.INTERNAL_ERROR): (_S.SUSPENDED, _A.STOP),
     (_S.AVOIDING, _E.STALE): (_S.SUSPENDED, _A.STOP),
     (_S.AVOIDING, _E.OVERRIDE): (_S.YIELDED, _A.STOP),
+    (_S.AVOIDING, _E.AUTOPILOT_REBOOTED): (_S.SUSPENDED, _A.STOP),
     (_S.AVOIDING, _E.AUTOPILOT_FAILSAFE): (_S.SUSPENDED, _A.STOP),
     (_S.AVOIDING, _E.TAKEOVER_FAILED): (_S.SUSPENDED, _A.STOP),
     (_S.AVOIDING, _E.REPLAN): (_S.AVOIDING, _A.REPLAN),
@@ -179,6 +183,7 @@ TABLE: dict[tuple[State, Event], tuple[State, Action]] = {
     (_S.RECOVERING, _E.INTERNAL_ERROR): (_S.SUSPENDED, _A.STOP),
     (_S.RECOVERING, _E.STALE): (_S.SUSPENDED, _A.STOP),
     (_S.RECOVERING, _E.OVERRIDE): (_S.CLEAR, _A.RELEASE),
+    (_S.RECOVERING, _E.AUTOPILOT_REBOOTED): (_S.SUSPENDED, _A.STOP),
     (_S.RECOVERING, _E.AUTOPILOT_FAILSAFE): (_S.SUSPENDED, _A.STOP),
     (_S.RECOVERING, _E.HANDED_BACK): (_S.CLEAR, _A.RELEASE),
     (_S.RECOVERING, _E.INELIGIBLE): (_S.RECOVERING, _A.COMMAND),
@@ -191,6 +196,7 @@ TABLE: dict[tuple[State, Event], tuple[State, Action]] = {
     (_S.SUSPENDED, _E.INTERNAL_ERROR): (_S.SUSPENDED, _A.NONE),
     (_S.SUSPENDED, _E.STALE): (_S.SUSPENDED, _A.NONE),
     (_S.SUSPENDED, _E.OVERRIDE): (_S.YIELDED, _A.NONE),
+    (_S.SUSPENDED, _E.AUTOPILOT_REBOOTED): (_S.SUSPENDED, _A.NONE),
     (_S.SUSPENDED, _E.AUTOPILOT_FAILSAFE): (_S.SUSPENDED, _A.NONE),
     (_S.SUSPENDED, _E.HOLD_OFF): (_S.SUSPENDED, _A.NONE),
     (_S.SUSPENDED, _E.CLEAR_TO_RESUME): (_S.RECOVERING, _A.HAND_BACK),
@@ -239,7 +245,8 @@ class AvoiderState:
     suspended_ours: bool = False
     """Suspended while the vehicle showed the companion's mode."""
     fallback_mode: str | None = None
-    """The mode the autopilot's own failsafe put the vehicle in after the companion stopped."""
+    """The mode the autopilot's own failsafe (or its restart) put the vehicle in after the
+    companion stopped."""
 
 
 @dataclass(frozen=True)
@@ -380,10 +387,24 @@ def _stale(k: _Tick) -> _Fired | None:
     return None
 
 
+def _restarted(k: _Tick) -> bool:
+    """Whether the autopilot restarted since the vehicle last showed the companion's mode (and,
+    suspended, since the suspension began: the restart that caused it explains nothing later)."""
+    st, v = k.st, k.scene.vehicle
+    if v.rebooted_s is None:
+        return False
+    if v.companion_mode_s is not None and v.rebooted_s < v.companion_mode_s:
+        return False
+    return st.state is not State.SUSPENDED or v.rebooted_s > st.since_s
+
+
 def _failsafe_or_pilot(k: _Tick, what: str) -> _Fired:
-    """Who took the companion's mode away: the autopilot's own setpoint-loss failsafe, or a
-    pilot or GCS (see rule 2)."""
+    """Who took the companion's mode away: the autopilot restarting, its own setpoint-loss
+    failsafe, or a pilot or GCS (see rule 2)."""
     v = k.scene.vehicle
+    if _restarted(k):
+        why = f"{what}: the autopilot restarted, vehicle in {v.mode}: will plan again"
+        return _Fired(Event.AUTOPILOT_REBOOTED, why)
     gap = v.setpoint_gap_s
     if v.failsafe_gap_s is not None and gap >= v.failsafe_gap_s:
         why = (
@@ -404,6 +425,8 @@ def _mode_lost(k: _Tick) -> _Fired | None:
         return _failsafe_or_pilot(k, "during the hand-back")
     if st.state is State.SUSPENDED and v.mode != st.fallback_mode:
         if st.fallback_mode is not None:
+            if _restarted(k):
+                return _failsafe_or_pilot(k, "while suspended")
             return _Fired(Event.OVERRIDE, f"mode changed to {v.mode} by a pilot or GCS")
         if st.suspended_ours:
             return _failsafe_or_pilot(k, "while suspended")
@@ -548,7 +571,7 @@ RULES: tuple[Rule, ...] = (
     Rule(
         "mode_lost",
         frozenset({State.AVOIDING, State.RECOVERING, State.SUSPENDED}),
-        frozenset({Event.OVERRIDE, Event.AUTOPILOT_FAILSAFE}),
+        frozenset({Event.OVERRIDE, Event.AUTOPILOT_REBOOTED, Event.AUTOPILOT_FAILSAFE}),
         _mode_lost,
     ),
     Rule(
@@ -682,7 +705,7 @@ def _transition(k: _Tick, fired: _Fired) -> tuple[Decision, AvoiderState]:
             plan=None,
             last_command_m_s=None,
         )
-    if fired.event is Event.AUTOPILOT_FAILSAFE:
+    if fired.event in (Event.AUTOPILOT_FAILSAFE, Event.AUTOPILOT_REBOOTED):
         changes.update(fallback_mode=vehicle.mode, suspended_ours=True)
     if nxt is State.YIELDED and st.state is not State.YIELDED:
         # The pilot's mode is now the one to come back to, should a retake be configured.
@@ -733,7 +756,7 @@ def _transition(k: _Tick, fired: _Fired) -> tuple[Decision, AvoiderState]:
         state_age_s=fired.state_age_s,
         setpoint_gap_s=(
             vehicle.setpoint_gap_s
-            if fired.event in (Event.AUTOPILOT_FAILSAFE, Event.OVERRIDE)
+            if fired.event in (Event.AUTOPILOT_FAILSAFE, Event.AUTOPILOT_REBOOTED, Event.OVERRIDE)
             else None
         ),
         threat=threat,

@@ -69,6 +69,8 @@ class VehicleClock:
         self._candidate: tuple[float, float | None] | None = None
         self._booting = False
         self.reboots = 0
+        self.rebooted_s: float | None = None
+        """Continuous time at which the last reboot was seen."""
         self.outliers = 0
         self.jumps = 0
 
@@ -125,6 +127,7 @@ class VehicleClock:
         self._candidate = None
         self._anchor = None
         self._accept(boot_s, wall_s, offset=self.t_s + gap - boot_s)
+        self.rebooted_s = self.t_s
         return Verdict.REBOOT
 
     def _accept(self, boot_s: float, wall_s: float | None, offset: float) -> None:

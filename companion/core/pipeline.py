@@ -317,7 +317,7 @@ class Pipeline:
         companion's setpoints since it last showed the companion's mode."""
         gap = self.session.coverage.longest_gap_s(t_s, self.world.companion_mode_t_s)
         failsafe = self.adapter.failsafe_gap_s if self.adapter else None
-        return self.world.scene(t_s, gap, failsafe)
+        return self.world.scene(t_s, gap, failsafe, self.clock.rebooted_s)
 
     def decide(self, t_s: float) -> Output:
         """One avoider step at vehicle time ``t_s``, and what the session sends on it."""

@@ -72,6 +72,10 @@ class VehicleStatus:
     failsafe_gap_s: float | None = None
     """The setpoint gap after which this autopilot leaves the companion's mode by itself (PX4:
     COM_OF_LOSS_T); None when it never does (ArduPilot: a GUIDED timeout keeps the mode)."""
+    companion_mode_s: float | None = None
+    """When a heartbeat last showed the companion's mode (None: never)."""
+    rebooted_s: float | None = None
+    """When the autopilot last restarted (its boot clock went back), None: never seen to."""
 
 
 @dataclass(frozen=True)

@@ -351,6 +351,8 @@ def stop_text(d: Decision) -> str:
     """The GCS's line for a decision that stops the commanding, from its fields."""
     if d.event is Event.OVERRIDE:
         return f"yielding: {d.vehicle_mode} chosen by a pilot or GCS"
+    if d.event is Event.AUTOPILOT_REBOOTED:
+        return f"stopped: autopilot restarted, vehicle in {d.vehicle_mode}: will resume"
     if d.event is Event.AUTOPILOT_FAILSAFE:
         gap = d.setpoint_gap_s if d.setpoint_gap_s is not None else math.nan
         return f"stopped: autopilot failsafe to {d.vehicle_mode} ({gap:.1f} s gap): will resume"

@@ -230,6 +230,7 @@ class World:
         t_s: float,
         setpoint_gap_s: float = math.inf,
         failsafe_gap_s: float | None = None,
+        rebooted_s: float | None = None,
     ) -> Scene:
         """The world predicted to vehicle time ``t_s``; tracks too old are dropped first."""
         s = self.settings
@@ -259,6 +260,8 @@ class World:
             heartbeat_ok=hb_ok,
             setpoint_gap_s=setpoint_gap_s,
             failsafe_gap_s=failsafe_gap_s,
+            companion_mode_s=self.companion_mode_t_s,
+            rebooted_s=rebooted_s,
         )
         return Scene(
             t_s=t_s,
