@@ -272,6 +272,11 @@ def _rows():
             CFG,
         ),
         (State.SUSPENDED, Event.CLEAR_TO_RESUME): lambda mp: (suspended(), ours(0.5, ()), CFG),
+        (State.SUSPENDED, Event.RESUME_BLOCKED): lambda mp: (
+            suspended(),
+            ours(0.5, own_v=(0.0, 8.0, 0.0)),  # flying clear of it, the course back is not
+            CFG,
+        ),
         (State.SUSPENDED, Event.FADING): lambda mp: (
             suspended(release_since_s=0.4, suspended_ours=False),
             scene(0.5, (), mode="MISSION"),
@@ -487,6 +492,20 @@ def test_a_restart_explains_the_mode_it_brought_and_nothing_after_it():
         CFG,
     )
     assert d.event is Event.OVERRIDE
+
+
+def test_suspended_with_the_course_back_in_conflict_the_encounter_is_kept_until_it_is_clear():
+    s = suspended()
+    clear_of_it = (0.0, 8.0, 0.0)  # where the vehicle flies now the intruder passes far off
+    d, s = step(ours(0.5, own_v=clear_of_it), s, CFG)
+    assert (d.event, d.state) == (Event.RESUME_BLOCKED, State.SUSPENDED)
+    assert s.restore_mode == "MISSION"  # not released: the hand-back is still to come
+    d, s = step(ours(0.6, (), own_v=clear_of_it), s, CFG)
+    assert (d.event, d.action, d.restore_mode) == (
+        Event.CLEAR_TO_RESUME,
+        Action.HAND_BACK,
+        "MISSION",
+    )
 
 
 def test_a_refused_take_over_is_tried_again_after_the_retry_delay():

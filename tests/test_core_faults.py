@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -15,6 +16,8 @@ from companion.core.coverage import SetpointCoverage
 from tests.corefaults import (
     COMPANION_MODE,
     HOLD_MODE,
+    MISSION_MODE,
+    Sim,
     avoiding,
     is_setpoint,
 )
@@ -72,6 +75,25 @@ def test_ardupilot_leaving_guided_after_a_gap_is_a_pilot():
     sim.run(1.2)
     assert "override" in sim.events() and "autopilot_failsafe" not in sim.events()
     assert sim.state == "yielded"
+
+
+def test_after_a_stop_the_vehicle_waits_in_the_failsafe_mode_then_goes_back_to_its_mission():
+    # A crossing intruder: it passes far from where the vehicle holds, across its course.
+    sim = Sim("px4", {0xA00002: (np.array([200.0, -200.0, -30.0]), np.array([0.0, 8.0, 0.0]))})
+    sim.run(3.0)
+    assert sim.state == "avoiding" and sim.mode == "OFFBOARD"
+    sim.link = False
+    sim.run(1.2)
+    sim.mode = HOLD_MODE["px4"]
+    sim.link = True
+    sim.heartbeat()
+    sim.run(0.5)
+    # Nothing threatens the vehicle where it holds, but the course back does: the companion
+    # waits rather than forget the encounter, and hands back to the mission once it is clear.
+    assert sim.state == "suspended" and sim.events()[-1] in ("autopilot_failsafe", "stale")
+    assert [d.event.value for d in sim.decisions[-3:]] == ["resume_blocked"] * 3
+    sim.run(40.0)
+    assert "handed_back" in sim.events() and sim.mode == MISSION_MODE["px4"]
 
 
 # ----- a reboot ----------------------------------------------------------------------------

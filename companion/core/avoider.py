@@ -30,9 +30,12 @@ The rules, in order:
 7. REPLAN / NO_BETTER_PLAN: while avoiding, the binding intruder's velocity changed by more
    than ``replan_velocity_tolerance_m_s``, or a new threat conflicts with the manoeuvre; at
    most every ``replan_min_interval_s``.
-8. CLEAR_TO_RESUME: avoiding with the aim point reached (or escaping, or the track gone), or
-   suspended with no threat left and the vehicle still the companion's (or in the mode the
-   autopilot's failsafe put it in), and the course to resume conflicts with no track.
+8. CLEAR_TO_RESUME / RESUME_BLOCKED: avoiding with the aim point reached (or escaping, or the
+   track gone), or suspended with no threat on the present course and the vehicle still the
+   companion's (or in the mode the autopilot's failsafe or restart put it in), and the course
+   to resume conflicts with no track. Suspended, when that course still conflicts: wait (the
+   autopilot holds the vehicle) rather than let the encounter go, so that the vehicle is
+   handed back to the mode it was taken from once the way is clear.
 9. INELIGIBLE / NO_FLYABLE_PLAN / THREAT_CONFIRMED / THREAT / FADING / NO_THREAT: a track's
    closest approach falls inside its alert radius within the alert horizon (a threat), for
    ``alert_confirm_s`` (confirmed); a confirmed threat is acted on only when the vehicle is
@@ -108,6 +111,7 @@ class Event(StrEnum):
     REPLAN = "replan"
     NO_BETTER_PLAN = "no_better_plan"
     CLEAR_TO_RESUME = "clear_to_resume"
+    RESUME_BLOCKED = "resume_blocked"
     INELIGIBLE = "ineligible"
     NO_FLYABLE_PLAN = "no_flyable_plan"
     THREAT_CONFIRMED = "threat_confirmed"
@@ -200,6 +204,7 @@ TABLE: dict[tuple[State, Event], tuple[State, Action]] = {
     (_S.SUSPENDED, _E.AUTOPILOT_FAILSAFE): (_S.SUSPENDED, _A.NONE),
     (_S.SUSPENDED, _E.HOLD_OFF): (_S.SUSPENDED, _A.NONE),
     (_S.SUSPENDED, _E.CLEAR_TO_RESUME): (_S.RECOVERING, _A.HAND_BACK),
+    (_S.SUSPENDED, _E.RESUME_BLOCKED): (_S.SUSPENDED, _A.NONE),
     (_S.SUSPENDED, _E.INELIGIBLE): (_S.SUSPENDED, _A.NONE),
     (_S.SUSPENDED, _E.NO_FLYABLE_PLAN): (_S.SUSPENDED, _A.NONE),
     (_S.SUSPENDED, _E.THREAT_CONFIRMED): (_S.AVOIDING, _A.TAKE_OVER),
@@ -494,25 +499,41 @@ def _replan(k: _Tick) -> _Fired | None:
     return _Fired(Event.REPLAN, f"{why}; {how}", k.best, plan=fresh)
 
 
+def _resumable(k: _Tick) -> bool:
+    """Suspended with nothing in the way of a hand-back but the course: no threat on the present
+    course, a mode to restore, the vehicle eligible and still the companion's (or in the mode
+    the autopilot's failsafe or restart put it in)."""
+    st, v = k.st, k.scene.vehicle
+    ours = v.companion_mode or (st.fallback_mode is not None and v.mode == st.fallback_mode)
+    return k.cfg.resume and not k.threats and st.restore_mode is not None and ours and k.eligible
+
+
+def _resume_velocity(k: _Tick) -> NDArray[np.float64]:
+    resume = k.st.resume_velocity_m_s
+    return resume if resume is not None else k.scene.ownship.velocity_m_s
+
+
 def _clear_to_resume(k: _Tick) -> _Fired | None:
-    st, scene, cfg, v = k.st, k.scene, k.cfg, k.scene.vehicle
+    st, scene, cfg = k.st, k.scene, k.cfg
     if not cfg.resume:
         return None
-    resume = st.resume_velocity_m_s
-    if resume is None:
-        resume = scene.ownship.velocity_m_s
     if st.state is State.AVOIDING:
         plan = st.plan
         done = plan is None or plan.reached_s is not None or plan.escape
         if not (done or scene.index(plan.track_id) is None):
             return None
-    else:  # suspended: the threat has passed while the companion was stopped
-        ours = v.companion_mode or (st.fallback_mode is not None and v.mode == st.fallback_mode)
-        if k.threats or st.restore_mode is None or not ours or not k.eligible:
-            return None
-    if conflicts(scene, resume, cfg.separation_margin_m, cfg.alert_horizon_s):
+    elif not _resumable(k):  # suspended: the threat has passed while the companion was stopped
+        return None
+    if conflicts(scene, _resume_velocity(k), cfg.separation_margin_m, cfg.alert_horizon_s):
         return None
     return _Fired(Event.CLEAR_TO_RESUME, "clear of conflict: handing back")
+
+
+def _resume_blocked(k: _Tick) -> _Fired | None:
+    # Runs after _clear_to_resume: resumable here means the course to resume conflicts.
+    if not _resumable(k):
+        return None
+    return _Fired(Event.RESUME_BLOCKED, "suspended: the course to resume still conflicts: waiting")
 
 
 def _threat_text(best: Threat) -> str:
@@ -601,6 +622,12 @@ RULES: tuple[Rule, ...] = (
         frozenset({State.AVOIDING, State.SUSPENDED}),
         frozenset({Event.CLEAR_TO_RESUME}),
         _clear_to_resume,
+    ),
+    Rule(
+        "resume_blocked",
+        frozenset({State.SUSPENDED}),
+        frozenset({Event.RESUME_BLOCKED}),
+        _resume_blocked,
     ),
     Rule(
         "threat_while_avoiding",
