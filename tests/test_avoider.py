@@ -494,6 +494,15 @@ def test_a_restart_explains_the_mode_it_brought_and_nothing_after_it():
     assert d.event is Event.OVERRIDE
 
 
+def test_a_stop_decided_ahead_of_the_data_does_not_hold_off_the_next_fresh_state():
+    # The stop was decided on a tick, the vehicle time extrapolated past what the autopilot
+    # then sent (a simulator paused with its companion, say): the next fresh state plans again.
+    d, s = step(ours(1.5, own_t=0.9), avoiding(), CFG)
+    assert (d.event, d.state) == (Event.STALE, State.SUSPENDED)
+    d, s = step(ours(1.0), s, CFG)
+    assert (d.event, d.action) == (Event.THREAT_CONFIRMED, Action.TAKE_OVER)
+
+
 def test_suspended_with_the_course_back_in_conflict_the_encounter_is_kept_until_it_is_clear():
     s = suspended()
     clear_of_it = (0.0, 8.0, 0.0)  # where the vehicle flies now the intruder passes far off

@@ -727,7 +727,9 @@ def _transition(k: _Tick, fired: _Fired) -> tuple[Decision, AvoiderState]:
             Event.INTERNAL_ERROR: cfg.error_retry_s,
         }.get(fired.event, 0.0)
         changes.update(
-            resume_after_s=t + delay,
+            # No hold-off after a stop on stale data, a failsafe or a restart: the next fresh
+            # state may plan again (even if its time is before a stop decided on extrapolation).
+            resume_after_s=t + delay if delay > 0 else -math.inf,
             suspended_ours=vehicle.companion_mode,
             plan=None,
             last_command_m_s=None,
