@@ -99,6 +99,9 @@ class Sim:
         self.vel = np.array([8.0, 0.0, 0.0])
         self.link = True
         """Whether the autopilot's messages reach the core (and the core's reach it)."""
+        self.stalled = False
+        """The companion's loop is stalled: what arrives waits, nothing is ticked or sent."""
+        self._waiting: list = []
         self.sent: list[tuple[float, object]] = []
         self.notices: list[Notice] = []
         self.decisions: list = []
@@ -113,9 +116,21 @@ class Sim:
         return round((self.t - self.boot0) * 1000)
 
     def send(self, msg, system: int = 1, component: int = mav.MAV_COMP_ID_AUTOPILOT1) -> None:
-        """``msg`` arrives at the core now (if the link is up)."""
-        if self.link:
-            self._take(self.pipe.feed(parsed(msg, system, component), self.t))
+        """``msg`` arrives at the core now (if the link is up; it waits while stalled)."""
+        if not self.link:
+            return
+        if self.stalled:
+            self._waiting.append(parsed(msg, system, component))
+            return
+        self._take(self.pipe.feed(parsed(msg, system, component), self.t))
+
+    def unstall(self) -> None:
+        """The companion's loop runs again: what waited is read at once, then it ticks."""
+        self.stalled = False
+        waiting, self._waiting = self._waiting, []
+        for msg in waiting:
+            self._take(self.pipe.feed(msg, self.t))
+        self._take(self.pipe.tick(self.pipe.clock.now(self.t)))
 
     def heartbeat(self, mode: str | None = None, system: int = 1, flavour: str | None = None):
         self.send(heartbeat_of(flavour or self.flavour, mode or self.mode, self.status), system)
@@ -192,7 +207,8 @@ class Sim:
                 if self.t + 1e-9 >= self._due[stream]:
                     self._due[stream] = self.t + 1.0 / self.rates_hz[stream]
                     self._stream(stream)
-            self._take(self.pipe.tick(self.pipe.clock.now(self.t)))
+            if not self.stalled:
+                self._take(self.pipe.tick(self.pipe.clock.now(self.t)))
 
     def _stream(self, stream: str) -> None:
         if stream == "heartbeat":

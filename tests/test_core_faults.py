@@ -12,14 +12,20 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from companion.core.clock import VehicleClock
 from companion.core.coverage import SetpointCoverage
+from companion.core.session import STATUSTEXT_CHUNK, statustext_chunks
 from tests.corefaults import (
     COMPANION_MODE,
     HOLD_MODE,
     MISSION_MODE,
     Sim,
+    adsb,
     avoiding,
+    head_on,
+    is_set_mode,
     is_setpoint,
+    parsed,
 )
 
 
@@ -49,6 +55,21 @@ def test_a_link_gap_stops_at_once_then_the_late_failsafe_heartbeat_is_the_autopi
     assert "override" not in sim.events()
     assert any("autopilot failsafe to POSCTL" in t for t in sim.texts())
     # Taken again, into OFFBOARD once the setpoints have streamed.
+    sim.run(1.5)
+    assert sim.state == "avoiding" and sim.mode == "OFFBOARD"
+
+
+def test_a_stall_of_the_companions_loop_makes_px4_fail_safe_and_that_is_read_as_such():
+    sim = avoiding("px4")
+    sim.stalled = True  # 1.5 s of vehicle time without a setpoint; the autopilot goes on
+    sim.run(1.05)
+    sim.mode = HOLD_MODE["px4"]  # COM_OF_LOSS_T passed
+    sim.run(0.45)
+    sim.unstall()  # everything that waited is read, and the setpoints flow again...
+    sim.run(0.6)  # ... before the next heartbeat shows the failsafe
+    d = next(d for d in sim.decisions if d.event.value == "autopilot_failsafe")
+    assert d.setpoint_gap_s >= 1.4 and "stale" not in sim.events()
+    assert "override" not in sim.events()
     sim.run(1.5)
     assert sim.state == "avoiding" and sim.mode == "OFFBOARD"
 
@@ -129,6 +150,128 @@ def test_an_autopilot_restarting_without_a_boot_heartbeat_is_a_restart_not_a_pil
     assert "override" not in sim.events() and "autopilot_rebooted" in sim.events()
     sim.run(3.0)
     assert sim.state == "avoiding" and sim.mode == "OFFBOARD"
+
+
+# ----- forged time stamps -------------------------------------------------------------------
+def test_a_forged_attitude_an_hour_ahead_is_dropped_and_counted_and_nothing_goes_stale():
+    sim = avoiding("px4")
+    dropped, t0 = sim.pipe.dropped_stamps, sim.pipe.vehicle_time_s
+    sim.attitude(boot_ms=sim.boot_ms + 3_600_000)
+    sim.run(2.0)
+    assert sim.pipe.dropped_stamps == dropped + 1
+    assert sim.pipe.clock.outliers == 0 and sim.pipe.vehicle_time_s == pytest.approx(t0 + 2.0)
+    assert "stale" not in sim.events() and sim.state == "avoiding"
+
+
+def test_a_forged_position_an_hour_ahead_is_an_outlier_and_the_clock_keeps_its_time():
+    sim = avoiding("px4")
+    t0 = sim.pipe.vehicle_time_s
+    sim.position(boot_ms=sim.boot_ms + 3_600_000)
+    assert sim.notice_names()[-1] == "clock_outlier"
+    assert sim.pipe.vehicle_time_s == t0  # dropped, not the new time
+    sim.run(1.0)
+    assert sim.pipe.vehicle_time_s == pytest.approx(t0 + 1.0)
+    assert sim.pipe.clock.jumps == 0 and "stale" not in sim.events()
+
+
+def test_the_clock_learns_a_simulators_speed_and_ages_a_silent_link_at_it():
+    clock = VehicleClock()
+    assert clock.ratio == 1.0  # until 0.2 wall seconds of positions say otherwise
+    for i in range(60):  # 20 times real time: positions every 5 wall ms
+        clock.observe(i * 0.1, 100.0 + i * 0.005)
+    assert clock.ratio == pytest.approx(20.0, rel=1e-6)
+    assert clock.now(100.0 + 59 * 0.005 + 0.025) == pytest.approx(5.9 + 0.5)
+
+
+# ----- who the autopilot is -----------------------------------------------------------------
+def test_a_heartbeat_from_system_42_before_the_autopilots_is_ignored():
+    sim = head_on("px4")
+    sim.heartbeat("AUTO", system=42, flavour="ardupilot")  # heard first, never the autopilot
+    sim.run(3.0)
+    sim.heartbeat("AUTO", system=42, flavour="ardupilot")
+    sim.heartbeat("AUTO", system=42, flavour="ardupilot")
+    assert sim.pipe.ingest.autopilot_system == 1 and sim.pipe.adapter.flavour == "px4"
+    foreign = [n for n in sim.notices if n.name == "foreign_autopilot"]
+    assert len(foreign) == 1 and foreign[0].fields == {
+        "system": 42,
+        "component": 1,
+        "ignored": True,
+    }
+    assert sim.state == "avoiding" and sim.mode == "OFFBOARD"
+    assert all(m.target_system == 1 for _, m in sim.sent_of(is_set_mode))
+
+
+def test_the_vehicles_own_transponder_is_found_named_and_never_a_threat():
+    sim = head_on("px4")
+    sim.intruders = {}  # only the transponder, riding on the ownship
+    for _ in range(80):
+        sim.run(0.05)
+        sim.send(adsb(0xC0FFEE, sim.pos, sim.vel), component=mav.MAV_COMP_ID_ADSB)
+    own = [n for n in sim.notices if n.name == "own_transponder"]
+    assert len(own) == 1
+    assert own[0].fields == {"track": "C0FFEE", "fix": "set traffic.ownship_icao: 0xC0FFEE"}
+    assert "C0FFEE" not in sim.pipe.world.tracks and sim.state == "clear"
+    assert not sim.sent_of(is_setpoint)
+
+
+# ----- the take-over handshake -------------------------------------------------------------
+def test_px4_setpoints_stream_evenly_before_offboard_is_asked_and_the_request_is_retried():
+    sim = head_on("px4", obey_mode_requests=False)  # PX4 does not enter OFFBOARD
+    sim.run(4.0, dt=0.01)
+    take = next(d for d in sim.decisions if d.action.value == "take_over")
+    setpoints = [t for t, _ in sim.sent_of(is_setpoint)]
+    assert setpoints[0] == pytest.approx(take.t_s)
+    np.testing.assert_allclose(np.diff(setpoints[:40]), 0.05, atol=1e-6)  # 20 Hz, vehicle time
+    requests = [t for t, _ in sim.sent_of(is_set_mode)]
+    assert requests[0] - take.t_s == pytest.approx(0.3, abs=0.011)  # after the prestream
+    np.testing.assert_allclose(np.diff(requests[:3]), 1.0, atol=0.011)  # mode_retry_s
+    # Refused past takeover_timeout_s: stopped, and tried again after takeover_retry_s.
+    assert "takeover_failed" in sim.events()
+
+
+def test_ardupilot_is_asked_for_guided_at_once_and_setpoints_follow():
+    sim = head_on("ardupilot")
+    sim.run(2.0, dt=0.01)
+    take = next(d for d in sim.decisions if d.action.value == "take_over")
+    request_t, request = sim.sent_of(is_set_mode)[0]
+    assert request_t == pytest.approx(take.t_s) and request.param2 == 4  # GUIDED
+    assert sim.mode == "GUIDED"
+
+
+def test_the_hand_back_is_asked_for_and_retried_while_recovery_setpoints_flow():
+    sim = avoiding("px4")
+    sim.obey_mode_requests = False
+    sim.run(40.0)
+    back = next(d for d in sim.decisions if d.action.value == "hand_back")
+    requests = [t for t, m in sim.sent_of(is_set_mode) if t >= back.t_s]
+    assert requests[0] == pytest.approx(back.t_s)
+    np.testing.assert_allclose(np.diff(requests[:4]), 1.0, atol=0.051)
+    during = [t for t, _ in sim.sent_of(is_setpoint) if back.t_s <= t <= requests[3]]
+    assert len(during) >= 55  # PX4 must not fail safe meanwhile
+
+
+# ----- what is said --------------------------------------------------------------------------
+def test_a_long_statustext_is_chunked_and_its_end_is_marked():
+    text = "angleshift: " + "x" * 88  # 100 characters
+    chunks = statustext_chunks(mav.MAV_SEVERITY_WARNING, text, 7)
+    assert [len(c.text) for c in chunks] == [50, 50, 0]  # an empty chunk ends a full one
+    assert {c.id for c in chunks} == {7} and [c.chunk_seq for c in chunks] == [0, 1, 2]
+    back = [parsed(c, 1, 191) for c in chunks]
+    assert "".join(m.text for m in back) == text
+    short = statustext_chunks(mav.MAV_SEVERITY_INFO, "angleshift: ok", 8)
+    assert len(short) == 1 and short[0].id == 0
+    odd = statustext_chunks(mav.MAV_SEVERITY_INFO, "y" * (2 * STATUSTEXT_CHUNK + 3), 9)
+    assert [len(c.text) for c in odd] == [50, 50, 3]
+
+
+def test_every_stop_is_said_once_and_the_stop_texts_name_the_cause():
+    sim = avoiding("px4")
+    sim.link = False
+    sim.run(0.8)
+    sim.link = True
+    sim.run(0.5)
+    stops_said = [t for t in sim.texts() if "stopped:" in t]
+    assert stops_said == ["angleshift: stopped: position 0.5 s old: will resume"]
 
 
 # ----- the coverage measure ----------------------------------------------------------------
