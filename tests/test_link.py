@@ -388,6 +388,30 @@ async def test_unsigned_frames_are_refused_and_counted_radio_status_excepted(sig
         peer.close()
 
 
+async def test_refusals_are_counted_by_why_and_said_once_each(signed_link, caplog):
+    link, got = signed_link
+    peer = udp_socket()
+    try:
+        async with running(link):
+            codec = codec_for(1, key=KEY)
+            base = link.signing_clock.current()
+            genuine = heartbeat(codec, custom_mode=1, ts=base + 1)
+            peer.sendto(genuine, address(link))
+            for _ in range(3):
+                peer.sendto(heartbeat(codec_for(1)), address(link))  # unsigned
+                peer.sendto(heartbeat(codec_for(1, key=WRONG_KEY), ts=base + 10**9), address(link))
+                peer.sendto(genuine, address(link))  # replayed
+            peer.sendto(heartbeat(codec, custom_mode=2, ts=base + 2), address(link))
+            await until(lambda: len(got) == 2, "the genuine frames")
+            assert link.refused == {"unsigned": 3, "wrong_key": 3, "replayed": 3}
+            assert link.rejected_unsigned == 9
+    finally:
+        peer.close()
+    said = [r.getMessage() for r in caplog.records if "signing_refused" in r.getMessage()]
+    assert len(said) == 3  # one line per why, however many frames
+    assert any("why=wrong_key msg=HEARTBEAT count=1" in line for line in said)
+
+
 async def test_what_we_sign_carries_mavlink_time_increasing_and_a_sequence(tmp_path):
     peer = udp_socket()
     link = Link(f"udpout:127.0.0.1:{peer.getsockname()[1]}", 1, 191, None)

@@ -14,6 +14,7 @@ import asyncio
 import contextlib
 import logging
 import socket
+import time
 from collections import OrderedDict
 from collections.abc import Callable
 from pathlib import Path
@@ -35,6 +36,8 @@ MAX_PEERS = 256
 """(system, component) source addresses remembered on a udpin link; beyond, the one heard
 longest ago is forgotten (never the autopilot locked onto, which comes back with its next
 message anyway)."""
+REFUSAL_SAY_EVERY_S = 10.0
+"""A kind of signing refusal is logged at most this often (and counted always)."""
 INVALID_SIGNATURE = "Invalid signature"
 """pymavlink's reason for a frame refused by the signing check (counted in
 ``rejected_unsigned``, not in ``bad_frames``)."""
@@ -106,6 +109,10 @@ class Link:
         self.received = 0
         self.rejected_unsigned = 0
         """With require_signed: frames refused as unsigned, wrongly signed or replayed."""
+        self.refused: dict[str, int] = {}
+        """``rejected_unsigned`` by why: unsigned, wrong_key, replayed, stale_stream."""
+        self._refusal_said: dict[str, float] = {}
+        self._seen_refusals = (0, 0, 0)
         self.foreign_datagrams = 0
         """udpout: datagrams from an address other than the peer's, dropped unread."""
         self.unrouted = 0
@@ -150,7 +157,34 @@ class Link:
         if not self._require_signed or msg_id == mav.MAVLINK_MSG_ID_RADIO_STATUS:
             return True
         self.rejected_unsigned += 1
+        self._say_refusal(msg_id)
         return False
+
+    def _say_refusal(self, msg_id: int) -> None:
+        """Count a refused frame by why (the parser's counters tell a signed frame's fault)
+        and log it, at most once per REFUSAL_SAY_EVERY_S per why: someone may be attacking."""
+        p = self.parser
+        now = (p.bad_signatures, p.replays, p.stale_new_streams)
+        moved = [new > old for new, old in zip(now, self._seen_refusals, strict=True)]
+        self._seen_refusals = now
+        why = next(
+            (w for w, m in zip(("wrong_key", "replayed", "stale_stream"), moved, strict=True) if m),
+            "unsigned",
+        )
+        self.refused[why] = self.refused.get(why, 0) + 1
+        t = time.monotonic()
+        if t - self._refusal_said.get(why, -REFUSAL_SAY_EVERY_S) < REFUSAL_SAY_EVERY_S:
+            return
+        self._refusal_said[why] = t
+        name = mav.mavlink_map[msg_id].msgname if msg_id in mav.mavlink_map else str(msg_id)
+        log.warning(
+            "event=signing_refused url=%s why=%s msg=%s count=%d total=%d",
+            self.url,
+            why,
+            name,
+            self.refused[why],
+            self.rejected_unsigned,
+        )
 
     # ----- peers ----------------------------------------------------------------------------
     def lock_to(self, system_id: int, component_id: int) -> None:
