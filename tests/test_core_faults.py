@@ -59,6 +59,24 @@ def test_a_link_gap_stops_at_once_then_the_late_failsafe_heartbeat_is_the_autopi
     assert sim.state == "avoiding" and sim.mode == "OFFBOARD"
 
 
+def test_a_failsafe_seen_while_already_stopped_is_said_and_logged():
+    sim = avoiding("px4")
+    sim.link = False
+    sim.run(1.2)
+    sim.mode = HOLD_MODE["px4"]
+    sim.link = True
+    sim.heartbeat()  # the failsafe's mode comes before any fresh position
+    sim.run(0.2)
+    d = next(d for d in sim.decisions if d.event.value == "autopilot_failsafe")
+    assert d.state.value == "suspended" and d.action.value == "none" and d.transition
+    texts = sim.texts()
+    i = texts.index("angleshift: stopped: position 0.5 s old: will resume")
+    assert texts[i + 1] == (
+        f"angleshift: stopped: autopilot failsafe to POSCTL ({d.setpoint_gap_s:.1f} s gap): "
+        "will resume"
+    )
+
+
 def test_a_stall_of_the_companions_loop_makes_px4_fail_safe_and_that_is_read_as_such():
     sim = avoiding("px4")
     sim.stalled = True  # 1.5 s of vehicle time without a setpoint; the autopilot goes on

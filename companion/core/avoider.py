@@ -132,6 +132,10 @@ class Action(StrEnum):
     RELINQUISH = "relinquish"  # the service stops: stop commanding, restore the mode if ours
 
 
+MODE_TAKEN = frozenset({Event.OVERRIDE, Event.AUTOPILOT_REBOOTED, Event.AUTOPILOT_FAILSAFE})
+"""The events that say who took the companion's mode away."""
+
+
 class Cause(StrEnum):
     """Why the data was judged stale."""
 
@@ -290,8 +294,13 @@ class Decision:
 
     @property
     def transition(self) -> bool:
-        """Whether this tick changed the state or did more than keep commanding."""
-        return self.state is not self.previous or self.action not in (Action.NONE, Action.COMMAND)
+        """Whether this tick changed the state, did more than keep commanding, or found who
+        took the vehicle's mode (suspended, the state stays and the fallback mode is noted)."""
+        return (
+            self.state is not self.previous
+            or self.action not in (Action.NONE, Action.COMMAND)
+            or self.event in MODE_TAKEN
+        )
 
     @property
     def threat_id(self) -> str | None:

@@ -167,6 +167,9 @@ class Session:
         elif a is Action.STOP:
             self._stop()
             out += self._status(t, "stop", mav.MAV_SEVERITY_CRITICAL, stop_text(d), force=True)
+        elif d.event in (Event.AUTOPILOT_FAILSAFE, Event.AUTOPILOT_REBOOTED):
+            # Seen while already stopped: say why the vehicle is now in the autopilot's mode.
+            out += self._status(t, "stop", mav.MAV_SEVERITY_WARNING, stop_text(d), force=True)
         elif a is Action.RELEASE:
             if d.event is Event.HANDED_BACK:
                 out += self._status(
