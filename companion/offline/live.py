@@ -218,10 +218,12 @@ class Flight:
         new.traffic = old.traffic
         new.t_s = new.boot_t0_s = old.t_s
         new.reached = old.reached
-        await old.stop()
         new.on_step = self.on_step
-        await new.start()
+        # The flight waits on the new mock from now on: a wait begun on the old one while it
+        # stops would never end.
         self.mock = new
+        await old.stop()
+        await new.start()
         self.restarts += 1
         return new
 
