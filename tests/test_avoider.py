@@ -272,9 +272,14 @@ def _rows():
             CFG,
         ),
         (State.SUSPENDED, Event.CLEAR_TO_RESUME): lambda mp: (suspended(), ours(0.5, ()), CFG),
-        (State.SUSPENDED, Event.RESUME_BLOCKED): lambda mp: (
+        (State.SUSPENDED, Event.RESUME_PLAN): lambda mp: (
             suspended(),
             ours(0.5, own_v=(0.0, 8.0, 0.0)),  # flying clear of it, the course back is not
+            CFG,
+        ),
+        (State.SUSPENDED, Event.RESUME_BLOCKED): lambda mp: (
+            suspended(plan=None),
+            ours(0.5, own_v=(0.0, 8.0, 0.0)),
             CFG,
         ),
         (State.SUSPENDED, Event.FADING): lambda mp: (
@@ -503,9 +508,19 @@ def test_a_stop_decided_ahead_of_the_data_does_not_hold_off_the_next_fresh_state
     assert (d.event, d.action) == (Event.THREAT_CONFIRMED, Action.TAKE_OVER)
 
 
-def test_suspended_with_the_course_back_in_conflict_the_encounter_is_kept_until_it_is_clear():
+def test_suspended_with_the_course_back_in_conflict_the_manoeuvre_is_taken_up_again():
     s = suspended()
+    assert s.plan is not None  # kept through the stop
     clear_of_it = (0.0, 8.0, 0.0)  # where the vehicle flies now the intruder passes far off
+    d, s = step(ours(0.5, own_v=clear_of_it), s, CFG)
+    assert (d.event, d.state, d.action) == (Event.RESUME_PLAN, State.AVOIDING, Action.TAKE_OVER)
+    assert d.plan.track_id == "X" and d.velocity_cmd_m_s is not None
+    assert s.restore_mode == "MISSION"
+
+
+def test_suspended_with_no_manoeuvre_to_take_up_the_encounter_is_kept_until_it_is_clear():
+    s = suspended(plan=None)
+    clear_of_it = (0.0, 8.0, 0.0)
     d, s = step(ours(0.5, own_v=clear_of_it), s, CFG)
     assert (d.event, d.state) == (Event.RESUME_BLOCKED, State.SUSPENDED)
     assert s.restore_mode == "MISSION"  # not released: the hand-back is still to come
@@ -515,6 +530,13 @@ def test_suspended_with_the_course_back_in_conflict_the_encounter_is_kept_until_
         Action.HAND_BACK,
         "MISSION",
     )
+
+
+def test_a_refused_take_over_or_an_internal_error_drops_the_plan():
+    d, s = step(scene(3.5), avoiding(seen=False), CFG)
+    assert d.event is Event.TAKEOVER_FAILED and s.plan is None
+    d, s = inject(Event.INTERNAL_ERROR, ours(1.0), avoiding(), CFG, "boom")
+    assert s.state is State.SUSPENDED and s.plan is None
 
 
 def test_a_refused_take_over_is_tried_again_after_the_retry_delay():

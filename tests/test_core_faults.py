@@ -116,8 +116,9 @@ def test_ardupilot_leaving_guided_after_a_gap_is_a_pilot():
     assert sim.state == "yielded"
 
 
-def test_after_a_stop_the_vehicle_waits_in_the_failsafe_mode_then_goes_back_to_its_mission():
-    # A crossing intruder: it passes far from where the vehicle holds, across its course.
+def test_after_a_failsafe_the_interrupted_manoeuvre_is_taken_up_then_the_mission_resumed():
+    # A crossing intruder: it passes far from where the vehicle now flies (or holds), across
+    # the course back to the mission.
     sim = Sim("px4", {0xA00002: (np.array([200.0, -200.0, -30.0]), np.array([0.0, 8.0, 0.0]))})
     sim.run(3.0)
     assert sim.state == "avoiding" and sim.mode == "OFFBOARD"
@@ -127,10 +128,12 @@ def test_after_a_stop_the_vehicle_waits_in_the_failsafe_mode_then_goes_back_to_i
     sim.link = True
     sim.heartbeat()
     sim.run(0.5)
-    # Nothing threatens the vehicle where it holds, but the course back does: the companion
-    # waits rather than forget the encounter, and hands back to the mission once it is clear.
-    assert sim.state == "suspended" and sim.events()[-1] in ("autopilot_failsafe", "stale")
-    assert [d.event.value for d in sim.decisions[-3:]] == ["resume_blocked"] * 3
+    # Nothing threatens the present course, but the course back does: the encounter is not
+    # over, and the manoeuvre the stop interrupted is taken up at once.
+    assert sim.events()[-3:] == ["stale", "autopilot_failsafe", "resume_plan"]
+    assert any(t.startswith("angleshift: resuming A00002") for t in sim.texts())
+    sim.run(1.0)
+    assert sim.state == "avoiding" and sim.mode == "OFFBOARD"
     sim.run(40.0)
     assert "handed_back" in sim.events() and sim.mode == MISSION_MODE["px4"]
 

@@ -30,12 +30,14 @@ The rules, in order:
 7. REPLAN / NO_BETTER_PLAN: while avoiding, the binding intruder's velocity changed by more
    than ``replan_velocity_tolerance_m_s``, or a new threat conflicts with the manoeuvre; at
    most every ``replan_min_interval_s``.
-8. CLEAR_TO_RESUME / RESUME_BLOCKED: avoiding with the aim point reached (or escaping, or the
-   track gone), or suspended with no threat on the present course and the vehicle still the
-   companion's (or in the mode the autopilot's failsafe or restart put it in), and the course
-   to resume conflicts with no track. Suspended, when that course still conflicts: wait (the
-   autopilot holds the vehicle) rather than let the encounter go, so that the vehicle is
-   handed back to the mode it was taken from once the way is clear.
+8. CLEAR_TO_RESUME / RESUME_PLAN / RESUME_BLOCKED: avoiding with the aim point reached (or
+   escaping, or the track gone), or suspended with no threat on the present course and the
+   vehicle still the companion's (or in the mode the autopilot's failsafe or restart put it
+   in), and the course to resume conflicts with no track. Suspended, when that course still
+   conflicts, the encounter is not over: the manoeuvre the stop interrupted is taken up again
+   (its plan is kept through a stop on stale data, a failsafe or a restart), or, with none to
+   take up, the companion waits while the autopilot holds the vehicle, and hands it back to
+   the mode it was taken from once the way is clear.
 9. INELIGIBLE / NO_FLYABLE_PLAN / THREAT_CONFIRMED / THREAT / FADING / NO_THREAT: a track's
    closest approach falls inside its alert radius within the alert horizon (a threat), for
    ``alert_confirm_s`` (confirmed); a confirmed threat is acted on only when the vehicle is
@@ -111,6 +113,7 @@ class Event(StrEnum):
     REPLAN = "replan"
     NO_BETTER_PLAN = "no_better_plan"
     CLEAR_TO_RESUME = "clear_to_resume"
+    RESUME_PLAN = "resume_plan"
     RESUME_BLOCKED = "resume_blocked"
     INELIGIBLE = "ineligible"
     NO_FLYABLE_PLAN = "no_flyable_plan"
@@ -208,6 +211,7 @@ TABLE: dict[tuple[State, Event], tuple[State, Action]] = {
     (_S.SUSPENDED, _E.AUTOPILOT_FAILSAFE): (_S.SUSPENDED, _A.NONE),
     (_S.SUSPENDED, _E.HOLD_OFF): (_S.SUSPENDED, _A.NONE),
     (_S.SUSPENDED, _E.CLEAR_TO_RESUME): (_S.RECOVERING, _A.HAND_BACK),
+    (_S.SUSPENDED, _E.RESUME_PLAN): (_S.AVOIDING, _A.TAKE_OVER),
     (_S.SUSPENDED, _E.RESUME_BLOCKED): (_S.SUSPENDED, _A.NONE),
     (_S.SUSPENDED, _E.INELIGIBLE): (_S.SUSPENDED, _A.NONE),
     (_S.SUSPENDED, _E.NO_FLYABLE_PLAN): (_S.SUSPENDED, _A.NONE),
@@ -240,6 +244,7 @@ class AvoiderState:
     release_since_s: float | None = None
     threat_ids: tuple[str, ...] = ()
     plan: Plan | None = None
+    """The manoeuvre flown (kept through a stop on stale data, a failsafe or a restart)."""
     restore_mode: str | None = None
     """The mode the vehicle was taken from: the hand-back restores it (kept across stops)."""
     resume_velocity_m_s: NDArray[np.float64] | None = None
@@ -539,9 +544,14 @@ def _clear_to_resume(k: _Tick) -> _Fired | None:
 
 
 def _resume_blocked(k: _Tick) -> _Fired | None:
-    # Runs after _clear_to_resume: resumable here means the course to resume conflicts.
+    """Suspended, nothing on the present course, the course back in conflict (this runs after
+    _clear_to_resume): take up the interrupted manoeuvre, or wait if there is none."""
     if not _resumable(k):
         return None
+    plan = k.st.plan
+    if plan is not None and k.scene.index(plan.track_id) is not None:
+        why = f"the course back still conflicts: taking up the manoeuvre against {plan.track_id}"
+        return _Fired(Event.RESUME_PLAN, why, plan=plan)
     return _Fired(Event.RESUME_BLOCKED, "suspended: the course to resume still conflicts: waiting")
 
 
@@ -635,7 +645,7 @@ RULES: tuple[Rule, ...] = (
     Rule(
         "resume_blocked",
         frozenset({State.SUSPENDED}),
-        frozenset({Event.RESUME_BLOCKED}),
+        frozenset({Event.RESUME_PLAN, Event.RESUME_BLOCKED}),
         _resume_blocked,
     ),
     Rule(
@@ -740,9 +750,12 @@ def _transition(k: _Tick, fired: _Fired) -> tuple[Decision, AvoiderState]:
             # state may plan again (even if its time is before a stop decided on extrapolation).
             resume_after_s=t + delay if delay > 0 else -math.inf,
             suspended_ours=vehicle.companion_mode,
-            plan=None,
             last_command_m_s=None,
         )
+        if delay > 0:
+            # Planned afresh after a refused take-over or an internal error (the plan may be
+            # the fault); after any other stop the manoeuvre may be taken up again.
+            changes["plan"] = None
     if fired.event in (Event.AUTOPILOT_FAILSAFE, Event.AUTOPILOT_REBOOTED):
         changes.update(fallback_mode=vehicle.mode, suspended_ours=True)
     if nxt is State.YIELDED and st.state is not State.YIELDED:
