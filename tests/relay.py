@@ -211,6 +211,8 @@ class Relay:
         self.forwarded = {TO_DAEMON: 0, TO_MOCK: 0}
         """Datagrams sent on, per direction (injections included)."""
         self.injected = 0
+        self.flooded = 0
+        """Frames sent by ``flood``."""
         self.captured: dict[str, list[Frame]] = {}
         self._captures: list[tuple[frozenset[str], frozenset[str] | None, list[Frame]]] = []
         self._down: _Side | None = None
@@ -384,14 +386,18 @@ class Relay:
         self,
         frames: list[bytes],
         per_wall_s: float,
-        per_datagram: int = 1,
+        per_datagram: int = 20,
+        burst_s: float = 0.1,
         to: str = TO_DAEMON,
         between_s: Window | None = None,
         clock: str = "vehicle",
     ) -> asyncio.Task:
-        """Send ``frames`` round and round, ``per_wall_s`` frames a wall second in datagrams of
-        ``per_datagram`` frames, while the window lasts (or until the relay closes)."""
-        return self._task(self._flood(frames, per_wall_s, per_datagram, to, between_s, clock))
+        """Send ``frames`` round and round, ``per_wall_s`` frames a wall second: a burst every
+        ``burst_s`` wall seconds, in datagrams of ``per_datagram`` frames (as a router batches
+        them), while the window lasts (or until the relay closes)."""
+        return self._task(
+            self._flood(frames, per_wall_s, per_datagram, burst_s, to, between_s, clock)
+        )
 
     def every(
         self, period_s: float, action: Callable[[], object], clock: str = "vehicle"
@@ -405,23 +411,18 @@ class Relay:
         task.add_done_callback(self._tasks.discard)
         return task
 
-    async def _flood(self, frames, per_wall_s, per_datagram, to, between_s, clock) -> None:
+    async def _flood(self, frames, per_wall_s, per_datagram, burst_s, to, between_s, clock) -> None:
         pool = itertools.cycle(frames)
-        period = per_datagram / per_wall_s
-        due = time.monotonic()
+        per_burst = max(round(per_wall_s * burst_s / per_datagram), 1)
         while True:
             t = self.now(clock)
             if between_s is not None and t >= between_s[1]:
                 return
             if between_s is None or t >= between_s[0]:
-                now = time.monotonic()
-                while due <= now:
+                for _ in range(per_burst):
                     self.send_raw(b"".join(next(pool) for _ in range(per_datagram)), to)
-                    due += period
-                due = max(due, now - 0.05)  # after a stall, catch up at most 50 ms of it
-            else:
-                due = time.monotonic()
-            await asyncio.sleep(0.002)
+                self.flooded += per_burst * per_datagram
+            await asyncio.sleep(burst_s)
 
     async def _every(self, period_s: float, action, clock: str) -> None:
         due = self.now(clock)
