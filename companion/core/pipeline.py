@@ -9,7 +9,8 @@ the same order give the same decisions, live or replayed.
 
 Under overload ``order_batch`` puts the autopilot's own messages before the traffic and sheds
 traffic beyond a budget (older reports of the same track first, then the farthest and the
-opening tracks), so that the ownship state never goes stale behind an ADS-B flood.
+opening tracks), so that the ownship state never goes stale behind an ADS-B flood. (The daemon
+also bounds the time a read spends on traffic, which the core, reading no clock, cannot.)
 """
 
 from __future__ import annotations
@@ -129,7 +130,7 @@ class Pipeline:
             return list(msgs), 0
         own, latest = [], {}
         for m in msgs:
-            if self._is_traffic(m):
+            if self.is_traffic(m):
                 latest[self._traffic_key(m)] = m
             else:
                 own.append(m)
@@ -137,7 +138,8 @@ class Pipeline:
         kept = traffic[:budget]
         return own + kept, len(msgs) - len(own) - len(kept)
 
-    def _is_traffic(self, m) -> bool:
+    def is_traffic(self, m) -> bool:
+        """Whether ``m`` reports another aircraft (what is shed under overload)."""
         name = m.get_type()
         if name in TRAFFIC:
             return True
@@ -153,9 +155,19 @@ class Pipeline:
             return ("adsb", m.ICAO_address)
         return ("mav", m.get_srcSystem())
 
-    def _traffic_priority(self, m) -> tuple:
+    def is_threat_report(self, m) -> bool:
+        """Whether traffic message ``m`` reports a track the avoider holds as a threat (never
+        shed)."""
+        return self._traffic_id(m) in self.state.threat_ids or (
+            self.state.plan is not None and self._traffic_id(m) == self.state.plan.track_id
+        )
+
+    def _traffic_id(self, m) -> str:
         key = self._traffic_key(m)
-        tid = f"{key[1]:06X}" if key[0] == "adsb" else f"MAV{key[1]}"
+        return f"{key[1]:06X}" if key[0] == "adsb" else f"MAV{key[1]}"
+
+    def _traffic_priority(self, m) -> tuple:
+        tid = self._traffic_id(m)
         if tid in self.state.threat_ids:
             return (0, 0.0)
         entry = self.world.tracks.get(tid)

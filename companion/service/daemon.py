@@ -32,6 +32,10 @@ log = logging.getLogger("angleshift.daemon")
 
 SHED_SAY_EVERY_S = 10.0
 """Traffic shed under overload is said at most this often (and counted always)."""
+TRAFFIC_SHARE = 0.5
+"""A read spends at most this share of a setpoint period (of wall time) on traffic; the rest
+of its traffic is shed, a threat's reports excepted. The count budget of the core bounds the
+messages; this bounds the time, which grows with them when the CPU is short."""
 
 ESSENTIAL_TASKS = ("link", "ticker", "heartbeat")
 """The tasks the service is dead without (the watchdog stops when one ends)."""
@@ -146,19 +150,17 @@ class Daemon:
     def _feed(self, msgs: list) -> None:
         began = time.monotonic()
         ordered, shed = self.pipeline.order_batch(msgs)
-        if shed:
-            self.pipeline.shed += shed
-            if began - self._shed_said_at >= SHED_SAY_EVERY_S:
-                self._shed_said_at = began
-                log_event(
-                    log,
-                    "traffic_shed",
-                    logging.WARNING,
-                    count=shed,
-                    total=self.pipeline.shed,
-                    why="overloaded: traffic beyond the budget dropped, the ownship kept",
-                )
+        traffic_until = began + self.clock.wall_seconds(
+            TRAFFIC_SHARE / self.config.connection.setpoint_rate_hz
+        )
         for msg in ordered:
+            if (
+                self.pipeline.is_traffic(msg)
+                and time.monotonic() > traffic_until
+                and not self.pipeline.is_threat_report(msg)
+            ):
+                shed += 1
+                continue
             if self.recorder is not None:
                 self.recorder.write(msg.get_msgbuf())  # in the order handled: replays the same
             had_autopilot = self.adapter is not None
@@ -180,10 +182,25 @@ class Daemon:
             self._handle(out, on_message=True)
             if found:
                 self.ready.set()
+        if shed:
+            self._shed(shed, began)
         if self.clock.t_s is not None:
             # What has come due by now goes out with what the messages caused.
             self._tick(self.vehicle_now(began))
         self._busy_s += time.monotonic() - began
+
+    def _shed(self, count: int, wall_s: float) -> None:
+        self.pipeline.shed += count
+        if wall_s - self._shed_said_at >= SHED_SAY_EVERY_S:
+            self._shed_said_at = wall_s
+            log_event(
+                log,
+                "traffic_shed",
+                logging.WARNING,
+                count=count,
+                total=self.pipeline.shed,
+                why="overloaded: traffic beyond the budget dropped, the ownship kept",
+            )
 
     def _tick(self, t_s: float) -> None:
         try:

@@ -1,5 +1,6 @@
-"""The daemon's view of the vehicle clock: the vehicle/wall ratio learnt from when positions
-arrived however busy the daemon is, and its own work never taken for a silent link."""
+"""The daemon's loop without sockets, on a fake monotonic clock: the vehicle/wall ratio learnt
+from when positions arrived however busy the daemon is, its own work never taken for a silent
+link, and the time a read may spend on traffic bounded."""
 
 from __future__ import annotations
 
@@ -23,6 +24,14 @@ def heartbeat():
         mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, base, 4 << 16 | 4 << 24, 4, 3
     )
     return parsed(msg, 1, mav.MAV_COMP_ID_AUTOPILOT1)
+
+
+def adsb(icao: int, north_m: float):
+    lat = 473977420 + round(north_m / 111_195.0 * 1e7)
+    msg = mav.MAVLink_adsb_vehicle_message(
+        icao, lat, 85455940, 0, 518000, 18000, 800, 0, b"T", 1, 1, 0x1F, 1200
+    )
+    return parsed(msg, 1, mav.MAV_COMP_ID_ADSB)
 
 
 def position(t_s: float):
@@ -62,3 +71,19 @@ def test_the_ratio_is_the_vehicles_however_busy_the_daemon_and_its_work_is_not_s
     assert d.vehicle_now() == pytest.approx(last, abs=0.05)  # our own work was not silence
     wall["now"] += 0.025  # then 25 wall ms of a silent link: half a vehicle second
     assert d.vehicle_now() == pytest.approx(last + 0.5, abs=0.05)
+
+
+def test_a_read_spends_half_a_setpoint_period_on_traffic_and_never_sheds_a_threat(busy_daemon):
+    d, _ = busy_daemon
+    d._feed([heartbeat()])
+    d._feed([position(0.0)])
+    d._feed([adsb(0xA00001, 300)])  # head-on, 300 m ahead: a threat from now on
+    assert d.state.threat_ids == ("A00001",)
+    # The ownship, then 150 far tracks (2 ms each, under load) and the threat's report last.
+    batch = [position(0.1), *(adsb(0x100000 + i, 5000.0) for i in range(150)), adsb(0xA00001, 300)]
+    d._feed(batch)
+    # 1 vehicle s a wall second: half of the 50 ms setpoint period is 25 ms, a dozen reports.
+    handled = len(d.world.tracks) - 1
+    assert 10 <= handled <= 16 and d.world.tracks["A00001"].reports == 2
+    assert d.pipeline.shed == 150 - handled
+    assert d.clock.t_s == pytest.approx(0.1)  # the ownship went first
