@@ -222,6 +222,21 @@ def test_a_heartbeat_from_system_42_before_the_autopilots_is_ignored():
     assert all(m.target_system == 1 for _, m in sim.sent_of(is_set_mode))
 
 
+def test_only_the_autopilots_own_parameters_set_its_failsafe():
+    sim = head_on("px4")
+    sim.run(0.5)
+
+    def param(value: float):
+        return mav.MAVLink_param_value_message(
+            b"COM_OF_LOSS_T", value, mav.MAV_PARAM_TYPE_REAL32, 1, 0
+        )
+
+    sim.send(param(30.0), system=42)  # anyone on the link can say so
+    assert sim.pipe.adapter.failsafe_gap_s == 1.0  # PX4's default, still
+    sim.send(param(0.5))
+    assert sim.pipe.adapter.failsafe_gap_s == 0.5
+
+
 def test_the_vehicles_own_transponder_is_found_named_and_never_a_threat():
     sim = head_on("px4")
     sim.intruders = {}  # only the transponder, riding on the ownship

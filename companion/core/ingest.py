@@ -196,7 +196,8 @@ class Ingest:
             self.reject(msg.get_type(), "*", None, f"could not be read: {exc}")
             return []
 
-    def _from_autopilot(self, msg) -> bool:
+    def from_autopilot(self, msg) -> bool:
+        """Whether ``msg`` comes from the autopilot locked onto (system and component)."""
         return (
             self.autopilot_system is not None
             and msg.get_srcSystem() == self.autopilot_system
@@ -225,13 +226,13 @@ class Ingest:
                 if len(self._positions) < MAX_CANDIDATES:
                     self._positions.add(key)
                 return []
-            if self._from_autopilot(msg):
+            if self.from_autopilot(msg):
                 return self._ownship(msg)
             if msg.get_srcSystem() != self.autopilot_system:
                 ev = self._other_system(msg)
                 return [ev] if ev else []
             return []
-        if not self._from_autopilot(msg):
+        if not self.from_autopilot(msg):
             return []
         if name == "ATTITUDE":
             vals = (msg.roll, msg.pitch, msg.yaw)

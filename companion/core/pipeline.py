@@ -251,7 +251,10 @@ class Pipeline:
             # the next position report.
             if new_track and ev.id in self.world.tracks and self.world.ownship is not None:
                 decide = True
-        if self._is_mode_refusal(msg):
+        # Only the autopilot's own acknowledgements and parameters count: anyone on the link
+        # can send a PARAM_VALUE named COM_OF_LOSS_T.
+        ours = self.ingest.from_autopilot(msg)
+        if ours and self._is_mode_refusal(msg):
             out.notices.append(
                 Notice(
                     "mode_refused",
@@ -259,7 +262,7 @@ class Pipeline:
                     {"mode": self.session.pending_mode, "result": msg.result},
                 )
             )
-        if msg.get_type() == "PARAM_VALUE" and self.adapter is not None:
+        if ours and msg.get_type() == "PARAM_VALUE" and self.adapter is not None:
             self._param(msg)
         if decide and not self.stopped:
             out.extend(self.decide(self.clock.now()))
