@@ -179,6 +179,11 @@ def _rows():
             ours(0.3, mode="POSCTL", companion_mode=False, failsafe_gap_s=1.0),
             CFG,
         ),
+        (State.AVOIDING, Event.AUTOPILOT_REBOOTED): lambda mp: (
+            avoiding(),
+            ours(0.3, mode="POSCTL", companion_mode=False, companion_mode_s=0.1, rebooted_s=0.25),
+            CFG,
+        ),
         (State.AVOIDING, Event.AUTOPILOT_FAILSAFE): lambda mp: (
             avoiding(),
             ours(0.3, mode="POSCTL", companion_mode=False, failsafe_gap_s=1.0, setpoint_gap_s=1.2),
@@ -226,6 +231,11 @@ def _rows():
             ours(0.3, mode="POSCTL", companion_mode=False, failsafe_gap_s=1.0),
             CFG,
         ),
+        (State.RECOVERING, Event.AUTOPILOT_REBOOTED): lambda mp: (
+            recovering(),
+            ours(0.3, mode="LOITER", companion_mode=False, companion_mode_s=0.2, rebooted_s=0.3),
+            CFG,
+        ),
         (State.RECOVERING, Event.AUTOPILOT_FAILSAFE): lambda mp: (
             recovering(),
             ours(0.3, mode="POSCTL", companion_mode=False, failsafe_gap_s=1.0, setpoint_gap_s=2.0),
@@ -259,6 +269,11 @@ def _rows():
             scene(0.5, mode="ALTCTL", failsafe_gap_s=1.0, setpoint_gap_s=0.4),
             CFG,
         ),
+        (State.SUSPENDED, Event.AUTOPILOT_REBOOTED): lambda mp: (
+            suspended(),
+            scene(0.5, mode="POSCTL", companion_mode_s=0.1, rebooted_s=0.45),
+            CFG,
+        ),
         (State.SUSPENDED, Event.AUTOPILOT_FAILSAFE): lambda mp: (
             suspended(),
             scene(1.5, mode="POSCTL", failsafe_gap_s=1.0, setpoint_gap_s=1.3),
@@ -270,6 +285,16 @@ def _rows():
             CFG,
         ),
         (State.SUSPENDED, Event.CLEAR_TO_RESUME): lambda mp: (suspended(), ours(0.5, ()), CFG),
+        (State.SUSPENDED, Event.RESUME_PLAN): lambda mp: (
+            suspended(),
+            ours(0.5, own_v=(0.0, 8.0, 0.0)),  # flying clear of it, the course back is not
+            CFG,
+        ),
+        (State.SUSPENDED, Event.RESUME_BLOCKED): lambda mp: (
+            suspended(plan=None),
+            ours(0.5, own_v=(0.0, 8.0, 0.0)),
+            CFG,
+        ),
         (State.SUSPENDED, Event.FADING): lambda mp: (
             suspended(release_since_s=0.4, suspended_ours=False),
             scene(0.5, (), mode="MISSION"),
@@ -460,6 +485,71 @@ def test_a_pilot_changing_mode_while_suspended_after_a_failsafe_is_a_pilot():
     assert d.event is Event.STALE  # stale first...
     d, s = step(scene(0.7, (), mode="ALTCTL", setpoint_gap_s=9.0, failsafe_gap_s=1.0), s, CFG)
     assert (d.event, d.state) == (Event.OVERRIDE, State.YIELDED)  # ... then the pilot's choice
+
+
+def test_a_restart_explains_the_mode_it_brought_and_nothing_after_it():
+    # Rebooted after the last heartbeat that showed OFFBOARD: the autopilot's doing.
+    d, s = step(
+        ours(0.5, mode="POSCTL", companion_mode=False, companion_mode_s=0.3, rebooted_s=0.45),
+        avoiding(),
+        CFG,
+    )
+    assert (d.event, d.state, s.fallback_mode) == (
+        Event.AUTOPILOT_REBOOTED,
+        State.SUSPENDED,
+        "POSCTL",
+    )
+    assert "autopilot restarted" in d.reason
+    # A later change of mode, with no new restart, is a pilot's.
+    d, s = step(scene(0.7, (), mode="ALTCTL", companion_mode_s=0.3, rebooted_s=0.45), s, CFG)
+    assert (d.event, d.state) == (Event.OVERRIDE, State.YIELDED)
+    # A restart before the vehicle last showed OFFBOARD explains nothing now.
+    d, _ = step(
+        ours(0.5, mode="POSCTL", companion_mode=False, companion_mode_s=0.3, rebooted_s=0.2),
+        avoiding(),
+        CFG,
+    )
+    assert d.event is Event.OVERRIDE
+
+
+def test_a_stop_decided_ahead_of_the_data_does_not_hold_off_the_next_fresh_state():
+    # The stop was decided on a tick, the vehicle time extrapolated past what the autopilot
+    # then sent (a simulator paused with its companion, say): the next fresh state plans again.
+    d, s = step(ours(1.5, own_t=0.9), avoiding(), CFG)
+    assert (d.event, d.state) == (Event.STALE, State.SUSPENDED)
+    d, s = step(ours(1.0), s, CFG)
+    assert (d.event, d.action) == (Event.THREAT_CONFIRMED, Action.TAKE_OVER)
+
+
+def test_suspended_with_the_course_back_in_conflict_the_manoeuvre_is_taken_up_again():
+    s = suspended()
+    assert s.plan is not None  # kept through the stop
+    clear_of_it = (0.0, 8.0, 0.0)  # where the vehicle flies now the intruder passes far off
+    d, s = step(ours(0.5, own_v=clear_of_it), s, CFG)
+    assert (d.event, d.state, d.action) == (Event.RESUME_PLAN, State.AVOIDING, Action.TAKE_OVER)
+    assert d.plan.track_id == "X" and d.velocity_cmd_m_s is not None
+    assert s.restore_mode == "MISSION"
+
+
+def test_suspended_with_no_manoeuvre_to_take_up_the_encounter_is_kept_until_it_is_clear():
+    s = suspended(plan=None)
+    clear_of_it = (0.0, 8.0, 0.0)
+    d, s = step(ours(0.5, own_v=clear_of_it), s, CFG)
+    assert (d.event, d.state) == (Event.RESUME_BLOCKED, State.SUSPENDED)
+    assert s.restore_mode == "MISSION"  # not released: the hand-back is still to come
+    d, s = step(ours(0.6, (), own_v=clear_of_it), s, CFG)
+    assert (d.event, d.action, d.restore_mode) == (
+        Event.CLEAR_TO_RESUME,
+        Action.HAND_BACK,
+        "MISSION",
+    )
+
+
+def test_a_refused_take_over_or_an_internal_error_drops_the_plan():
+    d, s = step(scene(3.5), avoiding(seen=False), CFG)
+    assert d.event is Event.TAKEOVER_FAILED and s.plan is None
+    d, s = inject(Event.INTERNAL_ERROR, ours(1.0), avoiding(), CFG, "boom")
+    assert s.state is State.SUSPENDED and s.plan is None
 
 
 def test_a_refused_take_over_is_tried_again_after_the_retry_delay():

@@ -11,13 +11,16 @@ The rules, in order:
 1. STALE: no ownship state, the ownship state is older than ``state_timeout_s``, or the
    vehicle's heartbeat is lost. While commanding: stop at once (the autopilot's own failsafe
    then applies) and SUSPEND: a stop is not the end of the encounter.
-2. OVERRIDE / AUTOPILOT_FAILSAFE: the vehicle left the companion's mode without the companion
-   asking. It was the autopilot's own setpoint-loss failsafe when the autopilot is one that
-   leaves the mode by itself (PX4: OFFBOARD is left after COM_OF_LOSS_T without setpoints) and
-   the companion's setpoints had stopped for at least that long: then suspend and plan again
-   once the data is fresh. Otherwise (ArduPilot, whose GUIDED timeout keeps the mode, or PX4
-   while the setpoints flowed) a pilot or a GCS took the vehicle: yield, and do not take it
-   again for that encounter unless ``retake_after_pilot_override``.
+2. OVERRIDE / AUTOPILOT_REBOOTED / AUTOPILOT_FAILSAFE: the vehicle left the companion's mode
+   without the companion asking. It was the autopilot's doing when the autopilot restarted
+   since the vehicle last showed the companion's mode (a restarted autopilot comes up in its
+   own mode), or when it is one that leaves the mode by itself (PX4: OFFBOARD is left after
+   COM_OF_LOSS_T without setpoints) and the vehicle may have gone that long without the
+   companion's setpoints (none sent, or the link silent: ``companion.core.coverage``): then
+   suspend and plan again once the data is fresh. Otherwise (ArduPilot, whose GUIDED timeout
+   keeps the mode, or PX4 while the setpoints and the data flowed) a pilot or a GCS took the
+   vehicle: yield, and do not take it again for that encounter unless
+   ``retake_after_pilot_override``.
 3. TAKEOVER_FAILED: the vehicle has not shown the companion's mode ``takeover_timeout_s``
    after the take-over began (the autopilot refused it): stop, suspend, try again after
    ``takeover_retry_s`` while the threat lasts.
@@ -27,9 +30,14 @@ The rules, in order:
 7. REPLAN / NO_BETTER_PLAN: while avoiding, the binding intruder's velocity changed by more
    than ``replan_velocity_tolerance_m_s``, or a new threat conflicts with the manoeuvre; at
    most every ``replan_min_interval_s``.
-8. CLEAR_TO_RESUME: avoiding with the aim point reached (or escaping, or the track gone), or
-   suspended with no threat left and the vehicle still the companion's (or in the mode the
-   autopilot's failsafe put it in), and the course to resume conflicts with no track.
+8. CLEAR_TO_RESUME / RESUME_PLAN / RESUME_BLOCKED: avoiding with the aim point reached (or
+   escaping, or the track gone), or suspended with no threat on the present course and the
+   vehicle still the companion's (or in the mode the autopilot's failsafe or restart put it
+   in), and the course to resume conflicts with no track. Suspended, when that course still
+   conflicts, the encounter is not over: the manoeuvre the stop interrupted is taken up again
+   (its plan is kept through a stop on stale data, a failsafe or a restart), or, with none to
+   take up, the companion waits while the autopilot holds the vehicle, and hands it back to
+   the mode it was taken from once the way is clear.
 9. INELIGIBLE / NO_FLYABLE_PLAN / THREAT_CONFIRMED / THREAT / FADING / NO_THREAT: a track's
    closest approach falls inside its alert radius within the alert horizon (a threat), for
    ``alert_confirm_s`` (confirmed); a confirmed threat is acted on only when the vehicle is
@@ -105,6 +113,7 @@ class Event(StrEnum):
     INTERNAL_ERROR = "internal_error"
     STALE = "stale"
     OVERRIDE = "override"
+    AUTOPILOT_REBOOTED = "autopilot_rebooted"
     AUTOPILOT_FAILSAFE = "autopilot_failsafe"
     TAKEOVER_FAILED = "takeover_failed"
     AIRFRAME_LIMIT = "airframe_limit"
@@ -114,6 +123,8 @@ class Event(StrEnum):
     REPLAN = "replan"
     NO_BETTER_PLAN = "no_better_plan"
     CLEAR_TO_RESUME = "clear_to_resume"
+    RESUME_PLAN = "resume_plan"
+    RESUME_BLOCKED = "resume_blocked"
     INELIGIBLE = "ineligible"
     NO_FLYABLE_PLAN = "no_flyable_plan"
     THREAT_CONFIRMED = "threat_confirmed"
@@ -133,6 +144,10 @@ class Action(StrEnum):
     FALL_BACK = "fall_back"  # stop commanding, ask for the autopilot's safe mode (and say why)
     RELEASE = "release"  # the encounter is over: forget it
     RELINQUISH = "relinquish"  # the service stops: stop commanding, restore the mode if ours
+
+
+MODE_TAKEN = frozenset({Event.OVERRIDE, Event.AUTOPILOT_REBOOTED, Event.AUTOPILOT_FAILSAFE})
+"""The events that say who took the companion's mode away."""
 
 
 class Cause(StrEnum):
@@ -176,6 +191,7 @@ TABLE: dict[tuple[State, Event], tuple[State, Action]] = {
     (_S.AVOIDING, _E.INTERNAL_ERROR): (_S.SUSPENDED, _A.STOP),
     (_S.AVOIDING, _E.STALE): (_S.SUSPENDED, _A.STOP),
     (_S.AVOIDING, _E.OVERRIDE): (_S.YIELDED, _A.STOP),
+    (_S.AVOIDING, _E.AUTOPILOT_REBOOTED): (_S.SUSPENDED, _A.STOP),
     (_S.AVOIDING, _E.AUTOPILOT_FAILSAFE): (_S.SUSPENDED, _A.STOP),
     (_S.AVOIDING, _E.TAKEOVER_FAILED): (_S.SUSPENDED, _A.STOP),
     (_S.AVOIDING, _E.AIRFRAME_LIMIT): (_S.YIELDED, _A.FALL_BACK),
@@ -190,6 +206,7 @@ TABLE: dict[tuple[State, Event], tuple[State, Action]] = {
     (_S.RECOVERING, _E.INTERNAL_ERROR): (_S.SUSPENDED, _A.STOP),
     (_S.RECOVERING, _E.STALE): (_S.SUSPENDED, _A.STOP),
     (_S.RECOVERING, _E.OVERRIDE): (_S.CLEAR, _A.RELEASE),
+    (_S.RECOVERING, _E.AUTOPILOT_REBOOTED): (_S.SUSPENDED, _A.STOP),
     (_S.RECOVERING, _E.AUTOPILOT_FAILSAFE): (_S.SUSPENDED, _A.STOP),
     (_S.RECOVERING, _E.HANDED_BACK): (_S.CLEAR, _A.RELEASE),
     (_S.RECOVERING, _E.AIRFRAME_LIMIT): (_S.YIELDED, _A.FALL_BACK),
@@ -203,9 +220,12 @@ TABLE: dict[tuple[State, Event], tuple[State, Action]] = {
     (_S.SUSPENDED, _E.INTERNAL_ERROR): (_S.SUSPENDED, _A.NONE),
     (_S.SUSPENDED, _E.STALE): (_S.SUSPENDED, _A.NONE),
     (_S.SUSPENDED, _E.OVERRIDE): (_S.YIELDED, _A.NONE),
+    (_S.SUSPENDED, _E.AUTOPILOT_REBOOTED): (_S.SUSPENDED, _A.NONE),
     (_S.SUSPENDED, _E.AUTOPILOT_FAILSAFE): (_S.SUSPENDED, _A.NONE),
     (_S.SUSPENDED, _E.HOLD_OFF): (_S.SUSPENDED, _A.NONE),
     (_S.SUSPENDED, _E.CLEAR_TO_RESUME): (_S.RECOVERING, _A.HAND_BACK),
+    (_S.SUSPENDED, _E.RESUME_PLAN): (_S.AVOIDING, _A.TAKE_OVER),
+    (_S.SUSPENDED, _E.RESUME_BLOCKED): (_S.SUSPENDED, _A.NONE),
     (_S.SUSPENDED, _E.INELIGIBLE): (_S.SUSPENDED, _A.NONE),
     (_S.SUSPENDED, _E.NO_FLYABLE_PLAN): (_S.SUSPENDED, _A.NONE),
     (_S.SUSPENDED, _E.THREAT_CONFIRMED): (_S.AVOIDING, _A.TAKE_OVER),
@@ -239,6 +259,7 @@ class AvoiderState:
     """Since when no track threatens on the current velocity (the binding track included)."""
     threat_ids: tuple[str, ...] = ()
     plan: Plan | None = None
+    """The manoeuvre flown (kept through a stop on stale data, a failsafe or a restart)."""
     restore_mode: str | None = None
     """The mode the vehicle was taken from: the hand-back restores it (kept across stops)."""
     resume_velocity_m_s: NDArray[np.float64] | None = None
@@ -261,7 +282,8 @@ class AvoiderState:
     suspended_ours: bool = False
     """Suspended while the vehicle showed the companion's mode."""
     fallback_mode: str | None = None
-    """The mode the autopilot's own failsafe put the vehicle in after the companion stopped."""
+    """The mode the autopilot's own failsafe (or its restart) put the vehicle in after the
+    companion stopped."""
 
 
 @dataclass(frozen=True)
@@ -285,7 +307,8 @@ class Decision:
     """For STALE: what was stale."""
     state_age_s: float | None = None
     setpoint_gap_s: float | None = None
-    """For AUTOPILOT_FAILSAFE and OVERRIDE: how long the companion's setpoints had stopped."""
+    """For AUTOPILOT_FAILSAFE and OVERRIDE: how long the vehicle may have gone without the
+    companion's setpoints (``VehicleStatus.setpoint_gap_s``)."""
     threat: Threat | None = None
     threat_source: TrackSource | None = None
     threat_number: int = 0
@@ -301,8 +324,13 @@ class Decision:
 
     @property
     def transition(self) -> bool:
-        """Whether this tick changed the state or did more than keep commanding."""
-        return self.state is not self.previous or self.action not in (Action.NONE, Action.COMMAND)
+        """Whether this tick changed the state, did more than keep commanding, or found who
+        took the vehicle's mode (suspended, the state stays and the fallback mode is noted)."""
+        return (
+            self.state is not self.previous
+            or self.action not in (Action.NONE, Action.COMMAND)
+            or self.event in MODE_TAKEN
+        )
 
     @property
     def threat_id(self) -> str | None:
@@ -407,10 +435,24 @@ def _stale(k: _Tick) -> _Fired | None:
     return None
 
 
+def _restarted(k: _Tick) -> bool:
+    """Whether the autopilot restarted since the vehicle last showed the companion's mode (and,
+    suspended, since the suspension began: the restart that caused it explains nothing later)."""
+    st, v = k.st, k.scene.vehicle
+    if v.rebooted_s is None:
+        return False
+    if v.companion_mode_s is not None and v.rebooted_s < v.companion_mode_s:
+        return False
+    return st.state is not State.SUSPENDED or v.rebooted_s > st.since_s
+
+
 def _failsafe_or_pilot(k: _Tick, what: str) -> _Fired:
-    """Who took the companion's mode away: the autopilot's own setpoint-loss failsafe, or a
-    pilot or GCS (see rule 2)."""
+    """Who took the companion's mode away: the autopilot restarting, its own setpoint-loss
+    failsafe, or a pilot or GCS (see rule 2)."""
     v = k.scene.vehicle
+    if _restarted(k):
+        why = f"{what}: the autopilot restarted, vehicle in {v.mode}: will plan again"
+        return _Fired(Event.AUTOPILOT_REBOOTED, why)
     gap = v.setpoint_gap_s
     if v.failsafe_gap_s is not None and gap >= v.failsafe_gap_s:
         why = (
@@ -431,6 +473,8 @@ def _mode_lost(k: _Tick) -> _Fired | None:
         return _failsafe_or_pilot(k, "during the hand-back")
     if st.state is State.SUSPENDED and v.mode != st.fallback_mode:
         if st.fallback_mode is not None:
+            if _restarted(k):
+                return _failsafe_or_pilot(k, "while suspended")
             return _Fired(Event.OVERRIDE, f"mode changed to {v.mode} by a pilot or GCS")
         if st.suspended_ours:
             return _failsafe_or_pilot(k, "while suspended")
@@ -517,11 +561,24 @@ def _replan(k: _Tick) -> _Fired | None:
     return _Fired(Event.REPLAN, f"{why}; {how}", k.best, plan=fresh)
 
 
+def _resumable(k: _Tick) -> bool:
+    """Suspended with nothing in the way of a hand-back but the course: no threat on the present
+    course, a mode to restore, the vehicle eligible and still the companion's (or in the mode
+    the autopilot's failsafe or restart put it in)."""
+    st, v = k.st, k.scene.vehicle
+    ours = v.companion_mode or (st.fallback_mode is not None and v.mode == st.fallback_mode)
+    return k.cfg.resume and not k.threats and st.restore_mode is not None and ours and k.eligible
+
+
+def _resume_velocity(k: _Tick) -> NDArray[np.float64]:
+    """The course the hand-back would fly (the mission's, when known), NED m/s."""
+    return resume_velocity(k.scene, k.st.resume_velocity_m_s, k.st.restore_mode)
+
+
 def _clear_to_resume(k: _Tick) -> _Fired | None:
-    st, scene, cfg, v = k.st, k.scene, k.cfg, k.scene.vehicle
+    st, scene, cfg = k.st, k.scene, k.cfg
     if not cfg.resume:
         return None
-    resume = resume_velocity(scene, st.resume_velocity_m_s, st.restore_mode)
     if st.state is State.AVOIDING:
         plan = st.plan
         done = plan is None or plan.reached_s is not None or plan.escape
@@ -533,13 +590,23 @@ def _clear_to_resume(k: _Tick) -> _Fired | None:
         )
         if not (done or quiet or plan is None or scene.index(plan.track_id) is None):
             return None
-    else:  # suspended: the threat has passed while the companion was stopped
-        ours = v.companion_mode or (st.fallback_mode is not None and v.mode == st.fallback_mode)
-        if k.threats or st.restore_mode is None or not ours or not k.eligible:
-            return None
-    if conflicts(scene, resume, cfg.separation_margin_m, cfg.alert_horizon_s):
+    elif not _resumable(k):  # suspended: the threat has passed while the companion was stopped
+        return None
+    if conflicts(scene, _resume_velocity(k), cfg.separation_margin_m, cfg.alert_horizon_s):
         return None
     return _Fired(Event.CLEAR_TO_RESUME, "clear of conflict: handing back")
+
+
+def _resume_blocked(k: _Tick) -> _Fired | None:
+    """Suspended, nothing on the present course, the course back in conflict (this runs after
+    _clear_to_resume): take up the interrupted manoeuvre, or wait if there is none."""
+    if not _resumable(k):
+        return None
+    plan = k.st.plan
+    if plan is not None and k.scene.index(plan.track_id) is not None:
+        why = f"the course back still conflicts: taking up the manoeuvre against {plan.track_id}"
+        return _Fired(Event.RESUME_PLAN, why, plan=plan)
+    return _Fired(Event.RESUME_BLOCKED, "suspended: the course to resume still conflicts: waiting")
 
 
 def _threat_text(best: Threat) -> str:
@@ -598,7 +665,7 @@ RULES: tuple[Rule, ...] = (
     Rule(
         "mode_lost",
         frozenset({State.AVOIDING, State.RECOVERING, State.SUSPENDED}),
-        frozenset({Event.OVERRIDE, Event.AUTOPILOT_FAILSAFE}),
+        frozenset({Event.OVERRIDE, Event.AUTOPILOT_REBOOTED, Event.AUTOPILOT_FAILSAFE}),
         _mode_lost,
     ),
     Rule(
@@ -634,6 +701,12 @@ RULES: tuple[Rule, ...] = (
         frozenset({State.AVOIDING, State.SUSPENDED}),
         frozenset({Event.CLEAR_TO_RESUME}),
         _clear_to_resume,
+    ),
+    Rule(
+        "resume_blocked",
+        frozenset({State.SUSPENDED}),
+        frozenset({Event.RESUME_PLAN, Event.RESUME_BLOCKED}),
+        _resume_blocked,
     ),
     Rule(
         "threat_while_avoiding",
@@ -734,13 +807,18 @@ def _transition(k: _Tick, fired: _Fired) -> tuple[Decision, AvoiderState]:
             Event.INTERNAL_ERROR: cfg.error_retry_s,
         }.get(fired.event, 0.0)
         changes.update(
-            resume_after_s=t + delay,
+            # No hold-off after a stop on stale data, a failsafe or a restart: the next fresh
+            # state may plan again (even if its time is before a stop decided on extrapolation).
+            resume_after_s=t + delay if delay > 0 else -math.inf,
             suspended_ours=vehicle.companion_mode,
-            plan=None,
             last_command_m_s=None,
             intended_m_s=None,
         )
-    if fired.event is Event.AUTOPILOT_FAILSAFE:
+        if delay > 0:
+            # Planned afresh after a refused take-over or an internal error (the plan may be
+            # the fault); after any other stop the manoeuvre may be taken up again.
+            changes["plan"] = None
+    if fired.event in (Event.AUTOPILOT_FAILSAFE, Event.AUTOPILOT_REBOOTED):
         changes.update(fallback_mode=vehicle.mode, suspended_ours=True)
     if nxt is State.YIELDED and st.state is not State.YIELDED:
         # The pilot's mode is now the one to come back to, should a retake be configured.
@@ -804,7 +882,7 @@ def _transition(k: _Tick, fired: _Fired) -> tuple[Decision, AvoiderState]:
         state_age_s=fired.state_age_s,
         setpoint_gap_s=(
             vehicle.setpoint_gap_s
-            if fired.event in (Event.AUTOPILOT_FAILSAFE, Event.OVERRIDE)
+            if fired.event in (Event.AUTOPILOT_FAILSAFE, Event.AUTOPILOT_REBOOTED, Event.OVERRIDE)
             else None
         ),
         threat=threat,

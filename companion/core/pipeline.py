@@ -9,7 +9,8 @@ the same order give the same decisions, live or replayed.
 
 Under overload ``order_batch`` puts the autopilot's own messages before the traffic and sheds
 traffic beyond a budget (older reports of the same track first, then the farthest and the
-opening tracks), so that the ownship state never goes stale behind an ADS-B flood.
+opening tracks), so that the ownship state never goes stale behind an ADS-B flood. (The daemon
+also bounds the time a read spends on traffic, which the core, reading no clock, cannot.)
 """
 
 from __future__ import annotations
@@ -158,7 +159,7 @@ class Pipeline:
             return list(msgs), 0
         own, latest = [], {}
         for m in msgs:
-            if self._is_traffic(m):
+            if self.is_traffic(m):
                 latest[self._traffic_key(m)] = m
             else:
                 own.append(m)
@@ -166,7 +167,8 @@ class Pipeline:
         kept = traffic[:budget]
         return own + kept, len(msgs) - len(own) - len(kept)
 
-    def _is_traffic(self, m) -> bool:
+    def is_traffic(self, m) -> bool:
+        """Whether ``m`` reports another aircraft (what is shed under overload)."""
         name = m.get_type()
         if name in TRAFFIC:
             return True
@@ -187,9 +189,21 @@ class Pipeline:
             return ("id", utm_track_id(m))
         return ("mav", m.get_srcSystem())
 
-    def _traffic_priority(self, m) -> tuple:
+    def is_threat_report(self, m) -> bool:
+        """Whether traffic message ``m`` reports a track the avoider holds as a threat (never
+        shed)."""
+        return self._traffic_id(m) in self.state.threat_ids or (
+            self.state.plan is not None and self._traffic_id(m) == self.state.plan.track_id
+        )
+
+    def _traffic_id(self, m) -> str:
         key = self._traffic_key(m)
-        tid = {"adsb": f"{key[1]:06X}", "id": key[1]}.get(key[0], f"MAV{key[1]}")
+        if key[0] == "adsb":
+            return f"{key[1]:06X}"
+        return key[1] if key[0] == "id" else f"MAV{key[1]}"
+
+    def _traffic_priority(self, m) -> tuple:
+        tid = self._traffic_id(m)
         if tid in self.state.threat_ids:
             return (0, 0.0)
         entry = self.world.tracks.get(tid)
@@ -234,6 +248,7 @@ class Pipeline:
                             self.adapter, self.ingest.autopilot_system or 1
                         )
                         out.messages += self.mission.start(self.clock.now(), self._autopilot())
+                self.session.coverage.heard(now_s)
                 if isinstance(ev, PositionStamp):
                     continue
                 self.world.update(ev, now_s)
@@ -276,7 +291,10 @@ class Pipeline:
             # the next position report.
             if new_track and ev.id in self.world.tracks and self.world.ownship is not None:
                 decide = True
-        if self._is_mode_refusal(msg):
+        # Only the autopilot's own acknowledgements and parameters count: anyone on the link
+        # can send a PARAM_VALUE named COM_OF_LOSS_T.
+        ours = self.ingest.from_autopilot(msg)
+        if ours and self._is_mode_refusal(msg):
             out.notices.append(
                 Notice(
                     "mode_refused",
@@ -284,9 +302,9 @@ class Pipeline:
                     {"mode": self.session.pending_mode, "result": msg.result},
                 )
             )
-        if msg.get_type().startswith("MISSION_") and self._from_autopilot(msg):
+        if ours and msg.get_type().startswith("MISSION_"):
             out.messages += self.mission.handle(msg, self.clock.now())
-        if msg.get_type() == "PARAM_VALUE" and self.adapter is not None:
+        if ours and msg.get_type() == "PARAM_VALUE" and self.adapter is not None:
             out.notices += self._param(msg)
         if decide and not self.stopped:
             out.extend(self.decide(self.clock.now()))
@@ -395,9 +413,6 @@ class Pipeline:
     def _autopilot(self) -> tuple[int, int]:
         return (self.ingest.autopilot_system or 1, self.ingest.autopilot_component)
 
-    def _from_autopilot(self, msg) -> bool:
-        return (msg.get_srcSystem(), msg.get_srcComponent()) == self._autopilot()
-
     def _mission(self) -> dict:
         """What the scene says of the mission: its mode, the course to its next item, its
         speed and that item's height above home."""
@@ -414,12 +429,14 @@ class Pipeline:
         return out
 
     def scene(self, t_s: float):
-        """The scene at vehicle time ``t_s``, with the companion's own setpoint gap and what it
+        """The scene at vehicle time ``t_s``, with the gap the vehicle may have had in the
+        companion's setpoints since it last showed the companion's mode, and what the companion
         knows of the mission."""
-        last = self.session.last_setpoint_s
-        gap = math.inf if last is None else max(t_s - last, 0.0)
+        gap = self.session.coverage.longest_gap_s(t_s, self.world.companion_mode_t_s)
         failsafe = self.adapter.failsafe_gap_s if self.adapter else None
-        return self.world.scene(t_s, gap, failsafe, self._mission())
+        return self.world.scene(
+            t_s, gap, failsafe, mission=self._mission(), rebooted_s=self.clock.rebooted_s
+        )
 
     def decide(self, t_s: float) -> Output:
         """One avoider step at vehicle time ``t_s``, and what the session sends on it."""

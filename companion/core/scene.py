@@ -82,7 +82,9 @@ class VehicleStatus:
     """A limit the airframe guard saw the vehicle break while commanded (fixed-wings)."""
     heartbeat_ok: bool = True
     setpoint_gap_s: float = math.inf
-    """Vehicle seconds since the companion's last setpoint (inf: none sent)."""
+    """The longest stretch, reaching past the last time the vehicle showed the companion's mode,
+    in which it may have had no setpoint from the companion (none sent, or the link silent;
+    ``companion.core.coverage``), vehicle s (inf: none sent)."""
     failsafe_gap_s: float | None = None
     """The setpoint gap after which this autopilot leaves the companion's mode by itself (PX4:
     COM_OF_LOSS_T); None when it never does (ArduPilot: a GUIDED timeout keeps the mode)."""
@@ -94,6 +96,10 @@ class VehicleStatus:
     """The speed the mission flies its legs at, if the autopilot said (WPNAV_SPEED, ...)."""
     mission_height_m: float | None = None
     """The next navigation item's height above home, m, if the mission is known."""
+    companion_mode_s: float | None = None
+    """When a heartbeat last showed the companion's mode (None: never)."""
+    rebooted_s: float | None = None
+    """When the autopilot last restarted (its boot clock went back), None: never seen to."""
 
 
 @dataclass(frozen=True)

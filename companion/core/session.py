@@ -12,8 +12,8 @@ handshake and every fault can be tested without a socket and a replay reproduces
   load factor and the tangential limit allow over that period (``guidance.limits.shape_command``
   about the last setpoint). Whatever the avoider's command does at a phase change (take-over,
   re-plan, recovery, hand-back), the setpoints never imply more than the limits through any
-  response. They stop at once on a STOP. ``last_setpoint_s`` is what the avoider's failsafe
-  rule measures.
+  response. They stop at once on a STOP. Each is noted in ``coverage``
+  (``companion.core.coverage``), whose gaps the avoider's failsafe rule measures.
 * The hand-back: the restored mode is asked for at once and again every ``mode_retry_s`` while
   the recovery setpoints keep PX4 from failing safe meanwhile.
 * STATUSTEXT to the GCS, built from the decision's fields (never parsed back from prose), split
@@ -48,6 +48,7 @@ from companion.core import fixed_wing as fw_math
 from companion.core.autopilot import Adapter
 from companion.core.avoider import Action, Cause, Decision, Event, State
 from companion.core.clock import VehicleClock
+from companion.core.coverage import SetpointCoverage
 from companion.core.scene import Scene, TrackSource
 from guidance.aim import Plane
 from guidance.frames import ned_to_geodetic, wrap_pi
@@ -123,6 +124,8 @@ class Session:
         """The last setpoint sent in this stream (NED m/s), None at the start of one."""
         self.pending_mode: str | None = None
         self.last_setpoint_s: float | None = None
+        self.coverage = SetpointCoverage()
+        """The setpoints sent (and, fed by the pipeline, the positions heard), as gaps."""
         self.setpoints_sent = 0
         self.texts: deque[str] = deque(maxlen=200)
         """The STATUSTEXT sent (whole texts), most recent last."""
@@ -225,6 +228,9 @@ class Session:
             out += self._end_turn(t)
             self._stop()
             out += self._status(t, "stop", mav.MAV_SEVERITY_CRITICAL, stop_text(d), force=True)
+        elif d.event in (Event.AUTOPILOT_FAILSAFE, Event.AUTOPILOT_REBOOTED):
+            # Seen while already stopped: say why the vehicle is now in the autopilot's mode.
+            out += self._status(t, "stop", mav.MAV_SEVERITY_WARNING, stop_text(d), force=True)
         elif a is Action.RELEASE:
             if d.event is Event.HANDED_BACK:
                 out += self._status(
@@ -461,6 +467,7 @@ class Session:
         if msg is None:
             return []
         self.last_setpoint_s = t_s
+        self.coverage.sent(t_s)
         self.setpoints_sent += 1
         return [msg]
 
@@ -571,6 +578,8 @@ def stop_text(d: Decision) -> str:
         return f"stopped: {d.violation.text()}: {d.restore_mode or 'autopilot'} takes over"
     if d.event is Event.OVERRIDE:
         return f"yielding: {d.vehicle_mode} chosen by a pilot or GCS"
+    if d.event is Event.AUTOPILOT_REBOOTED:
+        return f"stopped: autopilot restarted, vehicle in {d.vehicle_mode}: will resume"
     if d.event is Event.AUTOPILOT_FAILSAFE:
         gap = d.setpoint_gap_s if d.setpoint_gap_s is not None else math.nan
         return f"stopped: autopilot failsafe to {d.vehicle_mode} ({gap:.1f} s gap): will resume"

@@ -127,6 +127,8 @@ class World:
         self.airspeed_t_s = -math.inf
         self.heartbeat: Heartbeat | None = None
         self.heartbeat_t_s: float | None = None
+        self.companion_mode_t_s: float | None = None
+        """When a heartbeat last showed the companion's own mode."""
         self.landed = False
         self.tracks: dict[str, TrackEntry] = {}
         self._far: list[tuple[float, int, str]] = []
@@ -167,6 +169,8 @@ class World:
         elif isinstance(event, Heartbeat):
             self.heartbeat = event
             self.heartbeat_t_s = t_s
+            if self.companion_mode_of(event.mode):
+                self.companion_mode_t_s = t_s
         elif isinstance(event, LandedState):
             self.landed = event.landed
         elif isinstance(event, HomePosition):
@@ -323,6 +327,7 @@ class World:
         setpoint_gap_s: float = math.inf,
         failsafe_gap_s: float | None = None,
         mission: dict | None = None,
+        rebooted_s: float | None = None,
     ) -> Scene:
         """The world predicted to vehicle time ``t_s``; tracks too old are dropped first."""
         s = self.settings
@@ -365,6 +370,8 @@ class World:
             setpoint_gap_s=setpoint_gap_s,
             failsafe_gap_s=failsafe_gap_s,
             **(mission or {}),
+            companion_mode_s=self.companion_mode_t_s,
+            rebooted_s=rebooted_s,
         )
         return Scene(
             t_s=t_s,

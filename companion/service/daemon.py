@@ -33,6 +33,10 @@ log = logging.getLogger("angleshift.daemon")
 
 SHED_SAY_EVERY_S = 10.0
 """Traffic shed under overload is said at most this often (and counted always)."""
+TRAFFIC_SHARE = 0.5
+"""A read spends at most this share of a setpoint period (of wall time) on traffic; the rest
+of its traffic is shed, a threat's reports excepted. The count budget of the core bounds the
+messages; this bounds the time, which grows with them when the CPU is short."""
 
 ESSENTIAL_TASKS = ("link", "ticker", "heartbeat")
 """The tasks the service is dead without (the watchdog stops when one ends)."""
@@ -90,12 +94,21 @@ class Daemon:
         self._shed_said_at = -math.inf
         self._busy_s = 0.0
         """Wall seconds spent in the daemon's own work (deciding, planning)."""
+        self._busy_at_fix_s = 0.0
+        """``_busy_s`` when the vehicle clock last accepted a position."""
 
-    def listening_time(self) -> float:
-        """The monotonic clock less the daemon's own busy time, s: the wall clock the vehicle
-        clock is extrapolated with. Time the daemon spent working was not time the link was
-        silent: what the autopilot sent meanwhile is waiting in the socket."""
-        return time.monotonic() - self._busy_s
+    def listening_time(self, wall_s: float | None = None) -> float:
+        """The monotonic clock (now, or ``wall_s``) less the daemon's own busy time since the
+        last position, s: the wall clock the vehicle clock is extrapolated with. Time the
+        daemon spent working was not time the link was silent: what the autopilot sent
+        meanwhile is waiting in the socket. (Positions are stamped with the monotonic clock
+        itself, so that the vehicle/wall ratio is the vehicle's, however busy the daemon.)"""
+        wall = time.monotonic() if wall_s is None else wall_s
+        return wall - (self._busy_s - self._busy_at_fix_s)
+
+    def vehicle_now(self, wall_s: float | None = None) -> float:
+        """The vehicle time now (or at ``wall_s``), extrapolated from the last position."""
+        return self.clock.now(self.listening_time(wall_s))
 
     # The pipeline's parts, as the daemon's.
     @property
@@ -137,29 +150,29 @@ class Daemon:
     # ----- inputs -------------------------------------------------------------------------
     def _feed(self, msgs: list) -> None:
         began = time.monotonic()
-        wall = began - self._busy_s
         ordered, shed = self.pipeline.order_batch(msgs)
-        if shed:
-            self.pipeline.shed += shed
-            if began - self._shed_said_at >= SHED_SAY_EVERY_S:
-                self._shed_said_at = began
-                log_event(
-                    log,
-                    "traffic_shed",
-                    logging.WARNING,
-                    count=shed,
-                    total=self.pipeline.shed,
-                    why="overloaded: traffic beyond the budget dropped, the ownship kept",
-                )
+        traffic_until = began + self.clock.wall_seconds(
+            TRAFFIC_SHARE / self.config.connection.setpoint_rate_hz
+        )
         for msg in ordered:
+            if (
+                self.pipeline.is_traffic(msg)
+                and time.monotonic() > traffic_until
+                and not self.pipeline.is_threat_report(msg)
+            ):
+                shed += 1
+                continue
             if self.recorder is not None:
                 self.recorder.write(msg.get_msgbuf())  # in the order handled: replays the same
             had_autopilot = self.adapter is not None
+            fix = self.clock.t_s
             try:
-                out = self.pipeline.feed(msg, wall)
+                out = self.pipeline.feed(msg, began)
             except Exception:  # one message must never stop the reader
                 log.exception("handling %s failed", msg.get_type())
                 continue
+            if self.clock.t_s != fix:
+                self._busy_at_fix_s = self._busy_s  # this batch's work counts from ``began``
             if msg.get_type() == "GLOBAL_POSITION_INT" and self.world.ownship is not None:
                 self._last_fix_wall = began
             found = not had_autopilot and self.adapter is not None
@@ -170,10 +183,25 @@ class Daemon:
             self._handle(out, on_message=True)
             if found:
                 self.ready.set()
+        if shed:
+            self._shed(shed, began)
         if self.clock.t_s is not None:
             # What has come due by now goes out with what the messages caused.
-            self._tick(self.clock.now(wall))
+            self._tick(self.vehicle_now(began))
         self._busy_s += time.monotonic() - began
+
+    def _shed(self, count: int, wall_s: float) -> None:
+        self.pipeline.shed += count
+        if wall_s - self._shed_said_at >= SHED_SAY_EVERY_S:
+            self._shed_said_at = wall_s
+            log_event(
+                log,
+                "traffic_shed",
+                logging.WARNING,
+                count=count,
+                total=self.pipeline.shed,
+                why="overloaded: traffic beyond the budget dropped, the ownship kept",
+            )
 
     def _tick(self, t_s: float) -> None:
         try:
@@ -218,7 +246,7 @@ class Daemon:
             if self.clock.t_s is None:
                 continue
             began = time.monotonic()
-            self._tick(self.clock.now(began - self._busy_s))
+            self._tick(self.vehicle_now(began))
             self._busy_s += time.monotonic() - began
 
     async def _heartbeat(self) -> None:
@@ -315,7 +343,7 @@ class Daemon:
     async def shutdown(self, wait_s: float = 1.0) -> None:
         """Stop commanding; if the vehicle is the companion's, ask for its mode back first."""
         self.notifier.stopping()
-        now = self.clock.now(self.listening_time())
+        now = self.vehicle_now()
         out = self.pipeline.shutdown(now)
         self._handle(out)
         restore = out.decisions[0].restore_mode if out.decisions else None
@@ -323,7 +351,7 @@ class Daemon:
         while restore and self.pipeline.mode != restore and time.monotonic() < deadline:
             await asyncio.sleep(0.02)
             self.link.poll()
-            self._handle(Output(messages=self.session.tick(self.clock.now(self.listening_time()))))
+            self._handle(Output(messages=self.session.tick(self.vehicle_now())))
         log_event(log, "stopping", mode=self.pipeline.mode)
 
 
