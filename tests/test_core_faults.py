@@ -27,6 +27,7 @@ from tests.corefaults import (
     is_setpoint,
     parsed,
 )
+from tests.test_sources import MAC, UAS_ID, remote_id, utm
 
 
 def stops(sim) -> list:
@@ -322,3 +323,25 @@ def test_the_setpoint_coverage_joins_a_silent_link_and_a_stopped_stream():
     assert c.longest_gap_s(4.0) == pytest.approx(3.0)
     assert c.longest_gap_s(4.0, since_s=4.0) == pytest.approx(0.05)  # nothing since then
     assert SetpointCoverage().longest_gap_s(1.0) == math.inf
+
+
+def test_a_flood_of_remote_id_utm_and_adsb_reports_is_ranked_and_the_threat_kept():
+    sim = avoiding()
+    pipe = sim.pipe
+    threat = parsed(adsb(0xA00001, [150.0, 1.0, -30.0], [-8.0, 0.0, 0.0]), 1, 1)
+    batch = [threat]
+    for n in range(150):
+        far = adsb(0xB00000 + n, [4000.0 + 10 * n, 3000.0, -30.0], [0.0, 5.0, 0.0])
+        batch.append(parsed(far, 1, 1))
+        batch.append(remote_id(id_or_mac=[0x03, n % 256, n // 256, *MAC[3:]]))
+        batch.append(utm(system=100, uas_id=[0xA6, n % 256, n // 256, *UAS_ID[3:]]))
+    ordered, shed = pipe.order_batch(batch)
+    assert shed == len(batch) - pipe.config.traffic_budget  # no own messages in the batch
+    assert ordered[0] is threat  # the threat first, never shed
+    assert pipe.is_threat_report(threat)
+    assert not pipe.is_threat_report(batch[2]) and not pipe.is_threat_report(batch[3])
+    kept_ids = {pipe._traffic_id(m) for m in ordered}
+    assert len(kept_ids) == len(ordered)  # one report per track, each its own
+    assert any(t.startswith("RID-") for t in kept_ids) and any(
+        t.startswith("UTM-") for t in kept_ids
+    )

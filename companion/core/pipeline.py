@@ -186,7 +186,7 @@ class Pipeline:
         if name == "OPEN_DRONE_ID_LOCATION":
             return ("id", remote_id_track_id(m))
         if name == "UTM_GLOBAL_POSITION":
-            return ("id", utm_track_id(m))
+            return ("id", utm_track_id(m) or f"MAV{m.get_srcSystem()}")  # as the world names it
         return ("mav", m.get_srcSystem())
 
     def is_threat_report(self, m) -> bool:
