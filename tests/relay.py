@@ -214,7 +214,9 @@ class Relay:
         self.flooded = 0
         """Frames sent by ``flood``."""
         self.captured: dict[str, list[Frame]] = {}
-        self._captures: list[tuple[frozenset[str], frozenset[str] | None, list[Frame]]] = []
+        self._captures: list[
+            tuple[frozenset[str], frozenset[str] | None, list[Frame], int | None]
+        ] = []
         self._down: _Side | None = None
         self._up: _Side | None = None
         self._waiting: list[bytes] = []
@@ -351,11 +353,15 @@ class Relay:
         )
 
     def capture(
-        self, direction: str = TO_DAEMON, types: str | Iterable[str] | None = None
+        self,
+        direction: str = TO_DAEMON,
+        types: str | Iterable[str] | None = None,
+        limit: int | None = None,
     ) -> list[Frame]:
-        """A list that receives every frame forwarded in ``direction`` (of ``types``)."""
+        """A list that receives every frame forwarded in ``direction`` (of ``types``), the
+        first ``limit`` of them if given."""
         got: list[Frame] = []
-        self._captures.append((_directions(direction), _types(types), got))
+        self._captures.append((_directions(direction), _types(types), got, limit))
         return got
 
     def inject(
@@ -466,9 +472,12 @@ class Relay:
         out: list[Frame] = []
         for frame in split_frames(data):
             out += self._apply(frame, rules, direction)
-        for directions, types, got in self._captures:
-            if direction in directions:
-                got += [f for f in out if types is None or f.name in types]
+        for directions, types, got, limit in self._captures:
+            if direction in directions and (limit is None or len(got) < limit):
+                got += [f for f in out if types is None or f.name in types][
+                    : None if limit is None else limit - len(got)
+                ]
+        self._captures = [c for c in self._captures if c[3] is None or len(c[2]) < c[3]]
         if out:
             self._send(b"".join(f.data for f in out), direction)
 
