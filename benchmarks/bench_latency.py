@@ -1,15 +1,22 @@
-"""The daemon's reaction latency and CPU use.
+"""The daemon's reaction latency, its longest callback and its CPU use.
 
 Latency: from the first ADSB_VEHICLE of a threat read off the daemon's socket to the first
-setpoint leaving it, with 0, 50 and 200 other tracks updating at 2 Hz. The mock autopilot runs
-as its own process at real time, so the CPU figure is the daemon's alone (its process time over
-wall time, before the threat appears).
+setpoint leaving it (``alert_confirm_s: 0``), with 0, 50, 200 and 1000 other tracks updating
+at 2 Hz and ``max_tracks`` raised to hold them all. The mock autopilot runs as its own process
+at real time, so the CPU figure is the daemon's alone (its process time over wall time, before
+the threat appears). The longest callback is the longest the daemon held the event loop in one
+go (every callback timed, from READY to the first setpoint). Targets: latency p99 <= 5 ms, no
+callback over 5 ms, CPU <= 5 % of a core with 200 tracks.
+
+    .venv/bin/python benchmarks/bench_latency.py          # 8 trials a row
+    BENCH_LATENCY_TRIALS=20 .venv/bin/python benchmarks/bench_latency.py
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
+import os
 import socket
 import statistics
 import subprocess
@@ -25,7 +32,22 @@ from companion.service.config import CompanionConfig
 from companion.service.daemon import Daemon
 
 THREAT_AT_S = 4.0
-TRIALS = 5
+TRIALS = int(os.environ.get("BENCH_LATENCY_TRIALS", "8"))
+BACKGROUND = (0, 50, 200, 1000)
+LONGEST = [0.0]
+"""The longest callback of the event loop since it was last reset, s."""
+
+
+def _time_callbacks() -> None:
+    """Time every callback the event loop runs (asyncio's Handle._run), keeping the longest."""
+    run = asyncio.events.Handle._run
+
+    def timed(handle) -> None:
+        t0 = time.perf_counter()
+        run(handle)
+        LONGEST[0] = max(LONGEST[0], time.perf_counter() - t0)
+
+    asyncio.events.Handle._run = timed  # type: ignore[method-assign]
 
 
 def scenario(n_background: int) -> dict:
@@ -61,7 +83,7 @@ def _port() -> int:
         return s.getsockname()[1]
 
 
-async def trial(n_background: int, tmp: Path) -> tuple[float, float]:
+async def trial(n_background: int, tmp: Path) -> tuple[float, float, float]:
     path = tmp / f"s{n_background}.yaml"
     path.write_text(yaml.safe_dump(scenario(n_background)))
     port = _port()
@@ -84,15 +106,18 @@ async def trial(n_background: int, tmp: Path) -> tuple[float, float]:
         base,
         connection=replace(base.connection, url=f"udpout:127.0.0.1:{port}"),
         avoidance=replace(base.avoidance, alert_confirm_s=0.0),
+        safety=replace(base.safety, max_tracks=max(base.safety.max_tracks, n_background + 50)),
     )
     daemon = Daemon(cfg)
     marks: dict[str, float] = {}
-    on_message, send = daemon._on_message, daemon.link.send
+    on_batch, send = daemon.link.on_batch, daemon.link.send
+    assert on_batch is not None
 
-    def watch_in(msg):
-        if msg.get_type() == "ADSB_VEHICLE" and msg.ICAO_address == 0xA00001:
-            marks.setdefault("adsb", time.monotonic())
-        on_message(msg)
+    def watch_in(msgs):
+        for msg in msgs:
+            if msg.get_type() == "ADSB_VEHICLE" and msg.ICAO_address == 0xA00001:
+                marks.setdefault("adsb", time.monotonic())
+        on_batch(msgs)
 
     def watch_out(msg):
         ok = send(msg)
@@ -100,42 +125,50 @@ async def trial(n_background: int, tmp: Path) -> tuple[float, float]:
             marks.setdefault("setpoint", time.monotonic())
         return ok
 
-    daemon.link.on_message = watch_in
+    daemon.link.on_batch = watch_in
     daemon.link.send = watch_out
     stop = asyncio.Event()
     task = asyncio.create_task(daemon.run(stop))
     try:
         await asyncio.wait_for(daemon.ready.wait(), 20)
         await asyncio.sleep(1.0)
+        LONGEST[0] = 0.0
         cpu0, wall0 = time.process_time(), time.monotonic()
         while "adsb" not in marks:
             await asyncio.sleep(0.01)
         cpu = (time.process_time() - cpu0) / (time.monotonic() - wall0)
         while "setpoint" not in marks:
             await asyncio.sleep(0.001)
+        longest = LONGEST[0]
     finally:
         stop.set()
         await asyncio.wait_for(task, 10)
         mock.terminate()
         mock.wait()
-    return marks["setpoint"] - marks["adsb"], cpu
+    return marks["setpoint"] - marks["adsb"], cpu, longest
 
 
 async def main() -> None:
     logging.getLogger("angleshift").setLevel(logging.ERROR)
+    _time_callbacks()
     print(__doc__.strip().splitlines()[0])
-    print(f"{'other tracks':>12} {'latency ms (median / p99)':>27} {'daemon CPU':>11}")
+    print(f"{TRIALS} trials a row, the mock at real time in its own process")
+    print(
+        f"{'other tracks':>12} {'latency ms (median / p99)':>27} {'longest callback ms':>20} "
+        f"{'daemon CPU':>11}"
+    )
     with tempfile.TemporaryDirectory() as tmp:
-        for n in (0, 50, 200):
-            lat, cpu = [], []
+        for n in BACKGROUND:
+            lat, cpu, longest = [], [], []
             for _ in range(TRIALS):
-                a, b = await trial(n, Path(tmp))
+                a, b, c = await trial(n, Path(tmp))
                 lat.append(a * 1000)
                 cpu.append(b)
+                longest.append(c * 1000)
             lat.sort()
             p99 = lat[min(len(lat) - 1, round(0.99 * (len(lat) - 1)))]
             print(
-                f"{n:>12} {statistics.median(lat):>14.1f} / {p99:>10.1f} "
+                f"{n:>12} {statistics.median(lat):>14.1f} / {p99:>10.1f} {max(longest):>20.1f} "
                 f"{statistics.median(cpu):>10.1%}"
             )
 
