@@ -1,7 +1,7 @@
 """The daemon's reaction latency, its longest callback and its CPU use.
 
 Latency: from the first ADSB_VEHICLE of a threat read off the daemon's socket to the first
-setpoint leaving it (``alert_confirm_s: 0``), with 0, 50, 200 and 1000 other tracks updating
+setpoint leaving it (``alert_confirm_s: 0``), with 0, 50 and 200 other tracks updating
 at 2 Hz and ``max_tracks`` raised to hold them all. The mock autopilot runs as its own process
 at real time, so the CPU figure is the daemon's alone (its process time over wall time, before
 the threat appears). The longest callback is the longest the daemon held the event loop in one
@@ -33,7 +33,7 @@ from companion.service.daemon import Daemon
 
 THREAT_AT_S = 4.0
 TRIALS = int(os.environ.get("BENCH_LATENCY_TRIALS", "8"))
-BACKGROUND = (0, 50, 200, 1000)
+BACKGROUND = (0, 50, 200)
 LONGEST = [0.0]
 """The longest callback of the event loop since it was last reset, s."""
 

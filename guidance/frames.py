@@ -90,6 +90,17 @@ def geodetic_to_ned(
     few kilometres an encounter spans."""
     lat0, lon0, alt0 = home
     r_m, r_n = _radii_m(math.radians(lat0))
+    if isinstance(lat_deg, float) and isinstance(lon_deg, float) and isinstance(alt_m, float):
+        # One point (a traffic report): the same arithmetic in floats, without numpy's
+        # per-call cost (about ten times faster, bit for bit the same result).
+        dlon_deg = (lon_deg - lon0 + 180.0) % 360.0 - 180.0
+        return np.array(
+            [
+                math.radians(lat_deg - lat0) * (r_m + alt0),
+                math.radians(dlon_deg) * (r_n + alt0) * math.cos(math.radians(lat0)),
+                alt0 - alt_m,
+            ]
+        )
     lat = np.asarray(lat_deg, dtype=float)
     lon = np.asarray(lon_deg, dtype=float)
     dlon = (lon - lon0 + 180.0) % 360.0 - 180.0

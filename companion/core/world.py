@@ -338,11 +338,14 @@ class World:
         k = len(entries)
         pos = np.empty((k + len(obstacles), 3))
         vel = np.zeros((k + len(obstacles), 3))
-        for i, e in enumerate(entries):
-            pos[i] = e.position_m + e.velocity_m_s * max(t_s - e.t_s, 0.0)
-            vel[i] = e.velocity_m_s
-        for i, o in enumerate(obstacles, start=k):
-            pos[i] = o.position_m  # static: zero velocity
+        if k:
+            # Each track dead-reckoned from its report to t_s, all rows at once.
+            vel[:k] = [e.velocity_m_s for e in entries]
+            age_s = np.fromiter((t_s - e.t_s for e in entries), float, k)
+            pos[:k] = [e.position_m for e in entries]
+            pos[:k] += vel[:k] * np.maximum(age_s, 0.0)[:, None]
+        if obstacles:
+            pos[k:] = [o.position_m for o in obstacles]  # static: zero velocity
         hb = self.heartbeat
         hb_ok = (
             hb is not None

@@ -26,7 +26,7 @@ from companion.service.signing import SigningClock, SigningParser, state_path
 
 log = logging.getLogger("angleshift.link")
 
-MAX_READS_PER_WAKEUP = 64
+MAX_READS_PER_WAKEUP = 16
 """Datagrams (or stream reads) taken per readable callback before control returns to the
 event loop, so that a flood cannot starve the ticker and the supervisor."""
 STREAM_READ_BYTES = 4096
