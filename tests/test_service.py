@@ -135,6 +135,11 @@ def test_example_config_is_valid_and_bad_keys_are_named(tmp_path):
             "e.g. 0x4CA1E2)",
         ),
         (
+            {"safety": {"excluded_modes": ["RTL", "landd"]}},
+            "'safety.excluded_modes[1]' = 'landd': not a PX4 or ArduPilot mode (did you mean "
+            "LAND? e.g. LAND, RTL, MANUAL)",
+        ),
+        (
             {"radio": {}},
             "unknown section 'radio' (allowed: connection, vehicle, limits, avoidance, safety, "
             "traffic, logging, recording, signing)",

@@ -48,6 +48,14 @@ PX4_OFFBOARD_LOSS_DEFAULT_S = 1.0
 """PX4's COM_OF_LOSS_T default, used until the vehicle's own value is read."""
 
 
+KNOWN_MODES = frozenset(
+    set(mavutil.px4_map)
+    | set(mavutil.mode_mapping_acm.values())
+    | set(mavutil.mode_mapping_apm.values())
+)
+"""Every mode name PX4, ArduCopter and ArduPlane report (as pymavlink names them)."""
+
+
 @dataclass
 class Adapter:
     flavour: str

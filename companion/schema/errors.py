@@ -256,7 +256,7 @@ def one_line(exc: ValidationError, schema: Mapping[str, Any], data: Any, where: 
         return f"{where}: missing key '{key_path(loc)}': must be {allowed(walker.at(loc), walker)}"
     cause = (err.get("ctx") or {}).get("error")
     if isinstance(cause, KeyProblem):
-        sub = [p for p in cause.key.split(".") if p] if cause.key else []
+        sub = [int(p) if p.isdigit() else p for p in cause.key.split(".") if p] if cause.key else []
         raw = _raw_at(data, [*loc, *sub])
         shown = cause.value if raw is _MISSING else raw  # as written, not as converted
         return problem(where, key_path([*loc, *sub]), shown, cause.allowed)

@@ -10,12 +10,14 @@ by ``companion.service.config``.
 
 from __future__ import annotations
 
+import difflib
 from dataclasses import dataclass, field
 from functools import cache
 from typing import Annotated, Any, Literal
 
 from pydantic import AfterValidator, BeforeValidator, Field, TypeAdapter, ValidationError
 
+from companion.core.autopilot import KNOWN_MODES
 from companion.core.settings import AvoiderConfig
 from companion.core.world import WorldSettings
 from companion.schema.errors import FileError, KeyProblem, one_line
@@ -193,7 +195,17 @@ class ServiceAvoidance(AvoidanceSection):
 
 
 def _upper(modes: tuple[str, ...]) -> tuple[str, ...]:
-    return tuple(m.upper() for m in modes)
+    """The mode names in capitals, each one an autopilot reports (a misspelt one would never
+    match, and the vehicle would be taken from that mode after all)."""
+    out = tuple(m.upper() for m in modes)
+    for i, mode in enumerate(out):
+        if mode not in KNOWN_MODES:
+            near = difflib.get_close_matches(mode, sorted(KNOWN_MODES), n=1)
+            hint = f"did you mean {near[0]}? " if near else ""
+            raise KeyProblem(
+                str(i), modes[i], f"not a PX4 or ArduPilot mode ({hint}e.g. LAND, RTL, MANUAL)"
+            )
+    return out
 
 
 ModeName = Annotated[str, text("A flight mode's name, as the autopilot reports it.", 32)]
