@@ -56,6 +56,33 @@ def _write_text(path: Path, text: str, what: str) -> None:
         raise Fail(f"{what} {str(path)!r}: cannot write it: {exc.strerror}") from None
 
 
+PLOT_SUFFIXES = (".png", ".svg", ".pdf")
+
+
+def _check_output(option: str, value: str | None, *, directory: bool = False) -> None:
+    """Fail in one line, before any work, when ``value`` cannot be written: a file where a
+    directory is wanted or the other way round, a parent that is a file, a parent not
+    writable, or (``--plot FILE``) a format that is not drawn."""
+    if value is None or value == "-":
+        return
+    path = Path(value)
+    if directory:
+        if path.exists() and not path.is_dir():
+            raise Fail(f"{option} {value!r}: is a file; give a directory")
+    else:
+        if path.is_dir():
+            raise Fail(f"{option} {value!r}: is a directory; give a file name in it")
+        if option == "--plot" and path.suffix.lower() not in PLOT_SUFFIXES:
+            raise Fail(f"{option} {value!r}: give a file ending in .png, .svg or .pdf")
+    above = path if directory else path.parent
+    while not above.exists() and above != above.parent:
+        above = above.parent
+    if not above.is_dir():
+        raise Fail(f"{option} {value!r}: {str(above)!r} is not a directory")
+    if not os.access(above, os.W_OK | os.X_OK):
+        raise Fail(f"{option} {value!r}: cannot write in {str(above)!r}: permission denied")
+
+
 def _plotting(module: str) -> Any:
     """The plotting module, or a one-line error when matplotlib is not installed."""
     import importlib
@@ -83,6 +110,8 @@ def _simulate(args: argparse.Namespace) -> int:
     from companion.schema.scenario import ScenarioError
     from guidance.paper import PAPER_CASES
 
+    _check_output("--plot", args.plot)
+    _check_output("--json", args.json)
     try:
         scenario = load_scenario(args.scenario)
     except ScenarioError as exc:
@@ -112,8 +141,8 @@ def _demo(args: argparse.Namespace) -> int:
 
     _positive("--speedup", args.speedup)
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise Fail(f"--out {args.out!r}: is a file; give a directory for the flight's files")
+    _check_output("--out", args.out, directory=True)
+    _check_output("--json", args.json)
     try:
         s = asyncio.run(run_demo(args.flavour, args.scenario, args.speedup, out))
     except DemoError as exc:
@@ -124,9 +153,10 @@ def _demo(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_INTERRUPTED
-    print(table(s))
-    files = ", ".join(str(out / f) for f in s["files"])
-    print(f"wrote {files}")
+    if args.json != "-":
+        print(table(s))
+        files = ", ".join(str(out / f) for f in s["files"])
+        print(f"wrote {files}")
     if args.json:
         emit_json(s, args.json)
     ok = s["separation_kept"] and s["max_load_factor_g"] <= s["load_factor_limit_g"] + 1e-9
@@ -194,6 +224,8 @@ def _replay(args: argparse.Namespace) -> int:
     from companion.service.logs import setup_logging
 
     setup_logging("kv", "error")  # the summary counts what ingest rejected
+    for option in ("--json", "--csv", "--plot"):
+        _check_output(option, getattr(args, option[2:]))
     try:
         cfg = load_config(args.config)
         report = replay(args.tlog, cfg, audit=args.audit, progress=sys.stderr.isatty())
@@ -227,6 +259,7 @@ def _replay(args: argparse.Namespace) -> int:
 def _install(args: argparse.Namespace) -> int:
     from companion.service.install import InstallError, install
 
+    _check_output("--prefix", args.prefix, directory=True)
     try:
         lines = install(Path(args.prefix), args.user, args.use_current_venv)
     except InstallError as exc:
@@ -251,6 +284,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     )
     from companion.evaluation.evaluate import summarise as summarise_campaign
 
+    _check_output("--plot", args.plot, directory=True)
+    _check_output("--json", args.json)
     try:
         campaign = load_campaign(args.campaign)
     except CampaignError as exc:
@@ -484,6 +519,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="draw the progress bar even when stderr is not a terminal (else progress lines)",
     )
     ev.set_defaults(func=_evaluate)
+    for command in sub.choices.values():
+        command.set_defaults(parser=command)  # a stray argument is named by its command
     return parser
 
 
@@ -491,7 +528,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``angleshift`` console script; returns the exit status."""
     parser = build_parser()
     try:
-        args = parser.parse_args(argv)
+        args, extra = parser.parse_known_args(argv)
+        if extra:
+            args.parser.error(f"unrecognized arguments: {' '.join(extra)}")
     except KeyboardInterrupt:
         return EXIT_INTERRUPTED
     func: Callable[[argparse.Namespace], int] = args.func

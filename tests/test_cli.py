@@ -58,6 +58,13 @@ def _mistakes(tmp: Path, busy_port: int) -> dict[str, list[str]]:
         "an unknown command": ["frobnicate"],
         "an unknown option": ["simulate", "paper-2d", "--colour"],
         "a JSON file that cannot be written": ["simulate", "paper-2d", "--json", "/proc/x.json"],
+        "a plot in a format not drawn": ["simulate", "paper-2d", "--plot", str(tmp / "x.txt")],
+        "a directory as the plot": ["simulate", "paper-2d", "--plot", str(tmp)],
+        "a file as a plot's directory": ["replay", str(a_file), "--plot", f"{a_file}/x.png"],
+        "a directory as the CSV": ["replay", str(a_file), "--csv", str(tmp)],
+        "a file as the campaign's plot directory": ["evaluate", "--plot", str(a_file)],
+        "a stray option after a command": ["replay", str(a_file), "--bogus"],
+        "a file as the install prefix": ["install-service", "--prefix", str(a_file)],
         "a user that does not exist": [
             "install-service",
             "--prefix",
@@ -81,6 +88,8 @@ def test_every_plausible_mistake_is_one_line_and_exit_2(tmp_path, capsys):
             assert len(lines) == 1, (what, err)
             assert "Traceback" not in err + out, what
             assert lines[0].startswith("angleshift"), (what, lines[0])
+            if argv[0] != "frobnicate":
+                assert lines[0].startswith(f"angleshift {argv[0]}"), (what, lines[0])
     finally:
         sock.close()
 

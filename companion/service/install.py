@@ -70,6 +70,14 @@ def _warm_cache(venv: Path, cache: Path) -> str:
     return f"compiled the guidance kernels into {cache} ({done.stdout.strip()})"
 
 
+def _step(what: str, argv: list[str]) -> None:
+    """Run one installation command; its failure is one line naming the step."""
+    done = subprocess.run(argv, capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        last = (done.stderr.strip().splitlines() or ["no output"])[-1]
+        raise InstallError(f"{what} failed (exit {done.returncode}): {last}")
+
+
 def install(prefix: Path, user: str | None, use_current_venv: bool) -> list[str]:
     """Install under ``prefix``; returns the lines to print."""
     prefix = prefix.resolve()
@@ -93,10 +101,10 @@ def install(prefix: Path, user: str | None, use_current_venv: bool) -> list[str]
     else:
         venv = prefix / DEFAULT_VENV.lstrip("/")
         if not (venv / "bin" / "python").exists():
-            subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
-        subprocess.run(
+            _step(f"creating the venv {venv}", [sys.executable, "-m", "venv", str(venv)])
+        _step(
+            f"installing angleshift into {venv}",
             [str(venv / "bin" / "python"), "-m", "pip", "install", "--quiet", str(SOURCE)],
-            check=True,
         )
         out.append(f"installed angleshift into {venv}")
     executable = venv / "bin" / "angleshift"
