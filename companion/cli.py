@@ -329,7 +329,8 @@ def _evaluate(args: argparse.Namespace) -> int:
                 logics=logics,
                 progress=progress,
             )
-            where = f"{args.workers or 'all'} local worker(s)"
+            n = args.workers or os.cpu_count() or 1
+            where = f"{n} local worker{'s' if n > 1 else ''}"
     except (RuntimeError, OSError, EncounterModelError) as exc:
         raise Fail(str(exc)) from None
     elapsed = time.perf_counter() - start
@@ -429,7 +430,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument(
         "--scenario",
         metavar="NAME|FILE",
-        help="demo (default), demo-multi (three intruders), or a scenario file",
+        help="demo (default), demo-multi (three intruders), demo-fixed-wing, or a scenario file",
     )
     demo.add_argument("--speedup", type=float, default=10.0, help="sim time per wall second")
     demo.add_argument("--out", default="demo-out", help="output directory (default demo-out)")
@@ -485,7 +486,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Draw random encounters from a campaign (an encounter model: speeds, "
         "headings, climb rates, miss distances, time to closest approach), fly each one "
         "closed-loop with every logic (unequipped, perpendicular, plain_pn, greedy_vo, paper, "
-        "angleshift) and print the comparison: NMAC and loss-of-separation rates with 95 %% "
+        "angleshift) and print the comparison: NMAC and loss-of-separation rates with 95 % "
         "bootstrap intervals, risk ratio, load factor, heading shift, smoothness, alerts and "
         "hand-backs. The same seed gives the same result, locally or on Dask.",
     )

@@ -46,6 +46,8 @@ def test_corrupted_copies_are_replayed_with_what_was_skipped(tmp_path):
     truncated.write_bytes(data[: len(data) // 2 + 7])
     r = replay(truncated)
     assert 0 < r.messages < full.messages
+    assert not any("cut short" in n for n in full.notes)
+    assert any("not a whole message (cut short?)" in n for n in r.notes), r.notes
     flipped = bytearray(data)
     rng = np.random.default_rng(3)
     for i in rng.integers(100, len(data) - 100, 200):

@@ -203,11 +203,13 @@ def plot(result: LiveResult, path: Path) -> None:
 
 async def run_demo(flavour: str, scenario: str | None, speedup: float, out_dir: Path) -> dict:
     """Fly the demo; the summary (also written to OUT/summary.json), with the files written."""
+    path = resolve_scenario(scenario)
     try:
-        config = load_mock_config(resolve_scenario(scenario), flavour)
+        config = load_mock_config(path, flavour)
         daemon_config_for(config)  # the companion's reading of the same file, checked now
     except ValueError as exc:  # the mock's and the companion's scenario errors are ValueErrors
-        raise DemoError(str(exc)) from None
+        text = str(exc)
+        raise DemoError(text if str(path) in text else f"{path}: {text}") from None
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

@@ -140,6 +140,8 @@ def replay(
     recorded_texts: list[tuple[float, str]] = []
     episode: Episode | None = None
     last_vel: tuple[float, np.ndarray] | None = None
+    read_to = 0
+    """Where the last whole message ended in the file (bytes)."""
     wall0 = time.monotonic()
     next_progress = wall0 + 1.0
     while True:
@@ -156,6 +158,7 @@ def replay(
         if name == "BAD_DATA" or name.startswith("UNKNOWN"):
             report.bad_frames += 1
             continue
+        read_to = log.f.tell()
         report.messages += 1
         report.by_type[name] += 1
         ts = getattr(msg, "_timestamp", None)
@@ -234,6 +237,10 @@ def replay(
         }
     else:
         report.notes.append("no autopilot heartbeat: the vehicle is unknown")
+    if 0 < read_to < size:
+        report.notes.append(
+            f"the log ends with {size - read_to} bytes that are not a whole message (cut short?)"
+        )
     if report.bad_frames:
         report.notes.append(
             f"skipped {report.bad_frames} bad frames (CRC errors, garbage, "
