@@ -38,6 +38,7 @@ KERNELS = (
     vehicle_model.limit_velocity_rows,
     vehicle_model.limit_acceleration_rows,
     vehicle_model.track_velocity_rows,
+    vehicle_model.shape_command_1,
     engagement.law_state_1,
     engagement._law_state_rows,
     synthesis._fly_candidates,

@@ -13,11 +13,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from guidance.frames import G_M_S2
-from guidance.kinematics import normal_acceleration_m_s2
 from guidance.vehicle_model import (
     ModelLimits,
     limit_acceleration_rows,
     limit_velocity_rows,
+    shape_command_1,
     track_velocity_rows,
 )
 
@@ -163,31 +163,17 @@ def shape_command(
 ) -> NDArray[np.float64]:
     """Clamp a velocity command (NED m/s) so that an autopilot tracking it with a first-order
     response of ``time_constant_s`` never pulls more than the load-factor limit, and so that it
-    is within the speed and climb limits. Raises ValueError on a non-finite command."""
+    is within the speed and climb limits (:func:`guidance.vehicle_model.shape_command_1`).
+    Raises ValueError on a non-finite command."""
+    r = np.asarray(raw_m_s, dtype=float)
     v = np.asarray(vel_m_s, dtype=float)
-    cmd = limit_velocity(raw_m_s, limits)
-    tau = max(time_constant_s, 1e-3)
-    accel = limit_acceleration((cmd - v) / tau, v, limits)
-    out = limit_velocity(v + accel * tau, limits)
-    # The last clamp can add a normal component when the vehicle is outside its own limits
-    # (descending too fast, say). Then blend from the current velocity scaled into the limits
-    # (a change along the velocity: no normal acceleration) toward ``out``, as far as the load
-    # factor allows; both ends are within the limits, so every blend is.
-    cap = limits.max_normal_accel_m_s2 * tau
-    normal = float(normal_acceleration_m_s2(out - v, v))
-    if normal > cap:
-        scale = 1.0
-        speed = float(np.linalg.norm(v))
-        if speed > limits.max_speed_m_s:
-            scale = min(scale, limits.max_speed_m_s / speed)
-        if v[2] > limits.max_descent_rate_m_s:
-            scale = min(scale, limits.max_descent_rate_m_s / v[2])
-        if -v[2] > limits.max_climb_rate_m_s:
-            scale = min(scale, limits.max_climb_rate_m_s / -v[2])
-        scaled = v * scale
-        rest = float(normal_acceleration_m_s2(out - scaled, v))
-        lam = min(1.0, cap / rest) if rest > 0 else 1.0
-        out = scaled + lam * (out - scaled)
-    if not np.all(np.isfinite(out)):
-        raise ValueError(f"velocity command {out.tolist()} is not finite")
-    return out
+    try:
+        out = shape_command_1(
+            (float(r[0]), float(r[1]), float(r[2])),
+            (float(v[0]), float(v[1]), float(v[2])),
+            model_limits(limits),
+            float(time_constant_s),
+        )
+    except ValueError:
+        raise _not_finite(r) from None
+    return np.array(out)

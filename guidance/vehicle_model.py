@@ -134,6 +134,41 @@ def normal_acceleration_1(a: Vec3, v: Vec3) -> float:
 
 
 @njit(cache=True)
+def shape_command_1(raw: Vec3, v: Vec3, lim: ModelLimits, time_constant_s: float) -> Vec3:
+    """Clamp one velocity command (NED m/s) so that a vehicle at ``v`` tracking it with a
+    first-order response of ``time_constant_s`` never pulls more than the load factor, and so
+    that it is within the speed and climb limits (``guidance.limits.shape_command``). A
+    non-finite command raises ValueError."""
+    cmd = limit_velocity_1(raw, lim)
+    tau = max(time_constant_s, 1e-3)
+    want = ((cmd[0] - v[0]) / tau, (cmd[1] - v[1]) / tau, (cmd[2] - v[2]) / tau)
+    acc = limit_acceleration_1(want, v, lim)
+    out = limit_velocity_1((v[0] + acc[0] * tau, v[1] + acc[1] * tau, v[2] + acc[2] * tau), lim)
+    # The last clamp can add a normal component when the vehicle is outside its own limits
+    # (descending too fast, say). Then blend from the current velocity scaled into the limits
+    # (a change along the velocity: no normal acceleration) toward ``out``, as far as the load
+    # factor allows; both ends are within the limits, so every blend is.
+    cap = lim.max_normal_accel_m_s2 * tau
+    if normal_acceleration_1((out[0] - v[0], out[1] - v[1], out[2] - v[2]), v) > cap:
+        scale = 1.0
+        speed = norm3(v)
+        if speed > lim.max_speed_m_s:
+            scale = min(scale, lim.max_speed_m_s / speed)
+        if v[2] > lim.max_descent_rate_m_s:
+            scale = min(scale, lim.max_descent_rate_m_s / v[2])
+        if -v[2] > lim.max_climb_rate_m_s:
+            scale = min(scale, lim.max_climb_rate_m_s / -v[2])
+        sv = (v[0] * scale, v[1] * scale, v[2] * scale)
+        d = (out[0] - sv[0], out[1] - sv[1], out[2] - sv[2])
+        rest = normal_acceleration_1(d, v)
+        lam = min(1.0, cap / rest) if rest > 0.0 else 1.0
+        out = (sv[0] + lam * d[0], sv[1] + lam * d[1], sv[2] + lam * d[2])
+    if not (math.isfinite(out[0]) and math.isfinite(out[1]) and math.isfinite(out[2])):
+        raise ValueError("velocity command is not finite")
+    return out
+
+
+@njit(cache=True)
 def row(x: NDArray[np.float64], i: int) -> Vec3:
     """Row ``i`` of an (M, 3) array as a 3-vector."""
     return (x[i, 0], x[i, 1], x[i, 2])
