@@ -54,7 +54,15 @@ class AimGeometry(NamedTuple):
 
 
 def aim_geometry(aim: AimPoint) -> AimGeometry:
-    """The aim point's geometry for the compiled law (:func:`law_state_1`)."""
+    """The aim point's geometry for the compiled law (:func:`law_state_1`), worked out once
+    per aim point (it is immutable) and kept on it: the law is evaluated every tick."""
+    cached = aim.__dict__.get("_geometry")
+    if cached is None:
+        cached = aim.__dict__["_geometry"] = _aim_geometry(aim)
+    return cached
+
+
+def _aim_geometry(aim: AimPoint) -> AimGeometry:
 
     def vec(x: ArrayLike) -> Vec3:
         a = np.asarray(x, dtype=float)

@@ -59,7 +59,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields
 from enum import StrEnum
 
 import numpy as np
@@ -850,7 +850,7 @@ def _transition(k: _Tick, fired: _Fired) -> tuple[Decision, AvoiderState]:
     command = None
     if nxt is State.AVOIDING and new.plan is not None and scene.ownship is not None:
         command = avoidance_command(scene, new.plan, new.last_command_m_s, cfg)
-        new = replace(
+        new = _evolve(
             new,
             plan=command.plan,
             last_command_m_s=command.velocity_m_s,
@@ -898,6 +898,7 @@ def _transition(k: _Tick, fired: _Fired) -> tuple[Decision, AvoiderState]:
 
 
 _PLAIN = (float, int, bool, str, tuple, State, type(None))
+_STATE_FIELDS = frozenset(f.name for f in fields(AvoiderState))
 
 
 def _update(st: AvoiderState, **changes) -> AvoiderState:
@@ -906,8 +907,19 @@ def _update(st: AvoiderState, **changes) -> AvoiderState:
     for key, value in changes.items():
         old = getattr(st, key)
         if old is not value and not (isinstance(value, _PLAIN) and old == value):
-            return replace(st, **changes)
+            return _evolve(st, **changes)
     return st
+
+
+def _evolve(st: AvoiderState, **changes) -> AvoiderState:
+    """``dataclasses.replace`` for the avoider's state, at a fifth of its cost: a copy of the
+    fields with ``changes`` written over them (the state has no __post_init__ to run)."""
+    if not changes.keys() <= _STATE_FIELDS:
+        raise TypeError(f"AvoiderState has no field {sorted(changes.keys() - _STATE_FIELDS)}")
+    new = object.__new__(AvoiderState)
+    new.__dict__.update(st.__dict__)
+    new.__dict__.update(changes)
+    return new
 
 
 def _timers(k: _Tick) -> AvoiderState:
@@ -927,7 +939,7 @@ def _timers(k: _Tick) -> AvoiderState:
     old = (st.threat_ids, st.threat_since_s, st.release_since_s, st.quiet_since_s)
     if (ids, threat_since, release, quiet) == old and off == st.off_command_since_s:
         return st
-    return replace(
+    return _evolve(
         st,
         threat_ids=ids,
         threat_since_s=threat_since,
