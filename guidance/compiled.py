@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from guidance import engagement, synthesis, vehicle_model
+from guidance import cone, engagement, synthesis, vehicle_model
 from guidance.aim import choose_aim_point
 from guidance.engagement import law_state
 from guidance.limits import (
@@ -39,13 +39,14 @@ KERNELS = (
     vehicle_model.limit_acceleration_rows,
     vehicle_model.track_velocity_rows,
     vehicle_model.shape_command_1,
+    cone._closest_rows,
     engagement.law_state_1,
     engagement._law_state_rows,
     synthesis._fly_candidates,
 )
 """Every compiled function called from Python (the scalar ones are compiled into these)."""
 
-COMPILED_MODULES = (vehicle_model, engagement, synthesis)
+COMPILED_MODULES = (vehicle_model, engagement, synthesis, cone)
 """The modules whose compiled functions the kernels inline: their sources stamp the cache."""
 
 STAMP_NAME = "angleshift-kernels.stamp"
@@ -135,6 +136,7 @@ def warm_up() -> WarmUp:
     limit_acceleration(np.array([0.0, 1.0, 0.0]), own_v, lim)
     track_velocity(own_v[None, :], own_v[None, :], 0.05, lim, 0.3)
     shape_command(own_v, own_v, lim, 0.3)
+    cone.closest_and_closing(rel, own_v - obs_v)
     hits, misses = _counts()
     return WarmUp(
         seconds=time.perf_counter() - t0,

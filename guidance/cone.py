@@ -8,10 +8,12 @@ stands still (eq 4-5).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import IntEnum
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from guidance.frames import norm_last, plane_angle, unit_vector, wrap_pi
@@ -48,6 +50,48 @@ class ClosestApproach:
     distance_m: NDArray[np.float64]
 
 
+@njit(cache=True)
+def _closest_rows(
+    p: NDArray[np.float64], v: NDArray[np.float64], horizon_s: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    # closest_approach on (K, D) rows, in one pass: (t*, distance, rel_pos . rel_vel).
+    k, dim = p.shape
+    t_out = np.empty(k)
+    d_out = np.empty(k)
+    pv_out = np.empty(k)
+    floor = ZERO_SPEED_M_S**2
+    for i in range(k):
+        v2 = 0.0
+        pv = 0.0
+        for j in range(dim):
+            v2 += v[i, j] * v[i, j]
+            pv += p[i, j] * v[i, j]
+        t = pv / max(v2, floor) if v2 > floor else 0.0
+        t = min(max(t, 0.0), horizon_s)
+        s = 0.0
+        for j in range(dim):
+            e = p[i, j] - v[i, j] * t
+            s += e * e
+        t_out[i] = t
+        d_out[i] = math.sqrt(s)
+        pv_out[i] = pv
+    return t_out, d_out, pv_out
+
+
+def closest_and_closing(
+    rel_pos_m: ArrayLike, rel_vel_m_s: ArrayLike, horizon_s: float = np.inf
+) -> tuple[ClosestApproach, NDArray[np.float64]]:
+    """:func:`closest_approach` of K tracks (K, D), and each one's ``rel_pos . rel_vel`` (> 0:
+    closing), m^2/s, in one compiled pass over the rows."""
+    p = np.ascontiguousarray(rel_pos_m, dtype=np.float64)
+    v = np.ascontiguousarray(rel_vel_m_s, dtype=np.float64)
+    if p.ndim != 2 or p.shape != v.shape:
+        ca = closest_approach(p, v, horizon_s)
+        return ca, (p * v).sum(axis=-1)
+    t, d, pv = _closest_rows(p, v, float(horizon_s))
+    return ClosestApproach(time_s=t, distance_m=d), pv
+
+
 def closest_approach(
     rel_pos_m: ArrayLike, rel_vel_m_s: ArrayLike, horizon_s: float = np.inf
 ) -> ClosestApproach:
@@ -56,9 +100,13 @@ def closest_approach(
     Separation over time is ``rel_pos - rel_vel * t``; its minimum over t >= 0 is at
     ``t* = rel_pos . rel_vel / |rel_vel|^2`` (or at the horizon, if that comes first).
     Diverging tracks (t* < 0) are closest now, and so are tracks with zero relative speed.
+    Rows of the same shape (K, D) go through the compiled pass of :func:`closest_and_closing`.
     """
     p = np.asarray(rel_pos_m, dtype=float)
     v = np.asarray(rel_vel_m_s, dtype=float)
+    if p.ndim == 2 and p.shape == v.shape:
+        t, d, _ = _closest_rows(np.ascontiguousarray(p), np.ascontiguousarray(v), float(horizon_s))
+        return ClosestApproach(time_s=t, distance_m=d)
     v2 = (v * v).sum(axis=-1)
     pv = (p * v).sum(axis=-1)
     # Below the zero speed t* is 0 (closest now); max() keeps the division finite there.

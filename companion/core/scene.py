@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from companion.core.airframe_guard import Violation
-from guidance.cone import ClosestApproach, closest_approach
+from guidance.cone import ClosestApproach, closest_and_closing
 
 
 class TrackSource(StrEnum):
@@ -151,18 +151,20 @@ class Scene:
         return np.asarray(own_velocity_m_s, dtype=float) - self.velocity_m_s
 
     @cached_property
+    def _approach(self) -> tuple[ClosestApproach, NDArray[np.float64]]:
+        own = self.ownship
+        vel = own.velocity_m_s if own is not None else np.zeros(3)
+        return closest_and_closing(self.rel_position_m, self.rel_velocity_m_s(vel))
+
+    @property
     def closest(self) -> ClosestApproach:
         """Closest approach of each track on the ownship's current velocity."""
-        own = self.ownship
-        vel = own.velocity_m_s if own is not None else np.zeros(3)
-        return closest_approach(self.rel_position_m, self.rel_velocity_m_s(vel))
+        return self._approach[0]
 
-    @cached_property
+    @property
     def closing_product(self) -> NDArray[np.float64]:
         """(K,) rel_pos . rel_vel on the current velocity: > 0 closing, < 0 opening, m^2/s."""
-        own = self.ownship
-        vel = own.velocity_m_s if own is not None else np.zeros(3)
-        return (self.rel_position_m * self.rel_velocity_m_s(vel)).sum(axis=-1)
+        return self._approach[1]
 
     @classmethod
     def of(

@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from companion.core.scene import Scene
-from guidance.cone import ClosestApproach, closest_approach
+from guidance.cone import ClosestApproach, closest_and_closing
 
 
 @dataclass(frozen=True)
@@ -33,8 +33,7 @@ def _approach(
     if own_velocity_m_s is None:
         return scene.closest, scene.closing_product
     rel_v = scene.rel_velocity_m_s(np.asarray(own_velocity_m_s, dtype=float))
-    rel_p = scene.rel_position_m
-    return closest_approach(rel_p, rel_v), (rel_p * rel_v).sum(axis=-1)
+    return closest_and_closing(scene.rel_position_m, rel_v)
 
 
 def find_threats(
