@@ -124,13 +124,18 @@ class Sim:
             return
         self._take(self.pipe.feed(parsed(msg, system, component), self.t))
 
-    def unstall(self) -> None:
-        """The companion's loop runs again: what waited is read at once, then it ticks."""
+    def unstall(self, per_read: int | None = None) -> None:
+        """The companion's loop runs again: what waited is read at once, ``per_read``
+        messages at a time with a tick after each read (all in one read if None)."""
         self.stalled = False
         waiting, self._waiting = self._waiting, []
-        for msg in waiting:
-            self._take(self.pipe.feed(msg, self.t))
-        self._take(self.pipe.tick(self.pipe.clock.now(self.t)))
+        step = per_read or max(len(waiting), 1)
+        for i in range(0, len(waiting), step):
+            for msg in waiting[i : i + step]:
+                self._take(self.pipe.feed(msg, self.t))
+            self._take(self.pipe.tick(self.pipe.clock.now(self.t)))
+        if not waiting:
+            self._take(self.pipe.tick(self.pipe.clock.now(self.t)))
 
     def heartbeat(self, mode: str | None = None, system: int = 1, flavour: str | None = None):
         self.send(heartbeat_of(flavour or self.flavour, mode or self.mode, self.status), system)

@@ -78,16 +78,21 @@ def test_a_failsafe_seen_while_already_stopped_is_said_and_logged():
     )
 
 
-def test_a_stall_of_the_companions_loop_makes_px4_fail_safe_and_that_is_read_as_such():
+@pytest.mark.parametrize("per_read", [None, 4])
+def test_a_stall_of_the_companions_loop_makes_px4_fail_safe_and_that_is_read_as_such(per_read):
     sim = avoiding("px4")
     sim.stalled = True  # 1.5 s of vehicle time without a setpoint; the autopilot goes on
     sim.run(1.05)
     sim.mode = HOLD_MODE["px4"]  # COM_OF_LOSS_T passed
     sim.run(0.45)
-    sim.unstall()  # everything that waited is read, and the setpoints flow again...
+    # Everything that waited is read (in one read, or a few messages a read with a tick and
+    # the setpoints it sends between reads: those go out now, not in the stall), and the
+    # setpoints flow again...
+    sim.unstall(per_read)
     sim.run(0.6)  # ... before the next heartbeat shows the failsafe
     d = next(d for d in sim.decisions if d.event.value == "autopilot_failsafe")
-    assert d.setpoint_gap_s >= 1.4 and "stale" not in sim.events()
+    assert d.setpoint_gap_s >= 1.4
+    assert per_read is not None or "stale" not in sim.events()  # read late: stale meanwhile
     assert "override" not in sim.events()
     sim.run(1.5)
     assert sim.state == "avoiding" and sim.mode == "OFFBOARD"
@@ -345,3 +350,29 @@ def test_a_flood_of_remote_id_utm_and_adsb_reports_is_ranked_and_the_threat_kept
     assert any(t.startswith("RID-") for t in kept_ids) and any(
         t.startswith("UTM-") for t in kept_ids
     )
+
+
+def test_positions_read_late_from_a_backlog_do_not_put_the_clock_back_in_the_stall():
+    clock = VehicleClock()
+    for i in range(30):  # 10 Hz on time, vehicle time = wall time
+        clock.observe(i * 0.1, wall_s=i * 0.1)
+    assert clock.now(3.0) == pytest.approx(3.0)
+    # The loop stalls from 2.9 to 4.4 s; the 15 positions sent meanwhile are read at 4.4.
+    for i in range(30, 45):
+        clock.observe(i * 0.1, wall_s=4.4)
+        # Not the late position's time: at most the on-time tolerance (0.2 s) behind.
+        assert clock.now(4.4) >= 4.2 - 1e-9
+    assert clock.late_positions >= 10
+    clock.observe(4.5, wall_s=4.5)  # on time again: the clock follows the stream
+    assert clock.now(4.5) == pytest.approx(4.5) and clock.now() == pytest.approx(4.5)
+
+
+def test_a_ratio_estimate_a_little_off_never_holds_the_clock_ahead_of_the_stream():
+    clock = VehicleClock()
+    clock.observe(0.0, wall_s=0.0)
+    clock.ratio = 1.1  # as if learned a tenth too fast; the stream keeps real time
+    for i in range(1, 600):
+        clock.observe(i * 0.1, wall_s=i * 0.1)
+        clock.ratio = 1.1
+    assert clock.now(59.9) == pytest.approx(59.9)
+    assert clock.late_positions == 0

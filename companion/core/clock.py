@@ -17,7 +17,9 @@ The clock is defended:
 
 Between messages it is extrapolated with the observed ratio of vehicle time to the wall clock
 (1 on a real vehicle, N against a simulator N times faster), so that a silent link still ages
-the data. Every wall time is passed in (the core reads no clock): live it is the monotonic
+the data. It is extrapolated from the last position that arrived on time: positions queued
+while the companion's loop stalled are read late, all at once, and they tell where the vehicle
+was, not what time it is now. Every wall time is passed in (the core reads no clock): live it is the monotonic
 clock, in a replay the tlog's own timestamps. The wall times given to ``observe`` are when
 the positions arrived, so that the ratio is the vehicle's; the one given to ``now`` may leave
 out time the caller spent working since the last position (it was not time the link was
@@ -52,6 +54,14 @@ class ClockSettings:
     """The first estimate is made after this many wall seconds of positions: until then the
     ratio is taken as 1 (a simulator N times faster is extrapolated N times too slowly for its
     first 0.2 s, 4 vehicle seconds at 20x)."""
+    on_time_s: float = 0.2
+    on_time_fraction: float = 0.05
+    """A position is on time when it is no further behind the time extrapolated for its arrival
+    than the larger of ``on_time_s`` and this fraction of the time extrapolated over (a ratio
+    estimate a little off is not a backlog)."""
+    hold_max_s: float = 10.0
+    """Extrapolated this far past the last on-time position, the next position is taken as
+    the clock's anchor whatever its delay."""
 
 
 class VehicleClock:
@@ -65,6 +75,11 @@ class VehicleClock:
         self._boot_s: float | None = None
         self._wall_s: float | None = None
         self._anchor: tuple[float, float] | None = None
+        self._extrapolate_from: tuple[float, float] | None = None
+        """The last on-time position: (vehicle s, wall s) that ``now`` extrapolates from."""
+        self.late_positions = 0
+        """Positions that arrived later than on time (read from a backlog): they tell the
+        vehicle's state, but not the time now."""
         self.ratio = 1.0
         self._candidate: tuple[float, float | None] | None = None
         self._booting = False
@@ -126,6 +141,7 @@ class VehicleClock:
         self._booting = False
         self._candidate = None
         self._anchor = None
+        self._extrapolate_from = None
         self._accept(boot_s, wall_s, offset=self.t_s + gap - boot_s)
         self.rebooted_s = self.t_s
         return Verdict.REBOOT
@@ -135,8 +151,25 @@ class VehicleClock:
         self._boot_s = boot_s
         self.t_s = boot_s + offset
         if wall_s is not None:
-            self._estimate_ratio(self.t_s, wall_s)
+            if self._on_time(self.t_s, wall_s):
+                self._extrapolate_from = (self.t_s, wall_s)
+                self._estimate_ratio(self.t_s, wall_s)
+            else:
+                self.late_positions += 1
             self._wall_s = wall_s
+
+    def _on_time(self, t_s: float, wall_s: float) -> bool:
+        """Whether a position of time ``t_s`` arriving at ``wall_s`` is on time: positions
+        queued while the companion's loop stalled are read late, all at once, and extrapolating
+        from them would put the vehicle back in the stall."""
+        ref = self._extrapolate_from
+        if ref is None:
+            return True
+        over = max(wall_s - ref[1], 0.0) * self.ratio
+        s = self.settings
+        if over > s.hold_max_s:
+            return True
+        return ref[0] + over - t_s <= max(s.on_time_s, s.on_time_fraction * over)
 
     def _estimate_ratio(self, t_s: float, wall_s: float) -> None:
         if self._anchor is None:
@@ -159,13 +192,14 @@ class VehicleClock:
         return boot_s + self.offset_s
 
     def now(self, wall_s: float | None = None) -> float:
-        """Vehicle time now, s: the last position's, extrapolated to ``wall_s`` if given (0
-        before any position)."""
+        """Vehicle time now, s: the last position's, or extrapolated to ``wall_s`` from the last
+        position that arrived on time if given (0 before any position)."""
         if self.t_s is None:
             return 0.0
-        if wall_s is None or self._wall_s is None:
+        ref = self._extrapolate_from
+        if wall_s is None or ref is None:
             return self.t_s
-        return self.t_s + max(wall_s - self._wall_s, 0.0) * self.ratio
+        return max(self.t_s, ref[0] + max(wall_s - ref[1], 0.0) * self.ratio)
 
     def boot_ms(self, t_s: float) -> int:
         """The autopilot's time_boot_ms for continuous time ``t_s`` (uint32)."""

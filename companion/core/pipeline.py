@@ -307,7 +307,11 @@ class Pipeline:
         if ours and msg.get_type() == "PARAM_VALUE" and self.adapter is not None:
             out.notices += self._param(msg)
         if decide and not self.stopped:
+            # Decided at the message's time, sent now: the coverage counts the setpoint when
+            # it goes out (from the wall clock), which a backlog puts later than the message.
+            self.session.sent_at_s = None if wall_s is None else self.clock.now(wall_s)
             out.extend(self.decide(self.clock.now()))
+            self.session.sent_at_s = None
         return self._with_session_notes(out)
 
     def _event_time(self, ev) -> float:

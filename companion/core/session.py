@@ -124,6 +124,10 @@ class Session:
         """The last setpoint sent in this stream (NED m/s), None at the start of one."""
         self.pending_mode: str | None = None
         self.last_setpoint_s: float | None = None
+        self.sent_at_s: float | None = None
+        """The vehicle time a setpoint sent now reaches the autopilot, when it is later than
+        the decision's (a backlog read after a stall: the decision is on old data, the
+        setpoint goes out now). Set by the pipeline; None: the decision's time."""
         self.coverage = SetpointCoverage()
         """The setpoints sent (and, fed by the pipeline, the positions heard), as gaps."""
         self.setpoints_sent = 0
@@ -467,7 +471,7 @@ class Session:
         if msg is None:
             return []
         self.last_setpoint_s = t_s
-        self.coverage.sent(t_s)
+        self.coverage.sent(t_s if self.sent_at_s is None else max(t_s, self.sent_at_s))
         self.setpoints_sent += 1
         return [msg]
 
