@@ -19,11 +19,11 @@ Between messages it is extrapolated with the observed ratio of vehicle time to t
 (1 on a real vehicle, N against a simulator N times faster), so that a silent link still ages
 the data. It is extrapolated from the last position that arrived on time: positions queued
 while the companion's loop stalled are read late, all at once, and they tell where the vehicle
-was, not what time it is now. Every wall time is passed in (the core reads no clock): live it is the monotonic
-clock, in a replay the tlog's own timestamps. The wall times given to ``observe`` are when
-the positions arrived, so that the ratio is the vehicle's; the one given to ``now`` may leave
-out time the caller spent working since the last position (it was not time the link was
-silent, see ``companion.service.daemon``).
+was, not what time it is now. Every wall time is passed in (the core reads no clock): live it
+is the monotonic clock, in a replay the tlog's own timestamps. The wall times given to
+``observe`` are when the positions arrived, so that the ratio is the vehicle's; the one given
+to ``now`` may leave out time the caller spent working since the last position (it was not time
+the link was silent, see ``companion.service.daemon``).
 """
 
 from __future__ import annotations
