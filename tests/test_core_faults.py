@@ -23,6 +23,7 @@ from tests.corefaults import (
     adsb,
     avoiding,
     head_on,
+    heartbeat_of,
     is_set_mode,
     is_setpoint,
     parsed,
@@ -150,7 +151,7 @@ def test_an_autopilot_reboot_suspends_and_the_vehicle_is_taken_again(flavour):
     sim = avoiding(flavour)
     before = sim.pipe.vehicle_time_s
     sim.reboot()  # boot clock back to zero, BOOT heartbeat in the hold mode
-    sim.run(0.2)
+    sim.run(0.35)  # the new time base has run 0.2 s: a restart, before the state is stale
     assert "autopilot_rebooted" in sim.notice_names()
     d = next(d for d in sim.decisions if d.event.value == "autopilot_rebooted")
     assert d.action.value == "stop" and d.vehicle_mode == HOLD_MODE[flavour]
@@ -168,12 +169,14 @@ def test_an_autopilot_reboot_suspends_and_the_vehicle_is_taken_again(flavour):
 
 def test_an_autopilot_restarting_without_a_boot_heartbeat_is_a_restart_not_a_pilot():
     # A new autopilot process on the same link: boot clock from zero, its mission mode, no
-    # BOOT state. The first position of the new time base is an outlier; the next confirms.
+    # BOOT state. Its positions are held back until they have run on for 0.4 s.
     sim = avoiding("px4")
     sim.reboot(announce=False)
     sim.run(0.3)
-    assert sim.notice_names().count("clock_outlier") == 1
+    assert "autopilot_rebooted" not in sim.notice_names()
+    sim.run(0.2)
     assert "autopilot_rebooted" in sim.notice_names()
+    assert "clock_outlier" not in sim.notice_names()
     assert "override" not in sim.events() and "autopilot_rebooted" in sim.events()
     sim.run(3.0)
     assert sim.state == "avoiding" and sim.mode == "OFFBOARD"
@@ -376,3 +379,28 @@ def test_a_ratio_estimate_a_little_off_never_holds_the_clock_ahead_of_the_stream
         clock.ratio = 1.1
     assert clock.now(59.9) == pytest.approx(59.9)
     assert clock.late_positions == 0
+
+
+@pytest.mark.parametrize("booting", [False, True])
+def test_old_positions_replayed_onto_the_link_are_never_a_restart(booting):
+    """Genuine frames recorded earlier in the flight and sent again (a replay, a looping
+    router), a BOOT heartbeat among them: they jump about in time, the real stream goes on
+    between them, and the clock never takes them for a restart."""
+    sim = head_on("px4")
+    sim.boot0 = -60.0  # a minute into the flight: what is replayed is from its start
+    sim.run(3.0)
+    assert sim.state == "avoiding"
+    old = [
+        mav.MAVLink_global_position_int_message(ms, 473977420, 85455940, 518000, 30000, 0, 0, 0, 0)
+        for ms in range(500, 6000, 100)
+    ]
+    rng = np.random.default_rng(5)
+    for _ in range(40):
+        if booting:
+            sim.heartbeat()
+            sim.send(heartbeat_of("px4", "OFFBOARD", mav.MAV_STATE_BOOT))
+        for i in sorted(rng.choice(len(old), 4, replace=False)):
+            sim.send(old[i])  # four in a row, in order, all at once
+        sim.run(0.1)
+    assert sim.pipe.clock.reboots == 0 and "autopilot_rebooted" not in sim.events()
+    assert sim.state == "avoiding" and "stale" not in sim.events()

@@ -167,7 +167,7 @@ async def test_mock_restarted_mid_encounter_is_a_restart_and_the_vehicle_is_take
 
     result = await fly(flavour, script)
     check(result)
-    assert said(caplog, "clock_outlier") and said(caplog, "autopilot_rebooted")
+    assert said(caplog, "autopilot_rebooted")  # its positions ran on: no outlier, a restart
     stop = events(result, "autopilot_rebooted")
     assert stop and stop[0].action.value == "stop" and stop[0].vehicle_mode == MISSION[flavour]
     assert not events(result, "override")

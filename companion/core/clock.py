@@ -12,8 +12,10 @@ The clock is defended:
 * a single position claiming a jump (forward by more than ``jump_s`` beyond what the wall clock
   allows, or backward) is an outlier: dropped and counted, unless the next one confirms the new
   time base;
-* a confirmed jump back, or one after the heartbeat said the autopilot is booting, is a reboot:
-  the offset is re-anchored so that the continuous time goes on from where it was.
+* a jump back is a reboot once positions on the new time base have run on, in step with the
+  wall clock, for 0.4 s (0.2 s after the heartbeat said the autopilot is booting):
+  old frames replayed onto the link jump about instead; the offset is then re-anchored so
+  that the continuous time goes on from where it was.
 
 Between messages it is extrapolated with the observed ratio of vehicle time to the wall clock
 (1 on a real vehicle, N against a simulator N times faster), so that a silent link still ages
@@ -42,6 +44,8 @@ class Verdict(StrEnum):
     """The autopilot's clock restarted: re-anchored, accepted."""
     JUMP = "jump"
     """A forward jump confirmed by the next position (a link gap): accepted."""
+    RESTARTING = "restarting"
+    """On an earlier time base that has not yet run long enough to be a restart: dropped."""
 
 
 @dataclass(frozen=True)
@@ -55,10 +59,18 @@ class ClockSettings:
     ratio is taken as 1 (a simulator N times faster is extrapolated N times too slowly for its
     first 0.2 s, 4 vehicle seconds at 20x)."""
     on_time_s: float = 0.2
+    on_time_wall_s: float = 0.05
     on_time_fraction: float = 0.05
     """A position is on time when it is no further behind the time extrapolated for its arrival
-    than the larger of ``on_time_s`` and this fraction of the time extrapolated over (a ratio
-    estimate a little off is not a backlog)."""
+    than the largest of ``on_time_s``, ``on_time_wall_s`` of wall time (the jitter of a busy
+    host, 1 vehicle second against a simulator at 20x) and this fraction of the time
+    extrapolated over (a ratio estimate a little off is not a backlog)."""
+    restart_confirm_s: float = 0.4
+    restart_booting_s: float = 0.2
+    """A time base earlier than the stream's is a restart once positions on it have run this
+    long, one after the other, in step with the wall clock, with none on the old base between
+    (the shorter after a heartbeat said the autopilot is booting). Old frames replayed onto
+    the link jump about; an autopilot that restarted streams on."""
     hold_max_s: float = 10.0
     """Extrapolated this far past the last on-time position, the next position is taken as
     the clock's anchor whatever its delay."""
@@ -82,6 +94,9 @@ class VehicleClock:
         vehicle's state, but not the time now."""
         self.ratio = 1.0
         self._candidate: tuple[float, float | None] | None = None
+        self._restart: tuple[float, float | None, float, int] | None = None
+        """A run of positions on an earlier time base: (first boot s, its wall s, last boot s,
+        how many)."""
         self._booting = False
         self.reboots = 0
         self.rebooted_s: float | None = None
@@ -96,21 +111,20 @@ class VehicleClock:
             self._accept(boot_s, wall_s, offset=0.0)
             return Verdict.ACCEPTED
         d = boot_s - self._boot_s
-        if self._booting and d < 0:
-            return self._reboot(boot_s, wall_s)
         if 0.0 <= d <= self._allowed_forward_s(wall_s):
             self._candidate = None
+            self._restart = None
             self._booting = False
             self._accept(boot_s, wall_s, self.offset_s)
             return Verdict.ACCEPTED
-        if -self.settings.jump_s <= d < 0.0:
+        if -self.settings.jump_s <= d < 0.0 and not self._booting:
             return Verdict.LATE
+        if d < 0.0:
+            return self._restarting(boot_s, wall_s)
         cand = self._candidate
         if cand is not None and 0.0 <= boot_s - cand[0] <= self.settings.jump_s:
-            # Two positions agree on the new time base: it is real.
+            # Two positions agree on the new, later time base: a link gap, not a forgery.
             self._candidate = None
-            if boot_s < self._boot_s:
-                return self._reboot(boot_s, wall_s)
             self.jumps += 1
             self._accept(boot_s, wall_s, self.offset_s)
             return Verdict.JUMP
@@ -119,6 +133,31 @@ class VehicleClock:
         self._candidate = (boot_s, wall_s)
         self.outliers += 1
         return Verdict.OUTLIER
+
+    def _restarting(self, boot_s: float, wall_s: float | None) -> Verdict:
+        """A position on an earlier time base: the autopilot restarted once such positions
+        have run on, in step with the wall clock, for ``restart_confirm_s``."""
+        s = self.settings
+        run = self._restart
+        if run is not None and 0.0 < boot_s - run[2] <= s.jump_s:
+            run = (run[0], run[1], boot_s, run[3] + 1)
+        else:
+            if run is not None:
+                self.outliers += 1  # the run before did not go on: not a restart
+            run = (boot_s, wall_s, boot_s, 1)
+        self._restart = run
+        span = run[2] - run[0]
+        steady = True
+        if wall_s is not None and run[1] is not None:
+            # In step with the wall clock to within 30 % of the run (jitter is absorbed as the
+            # run grows; a burst of replayed frames spans vehicle time in no wall time).
+            steady = abs(span - (wall_s - run[1]) * self.ratio) <= 0.3 * span
+        need = s.restart_booting_s if self._booting else s.restart_confirm_s
+        if run[3] >= 3 and span >= need - 1e-9 and steady:
+            self._restart = None
+            self._candidate = None
+            return self._reboot(boot_s, wall_s)
+        return Verdict.RESTARTING
 
     def note_booting(self) -> None:
         """The heartbeat said the autopilot is booting (MAV_STATE_BOOT): the next position may
@@ -169,7 +208,8 @@ class VehicleClock:
         s = self.settings
         if over > s.hold_max_s:
             return True
-        return ref[0] + over - t_s <= max(s.on_time_s, s.on_time_fraction * over)
+        slack = max(s.on_time_s, s.on_time_wall_s * self.ratio, s.on_time_fraction * over)
+        return ref[0] + over - t_s <= slack
 
     def _estimate_ratio(self, t_s: float, wall_s: float) -> None:
         if self._anchor is None:

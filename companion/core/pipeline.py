@@ -222,7 +222,7 @@ class Pipeline:
         for ev in events:
             if isinstance(ev, OwnshipFix | PositionStamp):
                 verdict = self.clock.observe(ev.t_s, wall_s)
-                if verdict in (Verdict.LATE, Verdict.OUTLIER):
+                if verdict in (Verdict.LATE, Verdict.OUTLIER, Verdict.RESTARTING):
                     self.dropped_stamps += 1
                     if verdict is Verdict.OUTLIER:
                         out.notices.append(
