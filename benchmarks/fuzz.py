@@ -9,6 +9,10 @@ plausible header), a frame the mock really sent with bytes flipped, cut short or
 10). They go in datagrams of one to eight, at ``--rate`` frames a wall second, while encounters
 are flown back to back, until ``--frames`` have been sent.
 
+A frame the mock sent, sent again unchanged, is not in the mix: that is a replay, and on an
+unsigned link a replayed HEARTBEAT is the autopilot changing mode (only signing, with
+``signing.require_signed_commands``, refuses replays: docs/signing.md, docs/faults.md).
+
 Printed: crashes (an exception logged by the service or the daemon dying; target 0), setpoints
 with a NaN or beyond the vehicle's limits (target 0), the separation of each encounter (on the
 mock's own positions), and what the service made of the frames.
@@ -86,8 +90,10 @@ class Fuzzer:
                 data[i] ^= int(self.rng.integers(1, 256))
         elif how < 0.8:  # cut short
             data = data[: int(self.rng.integers(1, len(data)))]
-        else:  # run on into garbage
-            data += self.rng.integers(0, 256, int(self.rng.integers(1, 40)), np.uint8).tobytes()
+        else:  # run on into garbage: the length byte claims more than the frame holds
+            k = int(self.rng.integers(1, 40))
+            data[1] = min(data[1] + k, 255)
+            data += self.rng.integers(0, 256, k, np.uint8).tobytes()
         return bytes(data)
 
     def _valid(self) -> bytes:
