@@ -160,8 +160,8 @@ class VehicleClock:
         return Verdict.RESTARTING
 
     def note_booting(self) -> None:
-        """The heartbeat said the autopilot is booting (MAV_STATE_BOOT): the next position may
-        start a new time base at once."""
+        """The heartbeat said the autopilot is booting (MAV_STATE_BOOT): an earlier time base,
+        even one less than ``jump_s`` back, is a restart after ``restart_booting_s``."""
         self._booting = True
 
     def _allowed_forward_s(self, wall_s: float | None) -> float:

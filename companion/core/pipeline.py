@@ -186,15 +186,16 @@ class Pipeline:
         if name == "OPEN_DRONE_ID_LOCATION":
             return ("id", remote_id_track_id(m))
         if name == "UTM_GLOBAL_POSITION":
-            return ("id", utm_track_id(m) or f"MAV{m.get_srcSystem()}")  # as the world names it
+            # Without a uas_id ingest refuses it; keyed by its system meanwhile, not all under ''.
+            return ("id", utm_track_id(m) or f"MAV{m.get_srcSystem()}")
         return ("mav", m.get_srcSystem())
 
     def is_threat_report(self, m) -> bool:
         """Whether traffic message ``m`` reports a track the avoider holds as a threat (never
         shed)."""
-        return self._traffic_id(m) in self.state.threat_ids or (
-            self.state.plan is not None and self._traffic_id(m) == self.state.plan.track_id
-        )
+        tid = self._traffic_id(m)
+        plan = self.state.plan
+        return tid in self.state.threat_ids or (plan is not None and tid == plan.track_id)
 
     def _traffic_id(self, m) -> str:
         key = self._traffic_key(m)
