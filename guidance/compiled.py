@@ -36,10 +36,13 @@ from guidance.synthesis import SynthesisConfig, synthesize
 
 KERNELS = (
     vehicle_model.limit_velocity_rows,
+    vehicle_model.limit_velocity_1,
     vehicle_model.limit_acceleration_rows,
     vehicle_model.track_velocity_rows,
     vehicle_model.shape_command_1,
     cone._closest_rows,
+    cone.threat_rows,
+    cone._closest_states,
     engagement.law_state_1,
     engagement._law_state_rows,
     synthesis._fly_candidates,
@@ -133,10 +136,13 @@ def warm_up() -> WarmUp:
     law_state(aim, 3.0, 0.1, 0.5, 1.0, np.zeros(3), rel[0], obs_v[0])
     law_state(aim, np.array([3.0]), 0.1, 0.5, 1.0, np.zeros(3), rel[0], obs_v[0])
     limit_velocity(own_v, lim)
+    limit_velocity(own_v[None, :], lim)
     limit_acceleration(np.array([0.0, 1.0, 0.0]), own_v, lim)
     track_velocity(own_v[None, :], own_v[None, :], 0.05, lim, 0.3)
     shape_command(own_v, own_v, lim, 0.3)
-    cone.closest_and_closing(rel, own_v - obs_v)
+    ca, closing = cone.closest_and_closing(rel, own_v - obs_v)
+    cone.closest_of_states(rel, obs_v, np.zeros(3), own_v)
+    cone.threat_rows(ca.time_s, ca.distance_m, closing, radius, radius, 30.0, False)
     hits, misses = _counts()
     return WarmUp(
         seconds=time.perf_counter() - t0,

@@ -78,6 +78,67 @@ def _closest_rows(
     return t_out, d_out, pv_out
 
 
+@njit(cache=True)
+def _closest_states(
+    pos: NDArray[np.float64],
+    vel: NDArray[np.float64],
+    own_pos: NDArray[np.float64],
+    own_vel: NDArray[np.float64],
+    horizon_s: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    # The relative state of every track (eq 4-5) and its closest approach, in one call.
+    return _closest_rows(pos - own_pos, own_vel - vel, horizon_s)
+
+
+def closest_of_states(
+    position_m: NDArray[np.float64],
+    velocity_m_s: NDArray[np.float64],
+    own_position_m: NDArray[np.float64],
+    own_velocity_m_s: NDArray[np.float64],
+    horizon_s: float = np.inf,
+) -> tuple[ClosestApproach, NDArray[np.float64]]:
+    """:func:`closest_and_closing` of K tracks (NED m (K, 3), m/s (K, 3)) seen from an ownship
+    at ``own_position_m`` flying ``own_velocity_m_s`` (NED m, m/s), without building the
+    relative arrays in Python."""
+    t, d, pv = _closest_states(
+        np.ascontiguousarray(position_m, dtype=np.float64),
+        np.ascontiguousarray(velocity_m_s, dtype=np.float64),
+        np.ascontiguousarray(own_position_m, dtype=np.float64),
+        np.ascontiguousarray(own_velocity_m_s, dtype=np.float64),
+        float(horizon_s),
+    )
+    return ClosestApproach(time_s=t, distance_m=d), pv
+
+
+@njit(cache=True)
+def threat_rows(
+    t_s: NDArray[np.float64],
+    distance_m: NDArray[np.float64],
+    closing: NDArray[np.float64],
+    radius_m: NDArray[np.float64],
+    extra_m: NDArray[np.float64],
+    horizon_s: float,
+    strictly_closing: bool,
+) -> NDArray[np.int64]:
+    """The rows whose closest approach (``t_s``, ``distance_m``, K each) falls inside
+    ``radius_m + extra_m`` (m, K each; ``extra_m`` may be of length 1, for all) within
+    ``horizon_s`` while ``closing`` (rel_pos . rel_vel, m^2/s) says the range closes, in order.
+    With ``strictly_closing`` a constant range is not closing."""
+    # One pass instead of six array operations and a flatnonzero: this runs on every tick.
+    k = t_s.shape[0]
+    out = np.empty(k, dtype=np.int64)
+    n = 0
+    one = extra_m.shape[0] == 1
+    for i in range(k):
+        extra = extra_m[0] if one else extra_m[i]
+        if distance_m[i] < radius_m[i] + extra and t_s[i] <= horizon_s:
+            c = closing[i]
+            if c > 0.0 or (c == 0.0 and not strictly_closing):
+                out[n] = i
+                n += 1
+    return out[:n]
+
+
 def closest_and_closing(
     rel_pos_m: ArrayLike, rel_vel_m_s: ArrayLike, horizon_s: float = np.inf
 ) -> tuple[ClosestApproach, NDArray[np.float64]]:

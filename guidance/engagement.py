@@ -149,6 +149,37 @@ def _law_state_rows(g, nav_gain, b0_rad, b1_per_s, t_s, own, obs_p, obs_v):
     return theta, psi, rng, reached, cmd
 
 
+def law_state_one(
+    aim: AimPoint,
+    nav_gain: float,
+    b0_rad: float,
+    b1_per_s: float,
+    t_s: float,
+    own_pos_m: NDArray[np.float64],
+    obs_pos_m: NDArray[np.float64],
+    obs_vel_m_s: NDArray[np.float64],
+) -> LawState:
+    """:func:`law_state` of one ownship (NED m, a 3-vector) with one (N, b1): the avoider's
+    every tick, without the array machinery."""
+    theta, psi, rng, reached, cmd = law_state_1(
+        aim_geometry(aim),
+        float(nav_gain),
+        float(b0_rad),
+        float(b1_per_s),
+        float(t_s),
+        (float(own_pos_m[0]), float(own_pos_m[1]), float(own_pos_m[2])),
+        (float(obs_pos_m[0]), float(obs_pos_m[1]), float(obs_pos_m[2])),
+        (float(obs_vel_m_s[0]), float(obs_vel_m_s[1]), float(obs_vel_m_s[2])),
+    )
+    return LawState(
+        theta_rad=np.float64(theta),
+        psi_cmd_rad=np.float64(psi),
+        range_to_aim_m=np.float64(rng),
+        reached=np.bool_(reached),
+        own_velocity_cmd_m_s=np.array(cmd),
+    )
+
+
 def law_state(
     aim: AimPoint,
     nav_gain: ArrayLike,
@@ -171,24 +202,7 @@ def law_state(
     obs_p = np.asarray(obs_pos_m, dtype=float)
     obs_v = np.asarray(obs_vel_m_s, dtype=float)
     if n.ndim == 0 and b1.ndim == 0 and own.shape == obs_p.shape == obs_v.shape == (3,):
-        # One ownship, one (N, b1): the avoider's every tick, without the array machinery.
-        theta, psi, rng, reached, cmd = law_state_1(
-            aim_geometry(aim),
-            float(n),
-            float(b0_rad),
-            float(b1),
-            float(t_s),
-            tuple(own.tolist()),
-            tuple(obs_p.tolist()),
-            tuple(obs_v.tolist()),
-        )
-        return LawState(
-            theta_rad=np.float64(theta),
-            psi_cmd_rad=np.float64(psi),
-            range_to_aim_m=np.float64(rng),
-            reached=np.bool_(reached),
-            own_velocity_cmd_m_s=np.array(cmd),
-        )
+        return law_state_one(aim, float(n), b0_rad, float(b1), t_s, own, obs_p, obs_v)
     shape = np.broadcast_shapes(
         n.shape, b1.shape, own.shape[:-1], obs_p.shape[:-1], obs_v.shape[:-1]
     )

@@ -16,6 +16,7 @@ from guidance.frames import G_M_S2
 from guidance.vehicle_model import (
     ModelLimits,
     limit_acceleration_rows,
+    limit_velocity_1,
     limit_velocity_rows,
     shape_command_1,
     track_velocity_rows,
@@ -60,7 +61,15 @@ class VehicleLimits:
 
 
 def model_limits(limits: VehicleLimits) -> ModelLimits:
-    """The limits as the compiled vehicle model takes them (``guidance.vehicle_model``)."""
+    """The limits as the compiled vehicle model takes them (``guidance.vehicle_model``),
+    worked out once per limits value (they are frozen) and kept on it."""
+    cached = limits.__dict__.get("_model_limits")
+    if cached is None:
+        cached = limits.__dict__["_model_limits"] = _model_limits(limits)
+    return cached
+
+
+def _model_limits(limits: VehicleLimits) -> ModelLimits:
     return ModelLimits(
         float(limits.max_normal_accel_m_s2),
         float(limits.max_tangential_accel_m_s2),
@@ -107,6 +116,10 @@ def limit_velocity(vel_m_s: ArrayLike, limits: VehicleLimits) -> NDArray[np.floa
     """
     v = np.asarray(vel_m_s, dtype=float)
     try:
+        if v.shape == (3,):  # one command, every tick: without the row machinery
+            return np.array(
+                limit_velocity_1((float(v[0]), float(v[1]), float(v[2])), model_limits(limits))
+            )
         out = limit_velocity_rows(_rows(v, v.shape), model_limits(limits))
     except ValueError:
         raise _not_finite(v) from None

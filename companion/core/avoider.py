@@ -396,12 +396,11 @@ class _Tick:
         self.threats: list[Threat] = []
         if scene.ownship is not None and scene.count:
             # Hysteresis: a track already a threat is released only outside the release radius.
-            extra = np.array(
-                [
-                    cfg.release_radius_extra_m if i in st.threat_ids else cfg.alert_radius_extra_m
-                    for i in scene.ids
-                ]
-            )
+            extra: float | NDArray[np.float64] = cfg.alert_radius_extra_m
+            if st.threat_ids:
+                extra = np.full(scene.count, cfg.alert_radius_extra_m)
+                rows = [scene.index(i) for i in st.threat_ids]
+                extra[[r for r in rows if r is not None]] = cfg.release_radius_extra_m
             self.threats = find_threats(scene, extra, cfg.alert_horizon_s)
         self.best = most_urgent(self.threats)
         ids = tuple(t.id for t in self.threats)
@@ -868,7 +867,7 @@ def _transition(k: _Tick, fired: _Fired) -> tuple[Decision, AvoiderState]:
         restore = cfg.airframe_fallback_mode or st.restore_mode or "LOITER"
     threat = fired.threat if fired.threat is not None else k.best
     row = scene.index(threat.id) if threat is not None else None
-    decision = Decision(
+    decision = _decision(
         t_s=t,
         state=nxt,
         previous=st.state,
@@ -922,6 +921,19 @@ def _evolve(st: AvoiderState, **changes) -> AvoiderState:
     return new
 
 
+_DECISION_FIELDS = frozenset(f.name for f in fields(Decision))
+
+
+def _decision(**values) -> Decision:
+    """A Decision with every field given, built without the frozen dataclass's __init__ (a
+    setattr per field: a tenth of a quiet tick). It has no __post_init__ to run."""
+    if values.keys() != _DECISION_FIELDS:
+        raise TypeError(f"Decision fields differ: {sorted(values.keys() ^ _DECISION_FIELDS)}")
+    new = object.__new__(Decision)
+    new.__dict__.update(values)
+    return new
+
+
 def _timers(k: _Tick) -> AvoiderState:
     """The threat set and its timers (since when a threat, since when released) after this tick."""
     st, t = k.st, k.scene.t_s
@@ -959,7 +971,6 @@ def _off_command_since(k: _Tick) -> float | None:
     if st.plan.escape or not math.isfinite(cfg.follow_tolerance_m_s):
         return None
     lag = cfg.limits.max_normal_accel_m_s2 * cfg.velocity_time_constant_s
-    miss = own.velocity_m_s - cmd
-    if float(np.sqrt(miss @ miss)) <= cfg.follow_tolerance_m_s + lag:
+    if math.dist(own.velocity_m_s.tolist(), cmd.tolist()) <= cfg.follow_tolerance_m_s + lag:
         return None
     return st.off_command_since_s if st.off_command_since_s is not None else k.scene.t_s

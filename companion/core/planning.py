@@ -21,7 +21,7 @@ from guidance.aim import (
     choose_aim_point,
     escape_velocity,
 )
-from guidance.engagement import law_state
+from guidance.engagement import law_state_one
 from guidance.frames import heading_change_rad, norm_last
 from guidance.law import (
     PAPER_NAV_GAIN,
@@ -333,7 +333,7 @@ def avoidance_command(
         raw = last_command_m_s if last_command_m_s is not None else own.velocity_m_s
         phase = "tangent" if plan.reached_s is not None else "law"
     else:
-        ls = law_state(
+        ls = law_state_one(
             plan.aim,
             plan.params.nav_gain,
             plan.params.b0_rad,

@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from companion.core.airframe_guard import Violation
-from guidance.cone import ClosestApproach, closest_and_closing
+from guidance.cone import ClosestApproach, closest_of_states
 
 
 class TrackSource(StrEnum):
@@ -38,6 +38,10 @@ class TrackSource(StrEnum):
     OBSTACLE = "obstacle"
     """A return of a proximity sensor (OBSTACLE_DISTANCE, OBSTACLE_DISTANCE_3D), static: the id
     is ``OBS-<sensor component>-<sector>``."""
+
+
+_ORIGIN = np.zeros(3)
+"""A scene without an ownship is seen from the frame's origin, at rest."""
 
 
 @dataclass(frozen=True)
@@ -153,8 +157,11 @@ class Scene:
     @cached_property
     def _approach(self) -> tuple[ClosestApproach, NDArray[np.float64]]:
         own = self.ownship
-        vel = own.velocity_m_s if own is not None else np.zeros(3)
-        return closest_and_closing(self.rel_position_m, self.rel_velocity_m_s(vel))
+        if own is None:
+            return closest_of_states(self.position_m, self.velocity_m_s, _ORIGIN, _ORIGIN)
+        return closest_of_states(
+            self.position_m, self.velocity_m_s, own.position_m, own.velocity_m_s
+        )
 
     @property
     def closest(self) -> ClosestApproach:

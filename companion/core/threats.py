@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from companion.core.scene import Scene
-from guidance.cone import ClosestApproach, closest_and_closing
+from guidance.cone import ClosestApproach, closest_of_states, threat_rows
 
 
 @dataclass(frozen=True)
@@ -32,8 +32,9 @@ def _approach(
     """Closest approach and the range-closing product rel_pos . rel_vel (> 0: closing)."""
     if own_velocity_m_s is None:
         return scene.closest, scene.closing_product
-    rel_v = scene.rel_velocity_m_s(np.asarray(own_velocity_m_s, dtype=float))
-    return closest_and_closing(scene.rel_position_m, rel_v)
+    return closest_of_states(
+        scene.position_m, scene.velocity_m_s, scene.own.position_m, np.asarray(own_velocity_m_s)
+    )
 
 
 def find_threats(
@@ -53,11 +54,10 @@ def find_threats(
     if scene.count == 0 or scene.ownship is None:
         return []
     ca, product = _approach(scene, own_velocity_m_s)
-    inside = (ca.distance_m < scene.radius_m + np.asarray(extra_m, dtype=float)) & (
-        ca.time_s <= horizon_s
+    extra = np.asarray(extra_m, dtype=np.float64).reshape(-1)
+    rows = threat_rows(
+        ca.time_s, ca.distance_m, product, scene.radius_m, extra, float(horizon_s), strictly_closing
     )
-    approaching = product > 0.0 if strictly_closing else product >= 0.0
-    rows = np.flatnonzero(inside & approaching)
     return [
         Threat(scene.ids[i], int(i), float(ca.distance_m[i]), float(ca.time_s[i])) for i in rows
     ]
