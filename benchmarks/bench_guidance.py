@@ -12,6 +12,7 @@ from __future__ import annotations
 import time
 from dataclasses import replace
 
+import figures
 import numpy as np
 
 from companion.core.avoider import AvoiderConfig, AvoiderState, State, step
@@ -27,10 +28,15 @@ LIM = VehicleLimits(max_load_factor_g=0.5, max_speed_m_s=20.0)
 TRACK_COUNTS = (1, 10, 100, 1000)
 
 
-def _timeit(fn, repeat: int) -> tuple[float, float]:
+def _timeit(fn, repeat: int, setup=None) -> tuple[float, float]:
+    """Median and 99th percentile of ``fn()``, us; ``setup()`` runs untimed before each."""
+    if setup is not None:
+        setup()
     fn()  # warm up
     samples = np.empty(repeat)
     for i in range(repeat):
+        if setup is not None:
+            setup()
         t0 = time.perf_counter()
         fn()
         samples[i] = time.perf_counter() - t0
@@ -45,20 +51,40 @@ def _tracks(k: int, rng: np.random.Generator):
     return rel, vel
 
 
+AVOIDER_COUNTS = (1, 50, 200, 1000)
+
+
+def _harmless(k: int, rng: np.random.Generator, own_v: np.ndarray):
+    """k tracks: the head-on threat first, then k - 1 opening away from the ownship (so that
+    watching never alerts on a random one, and every tick sees all k)."""
+    rel, vel = _tracks(k, rng)
+    away = rel[1:] / np.linalg.norm(rel[1:], axis=1, keepdims=True)
+    vel[1:] = own_v + 5.0 * away
+    return rel, vel
+
+
+def _fresh(scene: Scene) -> None:
+    # Every tick of the service sees a new scene: forget what this one worked out, so that
+    # each sample pays for the closest approach of every track.
+    scene.__dict__.pop("_approach", None)
+    scene.__dict__.pop("rel_position_m", None)
+
+
 def avoider_ticks(rng: np.random.Generator) -> None:
     """The daemon's whole decision per tick, ``companion.core.avoider.step``: watching (no threat)
-    and avoiding (an engagement under way, the law evaluated), against k tracks."""
+    and avoiding (an engagement under way, the law evaluated), against k tracks; and the
+    take-over tick (aim point, synthesis), each on a scene it has not seen."""
     cfg = AvoiderConfig(limits=LIM, alert_confirm_s=0.0)
     vehicle = VehicleStatus(armed=True, mode="MISSION")
     print(
         f"{'tracks':>7} {'avoider tick us, watching (median / p99)':>42} "
-        f"{'avoiding (median / p99)':>26} {'20 Hz budget used':>18}"
+        f"{'avoiding (median / p99)':>26} {'take-over ms (median / p99)':>28}"
     )
-    for k in TRACK_COUNTS:
-        rel, vel = _tracks(k, rng)
-        own = Ownship(0.0, np.zeros(3), np.array([10.0, 0.0, 0.0]))
+    own_v = np.array([10.0, 0.0, 0.0])
+    for k in AVOIDER_COUNTS:
+        rel, vel = _harmless(k, rng, own_v)
 
-        def snap(t, rel=rel, vel=vel, with_threat=True, own=own):
+        def snap(t, rel=rel, vel=vel, with_threat=True):
             # Watching: the same k tracks, the threat moved where it never comes near (so that
             # the 1-track figure has a track in it).
             pos = rel.copy()
@@ -67,21 +93,32 @@ def avoider_ticks(rng: np.random.Generator) -> None:
             tracks = tuple(
                 Track(f"t{i}", pos[i] + vel[i] * t, vel[i], 10.0) for i in range(len(rel))
             )
-            o = Ownship(t, own.position_m + own.velocity_m_s * t, own.velocity_m_s)
+            o = Ownship(t, own_v * t, own_v)
             return Scene.of(t, o, vehicle, tracks, ownship_radius_m=5.0)
 
         quiet = snap(0.0, with_threat=False)
-        watch = _timeit(lambda quiet=quiet: step(quiet, AvoiderState(), cfg), 300)
-        _, taken = step(snap(0.0), AvoiderState(), cfg)
+        _, watching = step(quiet, AvoiderState(), cfg)
+        assert watching.state is State.CLEAR, watching.state
+        watch = _timeit(
+            lambda q=quiet, w=watching: step(q, w, cfg), 2000, lambda q=quiet: _fresh(q)
+        )
+        first = snap(0.0)
+        take = _timeit(lambda f=first: step(f, AvoiderState(), cfg), 100, lambda f=first: _fresh(f))
+        _, taken = step(first, AvoiderState(), cfg)
         assert taken.state is State.AVOIDING, taken.state
         # Half a second in: the plan is flown (a re-plan waits replan_min_interval_s).
         busy = replace(snap(0.5), vehicle=replace(vehicle, mode="OFFBOARD", companion_mode=True))
-        avoid = _timeit(lambda busy=busy, taken=taken: step(busy, taken, cfg), 300)
-        worst = max(watch[0], avoid[0])
+        avoid = _timeit(lambda b=busy, s=taken: step(b, s, cfg), 2000, lambda b=busy: _fresh(b))
         print(
             f"{k:>7} {watch[0]:>30.1f} / {watch[1]:>9.1f} {avoid[0]:>14.1f} / {avoid[1]:>9.1f} "
-            f"{worst / 50_000:>17.2%}"
+            f"{take[0] / 1000:>17.2f} / {take[1] / 1000:>8.2f}"
         )
+        if k == 50:
+            figures.record("watching tick, 50 tracks", watch[0])
+        if k in (1, 200, 1000):
+            figures.record(f"avoiding tick, {k} track{'s' if k > 1 else ''}", avoid[0])
+        if k == 200:
+            figures.record("take-over tick p99, 200 tracks", take[1] / 1000)
 
 
 def main() -> None:

@@ -51,6 +51,8 @@ class AimGeometry(NamedTuple):
     theta0_rad: float
     range_to_aim_m: float
     rel_speed_m_s: float
+    cos_theta0: float
+    sin_theta0: float
 
 
 def aim_geometry(aim: AimPoint) -> AimGeometry:
@@ -79,6 +81,8 @@ def _aim_geometry(aim: AimPoint) -> AimGeometry:
         theta0_rad=float(aim.theta0_rad),
         range_to_aim_m=float(aim.range_to_aim_m),
         rel_speed_m_s=float(aim.rel_speed_in_plane_m_s),
+        cos_theta0=math.cos(float(aim.theta0_rad)),
+        sin_theta0=math.sin(float(aim.theta0_rad)),
     )
 
 
@@ -106,19 +110,41 @@ def law_state_1(
 ) -> tuple[float, float, float, bool, Vec3]:
     """Eq 13 for one ownship and one (N, b1): (theta rad, psi rad, range to B m, reached,
     ownship velocity command NED m/s); see :func:`law_state`."""
+    theta, psi, rng, reached, cmd, _ = law_parts_1(
+        g, nav_gain, b0_rad, b1_per_s, t_s, own_pos_m, obs_pos_m, obs_vel_m_s
+    )
+    return theta, psi, rng, reached, cmd
+
+
+@njit(cache=True)
+def law_parts_1(
+    g: AimGeometry,
+    nav_gain: float,
+    b0_rad: float,
+    b1_per_s: float,
+    t_s: float,
+    own_pos_m: Vec3,
+    obs_pos_m: Vec3,
+    obs_vel_m_s: Vec3,
+) -> tuple[float, float, float, bool, Vec3, tuple[float, float, float, float, float]]:
+    """:func:`law_state_1`, and what it worked out on the way that the synthesis' prediction
+    uses again: (B's in-plane sight coordinates dx, dy m, sin psi, cos psi, exp(-b1 t))."""
     dx, dy = sight_1(g, own_pos_m, obs_pos_m)
     rng = math.hypot(dx, dy)
     theta = math.atan2(dy, dx)
-    along = dx * math.cos(g.theta0_rad) + dy * math.sin(g.theta0_rad)
+    along = dx * g.cos_theta0 + dy * g.sin_theta0
     reached = along <= REACHED_FRACTION * g.range_to_aim_m
+    decay = math.exp(-b1_per_s * t_s)
     if reached:
         psi = g.theta0_rad
     else:
         # eq 13 with c = -(N - 1) theta0, written about theta0 against the 2 pi ambiguity.
         delta = (theta - g.theta0_rad + math.pi) % (2.0 * math.pi) - math.pi
-        psi = g.theta0_rad + nav_gain * delta + b0_rad * math.exp(-b1_per_s * t_s)
-    x = math.cos(psi) * g.rel_speed_m_s
-    y = math.sin(psi) * g.rel_speed_m_s
+        psi = g.theta0_rad + nav_gain * delta + b0_rad * decay
+    cos_psi = math.cos(psi)
+    sin_psi = math.sin(psi)
+    x = cos_psi * g.rel_speed_m_s
+    y = sin_psi * g.rel_speed_m_s
     # eq 27-28 integrated in the avoidance plane: v_uav = v_rel + v_obs there. Out of the plane
     # the ownship keeps its own velocity: the law steers nothing there, so the intruder's
     # out-of-plane motion (in the horizontal plane, its climb rate: the noisiest thing ADS-B
@@ -129,7 +155,7 @@ def law_state_1(
         x * g.e1[1] + y * g.e2[1] + obs_vel_m_s[1] - o * g.e3[1] + g.own_vel_out_of_plane_m_s[1],
         x * g.e1[2] + y * g.e2[2] + obs_vel_m_s[2] - o * g.e3[2] + g.own_vel_out_of_plane_m_s[2],
     )
-    return theta, psi, rng, reached, cmd
+    return theta, psi, rng, reached, cmd, (dx, dy, sin_psi, cos_psi, decay)
 
 
 @njit(cache=True)

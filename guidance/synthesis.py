@@ -3,8 +3,9 @@
 Eq 19 bounds b1 by the deviation term's own turn rate and ignores the N * theta_dot part, so a
 b1 inside eq 20 can still ask for more than the airframe gives. Here every candidate (N, b1) is
 flown forward through the same vehicle model the simulator uses (``guidance.vehicle_model``)
-and the same eq 13 the avoider flies (``guidance.engagement.law_state_1``), against every
-nearby track on its straight course, in one compiled loop (numba). A candidate is feasible when
+and the same eq 13 the avoider flies (``guidance.engagement.law_parts_1``, inside
+``law_state_1``), against every nearby track on its straight course, in one compiled loop
+(numba). A candidate is feasible when
 
 * the law never asks for more than ``load_factor_headroom * max_load_factor_g`` (so the vehicle
   flies the law's turn exactly, unsaturated),
@@ -29,7 +30,7 @@ from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from guidance.aim import AimPoint
-from guidance.engagement import AimGeometry, aim_geometry, law_state_1, sight_1
+from guidance.engagement import AimGeometry, aim_geometry, law_parts_1
 from guidance.frames import G_M_S2, wrap_pi
 from guidance.law import DEFAULT_SETTLE_EPSILON_RAD, LawParameters, b1_bounds, paper_parameters
 from guidance.limits import VehicleLimits, model_limits
@@ -137,12 +138,18 @@ def predict(
     radius_m: ArrayLike,
     limits: VehicleLimits,
     config: SynthesisConfig = SynthesisConfig(),
+    *,
+    infeasible_above_g: float | None = None,
 ) -> Prediction:
     """Fly eq 13 forward for a batch of (N, b1) against K straight-flying tracks.
 
     Positions NED m (absolute), velocities NED m/s; ``radius_m`` (K,) combined protected radii.
     The binding track is ``aim.track_index`` of these arrays. The flight itself is
     :func:`_fly_candidates` (compiled).
+
+    With ``infeasible_above_g``, a candidate is no longer flown once it is known infeasible
+    (its peak above that load factor, or its clearance below zero): its figures are then those
+    of the flight so far, enough to exclude it, not to rank it.
     """
     n, b1 = np.broadcast_arrays(
         np.atleast_1d(np.asarray(nav_gain, dtype=float)),
@@ -180,6 +187,7 @@ def predict(
         float(config.time_constant_s),
         steps,
         float(window / steps),
+        np.inf if infeasible_above_g is None else float(infeasible_above_g),
     )
     return Prediction(n.copy(), b1.copy(), peak, clearance, reach_t, ok_limits)
 
@@ -245,6 +253,7 @@ def _fly_candidates(
     time_constant_s: float,
     steps: int,
     dt_s: float,
+    infeasible_above_g: float,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
     """The prediction of :func:`predict` for C candidates against the K near tracks
     (positions and velocities (3, K), column k binding): per candidate (peak load factor g, min
@@ -252,8 +261,10 @@ def _fly_candidates(
 
     Each candidate is flown alone for ``steps`` steps of ``dt_s``: eq 13 (law_state_1), the
     vehicle model (track_velocity_1) and, at every step, the law's own turn and the clearance
-    to every track.
+    to every track. A finite ``infeasible_above_g`` ends a candidate's flight once its peak is
+    above it (or NaN) or its clearance below zero.
     """
+    prune = infeasible_above_g < np.inf
     c = nav_gain.shape[0]
     peak = np.zeros(c)
     clearance = np.full(c, np.inf)
@@ -275,7 +286,8 @@ def _fly_candidates(
                 obs_pos_m[1, k] + ovk[1] * t,
                 obs_pos_m[2, k] + ovk[2] * t,
             )
-            _, psi, _, reached, cmd = law_state_1(g, n, b0_rad, b1, t, own, obk, ovk)
+            _, _, _, reached, cmd, parts = law_parts_1(g, n, b0_rad, b1, t, own, obk, ovk)
+            dx, dy, sin_psi, cos_psi, decay = parts
             if reached and math.isnan(reach_t[j]):
                 reach_t[j] = t
             held = limit_velocity_1(cmd, lim)
@@ -290,16 +302,15 @@ def _fly_candidates(
             # And the law's own turn at this instant, exactly (eq 5 for theta_dot, eq 13's
             # derivative, eq 16-17, times v_rel: eq 26): the peak is often at t0, and a finite
             # difference over a prediction step would smooth it away.
-            dx, dy = sight_1(g, own, obk)
             rel = (vel[0] - ovk[0], vel[1] - ovk[1], vel[2] - ovk[2])
             vx = dot3(rel, g.e1)
             vy = dot3(rel, g.e2)
             r2 = max(dx * dx + dy * dy, 1e-9)
             theta_rate = (dy * vx - dx * vy) / r2
-            psi_rate = 0.0 if reached else n * theta_rate - b0_rad * b1 * math.exp(-b1 * t)
+            psi_rate = 0.0 if reached else n * theta_rate - b0_rad * b1 * decay
             s = g.rel_speed_m_s * psi_rate
-            ax = -math.sin(psi) * s
-            ay = math.cos(psi) * s
+            ax = -sin_psi * s
+            ay = cos_psi * s
             a_law = (
                 ax * g.e1[0] + ay * g.e2[0],
                 ax * g.e1[1] + ay * g.e2[1],
@@ -310,9 +321,22 @@ def _fly_candidates(
             own = (own[0] + vel[0] * dt_s, own[1] + vel[1] * dt_s, own[2] + vel[2] * dt_s)
             t_next = t + dt_s
             clear = _nan_min(clear, _clearance(own, t_next, obs_pos_m, obs_vel_m_s, radius_m, dist))
+            # The peak only grows and the clearance only shrinks: once over, always over.
+            if prune and not (pk <= infeasible_above_g and clear >= 0.0):
+                break
         peak[j] = pk
         clearance[j] = clear
     return peak, clearance, reach_t, ok_limits
+
+
+def _any_feasible(pred: Prediction, load_cap_g: float) -> bool:
+    return bool(
+        (
+            ~np.isnan(pred.time_to_aim_s)
+            & (pred.peak_load_factor_g <= load_cap_g)
+            & (pred.min_clearance_m >= 0.0)
+        ).any()
+    )
 
 
 def synthesize(
@@ -342,20 +366,14 @@ def synthesize(
     gains = np.asarray(config.nav_gains, dtype=float)
     n_all = np.repeat(gains, b1_grid.size)
     b1_all = np.tile(b1_grid, gains.size)
-    pred = predict(
-        aim,
-        b0,
-        n_all,
-        b1_all,
-        own_pos_m,
-        own_vel_m_s,
-        obs_pos_m,
-        obs_vel_m_s,
-        radius_m,
-        limits,
-        config,
-    )
+    args = (aim, b0, n_all, b1_all, own_pos_m, own_vel_m_s, obs_pos_m, obs_vel_m_s, radius_m)
     load_cap = config.load_factor_headroom * limits.max_load_factor_g
+    # A candidate known infeasible is not flown on (the choice is among the feasible ones,
+    # and their figures are whole): the same choice, in a fraction of the time.
+    pred = predict(*args, limits, config, infeasible_above_g=load_cap)
+    if not _any_feasible(pred, load_cap):
+        # Nothing feasible: the least-bad choice below ranks every candidate's whole flight.
+        pred = predict(*args, limits, config)
     reached = ~np.isnan(pred.time_to_aim_s)
     fits_load = pred.peak_load_factor_g <= load_cap
     clear = pred.min_clearance_m >= 0.0

@@ -147,6 +147,31 @@ def test_compiled_prediction_matches_the_plain_reference(seed):
         assert bool(got.within_limits[j]) == ok
 
 
+@pytest.mark.parametrize("seed", range(12))
+def test_a_candidate_cut_short_is_one_the_full_flight_finds_infeasible(seed):
+    # The synthesis stops flying a candidate once it is known infeasible. That leaves its
+    # choice unchanged only if the cut flights are exactly the infeasible ones and every
+    # feasible one keeps its whole figures: checked against the full flight.
+    rng = np.random.default_rng(300 + seed)
+    aim, lim, own_p, own_v, obs_p, obs_v, radius = _random_engagement(rng, seed % 4 == 0)
+    cfg = SynthesisConfig(time_constant_s=float(rng.choice([0.0, 0.3])))
+    b0 = float((aim.psi0_rad - aim.theta0_rad + math.pi) % (2.0 * math.pi) - math.pi)
+    gains = np.repeat([2.5, 3.0, 4.0, 5.0], 6)
+    b1s = np.tile(np.geomspace(0.05, 3.0, 6), 4)
+    cap = float(rng.uniform(0.2, 1.0)) * lim.max_load_factor_g
+    args = (aim, b0, gains, b1s, own_p, own_v, obs_p, obs_v, radius, lim, cfg)
+    full = predict(*args)
+    cut = predict(*args, infeasible_above_g=cap)
+
+    def feasible(p):
+        return ~np.isnan(p.time_to_aim_s) & (p.peak_load_factor_g <= cap) & (p.min_clearance_m >= 0)
+
+    np.testing.assert_array_equal(feasible(cut), feasible(full))
+    ok = feasible(full)
+    for name in ("peak_load_factor_g", "min_clearance_m", "time_to_aim_s", "within_limits"):
+        np.testing.assert_array_equal(getattr(cut, name)[ok], getattr(full, name)[ok])
+
+
 def test_law_state_matches_the_reference_and_keeps_numpy_shapes():
     rng = np.random.default_rng(7)
     aim, _, own_p, _, obs_p, obs_v, _ = _random_engagement(rng)
