@@ -1,12 +1,13 @@
 """The daemon's reaction latency, its longest callback and its CPU use.
 
 Latency: from the first ADSB_VEHICLE of a threat read off the daemon's socket to the first
-setpoint leaving it (``alert_confirm_s: 0``), with 0, 50 and 200 other tracks updating
-at 2 Hz and ``max_tracks`` raised to hold them all. The mock autopilot runs as its own process
-at real time, so the CPU figure is the daemon's alone (its process time over wall time, before
-the threat appears). The longest callback is the longest the daemon held the event loop in one
-go (every callback timed, from READY to the first setpoint). Targets: latency p99 <= 5 ms, no
-callback over 5 ms, CPU <= 5 % of a core with 200 tracks.
+setpoint leaving it (``alert_confirm_s: 0``), with 0, 50, 200 and 1000 other tracks updating
+at 2 Hz (positions at 10 Hz) and ``max_tracks`` raised to hold them all. The mock autopilot
+runs as its own process at real time, so the CPU figure is the daemon's alone (its process time
+over wall time, before the threat appears). The longest callback is the longest the daemon held
+the event loop in one go (every callback timed, from READY to the first setpoint). Targets:
+latency p99 <= 5 ms, no callback over 5 ms, CPU <= 5 % of a core with 200 tracks and with
+1000 (``benchmarks/figures.py``).
 
     .venv/bin/python benchmarks/bench_latency.py          # 8 trials a row
     BENCH_LATENCY_TRIALS=20 .venv/bin/python benchmarks/bench_latency.py
@@ -26,6 +27,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+import figures
 import yaml
 
 from companion.service.config import CompanionConfig
@@ -33,7 +35,7 @@ from companion.service.daemon import Daemon
 
 THREAT_AT_S = 4.0
 TRIALS = int(os.environ.get("BENCH_LATENCY_TRIALS", "8"))
-BACKGROUND = (0, 50, 200)
+BACKGROUND = (0, 50, 200, 1000)
 LONGEST = [0.0]
 """The longest callback of the event loop since it was last reset, s."""
 
@@ -171,6 +173,11 @@ async def main() -> None:
                 f"{n:>12} {statistics.median(lat):>14.1f} / {p99:>10.1f} {max(longest):>20.1f} "
                 f"{statistics.median(cpu):>10.1%}"
             )
+            if n == 200:
+                figures.record("reaction latency p99, 200 tracks", p99)
+                figures.record("longest callback, 200 tracks", max(longest))
+            if n in (200, 1000):
+                figures.record(f"daemon CPU, {n} tracks", 100 * statistics.median(cpu))
 
 
 if __name__ == "__main__":

@@ -23,7 +23,7 @@ from enum import StrEnum
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from guidance.cone import Geometry, closest_approach, collision_cone
+from guidance.cone import Geometry, closest_of_states, collision_cone
 from guidance.frames import norm_last, unit_vector
 from guidance.limits import VehicleLimits, velocity_within_limits
 
@@ -201,6 +201,7 @@ def choose_aim_point(
     # them is flown when the union of the cones leaves no edge at all.
     least_bad: list[tuple[float, int, AimPoint, str]] = []
     planes = [Plane.HORIZONTAL, Plane.VERTICAL] if allow_vertical else [Plane.HORIZONTAL]
+    alert_radius = radius + ALERT_MARGIN_FRACTION * margin_m
     for k in np.flatnonzero(threat):
         for plane in planes:
             basis = (
@@ -238,7 +239,6 @@ def choose_aim_point(
                 new_rel = along * rel_speed + out_of_plane
                 shift = _angle_between(rel_v[k], new_rel)
                 own_after = new_rel + vo[k]
-                alert_radius = radius + ALERT_MARGIN_FRACTION * margin_m
                 ok, why, depth = _check_candidate(
                     own_after, int(k), p, vo, alert_radius, horizon_s, limits
                 )
@@ -385,14 +385,17 @@ def _check_candidate(
     if not bool(velocity_within_limits(own_after, limits)):
         why = f"needs ownship velocity {np.round(own_after, 2).tolist()} m/s, outside the limits"
         return False, why, np.inf
-    others = np.arange(p.shape[0]) != k
-    if not others.any():
+    if p.shape[0] == 1:
         return True, "clears the only cone", 0.0
-    ca = closest_approach(p[others], own_after[None, :] - vo[others])
-    conflict = (ca.distance_m < radius[others]) & (ca.time_s <= horizon_s)
+    # Every row at once (no copies of the others), the binding track's own row left out.
+    ca, _ = closest_of_states(p, vo, _ORIGIN, own_after)
+    conflict = (ca.distance_m < radius) & (ca.time_s <= horizon_s)
+    conflict[k] = False
     if conflict.any():
-        inside = np.where(conflict, radius[others] - ca.distance_m, -np.inf)
-        deepest = int(np.argmax(inside))
-        j = int(np.flatnonzero(others)[deepest])
-        return False, f"enters the cone of track {j}", float(inside[deepest])
+        inside = np.where(conflict, radius - ca.distance_m, -np.inf)
+        j = int(np.argmax(inside))
+        return False, f"enters the cone of track {j}", float(inside[j])
     return True, "clears every cone", 0.0
+
+
+_ORIGIN = np.zeros(3)

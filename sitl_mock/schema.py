@@ -198,6 +198,10 @@ class MockIn(Strict):
     proximity: ProximityIn | None = None
 
 
+MAX_INTRUDERS = 2000
+"""The most bodies a scenario flies besides the ownship (1000 tracks of busy airspace, and room)."""
+
+
 class ScenarioIn(Strict):
     """A scenario file: the shared keys, the mock's section, the companion's sections."""
 
@@ -206,7 +210,7 @@ class ScenarioIn(Strict):
     step_s: float = Field(0.02, gt=0.0, le=10.0)
     velocity_time_constant_s: float = Field(0.0, ge=0.0, le=30.0)
     ownship: BodyIn
-    intruders: list[BodyIn] = Field(min_length=1, max_length=256)
+    intruders: list[BodyIn] = Field(min_length=1, max_length=MAX_INTRUDERS)
     limits: LimitsIn | None = None
     mock: MockIn | None = None
     avoidance: Any = None

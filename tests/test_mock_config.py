@@ -182,7 +182,7 @@ def test_the_companions_sections_are_carried_unread_and_read_by_the_companion():
         ),
         (
             with_(intruders=[]),
-            "scenario: 'intruders' = []: must be a list of 1 to 256 items, each a mapping of id, "
+            "scenario: 'intruders' = []: must be a list of 1 to 2000 items, each a mapping of id, "
             "manoeuvres, position_m, radius_m, velocity_m_s",
         ),
         (

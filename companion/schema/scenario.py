@@ -30,6 +30,8 @@ MAX_DURATION_S = 86_400.0
 """The longest scenario: a day."""
 MAX_STEPS = 1_000_000
 """duration_s / step_s at most this: a simulation that ends."""
+MAX_INTRUDERS = 2000
+"""The most other aircraft a scenario flies (busy airspace at 1000 tracks, with room)."""
 MAX_COORDINATE_M = 100_000.0
 MAX_SPEED_M_S = 600.0
 
@@ -165,7 +167,9 @@ class ScenarioFile:
     ownship: Annotated[BodySection, Field(description="The vehicle the companion flies.")]
     intruders: Annotated[
         list[BodySection],
-        Field(min_length=1, max_length=256, description="The other aircraft, one or more."),
+        Field(
+            min_length=1, max_length=MAX_INTRUDERS, description="The other aircraft, one or more."
+        ),
     ]
     name: Annotated[NameText, label("The scenario's name (default: the file's).")] | None = None
     step_s: Annotated[float, number(0.0001, 10.0, "s", "The simulator's step.")] = 0.02
