@@ -259,6 +259,25 @@ def test_the_vehicles_own_transponder_is_found_named_and_never_a_threat():
     assert not sim.sent_of(is_setpoint)
 
 
+# ----- busy airspace -----------------------------------------------------------------------
+def test_a_burst_of_harmless_new_tracks_waits_for_the_next_position_a_new_threat_does_not():
+    sim = Sim("px4", {})
+    sim.run(2.0)  # the ownship on its mission, nothing near
+    before = len(sim.decisions)
+    # 90 tracks never seen before, far off and opening, all in one read: none can change
+    # this instant's decision, so none decides over every track.
+    for i in range(90):
+        pos = np.array([3000.0 + 10 * i, -3000.0, -60.0])
+        sim.send(adsb(0xB00000 + i, pos, [0.0, -5.0, 0.0]), component=mav.MAV_COMP_ID_ADSB)
+    assert len(sim.decisions) == before
+    assert len(sim.pipe.world.tracks) == 90
+    # A newcomer on a collision course is decided on as it arrives, between two positions.
+    threat = sim.pos + np.array([120.0, 0.5, 0.0])
+    sim.send(adsb(0xA00001, threat, [-8.0, 0.0, 0.0]), component=mav.MAV_COMP_ID_ADSB)
+    assert len(sim.decisions) == before + 1
+    assert sim.decisions[-1].threat_id == "A00001"
+
+
 # ----- the take-over handshake -------------------------------------------------------------
 def test_px4_setpoints_stream_evenly_before_offboard_is_asked_and_the_request_is_retried():
     sim = head_on("px4", obey_mode_requests=False)  # PX4 does not enter OFFBOARD

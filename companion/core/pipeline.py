@@ -49,6 +49,7 @@ from companion.core.sources import (
     utm_track_id,
 )
 from companion.core.world import OwnTransponder, World, WorldSettings
+from guidance.cone import closest_approach
 
 log = logging.getLogger("angleshift.pipeline")
 
@@ -288,9 +289,9 @@ class Pipeline:
                 # per position at most, so that a burst of a sensor's points is one decision.
                 self._obstacle_decided_s = self.clock.now()
                 decide = True
-            # Decide at once on a track never seen before: a new intruder should not wait for
-            # the next position report.
-            if new_track and ev.id in self.world.tracks and self.world.ownship is not None:
+            # Decide at once on a track never seen before that may threaten: a new intruder
+            # should not wait for the next position report.
+            if new_track and self._may_threaten(ev.id):
                 decide = True
         # Only the autopilot's own acknowledgements and parameters count: anyone on the link
         # can send a PARAM_VALUE named COM_OF_LOSS_T.
@@ -432,6 +433,24 @@ class Pipeline:
             course, height = self.mission.next_leg(w.ownship.position_m, w.origin, w.home_alt_m)
             out.update(mission_course=course, mission_height_m=height)
         return out
+
+    def _may_threaten(self, track_id: str) -> bool:
+        """Whether a track just seen for the first time could change this instant's decision:
+        always while an encounter is under way; watching, when its closest approach on the
+        present courses falls inside the wider release radius within the alert horizon. (A
+        harmless newcomer waits for the next position's decision: in busy airspace a burst of
+        them, each deciding over every track, held the loop for a tenth of a second.)"""
+        entry, own = self.world.tracks.get(track_id), self.world.ownship
+        if entry is None or own is None:
+            return False
+        if self.state.state is not State.CLEAR:
+            return True
+        cfg, w = self.config.avoider, self.world.settings
+        rel_p = (entry.position_m - own.position_m)[None, :]
+        rel_v = (own.velocity_m_s - entry.velocity_m_s)[None, :]
+        ca = closest_approach(rel_p, rel_v, cfg.alert_horizon_s)
+        radius = w.ownship_radius_m + w.intruder_radius_m + cfg.release_radius_extra_m
+        return bool(ca.distance_m[0] < radius)
 
     def scene(self, t_s: float):
         """The scene at vehicle time ``t_s``, with the gap the vehicle may have had in the
