@@ -24,11 +24,14 @@ lint: $(STAMP)
 	$(BIN)/mypy
 
 bench: $(STAMP)
+	test -f demo-out/flight.tlog || $(BIN)/angleshift demo > /dev/null
+	$(BIN)/python benchmarks/figures.py --reset
 	$(BIN)/python benchmarks/bench_guidance.py
 	$(BIN)/python benchmarks/bench_synthesis.py
 	$(BIN)/python benchmarks/bench_replay.py
 	$(BIN)/python benchmarks/bench_latency.py
 	$(BIN)/python benchmarks/bench_evaluate.py
+	$(BIN)/python benchmarks/figures.py
 
 # An hour of vehicle time at 10x among 200 tracks (about 6 minutes), then 10^6 random and
 # mutated frames at the daemon while it avoids.

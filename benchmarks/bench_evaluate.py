@@ -9,6 +9,8 @@ import os
 import sys
 import time
 
+import figures
+
 from companion.evaluation.campaign import load_campaign
 from companion.evaluation.evaluate import DEFAULT_BATCH, rounded, run_dask, run_local, summarise
 
@@ -41,6 +43,7 @@ def main() -> None:
     for name, (elapsed, _) in runs.items():
         rate = ENCOUNTERS / elapsed
         print(f"{name:>24} {elapsed:>8.1f} {rate:>13.2f} {rate / base:>12.2f}x")
+    figures.record("evaluate, every core", ENCOUNTERS / runs[f"process pool ({cores})"][0])
     texts = {rounded(s)["logics"]["angleshift"]["los_rate"] for _, s in runs.values()}
     same = len({str(rounded(s)) for _, s in runs.values()}) == 1
     print(f"results identical across the three: {same} (angleshift LoS rate {texts})")

@@ -1,5 +1,7 @@
 """Replay rate: messages per second through the whole pipeline, against a bare pymavlink read
-of the same file, and as a multiple of the flight's real duration."""
+of the same file, and as a multiple of the flight's real duration. The ratio to the bare read
+is recorded for the SITL log (``arducopter_sitl_guided_adsb_speedup1``) and for a log with an
+avoidance (the demo's ``demo-out/flight.tlog``: run ``make demo`` first)."""
 
 from __future__ import annotations
 
@@ -8,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+import figures
 from pymavlink import mavutil
 
 from companion.offline.replay import replay
@@ -49,6 +52,10 @@ def main() -> None:
         t0 = time.perf_counter()
         r = replay(p)
         rep_s = time.perf_counter() - t0
+        if p == CANDIDATES[0]:
+            figures.record("replay / bare read, SITL log", bare_s / rep_s)
+        elif p == CANDIDATES[1]:
+            figures.record("replay / bare read, avoidance log", bare_s / rep_s)
         print(
             f"{p.name:<48} {r.messages:>9} {r.messages / bare_s:>16.0f} "
             f"{r.messages / rep_s:>13.0f} {bare_s / rep_s:>11.2f} "
