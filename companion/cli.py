@@ -494,7 +494,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--campaign",
         default="small-uas",
         metavar="NAME|FILE",
-        help="small-uas (default), fast-aircraft, or a campaign YAML",
+        help=(
+            "small-uas (default: perfect tracks, straight intruders), small-uas-noisy, "
+            "small-uas-manoeuvring, small-uas-all, fast-aircraft, or a campaign YAML"
+        ),
     )
     ev.add_argument("--encounters", type=int, default=1000, help="how many (default 1000)")
     ev.add_argument("--seed", type=int, default=1, help="campaign seed (default 1)")

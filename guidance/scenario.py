@@ -7,6 +7,7 @@ the paper's cases are built in ``guidance.paper``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -26,6 +27,10 @@ class Manoeuvre:
     """Heading rate, positive clockwise seen from above (a right turn)."""
     climb_rate_m_s: float | None = None
     """Vertical speed while manoeuvring, positive up; None keeps it."""
+    accel_m_s2: float = 0.0
+    """Along-track acceleration while manoeuvring (the horizontal speed changes), m/s^2."""
+    speed_band_m_s: tuple[float, float] = (0.0, math.inf)
+    """The horizontal speed an acceleration stops at, m/s."""
 
 
 @dataclass(frozen=True)

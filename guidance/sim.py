@@ -80,6 +80,12 @@ def intruder_velocity(body: Body, velocity_m_s: NDArray, t_s: float, dt_s: float
             v = np.array([c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]])
             if m.climb_rate_m_s is not None:
                 v[2] = -m.climb_rate_m_s
+            if m.accel_m_s2:
+                speed = float(np.hypot(v[0], v[1]))
+                lo, hi = m.speed_band_m_s
+                new = min(max(speed + m.accel_m_s2 * dt_s, lo), hi)
+                if speed > 1e-9:
+                    v = np.array([v[0] * new / speed, v[1] * new / speed, v[2]])
     return v
 
 

@@ -31,7 +31,7 @@ class Unequipped:
 
     mission_velocity_m_s: NDArray[np.float64]
 
-    def __call__(self, t_s, own_pos, own_vel, obs_pos, obs_vel) -> ControlOutput:
+    def __call__(self, t_s, own_pos, own_vel, obs_pos, obs_vel, rows=None) -> ControlOutput:
         return ControlOutput(self.mission_velocity_m_s, "mission")
 
 
@@ -92,11 +92,13 @@ class PerpendicularEscape:
             np.array([away[0] * cruise, away[1] * cruise, away[2] * vertical]), self.limits
         )
 
-    def __call__(self, t_s, own_pos, own_vel, obs_pos, obs_vel) -> ControlOutput:
+    def __call__(self, t_s, own_pos, own_vel, obs_pos, obs_vel, rows=None) -> ControlOutput:
+        """One step; ``rows`` are the intruders the arrays hold (None: all of them)."""
+        held = list(range(len(obs_pos))) if rows is None else [int(r) for r in rows]
         threat = self.most_serious_threat(own_pos, own_vel, obs_pos, obs_vel)
         if threat is not None:
             self.avoiding, self.avoided, self.clear_since_s = True, True, None
-            self._threat = threat
+            self._threat = held[threat]  # by intruder: the rows held change with a sensor
         elif self.avoiding:
             if self.clear_since_s is None:
                 self.clear_since_s = t_s
@@ -104,7 +106,9 @@ class PerpendicularEscape:
                 self.avoiding = False
         if not self.avoiding:
             return ControlOutput(self.mission_velocity_m_s, "mission")
-        j = self._threat
+        if self._threat not in held:  # the threat's track is lost: hold the last escape
+            return ControlOutput(own_vel, "avoiding")
+        j = held.index(self._threat)
         raw = self.escape_velocity_m_s(own_pos, obs_pos[j], obs_vel[j])
         cmd = shape_command(raw, own_vel, self.limits, self.velocity_time_constant_s)
         return ControlOutput(cmd, "avoiding")

@@ -30,6 +30,7 @@ from companion.evaluation.encounters import (
     encounter_model,
 )
 from companion.evaluation.metrics import RunMetrics, Volume, run_metrics
+from companion.evaluation.sensed import Sensed, sensor_rng
 from companion.schema.campaign import CampaignError, parse_campaign
 from companion.schema.yamlfile import file_label, read_yaml
 from guidance.sim import simulate_batch
@@ -133,7 +134,17 @@ def load_campaign(target: str) -> Campaign:
 
 
 def controller_for(logic: str, encounter: Encounter, campaign: Campaign):
-    """A fresh controller of ``logic`` for one encounter."""
+    """A fresh controller of ``logic`` for one encounter, seeing the traffic through the
+    campaign's sensor (``companion.evaluation.sensed``) unless that sensor is perfect."""
+    inner = _controller(logic, encounter, campaign)
+    sensor = campaign.model.sensor
+    if sensor.perfect:
+        return inner
+    count = len(encounter.scenario.intruders)
+    return Sensed(inner, sensor, count, sensor_rng(encounter.seed, encounter.index))
+
+
+def _controller(logic: str, encounter: Encounter, campaign: Campaign):
     sc = encounter.scenario
     mission = sc.ownship.velocity_m_s.copy()
     cfg = avoider_config(sc)
@@ -166,6 +177,8 @@ def controller_for(logic: str, encounter: Encounter, campaign: Campaign):
 def _control(logic: str, result) -> tuple[np.ndarray, bool]:
     """Per-step mask of when the logic had the vehicle, and whether it gave it back."""
     ctrl = result.controller
+    if isinstance(ctrl, Sensed):
+        ctrl = ctrl.inner
     if isinstance(ctrl, SimAutopilot):
         return np.array(ctrl.commanding, dtype=bool), ctrl.handed_back
     if isinstance(ctrl, PerpendicularEscape):

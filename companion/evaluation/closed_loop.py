@@ -50,8 +50,16 @@ class SimAutopilot:
         self._sources = (TrackSource.SIMULATED,) * len(self._ids)
         self._numbers = tuple(range(1, len(self._ids) + 1))
 
-    def __call__(self, t_s, own_pos, own_vel, obs_pos, obs_vel) -> ControlOutput:
+    def __call__(self, t_s, own_pos, own_vel, obs_pos, obs_vel, rows=None) -> ControlOutput:
+        """One decision; ``rows`` are the intruders ``obs_pos``/``obs_vel`` hold (None: all),
+        as a sensor reports them (``companion.evaluation.sensed``)."""
         sc = self.scenario
+        ids, radius, sources, numbers = self._ids, self._radius, self._sources, self._numbers
+        if rows is not None and len(rows) != len(ids):
+            ids = tuple(ids[i] for i in rows)
+            radius = radius[rows]
+            sources = (TrackSource.SIMULATED,) * len(ids)
+            numbers = tuple(numbers[i] for i in rows)
         # The simulator replaces (never mutates) its arrays between steps: no copies needed.
         scene = Scene(
             t_s=t_s,
@@ -64,12 +72,12 @@ class SimAutopilot:
                 companion_mode=self.mode == COMPANION_MODE,
                 setpoint_gap_s=0.0,
             ),
-            ids=self._ids,
+            ids=ids,
             position_m=obs_pos,
             velocity_m_s=obs_vel,
-            radius_m=self._radius,
-            sources=self._sources,
-            numbers=self._numbers,
+            radius_m=radius,
+            sources=sources,
+            numbers=numbers,
         )
         decision, self.state = step(scene, self.state, self.config)
         self.decisions.append(decision)

@@ -14,14 +14,15 @@ internally, degrees in the YAML (``*_deg`` keys).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from companion.schema.campaign import CampaignFile
 from companion.schema.mapping import avoidance_settings
 from guidance.limits import VehicleLimits
-from guidance.scenario import AvoidanceSettings, Body, Scenario
+from guidance.scenario import AvoidanceSettings, Body, Manoeuvre, Scenario
+from guidance.sensing import PERFECT, PRESETS, SensorModel
 
 
 class EncounterModelError(ValueError):
@@ -37,6 +38,28 @@ class Interval:
 
     def draw(self, rng: np.random.Generator) -> float:
         return float(self.low if self.low == self.high else rng.uniform(self.low, self.high))
+
+
+@dataclass(frozen=True)
+class ManoeuvreModel:
+    """How intruders manoeuvre during an encounter (a campaign's ``intruder_manoeuvres:``):
+    a ``share`` of them do, each starting manoeuvres at ``per_minute`` a minute (Poisson) over
+    the encounter, each manoeuvre a turn (sign drawn, or toward the ownship for a
+    ``toward_ownship_share`` of them), a climb rate and an along-track acceleration held for
+    its duration. Units in the names; rates in radians."""
+
+    share: float = 0.0
+    per_minute: float = 2.0
+    duration_s: Interval = Interval(3.0, 10.0)
+    turn_rate_rad_s: Interval = Interval(5.0 * math.pi / 180.0, 15.0 * math.pi / 180.0)
+    climb_rate_m_s: Interval = Interval(0.0, 0.0)
+    speed_change_m_s2: Interval = Interval(0.0, 0.0)
+    toward_ownship_share: float = 0.0
+
+
+MANOEUVRE_STREAM = 2
+"""An encounter's random stream for its intruders' manoeuvres: (seed, (index, 2)), apart from
+the geometry's, so that adding manoeuvres leaves every encounter's geometry as drawn."""
 
 
 @dataclass(frozen=True)
@@ -71,6 +94,9 @@ class EncounterModel:
     TCPA to close from inside the protected radius); None: twice the protected radius."""
     limits: VehicleLimits
     avoidance: AvoidanceSettings
+    sensor: SensorModel = PERFECT
+    """How every logic sees the traffic (``guidance.sensing``)."""
+    manoeuvres: ManoeuvreModel = ManoeuvreModel()
 
     @property
     def protected_radius_m(self) -> float:
@@ -99,6 +125,8 @@ class Encounter:
     relative_heading_rad: tuple[float, ...]
     intruder_speed_m_s: tuple[float, ...]
     ownship_speed_m_s: float
+    seed: int = 0
+    """The campaign seed it was drawn with (its sensor's stream is seeded by it)."""
 
 
 _RELATIVE_SPEED_MIN_M_S = 0.5
@@ -163,9 +191,12 @@ def draw_encounter(model: EncounterModel, seed: int, index: int) -> Encounter:
         tcpa.append(t_cpa)
         rel_h.append(rel_heading)
         speeds.append(speed)
+    duration = max(tcpa) + model.tail_s
+    if model.manoeuvres.share > 0.0:
+        bodies = _manoeuvring(model, seed, index, bodies, own_p, own_v, duration)
     scenario = Scenario(
         name=f"{model.name}-{seed}-{index}",
-        duration_s=max(tcpa) + model.tail_s,
+        duration_s=duration,
         step_s=model.step_s,
         ownship=Body("ownship", own_p, own_v, model.ownship_radius_m),
         intruders=tuple(bodies),
@@ -182,7 +213,54 @@ def draw_encounter(model: EncounterModel, seed: int, index: int) -> Encounter:
         relative_heading_rad=tuple(rel_h),
         intruder_speed_m_s=tuple(speeds),
         ownship_speed_m_s=own_speed,
+        seed=seed,
     )
+
+
+def _manoeuvring(
+    model: EncounterModel,
+    seed: int,
+    index: int,
+    bodies: list[Body],
+    own_p: np.ndarray,
+    own_v: np.ndarray,
+    duration_s: float,
+) -> list[Body]:
+    """The bodies with the manoeuvres ``model.manoeuvres`` draws for them."""
+    mm = model.manoeuvres
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(index, MANOEUVRE_STREAM)))
+    band = (model.intruder_speed_m_s.low, model.intruder_speed_m_s.high)
+    out = []
+    for body in bodies:
+        if rng.random() >= mm.share:
+            out.append(body)
+            continue
+        count = int(rng.poisson(mm.per_minute * duration_s / 60.0))
+        starts = np.sort(rng.uniform(0.0, duration_s, count))
+        moves = []
+        for start in starts:
+            rate = mm.turn_rate_rad_s.draw(rng)
+            if rng.random() < mm.toward_ownship_share:
+                # Toward where the ownship will be on its course (the intruder's own course
+                # as drawn): the side of its velocity that point is on.
+                to_own = (own_p + own_v * start) - (body.position_m + body.velocity_m_s * start)
+                v = body.velocity_m_s
+                side = 1.0 if v[0] * to_own[1] - v[1] * to_own[0] >= 0.0 else -1.0
+            else:
+                side = 1.0 if rng.random() < 0.5 else -1.0
+            climb = mm.climb_rate_m_s.draw(rng)
+            moves.append(
+                Manoeuvre(
+                    start_s=float(start),
+                    duration_s=mm.duration_s.draw(rng),
+                    turn_rate_rad_s=side * rate,
+                    climb_rate_m_s=climb if mm.climb_rate_m_s != Interval(0.0, 0.0) else None,
+                    accel_m_s2=mm.speed_change_m_s2.draw(rng),
+                    speed_band_m_s=band,
+                )
+            )
+        out.append(replace(body, manoeuvres=tuple(moves)))
+    return out
 
 
 # ----- from a campaign file ----------------------------------------------------------------
@@ -219,4 +297,50 @@ def encounter_model(doc: CampaignFile, name: str) -> EncounterModel:
         min_start_range_m=e.min_start_range_m,
         limits=doc.limits,
         avoidance=avoidance_settings(doc.avoidance),
+        sensor=sensor_model(doc),
+        manoeuvres=manoeuvre_model(doc),
+    )
+
+
+def sensor_model(doc: CampaignFile) -> SensorModel:
+    """The sensor a campaign's ``sensor:`` names: its preset, with any number set apart."""
+    s = doc.sensor
+    base = PRESETS[s.preset]
+    changes = {
+        f: getattr(s, f)
+        for f in (
+            "update_rate_hz",
+            "position_error_m",
+            "vertical_error_m",
+            "velocity_error_m_s",
+            "error_correlation_s",
+            "latency_s",
+            "latency_spread_s",
+            "dropout_probability",
+            "dropout_burst_s",
+            "track_timeout_s",
+        )
+        if getattr(s, f) is not None
+    }
+    if not changes:
+        return base
+    name = base.name + " (" + ", ".join(f"{k} {v:g}" for k, v in changes.items()) + ")"
+    imperfect = set(changes) - {"update_rate_hz", "track_timeout_s"}
+    if base.perfect and imperfect and "update_rate_hz" not in changes:
+        # "perfect" with an error set: reported at every step of the simulator.
+        changes["update_rate_hz"] = 1.0 / doc.step_s
+    return replace(base, name=name, **changes)
+
+
+def manoeuvre_model(doc: CampaignFile) -> ManoeuvreModel:
+    """The intruders' manoeuvres a campaign's ``intruder_manoeuvres:`` describes."""
+    m = doc.intruder_manoeuvres
+    return ManoeuvreModel(
+        share=m.share,
+        per_minute=m.per_minute,
+        duration_s=_interval(m.duration_s),
+        turn_rate_rad_s=_interval(m.turn_rate_deg_s, _DEG),
+        climb_rate_m_s=_interval(m.climb_rate_m_s),
+        speed_change_m_s2=_interval(m.speed_change_m_s2),
+        toward_ownship_share=m.toward_ownship_share,
     )

@@ -209,6 +209,87 @@ class BaselinesSection:
     ] = 2.0
 
 
+def _optional(low: float, high: float, unit: str, doc: str) -> Any:
+    """A number in [low, high], or null (or absent): the preset's value."""
+    return Annotated[float, number(low, high, unit, doc + " Null: the preset's.")] | None
+
+
+@dataclass(frozen=True)
+class SensorSection:
+    """``sensor:``, how every logic sees the traffic (``guidance.sensing``): a preset, and any
+    of its numbers set apart."""
+
+    __pydantic_config__ = SECTION
+
+    preset: Annotated[
+        Literal["perfect", "nacp-11", "nacp-10", "nacp-9", "nacp-8"],
+        choice(
+            "perfect (the truth every step), or an ADS-B accuracy category at 1 Hz: nacp-11 "
+            "(95 % within 3 m), nacp-10 (10 m), nacp-9 (30 m), nacp-8 (92.6 m)."
+        ),
+    ] = "perfect"
+    update_rate_hz: _optional(0.01, 100.0, "Hz", "Reports a second of each track.") = None
+    position_error_m: _optional(
+        0.0, 10_000.0, "m", "Standard deviation of each horizontal axis' position error."
+    ) = None
+    vertical_error_m: _optional(
+        0.0, 10_000.0, "m", "Standard deviation of the vertical position error."
+    ) = None
+    velocity_error_m_s: _optional(
+        0.0, 100.0, "m/s", "Standard deviation of each horizontal axis' velocity error."
+    ) = None
+    error_correlation_s: _optional(
+        0.0, 3_600.0, "s", "Correlation time of the errors (0: fresh each report)."
+    ) = None
+    latency_s: _optional(0.0, 60.0, "s", "Mean age of a report when it arrives.") = None
+    latency_spread_s: _optional(0.0, 60.0, "s", "Half-width of the uniform spread of that age.") = (
+        None
+    )
+    dropout_probability: _optional(0.0, 1.0, "", "Chance that a report begins a drop-out.") = None
+    dropout_burst_s: _optional(
+        0.0, 600.0, "s", "Mean length of a drop-out after the report that begins it."
+    ) = None
+    track_timeout_s: _optional(
+        0.1, 600.0, "s", "A track not reported for this long is dropped."
+    ) = None
+
+
+@dataclass(frozen=True)
+class ManoeuvresSection:
+    """``intruder_manoeuvres:``, the turns, climbs and speed changes intruders fly during an
+    encounter (none by default: straight lines)."""
+
+    __pydantic_config__ = SECTION
+
+    share: Annotated[
+        float, number(0.0, 1.0, "", "The share of intruders that manoeuvre at all.")
+    ] = 0.0
+    per_minute: Annotated[
+        float,
+        number(0.0, 60.0, "1/min", "Mean manoeuvres a minute of a manoeuvring intruder."),
+    ] = 2.0
+    duration_s: _range(0.1, 600.0, "s", "How long one manoeuvre lasts.") = (3.0, 10.0)
+    turn_rate_deg_s: _range(
+        0.0, 90.0, "deg/s", "Turn rate of a manoeuvre, unsigned (the side is drawn)."
+    ) = (5.0, 15.0)
+    climb_rate_m_s: _range(
+        -100.0, 100.0, "m/s", "Vertical speed while manoeuvring, positive up."
+    ) = (0.0, 0.0)
+    speed_change_m_s2: _range(
+        -20.0, 20.0, "m/s^2", "Along-track acceleration while manoeuvring."
+    ) = (0.0, 0.0)
+    toward_ownship_share: Annotated[
+        float,
+        number(
+            0.0,
+            1.0,
+            "",
+            "The share of manoeuvres that turn toward the ownship (adversarial); the others "
+            "turn either way.",
+        ),
+    ] = 0.0
+
+
 def _own_radii(value: Any) -> Any:
     if isinstance(value, Mapping) and "intruder_radius_m" in value:
         raise KeyProblem(
@@ -252,6 +333,10 @@ class CampaignFile:
     ] = field(default_factory=AvoidanceSection)
     metrics: Annotated[MetricsSection, NULL_IS_EMPTY] = field(default_factory=MetricsSection)
     baselines: Annotated[BaselinesSection, NULL_IS_EMPTY] = field(default_factory=BaselinesSection)
+    sensor: Annotated[SensorSection, NULL_IS_EMPTY] = field(default_factory=SensorSection)
+    intruder_manoeuvres: Annotated[ManoeuvresSection, NULL_IS_EMPTY] = field(
+        default_factory=ManoeuvresSection
+    )
 
 
 def _steps(doc: CampaignFile) -> CampaignFile:

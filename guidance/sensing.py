@@ -1,0 +1,194 @@
+"""What a surveillance sensor reports of the traffic, for the simulator: rate, error, latency,
+drop-outs.
+
+A track is reported every ``1 / update_rate_hz`` s (each track at its own phase). A report
+carries the true position and velocity at its time plus an error: per horizontal axis, and
+vertically, a first-order Gauss-Markov error of standard deviation ``position_error_m`` /
+``vertical_error_m`` (``velocity_error_m_s`` for the velocity) and correlation time
+``error_correlation_s`` (0: a fresh error each report). It arrives ``latency_s`` later, give or
+take ``latency_spread_s`` (uniform), and states its age rounded to a whole second, as ADS-B's
+``tslc`` does; the receiver dates it by that age and dead-reckons it at the reported velocity
+until the next, as the service's world does. With probability ``dropout_probability`` a report
+begins a drop-out: it and every report for an exponentially distributed ``dropout_burst_s``
+(mean) after it are lost. A track whose last report is older than ``track_timeout_s`` is no
+longer held.
+
+The presets are the ADS-B navigation accuracy categories (NACp: the 95 % horizontal bound on
+the position error, EPU; NACv: on the velocity error) at ADS-B's 1 Hz with 0.5-1.5 s of
+latency. A 2D Gaussian error of standard deviation sigma per axis stays within 2.448 sigma
+95 % of the time, so sigma = EPU / 2.448 (vertical: the geometric vertical bound VEPU / 1.96).
+
+Frames: NED metres and m/s; times in seconds of simulated vehicle time.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+EPU_TO_SIGMA = 2.448
+"""A 2D Gaussian error's 95 % radius, in standard deviations per axis."""
+VEPU_TO_SIGMA = 1.96
+"""A 1D Gaussian error's 95 % bound, in standard deviations."""
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """How the traffic is reported (module docstring). ``update_rate_hz = inf`` with zero
+    errors, latency and drop-outs is a perfect sensor: the truth at every step."""
+
+    name: str = "perfect"
+    update_rate_hz: float = math.inf
+    position_error_m: float = 0.0
+    """Standard deviation of each horizontal axis' position error, m."""
+    vertical_error_m: float = 0.0
+    """Standard deviation of the vertical position error, m."""
+    velocity_error_m_s: float = 0.0
+    """Standard deviation of each horizontal axis' velocity error, m/s (vertical: half)."""
+    error_correlation_s: float = 0.0
+    """Correlation time of the errors, s (0: independent from report to report)."""
+    latency_s: float = 0.0
+    """Mean age of a report when it arrives, s."""
+    latency_spread_s: float = 0.0
+    """Half-width of the uniform spread of the age about ``latency_s``, s."""
+    dropout_probability: float = 0.0
+    """Chance that a report begins a drop-out."""
+    dropout_burst_s: float = 0.0
+    """Mean length of a drop-out after the report that begins it, s (0: that report alone)."""
+    track_timeout_s: float = 5.0
+    """A track not reported for this long is dropped (the service's ``track_timeout_s``)."""
+
+    @property
+    def perfect(self) -> bool:
+        """Whether this sensor reports the truth at every step."""
+        return self == replace(PERFECT, name=self.name, track_timeout_s=self.track_timeout_s)
+
+
+PERFECT = SensorModel()
+
+
+def _nacp(name: str, epu_m: float, vepu_m: float, nacv_m_s: float) -> SensorModel:
+    return SensorModel(
+        name=name,
+        update_rate_hz=1.0,
+        position_error_m=epu_m / EPU_TO_SIGMA,
+        vertical_error_m=vepu_m / VEPU_TO_SIGMA,
+        velocity_error_m_s=nacv_m_s / EPU_TO_SIGMA,
+        error_correlation_s=10.0,
+        latency_s=1.0,
+        latency_spread_s=0.5,
+        dropout_probability=0.05,
+        dropout_burst_s=2.0,
+    )
+
+
+PRESETS: dict[str, SensorModel] = {
+    "perfect": PERFECT,
+    # NACp 11: EPU < 3 m, VEPU < 4 m; NACv 4: < 0.3 m/s.
+    "nacp-11": _nacp("nacp-11", 3.0, 4.0, 0.3),
+    # NACp 10: EPU < 10 m, VEPU < 15 m; NACv 3: < 1 m/s.
+    "nacp-10": _nacp("nacp-10", 10.0, 15.0, 1.0),
+    # NACp 9: EPU < 30 m, VEPU < 45 m; NACv 2: < 3 m/s.
+    "nacp-9": _nacp("nacp-9", 30.0, 45.0, 3.0),
+    # NACp 8: EPU < 0.05 NM (92.6 m); NACv 1: < 10 m/s.
+    "nacp-8": _nacp("nacp-8", 92.6, 92.6, 10.0),
+}
+"""The sensors a campaign or the mock names (``sensor.preset``)."""
+
+
+@dataclass
+class _Report:
+    position_m: NDArray[np.float64]
+    velocity_m_s: NDArray[np.float64]
+    dated_s: float
+    """The time the receiver dates it at: arrival less its stated (whole-second) age."""
+
+
+class TrackSensor:
+    """The sensor over the K tracks of one encounter, seeded: :meth:`observe` at each step."""
+
+    def __init__(self, model: SensorModel, count: int, rng: np.random.Generator) -> None:
+        self.model = model
+        self.rng = rng
+        self.count = count
+        rate = model.update_rate_hz
+        self._period = 0.0 if math.isinf(rate) else 1.0 / rate
+        self._next = rng.uniform(0.0, self._period, count) if self._period else np.zeros(count)
+        self._dropped_until = np.full(count, -math.inf)
+        self._error = np.zeros((count, 6))
+        self._error_t = np.full(count, -math.inf)
+        self._pending: list[tuple[float, int, _Report]] = []
+        self._held: list[_Report | None] = [None] * count
+        self.reports = 0
+        """Reports made (lost ones included)."""
+        self.lost = 0
+        """Reports lost to drop-outs."""
+
+    def _errors(self, k: int, t_s: float) -> NDArray[np.float64]:
+        m = self.model
+        sigma = np.array(
+            [m.position_error_m] * 2
+            + [m.vertical_error_m]
+            + [m.velocity_error_m_s] * 2
+            + [0.5 * m.velocity_error_m_s]
+        )
+        fresh = self.rng.standard_normal(6) * sigma
+        if m.error_correlation_s > 0.0 and math.isfinite(self._error_t[k]):
+            a = math.exp(-(t_s - self._error_t[k]) / m.error_correlation_s)
+            fresh = a * self._error[k] + math.sqrt(1.0 - a * a) * fresh
+        self._error[k], self._error_t[k] = fresh, t_s
+        return fresh
+
+    def observe(
+        self, t_s: float, position_m: NDArray[np.float64], velocity_m_s: NDArray[np.float64]
+    ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
+        """The tracks held at ``t_s`` given the true states (K, 3) NED m, m/s: their rows, and
+        their positions and velocities as the receiver predicts them to ``t_s``."""
+        m = self.model
+        if m.perfect:
+            return np.arange(self.count), position_m, velocity_m_s
+        for k in range(self.count):
+            if t_s + 1e-9 < self._next[k]:
+                continue
+            self._next[k] = t_s + self._period
+            self.reports += 1
+            if t_s < self._dropped_until[k]:
+                self.lost += 1
+                continue
+            if m.dropout_probability and self.rng.random() < m.dropout_probability:
+                self.lost += 1
+                burst = self.rng.exponential(m.dropout_burst_s) if m.dropout_burst_s else 0.0
+                self._dropped_until[k] = t_s + burst
+                continue
+            e = self._errors(k, t_s)
+            age = m.latency_s + (
+                self.rng.uniform(-m.latency_spread_s, m.latency_spread_s)
+                if m.latency_spread_s
+                else 0.0
+            )
+            age = max(age, 0.0)
+            arrives = t_s + age
+            report = _Report(
+                position_m[k] + e[:3], velocity_m_s[k] + e[3:], arrives - float(round(age))
+            )
+            self._pending.append((arrives, k, report))
+        if self._pending:
+            self._pending.sort(key=lambda item: item[0])
+            while self._pending and self._pending[0][0] <= t_s + 1e-9:
+                _, k, report = self._pending.pop(0)
+                held = self._held[k]
+                if held is None or report.dated_s >= held.dated_s:
+                    self._held[k] = report
+        kept = [
+            (k, r)
+            for k, r in enumerate(self._held)
+            if r is not None and t_s - r.dated_s <= m.track_timeout_s
+        ]
+        if not kept:
+            return np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros((0, 3))
+        pos = np.array([r.position_m + r.velocity_m_s * (t_s - r.dated_s) for _, r in kept])
+        vel = np.array([r.velocity_m_s for _, r in kept])
+        return np.array([k for k, _ in kept], dtype=np.int64), pos, vel
