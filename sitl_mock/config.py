@@ -13,7 +13,10 @@ mock:
   cruise_speed_m_s: 15       # fixed-wing
   ownship_icao: 0xC0FFEE     # also report the vehicle's own transponder as ADSB_VEHICLE
   traffic: {rate_hz: 2, dropout_probability: 0, position_noise_m: 0, velocity_noise_m_s: 0,
-            latency_s: 0, seed: 1}
+            latency_s: 0, seed: 1}   # or {sensor: nacp-10}: an ADS-B accuracy category's
+                             # rate, errors, latency and drop-outs, as a campaign's sensor
+                             # (also vertical_noise_m, error_correlation_s, latency_spread_s,
+                             # dropout_burst_s)
   report: {X1: system}       # per intruder: adsb (default), system (GLOBAL_POSITION_INT of
                              # its own system id, as ArduPilot reports other vehicles),
                              # remote_id (OPEN_DRONE_ID_LOCATION from the vehicle's own Remote
@@ -63,7 +66,7 @@ from sitl_mock.schema import (
     fail,
     parse_scenario,
 )
-from sitl_mock.traffic import TrafficConfig
+from sitl_mock.traffic import TrafficConfig, traffic_config
 
 __all__ = [
     "DEFAULT_HOME",
@@ -257,7 +260,7 @@ def mock_config_from_dict(
         start_mode=m.mode,
         mission_m=tuple((float(n), float(e), float(d)) for n, e, d in m.mission_m or ()),
         ownship_icao=m.ownship_icao,
-        traffic=TrafficConfig(**(m.traffic or TrafficIn()).model_dump()),
+        traffic=traffic_config((m.traffic or TrafficIn()).model_dump()),
         report=dict(m.report or {}),
         absent={k: tuple((a, b) for a, b in w) for k, w in (m.absent or {}).items()},
         params=_params(m, fl, frame),

@@ -122,12 +122,27 @@ class HomeIn(Strict):
 
 
 class TrafficIn(Strict):
-    rate_hz: float = Field(2.0, ge=0.01, le=100.0)
-    """Reports per second of vehicle time, per intruder."""
-    dropout_probability: float = Field(0.0, ge=0.0, le=1.0)
-    position_noise_m: float = Field(0.0, ge=0.0, le=1_000.0)
-    velocity_noise_m_s: float = Field(0.0, ge=0.0, le=100.0)
-    latency_s: float = Field(0.0, ge=0.0, le=60.0)
+    rate_hz: float | None = Field(None, ge=0.01, le=100.0)
+    """Reports per second of vehicle time, per intruder (default 2, or the sensor's 1)."""
+    sensor: Literal["nacp-11", "nacp-10", "nacp-9", "nacp-8"] | None = None
+    """An ADS-B accuracy category: the defaults of every number below (a campaign's
+    ``sensor.preset``)."""
+    dropout_probability: float | None = Field(None, ge=0.0, le=1.0)
+    """Chance that a report begins a drop-out."""
+    dropout_burst_s: float | None = Field(None, ge=0.0, le=600.0)
+    """Mean length of a drop-out after the report that begins it (0: that report alone)."""
+    position_noise_m: float | None = Field(None, ge=0.0, le=10_000.0)
+    """Standard deviation of each horizontal axis' position error."""
+    vertical_noise_m: float | None = Field(None, ge=0.0, le=10_000.0)
+    """Standard deviation of the vertical position error (default: position_noise_m)."""
+    velocity_noise_m_s: float | None = Field(None, ge=0.0, le=100.0)
+    """Standard deviation of each horizontal axis' velocity error (vertical: half)."""
+    error_correlation_s: float | None = Field(None, ge=0.0, le=3_600.0)
+    """Correlation time of the errors (0: fresh each report)."""
+    latency_s: float | None = Field(None, ge=0.0, le=60.0)
+    """Mean age of a report when it is sent."""
+    latency_spread_s: float | None = Field(None, ge=0.0, le=60.0)
+    """Half-width of the uniform spread of that age."""
     seed: int = Field(1, ge=0, le=2**32 - 1)
     simulated_flag: bool = True
 

@@ -13,7 +13,6 @@ its flags, its accuracies as standard deviations, and its uas_id as binary bytes
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -72,18 +71,66 @@ def scripted_velocity(body: Body, velocity_m_s: NDArray, t_s: float, dt_s: float
 
 @dataclass(frozen=True)
 class TrafficConfig:
+    """How the traffic is reported: the same model as a campaign's sensor. Each intruder is
+    reported every ``1 / rate_hz`` s; each report carries a first-order Gauss-Markov error
+    (per horizontal axis ``position_noise_m``, vertically ``vertical_noise_m``, velocity
+    ``velocity_noise_m_s`` per horizontal axis and half that vertically, correlation time
+    ``error_correlation_s``); it is sent ``latency_s`` +- ``latency_spread_s`` (uniform) after
+    its time with that age, rounded to a second, as its tslc; with ``dropout_probability`` a
+    report begins a drop-out that loses it and every report for an exponential
+    ``dropout_burst_s`` (mean) after it."""
+
     rate_hz: float = 2.0
     """Reports per second of vehicle time, per intruder."""
     dropout_probability: float = 0.0
-    """Chance that a report is lost."""
+    """Chance that a report begins a drop-out."""
     position_noise_m: float = 0.0
-    """Standard deviation of the horizontal and vertical position error."""
+    """Standard deviation of each horizontal axis' position error."""
     velocity_noise_m_s: float = 0.0
     latency_s: float = 0.0
-    """Age of a report when it is sent."""
+    """Mean age of a report when it is sent."""
     seed: int = 1
     simulated_flag: bool = True
     """Set ADSB_FLAGS_SIMULATED, as ArduPilot's simulated traffic does."""
+    vertical_noise_m: float | None = None
+    """Standard deviation of the vertical position error (None: position_noise_m)."""
+    error_correlation_s: float = 0.0
+    latency_spread_s: float = 0.0
+    dropout_burst_s: float = 0.0
+
+
+SENSORS = {
+    # (EPU m, VEPU m, NACv m/s): the 95 % bounds of the NACp / NACv categories.
+    "nacp-11": (3.0, 4.0, 0.3),
+    "nacp-10": (10.0, 15.0, 1.0),
+    "nacp-9": (30.0, 45.0, 3.0),
+    "nacp-8": (92.6, 92.6, 10.0),
+}
+"""ADS-B accuracy categories at 1 Hz, 1 +- 0.5 s late, 5 % of reports beginning a 2 s
+drop-out, errors correlated over 10 s."""
+
+
+def traffic_config(values: dict) -> TrafficConfig:
+    """The traffic a ``mock.traffic`` section describes: its ``sensor`` category's numbers,
+    with any given apart. A 2D Gaussian error of sigma per axis is within 2.448 sigma 95 % of
+    the time, a 1D one within 1.96 sigma."""
+    given = {k: v for k, v in values.items() if v is not None and k != "sensor"}
+    sensor = values.get("sensor")
+    base: dict = {}
+    if sensor is not None:
+        epu, vepu, nacv = SENSORS[sensor]
+        base = {
+            "rate_hz": 1.0,
+            "position_noise_m": epu / 2.448,
+            "vertical_noise_m": vepu / 1.96,
+            "velocity_noise_m_s": nacv / 2.448,
+            "error_correlation_s": 10.0,
+            "latency_s": 1.0,
+            "latency_spread_s": 0.5,
+            "dropout_probability": 0.05,
+            "dropout_burst_s": 2.0,
+        }
+    return TrafficConfig(**{**base, **given})
 
 
 @dataclass
@@ -113,7 +160,11 @@ class Traffic:
         self.config = config
         self.home = home
         self.rng = np.random.default_rng(config.seed)
-        self._pending: deque[tuple[float, object]] = deque()
+        self._pending: list[tuple[float, int, object]] = []
+        self._sent = 0
+        self._dropped_until = [-math.inf] * len(intruders)
+        self._error = [np.zeros(6) for _ in intruders]
+        self._error_t = [-math.inf] * len(intruders)
 
     def step(self, dt: float, t_s: float) -> None:
         """Fly every intruder one step of ``dt`` s from vehicle time ``t_s``."""
@@ -131,33 +182,62 @@ class Traffic:
         mock's own)."""
         cfg = self.config
         reports = []
-        for it in self.intruders:
+        for j, it in enumerate(self.intruders):
             if t_s + 1e-9 < it.next_report_s:
                 continue
             it.next_report_s = t_s + 1.0 / cfg.rate_hz
             if any(a <= t_s < b for a, b in it.absent):
                 continue
-            if cfg.dropout_probability and self.rng.random() < cfg.dropout_probability:
+            if t_s < self._dropped_until[j]:
                 continue
-            pos = it.position_m + self.rng.normal(0.0, cfg.position_noise_m, 3) * bool(
-                cfg.position_noise_m
-            )
-            vel = it.velocity_m_s + self.rng.normal(0.0, cfg.velocity_noise_m_s, 3) * bool(
-                cfg.velocity_noise_m_s
-            )
-            reports.append((it, pos, vel))
+            if cfg.dropout_probability and self.rng.random() < cfg.dropout_probability:
+                if cfg.dropout_burst_s:
+                    self._dropped_until[j] = t_s + self.rng.exponential(cfg.dropout_burst_s)
+                continue
+            e = self._report_error(j, t_s)
+            age = cfg.latency_s
+            if cfg.latency_spread_s:
+                age = max(0.0, age + self.rng.uniform(-cfg.latency_spread_s, cfg.latency_spread_s))
+            reports.append((it, it.position_m + e[:3], it.velocity_m_s + e[3:], age))
         if reports:
             # One conversion for all of this step's reports: its cost is per call, not per point.
-            lat, lon, alt = ned_to_geodetic(np.array([p for _, p, _ in reports]), self.home)
-            for k, (it, _, vel) in enumerate(reports):
+            lat, lon, alt = ned_to_geodetic(np.array([r[1] for r in reports]), self.home)
+            for k, (it, _, vel, age) in enumerate(reports):
                 geo = (float(lat[k]), float(lon[k]), float(alt[k]))
-                self._pending.append((t_s + cfg.latency_s, self._encode(it, geo, vel, t_s, codec)))
+                msg = self._encode(it, geo, vel, t_s, codec, age)
+                self._sent += 1
+                self._pending.append((t_s + age, self._sent, msg))
+            self._pending.sort(key=lambda item: (item[0], item[1]))
         out = []
         while self._pending and self._pending[0][0] <= t_s + 1e-9:
-            out.append(self._pending.popleft()[1])
+            out.append(self._pending.pop(0)[2])
         return out
 
-    def _encode(self, it: Intruder, geo: tuple[float, float, float], vel, t_s: float, codec):
+    def _report_error(self, j: int, t_s: float) -> NDArray:
+        """Intruder ``j``'s position (3) and velocity (3) error at ``t_s``: Gauss-Markov over
+        its reports."""
+        cfg = self.config
+        vertical = cfg.position_noise_m if cfg.vertical_noise_m is None else cfg.vertical_noise_m
+        v = cfg.velocity_noise_m_s
+        sigma = np.array([cfg.position_noise_m, cfg.position_noise_m, vertical, v, v, 0.5 * v])
+        if not sigma.any():
+            return np.zeros(6)
+        fresh = self.rng.standard_normal(6) * sigma
+        if cfg.error_correlation_s > 0.0 and math.isfinite(self._error_t[j]):
+            a = math.exp(-(t_s - self._error_t[j]) / cfg.error_correlation_s)
+            fresh = a * self._error[j] + math.sqrt(1.0 - a * a) * fresh
+        self._error[j], self._error_t[j] = fresh, t_s
+        return fresh
+
+    def _encode(
+        self,
+        it: Intruder,
+        geo: tuple[float, float, float],
+        vel,
+        t_s: float,
+        codec,
+        age_s: float = 0.0,
+    ):
         lat, lon, alt = geo
         ground = math.hypot(vel[0], vel[1])
         course = math.degrees(math.atan2(vel[1], vel[0])) % 360.0
@@ -190,7 +270,7 @@ class Traffic:
             max(-32768, min(32767, round(-vel[2] * 100))),
             it.callsign.encode("ascii")[:9],
             mav.ADSB_EMITTER_TYPE_LIGHT,
-            min(round(self.config.latency_s), 255),
+            min(round(age_s), 255),
             flags,
             1200,
         )
