@@ -29,6 +29,7 @@ from companion.evaluation.encounters import (
     draw_encounter,
     encounter_model,
 )
+from companion.evaluation.feasibility import Feasibility, feasibility
 from companion.evaluation.metrics import RunMetrics, Volume, run_metrics
 from companion.evaluation.sensed import Sensed, sensor_rng
 from companion.schema.campaign import CampaignError, parse_campaign
@@ -195,6 +196,8 @@ GEOMETRY_FIELDS = (
     "relative_heading_rad",
     "ownship_speed_m_s",
     "intruder_speed_m_s",
+    "feasible",
+    "alert_s",
 )
 
 
@@ -213,9 +216,13 @@ def run_chunk(
         [controller_for(lg, enc, campaign) for lg, enc in runs],
     )
     per_logic: dict[str, list[RunMetrics]] = {lg: [] for lg in logics}
-    for (lg, _), res in zip(runs, results, strict=True):
+    verdicts: dict[int, Feasibility] = {}
+    for (lg, enc), res in zip(runs, results, strict=True):
         mask, back = _control(lg, res)
         per_logic[lg].append(run_metrics(res, mask, back, campaign.small_uas_nmac))
+        if enc.index not in verdicts:
+            # The intruders fly the same whatever the ownship does: any run's paths will do.
+            verdicts[enc.index] = feasibility(enc.scenario, res.obs_pos_m, res.obs_vel_m_s)
     geometry = {
         "intruders": np.array([len(e.scenario.intruders) for e in encounters]),
         "horizontal_miss_m": np.array([e.horizontal_miss_m[0] for e in encounters]),
@@ -224,6 +231,8 @@ def run_chunk(
         "relative_heading_rad": np.array([e.relative_heading_rad[0] for e in encounters]),
         "ownship_speed_m_s": np.array([e.ownship_speed_m_s for e in encounters]),
         "intruder_speed_m_s": np.array([e.intruder_speed_m_s[0] for e in encounters]),
+        "feasible": np.array([verdicts[e.index].feasible for e in encounters], dtype=bool),
+        "alert_s": np.array([verdicts[e.index].start_s for e in encounters]),
     }
     return {
         "index": np.asarray(indices, dtype=np.int64),

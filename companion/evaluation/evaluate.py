@@ -207,6 +207,18 @@ def _rate(values: np.ndarray, draws: np.ndarray) -> tuple[float, list[float]]:
     return float(v.mean()), list(interval95(boot))
 
 
+def _rate_within(values: np.ndarray, within: np.ndarray, draws: np.ndarray):
+    """The rate of ``values`` among the encounters ``within`` (None when there are none),
+    with its interval over the same paired draws."""
+    if not within.any():
+        return None, [None, None]
+    v, w = values.astype(float) * within, within.astype(float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        boot = v[draws].sum(axis=1) / w[draws].sum(axis=1)
+    boot = boot[np.isfinite(boot)]
+    return float(v.sum() / w.sum()), list(interval95(boot)) if boot.size else [None, None]
+
+
 def _ratio(num: np.ndarray, den: np.ndarray, draws: np.ndarray):
     n, d = num.astype(float), den.astype(float)
     if d.sum() == 0:
@@ -239,6 +251,7 @@ def summarise(
     draws = bootstrap_indices(n, resamples, seed)
     limit = campaign.model.limits.max_load_factor_g
     ref = cols.logics.get("unequipped")
+    feasible = cols.geometry["feasible"].astype(bool)
     risk_key = "small_nmac" if campaign.risk_volume == "small_uas" else "nmac"
     out: dict[str, Any] = {}
     for lg, m in cols.logics.items():
@@ -247,6 +260,8 @@ def summarise(
         nmac, nmac_ci = _rate(m["nmac"], draws)
         small, small_ci = _rate(m["small_nmac"], draws)
         los_rate, los_ci = _rate(los, draws)
+        # Among the encounters some manoeuvre within the limits could have kept clear.
+        los_feasible, los_feasible_ci = _rate_within(los, feasible, draws)
         entry: dict[str, Any] = {
             "nmac_rate": nmac,
             "nmac_rate_ci95": nmac_ci,
@@ -254,15 +269,19 @@ def summarise(
             "small_uas_nmac_rate_ci95": small_ci,
             "los_rate": los_rate,
             "los_rate_ci95": los_ci,
+            "los_rate_feasible": los_feasible,
+            "los_rate_feasible_ci95": los_feasible_ci,
         }
         if ref is not None:
             rr, rr_ci = _ratio(m[risk_key], ref[risk_key], draws)
             ref_los = ref["min_clearance_m"] < 0.0
             lr, lr_ci = _ratio(los, ref_los, draws)
             unnecessary = alerted & ~ref_los
+            induced, induced_ci = _rate(los & ~ref_los, draws)
         else:
             rr, rr_ci, lr, lr_ci = None, [None, None], None, [None, None]
             unnecessary = np.zeros(n, dtype=bool)
+            induced, induced_ci = None, [None, None]
         load = m["max_load_factor_g"][alerted]
         shift = m["heading_shift_rad"][alerted]
         boot_shift = [float(np.median(shift[d])) for d in draws_within(alerted, draws) if d.size]
@@ -270,6 +289,8 @@ def summarise(
             {
                 "risk_ratio": rr,
                 "risk_ratio_ci95": rr_ci,
+                "induced_los_rate": induced,
+                "induced_los_rate_ci95": induced_ci,
                 "los_risk_ratio": lr,
                 "los_risk_ratio_ci95": lr_ci,
                 "min_separation_m": _quantiles(m["min_separation_m"]),
@@ -305,6 +326,9 @@ def summarise(
         "load_factor_limit_g": limit,
         "protected_radius_m": campaign.model.protected_radius_m,
         "risk_ratio_volume": campaign.risk_volume,
+        "sensor": campaign.model.sensor.name,
+        "intruders_manoeuvring": campaign.model.manoeuvres.share,
+        "feasible_fraction": float(feasible.mean()) if n else None,
         "bootstrap_resamples": resamples,
         "logics": out,
     }
@@ -340,6 +364,12 @@ _ROWS: tuple[tuple[str, Callable[[dict], Any], str], ...] = (
     ("NMAC rate (500 ft / 100 ft)", lambda e: e["nmac_rate"], "pct_ci:nmac_rate"),
     ("small-UAS NMAC rate", lambda e: e["small_uas_nmac_rate"], "pct_ci:small_uas_nmac_rate"),
     ("loss of separation rate", lambda e: e["los_rate"], "pct_ci:los_rate"),
+    (
+        "  among the feasible",
+        lambda e: e["los_rate_feasible"],
+        "pct_ci:los_rate_feasible",
+    ),
+    ("induced losses", lambda e: e["induced_los_rate"], "pct_ci:induced_los_rate"),
     ("risk ratio", lambda e: e["risk_ratio"], "num:3"),
     ("LoS risk ratio", lambda e: e["los_risk_ratio"], "num:3"),
     ("min separation median (m)", lambda e: e["min_separation_m"]["median"], "num:1"),
