@@ -126,6 +126,8 @@ class TrackSensor:
         """Reports made (lost ones included)."""
         self.lost = 0
         """Reports lost to drop-outs."""
+        self.ages_s = np.zeros(0)
+        """How long each track :meth:`observe` last held had been dead-reckoned, s."""
 
     def _errors(self, k: int, t_s: float) -> NDArray[np.float64]:
         m = self.model
@@ -149,6 +151,7 @@ class TrackSensor:
         their positions and velocities as the receiver predicts them to ``t_s``."""
         m = self.model
         if m.perfect:
+            self.ages_s = np.zeros(self.count)
             return np.arange(self.count), position_m, velocity_m_s
         for k in range(self.count):
             if t_s + 1e-9 < self._next[k]:
@@ -187,6 +190,7 @@ class TrackSensor:
             for k, r in enumerate(self._held)
             if r is not None and t_s - r.dated_s <= m.track_timeout_s
         ]
+        self.ages_s = np.array([t_s - r.dated_s for _, r in kept])
         if not kept:
             return np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros((0, 3))
         pos = np.array([r.position_m + r.velocity_m_s * (t_s - r.dated_s) for _, r in kept])

@@ -48,6 +48,7 @@ from companion.core.sources import (
     remote_id_track_id,
     utm_track_id,
 )
+from companion.core.uncertainty import widening_m
 from companion.core.world import OwnTransponder, World, WorldSettings
 from guidance.cone import closest_approach
 
@@ -450,6 +451,11 @@ class Pipeline:
         rel_v = (own.velocity_m_s - entry.velocity_m_s)[None, :]
         ca = closest_approach(rel_p, rel_v, cfg.alert_horizon_s)
         radius = w.ownship_radius_m + w.intruder_radius_m + cfg.release_radius_extra_m
+        radius += float(
+            widening_m(
+                0.0, w.track_position_sigma_m, w.track_velocity_sigma_m_s, w.uncertainty_sigmas
+            )
+        )
         return bool(ca.distance_m[0] < radius)
 
     def scene(self, t_s: float):

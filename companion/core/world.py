@@ -39,6 +39,7 @@ from companion.core.ingest import (
 from companion.core.obstacles import ObstacleMap
 from companion.core.scene import Ownship, Scene, TrackSource, VehicleStatus
 from companion.core.sources import ObstacleFrame, ObstaclePoint, ObstacleScan
+from companion.core.uncertainty import widening_m
 from guidance.frames import geodetic_to_ned
 
 
@@ -66,6 +67,11 @@ class WorldSettings:
     """A return not seen again for this long is dropped."""
     max_obstacles: int = 100
     """Beyond this many returns the farthest goes."""
+    track_position_sigma_m: float = 0.0
+    track_velocity_sigma_m_s: float = 0.0
+    uncertainty_sigmas: float = 2.0
+    """Each track's protected radius is widened by its position's uncertainty
+    (``companion.core.uncertainty``); the obstacles' are not (a proximity sensor's return)."""
     airspeed_timeout_s: float = 2.0
     """An airspeed (VFR_HUD) older than this is not given to the scene."""
 
@@ -338,6 +344,7 @@ class World:
         k = len(entries)
         pos = np.empty((k + len(obstacles), 3))
         vel = np.zeros((k + len(obstacles), 3))
+        age_s = np.zeros(k)
         if k:
             # Each track dead-reckoned from its report to t_s, all rows at once.
             vel[:k] = [e.velocity_m_s for e in entries]
@@ -385,7 +392,14 @@ class World:
             velocity_m_s=vel,
             radius_m=np.concatenate(
                 [
-                    np.full(k, s.ownship_radius_m + s.intruder_radius_m),
+                    s.ownship_radius_m
+                    + s.intruder_radius_m
+                    + widening_m(
+                        age_s,
+                        s.track_position_sigma_m,
+                        s.track_velocity_sigma_m_s,
+                        s.uncertainty_sigmas,
+                    ),
                     np.full(len(obstacles), s.ownship_radius_m + s.obstacle_radius_m),
                 ]
             ),

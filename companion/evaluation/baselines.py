@@ -31,7 +31,9 @@ class Unequipped:
 
     mission_velocity_m_s: NDArray[np.float64]
 
-    def __call__(self, t_s, own_pos, own_vel, obs_pos, obs_vel, rows=None) -> ControlOutput:
+    def __call__(
+        self, t_s, own_pos, own_vel, obs_pos, obs_vel, rows=None, ages_s=None
+    ) -> ControlOutput:
         return ControlOutput(self.mission_velocity_m_s, "mission")
 
 
@@ -92,8 +94,11 @@ class PerpendicularEscape:
             np.array([away[0] * cruise, away[1] * cruise, away[2] * vertical]), self.limits
         )
 
-    def __call__(self, t_s, own_pos, own_vel, obs_pos, obs_vel, rows=None) -> ControlOutput:
-        """One step; ``rows`` are the intruders the arrays hold (None: all of them)."""
+    def __call__(
+        self, t_s, own_pos, own_vel, obs_pos, obs_vel, rows=None, ages_s=None
+    ) -> ControlOutput:
+        """One step; ``rows`` are the intruders the arrays hold (None: all of them); the
+        escape takes the tracks as reported (``ages_s`` unused)."""
         held = list(range(len(obs_pos))) if rows is None else [int(r) for r in rows]
         threat = self.most_serious_threat(own_pos, own_vel, obs_pos, obs_vel)
         if threat is not None:

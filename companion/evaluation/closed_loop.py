@@ -11,6 +11,7 @@ from numpy.typing import NDArray
 from companion.core.avoider import Action, AvoiderState, Decision, State, step
 from companion.core.scene import Ownship, Scene, TrackSource, VehicleStatus
 from companion.core.settings import AvoiderConfig
+from companion.core.uncertainty import widening_m
 from companion.schema import mapping
 from guidance.limits import shape_command
 from guidance.scenario import Scenario
@@ -50,16 +51,28 @@ class SimAutopilot:
         self._sources = (TrackSource.SIMULATED,) * len(self._ids)
         self._numbers = tuple(range(1, len(self._ids) + 1))
 
-    def __call__(self, t_s, own_pos, own_vel, obs_pos, obs_vel, rows=None) -> ControlOutput:
+    def __call__(
+        self, t_s, own_pos, own_vel, obs_pos, obs_vel, rows=None, ages_s=None
+    ) -> ControlOutput:
         """One decision; ``rows`` are the intruders ``obs_pos``/``obs_vel`` hold (None: all),
-        as a sensor reports them (``companion.evaluation.sensed``)."""
-        sc = self.scenario
+        dead-reckoned ``ages_s`` since their reports, as a sensor reports them
+        (``companion.evaluation.sensed``)."""
+        sc, cfg = self.scenario, self.config
         ids, radius, sources, numbers = self._ids, self._radius, self._sources, self._numbers
         if rows is not None and len(rows) != len(ids):
             ids = tuple(ids[i] for i in rows)
             radius = radius[rows]
             sources = (TrackSource.SIMULATED,) * len(ids)
             numbers = tuple(numbers[i] for i in rows)
+        if cfg.track_position_sigma_m or cfg.track_velocity_sigma_m_s:
+            # Widened by each track's uncertainty, as the service's world widens it.
+            ages = np.zeros(len(ids)) if ages_s is None else ages_s
+            radius = radius + widening_m(
+                ages,
+                cfg.track_position_sigma_m,
+                cfg.track_velocity_sigma_m_s,
+                cfg.uncertainty_sigmas,
+            )
         # The simulator replaces (never mutates) its arrays between steps: no copies needed.
         scene = Scene(
             t_s=t_s,

@@ -49,4 +49,5 @@ class Sensed:
         obs_vel: NDArray[np.float64],
     ) -> ControlOutput:
         rows, pos, vel = self.sensor.observe(t_s, obs_pos, obs_vel)
-        return self.inner(t_s, own_pos, own_vel, pos, vel, rows=rows)  # type: ignore[operator]
+        ages = self.sensor.ages_s
+        return self.inner(t_s, own_pos, own_vel, pos, vel, rows=rows, ages_s=ages)  # type: ignore[operator]

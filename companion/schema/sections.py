@@ -165,6 +165,36 @@ class AvoidanceSection:
         float,
         number(0.1, 100.0, "m/s", "An intruder changing velocity by more is planned for again."),
     ] = _CORE.replan_velocity_tolerance_m_s
+    track_position_sigma_m: Annotated[
+        float,
+        number(
+            0.0,
+            1_000.0,
+            "m",
+            "One standard deviation of a track's reported horizontal position (ADS-B NACp 10: "
+            "4.1, NACp 9: 12.3); 0 with the velocity's: tracks taken as exact.",
+        ),
+    ] = _CORE.track_position_sigma_m
+    track_velocity_sigma_m_s: Annotated[
+        float,
+        number(
+            0.0,
+            100.0,
+            "m/s",
+            "One standard deviation of a track's reported velocity (NACv 3: 0.4): the position's "
+            "uncertainty grows with it while a report is dead-reckoned.",
+        ),
+    ] = _CORE.track_velocity_sigma_m_s
+    uncertainty_sigmas: Annotated[
+        float,
+        number(
+            0.0,
+            6.0,
+            "",
+            "Each track's protected radius is widened by this many standard deviations of its "
+            "position.",
+        ),
+    ] = _CORE.uncertainty_sigmas
     allow_vertical: Annotated[
         bool, flag("Also consider climbing or descending over or under a threat.")
     ] = _CORE.allow_vertical

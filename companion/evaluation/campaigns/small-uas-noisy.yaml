@@ -28,6 +28,10 @@ avoidance:
   separation_margin_m: 10
   alert_horizon_s: 20
   alert_confirm_s: 0.5
+  # What the receiver's category says of a track (NACp 10, NACv 3): each protected radius is
+  # widened by uncertainty_sigmas (2) of it, growing while a report is dead-reckoned.
+  track_position_sigma_m: 4.1
+  track_velocity_sigma_m_s: 0.4
 metrics:
   # A collision between two small multirotors: well inside the 15 m protected radius.
   small_uas_nmac_horizontal_m: 10

@@ -1,0 +1,80 @@
+"""A track's protected radius widened by how uncertain its position is
+(companion.core.uncertainty): in the world the service decides on, in the avoider's threat
+test, and in a campaign flown through a noisy sensor."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from companion.core.avoider import AvoiderConfig, AvoiderState, step
+from companion.core.ingest import TrafficReport
+from companion.core.scene import Ownship, Scene, Track, TrackSource, VehicleStatus
+from companion.core.uncertainty import widening_m
+from companion.evaluation.campaign import load_campaign
+from companion.evaluation.evaluate import run_local
+from guidance.frames import ned_to_geodetic
+from guidance.limits import VehicleLimits
+from tests.test_obstacles import fix, world
+
+
+def test_the_widening_grows_with_the_age_of_the_report():
+    np.testing.assert_allclose(widening_m([0.0, 3.0], 4.0, 1.0, 2.0), [8.0, 10.0])
+    np.testing.assert_allclose(widening_m([-1.0], 4.0, 1.0, 2.0), [8.0])  # never below sigma_p
+    assert widening_m([5.0], 0.0, 0.0, 2.0).tolist() == [0.0]  # exact tracks: as before
+
+
+def test_the_world_widens_each_track_by_its_reports_age_and_not_the_obstacles():
+    w = world(
+        ownship_radius_m=5.0,
+        intruder_radius_m=10.0,
+        track_position_sigma_m=4.0,
+        track_velocity_sigma_m_s=1.0,
+        uncertainty_sigmas=2.0,
+    )
+    w.update(fix(10.0), 10.0)
+    lat, lon, _ = ned_to_geodetic(np.array([500.0, 0.0, 0.0]), (47.0, 8.0, 500.0))
+    # Reported with a tslc of 3 s at t = 10 s: dead-reckoned 3 s by the time of the scene.
+    w.update(
+        TrafficReport("A1", TrackSource.ADSB, float(lat), float(lon), 530.0, np.zeros(3), 3.0),
+        10.0,
+    )
+    sc = w.scene(10.0)
+    assert sc.radius_m[0] == pytest.approx(15.0 + 2.0 * math.hypot(4.0, 3.0))
+
+
+def _scene(radius_m: float) -> Scene:
+    own = Ownship(0.0, np.zeros(3), np.array([10.0, 0.0, 0.0]))
+    # Passing 24 m to the side: outside the alert radius (15 + 5) of an exact track.
+    track = Track("A1", np.array([300.0, 24.0, 0.0]), np.array([-8.0, 0.0, 0.0]), 10.0)
+    return Scene.of(0.0, own, VehicleStatus(armed=True, mode="MISSION"), (track,), 5.0)
+
+
+def test_a_track_that_may_be_closer_than_reported_is_a_threat():
+    lim = VehicleLimits(max_load_factor_g=0.5, max_speed_m_s=15.0)
+    cfg = AvoiderConfig(limits=lim, alert_confirm_s=0.0)
+    exact = _scene(15.0)
+    decision, _ = step(exact, AvoiderState(), cfg)
+    assert decision.threat is None
+    # The same track known to 4 m: its radius widened by 8 m, the pass at 24 m is a threat.
+    wide = replace(_scene(15.0), radius_m=exact.radius_m + widening_m([0.0], 4.0, 0.0, 2.0))
+    decision, _ = step(wide, AvoiderState(), cfg)
+    assert decision.threat is not None and decision.threat.id == "A1"
+
+
+def test_widening_by_the_sensors_uncertainty_keeps_more_encounters_clear():
+    noisy = load_campaign("small-uas-noisy")
+    assert noisy.model.avoidance.track_position_sigma_m > 0.0
+    exact_avoidance = replace(
+        noisy.model.avoidance, track_position_sigma_m=0.0, track_velocity_sigma_m_s=0.0
+    )
+    exact = replace(noisy, model=replace(noisy.model, avoidance=exact_avoidance))
+    logics = ("angleshift",)
+    lost = {}
+    for name, campaign in (("exact", exact), ("widened", noisy)):
+        cols = run_local(campaign, 1, 120, workers=1, logics=logics)
+        lost[name] = int((cols.logics["angleshift"]["min_clearance_m"] < 0.0).sum())
+    assert lost["widened"] < lost["exact"], lost
