@@ -39,6 +39,12 @@ avoidance:
   alert_confirm_s: 0.5          # a threat must last this long before the vehicle is taken
   clear_hysteresis_s: 2.0       # a threat must be gone this long before it is released
   replan_velocity_tolerance_m_s: 1.5   # an intruder changing velocity by more is re-planned for
+  track_position_sigma_m: 0.0    # 1-sigma horizontal error of a track as your receiver reports it
+                                #   (ADS-B NACp 10: 4.1, NACp 9: 12.3, Remote ID's 30 m class: 12.3);
+                                #   0 with the velocity's: tracks taken as exact
+  track_velocity_sigma_m_s: 0.0  # 1-sigma velocity error (NACv 3: 0.4): grows the above with a
+                                #   report's age
+  uncertainty_sigmas: 2.0       # each track's protected radius is widened by this many sigmas
   allow_vertical: false         # also consider climbing or descending over/under
   tie_break: right              # side when both tangents need the same shift (rules of the air)
   recover_load_fraction: 0.5    # turning back toward the course uses this share of the limit
