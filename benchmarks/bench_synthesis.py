@@ -20,16 +20,8 @@ import time
 
 import numpy as np
 
-from companion.core.avoider import (
-    AvoiderConfig,
-    AvoiderState,
-    Ownship,
-    Snapshot,
-    State,
-    Track,
-    VehicleStatus,
-    step,
-)
+from companion.core.avoider import AvoiderConfig, AvoiderState, State, step
+from companion.core.scene import Ownship, Scene, Track, VehicleStatus
 from guidance.aim import choose_aim_point
 from guidance.compiled import warm_up
 from guidance.limits import VehicleLimits
@@ -92,7 +84,7 @@ def _takeover(k: int, half_width_m: float = 2000.0):
     cfg = AvoiderConfig(limits=LIM, alert_confirm_s=0.0)
     tracks = tuple(Track(f"t{i}", rel[i], vel[i], 10.0) for i in range(k))
     vehicle = VehicleStatus(armed=True, mode="MISSION")
-    snap = Snapshot(0.0, Ownship(0.0, np.zeros(3), OWN_V), vehicle, tracks)
+    snap = Scene.of(0.0, Ownship(0.0, np.zeros(3), OWN_V), vehicle, tracks, ownship_radius_m=5.0)
 
     def tick():
         _, state = step(snap, AvoiderState(), cfg)

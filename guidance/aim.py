@@ -326,6 +326,16 @@ def escape_velocity(
     n = float(np.linalg.norm(h))
     away = -h / n if n > 1e-6 else np.array([1.0, 0.0, 0.0])
     speed = limits.max_speed_m_s if np.isfinite(limits.max_speed_m_s) else 1.0
+    # Only the tracks that may be the nearest on some heading can set a heading's worst
+    # clearance: one whose least possible clearance over the look-ahead exceeds another's
+    # greatest never does, and leaving it out changes no score (among 200 tracks this was
+    # 115,000 distances a call).
+    rel_speed = speed + np.linalg.norm(vo, axis=-1)
+    reach = rel_speed * float(ESCAPE_LOOK_S.max())
+    rng = np.linalg.norm(p, axis=-1)
+    may = rng - reach - radius <= float((rng + reach - radius).min())
+    if not may.all():
+        p, vo, radius = p[may], vo[may], radius[may]
     angles = np.arange(ESCAPE_HEADINGS) * (2.0 * np.pi / ESCAPE_HEADINGS)
     cand = np.zeros((ESCAPE_HEADINGS, 3))
     cand[:, 0], cand[:, 1] = np.cos(angles) * speed, np.sin(angles) * speed

@@ -94,3 +94,28 @@ def test_no_edge_in_the_union_flies_the_least_conflicting_tangent():
     assert all(not c.valid for c in choice.candidates if c.track_index == 0)
     assert choice.aim is not None and choice.aim.track_index == 0 and choice.aim.side == 1
     assert "no tangent clears every cone" in choice.reason and "least" in choice.reason
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_an_escape_among_many_tracks_is_the_one_every_track_would_choose(seed):
+    # The escape leaves out the tracks that cannot be the nearest on any heading: the heading
+    # chosen is the one the brute force over every track chooses.
+    from guidance.aim import ESCAPE_HEADINGS, ESCAPE_LOOK_S, escape_velocity
+
+    rng = np.random.default_rng(seed)
+    k = 200
+    p = rng.uniform(-800.0, 800.0, (k, 3)) * [1, 1, 0.02]
+    p[0] = [6.0, 3.0, 0.0]  # inside the protected circle: the escape's reason
+    p[1:4] = rng.uniform(-60.0, 60.0, (3, 3)) * [1, 1, 0.0]
+    vo = rng.uniform(-12.0, 12.0, (k, 3)) * [1, 1, 0.0]
+    radius = np.full(k, 15.0)
+    lim = VehicleLimits(max_load_factor_g=0.5, max_speed_m_s=12.0)
+    got = escape_velocity(p, vo, radius, 0, lim)
+    speed = lim.max_speed_m_s
+    angles = np.arange(ESCAPE_HEADINGS) * (2.0 * np.pi / ESCAPE_HEADINGS)
+    cand = np.stack([np.cos(angles) * speed, np.sin(angles) * speed, 0.0 * angles], axis=-1)
+    sep = p[None, None] - (cand[:, None, :] - vo)[:, None] * ESCAPE_LOOK_S[None, :, None, None]
+    worst = (np.linalg.norm(sep, axis=-1) - radius).min(axis=(1, 2))
+    away = -np.array([p[0, 0], p[0, 1], 0.0]) / math.hypot(p[0, 0], p[0, 1])
+    want = cand[int(np.argmax(np.round(worst, 2) + 1e-4 * (cand @ away) / speed))]
+    np.testing.assert_allclose(got, want, atol=1e-12)
