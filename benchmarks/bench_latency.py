@@ -35,7 +35,9 @@ from companion.service.daemon import Daemon
 
 THREAT_AT_S = 4.0
 TRIALS = int(os.environ.get("BENCH_LATENCY_TRIALS", "8"))
-BACKGROUND = (0, 50, 200, 1000)
+BACKGROUND = tuple(
+    int(n) for n in os.environ.get("BENCH_LATENCY_TRACKS", "0,50,200,1000").split(",")
+)
 LONGEST = [0.0]
 """The longest callback of the event loop since it was last reset, s."""
 
@@ -85,7 +87,9 @@ def _port() -> int:
         return s.getsockname()[1]
 
 
-async def trial(n_background: int, tmp: Path) -> tuple[float, float, float]:
+async def trial(n_background: int, tmp: Path) -> tuple[float, float, float, float]:
+    """One run: (latency s, daemon CPU share, longest callback s, ADS-B reports a second the
+    daemon heard: the mock, a Python process at real time, may deliver fewer than asked)."""
     path = tmp / f"s{n_background}.yaml"
     path.write_text(yaml.safe_dump(scenario(n_background)))
     port = _port()
@@ -115,10 +119,14 @@ async def trial(n_background: int, tmp: Path) -> tuple[float, float, float]:
     on_batch, send = daemon.link.on_batch, daemon.link.send
     assert on_batch is not None
 
+    reports = [0]
+
     def watch_in(msgs):
         for msg in msgs:
-            if msg.get_type() == "ADSB_VEHICLE" and msg.ICAO_address == 0xA00001:
-                marks.setdefault("adsb", time.monotonic())
+            if msg.get_type() == "ADSB_VEHICLE":
+                reports[0] += 1
+                if msg.ICAO_address == 0xA00001:
+                    marks.setdefault("adsb", time.monotonic())
         on_batch(msgs)
 
     def watch_out(msg):
@@ -135,10 +143,11 @@ async def trial(n_background: int, tmp: Path) -> tuple[float, float, float]:
         await asyncio.wait_for(daemon.ready.wait(), 20)
         await asyncio.sleep(1.0)
         LONGEST[0] = 0.0
-        cpu0, wall0 = time.process_time(), time.monotonic()
+        cpu0, wall0, heard0 = time.process_time(), time.monotonic(), reports[0]
         while "adsb" not in marks:
             await asyncio.sleep(0.01)
         cpu = (time.process_time() - cpu0) / (time.monotonic() - wall0)
+        rate = (reports[0] - heard0) / (time.monotonic() - wall0)
         while "setpoint" not in marks:
             await asyncio.sleep(0.001)
         longest = LONGEST[0]
@@ -147,7 +156,7 @@ async def trial(n_background: int, tmp: Path) -> tuple[float, float, float]:
         await asyncio.wait_for(task, 10)
         mock.terminate()
         mock.wait()
-    return marks["setpoint"] - marks["adsb"], cpu, longest
+    return marks["setpoint"] - marks["adsb"], cpu, longest, rate
 
 
 async def main() -> None:
@@ -157,21 +166,23 @@ async def main() -> None:
     print(f"{TRIALS} trials a row, the mock at real time in its own process")
     print(
         f"{'other tracks':>12} {'latency ms (median / p99)':>27} {'longest callback ms':>20} "
-        f"{'daemon CPU':>11}"
+        f"{'daemon CPU':>11} {'reports/s heard (asked)':>24}"
     )
     with tempfile.TemporaryDirectory() as tmp:
         for n in BACKGROUND:
-            lat, cpu, longest = [], [], []
+            lat, cpu, longest, heard = [], [], [], []
             for _ in range(TRIALS):
-                a, b, c = await trial(n, Path(tmp))
+                a, b, c, d = await trial(n, Path(tmp))
                 lat.append(a * 1000)
                 cpu.append(b)
                 longest.append(c * 1000)
+                heard.append(d)
             lat.sort()
             p99 = lat[min(len(lat) - 1, round(0.99 * (len(lat) - 1)))]
             print(
                 f"{n:>12} {statistics.median(lat):>14.1f} / {p99:>10.1f} {max(longest):>20.1f} "
-                f"{statistics.median(cpu):>10.1%}"
+                f"{statistics.median(cpu):>10.1%} "
+                f"{statistics.median(heard):>15.0f} ({2 * (n + 1)})"
             )
             if n == 200:
                 figures.record("reaction latency p99, 200 tracks", p99)
