@@ -278,6 +278,18 @@ def test_a_burst_of_harmless_new_tracks_waits_for_the_next_position_a_new_threat
     assert sim.decisions[-1].threat_id == "A00001"
 
 
+def test_harmless_newcomers_during_an_encounter_wait_too_and_the_encounter_goes_on():
+    sim = avoiding("px4")
+    before = len(sim.decisions)
+    for i in range(60):
+        pos = sim.pos + np.array([-2500.0 - 10 * i, 2500.0, -30.0])
+        sim.send(adsb(0xB10000 + i, pos, [-5.0, 5.0, 0.0]), component=mav.MAV_COMP_ID_ADSB)
+    assert len(sim.decisions) == before  # far behind and opening, on every course flown
+    sim.run(1.0)
+    assert sim.state == "avoiding" and sim.setpoint_t is not None
+    assert sim.t - sim.setpoint_t < 0.2
+
+
 # ----- the take-over handshake -------------------------------------------------------------
 def test_px4_setpoints_stream_evenly_before_offboard_is_asked_and_the_request_is_retried():
     sim = head_on("px4", obey_mode_requests=False)  # PX4 does not enter OFFBOARD

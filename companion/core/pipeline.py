@@ -20,6 +20,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
+import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from companion.core.airframe_guard import GuardSettings, GuardState, Sample, observe
@@ -437,18 +438,20 @@ class Pipeline:
 
     def _may_threaten(self, track_id: str) -> bool:
         """Whether a track just seen for the first time could change this instant's decision:
-        always while an encounter is under way; watching, when its closest approach on the
-        present courses falls inside the wider release radius within the alert horizon. (A
-        harmless newcomer waits for the next position's decision: in busy airspace a burst of
-        them, each deciding over every track, held the loop for a tenth of a second.)"""
+        its closest approach, on the present velocity or on any the companion may be flying or
+        handing back to (the last command, the course to resume), falls inside the wider
+        release radius within the alert horizon. A harmless newcomer waits for the next
+        position's decision (at most a position period): in busy airspace a burst of them,
+        each deciding over every track, held the loop for a tenth of a second."""
         entry, own = self.world.tracks.get(track_id), self.world.ownship
         if entry is None or own is None:
             return False
-        if self.state.state is not State.CLEAR:
-            return True
+        st = self.state
+        velocities = [own.velocity_m_s]
+        velocities += [v for v in (st.last_command_m_s, st.resume_velocity_m_s) if v is not None]
         cfg, w = self.config.avoider, self.world.settings
-        rel_p = (entry.position_m - own.position_m)[None, :]
-        rel_v = (own.velocity_m_s - entry.velocity_m_s)[None, :]
+        rel_p = np.broadcast_to(entry.position_m - own.position_m, (len(velocities), 3))
+        rel_v = np.array(velocities, dtype=float) - entry.velocity_m_s
         ca = closest_approach(rel_p, rel_v, cfg.alert_horizon_s)
         radius = w.ownship_radius_m + w.intruder_radius_m + cfg.release_radius_extra_m
         radius += float(
@@ -456,7 +459,7 @@ class Pipeline:
                 0.0, w.track_position_sigma_m, w.track_velocity_sigma_m_s, w.uncertainty_sigmas
             )
         )
-        return bool(ca.distance_m[0] < radius)
+        return bool((ca.distance_m < radius).any())
 
     def scene(self, t_s: float):
         """The scene at vehicle time ``t_s``, with the gap the vehicle may have had in the
