@@ -3,8 +3,8 @@
 Each benchmark records what it measured (:func:`record`, into ``.bench/figures.json``, or where
 ``BENCH_FIGURES`` says); the last step of ``make bench`` (``python benchmarks/figures.py``)
 prints every figure with its target, whether it is met, and its ratio to the previous
-release's figure, read from the README's speed table (the row whose first cell is the
-figure's name). A figure not measured in this run is shown as such.
+release's figure, read from the table of ``docs/performance.md`` (the row whose first cell is
+the figure's name). A figure not measured in this run is shown as such.
 
     .venv/bin/python benchmarks/figures.py            # the table of the last make bench
     .venv/bin/python benchmarks/figures.py --reset    # forget the recorded figures
@@ -21,7 +21,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 FIGURES = Path(os.environ.get("BENCH_FIGURES", ROOT / ".bench" / "figures.json"))
-README = ROOT / "README.md"
+TABLE = ROOT / "docs" / "performance.md"
 
 
 @dataclass(frozen=True)
@@ -61,13 +61,13 @@ TARGETS: dict[str, Target] = {
     "replay / bare read, SITL log": Target("x", at_least=1.0),
     "replay / bare read, avoidance log": Target("x", at_least=0.8),
 }
-"""Every figure a benchmark records, by the name its README row carries."""
+"""Every figure a benchmark records, by the name its row in the table carries."""
 
 
 def record(name: str, value: float) -> None:
     """Keep one measured figure (in the target's unit) for the summary."""
     if name not in TARGETS:
-        raise KeyError(f"no target named {name!r}: add it to TARGETS and to the README")
+        raise KeyError(f"no target named {name!r}: add it to TARGETS and to the table")
     figures = _load()
     figures[name] = float(value)
     FIGURES.parent.mkdir(parents=True, exist_ok=True)
@@ -84,11 +84,12 @@ def _load() -> dict[str, float]:
 _NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?")
 
 
-def previous_figures(readme: Path = README) -> dict[str, float]:
-    """The previous release's figure of each target, from the README's speed table: the row
-    whose first cell is the name, its third cell (the first number in it; none: unknown)."""
+def previous_figures(table: Path = TABLE) -> dict[str, float]:
+    """The previous release's figure of each target, from the table in ``docs/performance.md``:
+    the row whose first cell is the name, its third cell (the first number in it; none:
+    unknown)."""
     out: dict[str, float] = {}
-    for line in readme.read_text(encoding="utf-8").splitlines():
+    for line in table.read_text(encoding="utf-8").splitlines():
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
         if len(cells) >= 3 and cells[0] in TARGETS:
             found = _NUMBER.search(cells[2])
@@ -102,7 +103,7 @@ def main() -> int:
         FIGURES.unlink(missing_ok=True)
         return 0
     figures, previous = _load(), previous_figures()
-    print("Targets (README, 'Speed'): this run against the previous release")
+    print("Targets (docs/performance.md): this run against the previous release")
     print(
         f"{'figure':<36} {'unit':>5} {'target':>22} {'previous':>9} {'now':>9} "
         f"{'now/previous':>12}  met"
