@@ -140,8 +140,7 @@ def warm_up() -> WarmUp:
     limit_acceleration(np.array([0.0, 1.0, 0.0]), own_v, lim)
     track_velocity(own_v[None, :], own_v[None, :], 0.05, lim, 0.3)
     shape_command(own_v, own_v, lim, 0.3)
-    ca, closing = cone.closest_and_closing(rel, own_v - obs_v)
-    cone.closest_of_states(rel, obs_v, np.zeros(3), own_v)
+    ca, closing = cone.closest_of_states(rel, obs_v, np.zeros(3), own_v)
     cone.threat_rows(ca.time_s, ca.distance_m, closing, radius, radius, 30.0, False)
     hits, misses = _counts()
     return WarmUp(

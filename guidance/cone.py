@@ -97,9 +97,9 @@ def closest_of_states(
     own_velocity_m_s: NDArray[np.float64],
     horizon_s: float = np.inf,
 ) -> tuple[ClosestApproach, NDArray[np.float64]]:
-    """:func:`closest_and_closing` of K tracks (NED m (K, 3), m/s (K, 3)) seen from an ownship
-    at ``own_position_m`` flying ``own_velocity_m_s`` (NED m, m/s), without building the
-    relative arrays in Python."""
+    """:func:`closest_approach` of K tracks (NED m (K, 3), m/s (K, 3)) seen from an ownship
+    at ``own_position_m`` flying ``own_velocity_m_s`` (NED m, m/s), and each one's
+    ``rel_pos . rel_vel`` (> 0: closing), m^2/s: one compiled pass from the absolute arrays."""
     t, d, pv = _closest_states(
         np.ascontiguousarray(position_m, dtype=np.float64),
         np.ascontiguousarray(velocity_m_s, dtype=np.float64),
@@ -139,20 +139,6 @@ def threat_rows(
     return out[:n]
 
 
-def closest_and_closing(
-    rel_pos_m: ArrayLike, rel_vel_m_s: ArrayLike, horizon_s: float = np.inf
-) -> tuple[ClosestApproach, NDArray[np.float64]]:
-    """:func:`closest_approach` of K tracks (K, D), and each one's ``rel_pos . rel_vel`` (> 0:
-    closing), m^2/s, in one compiled pass over the rows."""
-    p = np.ascontiguousarray(rel_pos_m, dtype=np.float64)
-    v = np.ascontiguousarray(rel_vel_m_s, dtype=np.float64)
-    if p.ndim != 2 or p.shape != v.shape:
-        ca = closest_approach(p, v, horizon_s)
-        return ca, (p * v).sum(axis=-1)
-    t, d, pv = _closest_rows(p, v, float(horizon_s))
-    return ClosestApproach(time_s=t, distance_m=d), pv
-
-
 def closest_approach(
     rel_pos_m: ArrayLike, rel_vel_m_s: ArrayLike, horizon_s: float = np.inf
 ) -> ClosestApproach:
@@ -161,7 +147,7 @@ def closest_approach(
     Separation over time is ``rel_pos - rel_vel * t``; its minimum over t >= 0 is at
     ``t* = rel_pos . rel_vel / |rel_vel|^2`` (or at the horizon, if that comes first).
     Diverging tracks (t* < 0) are closest now, and so are tracks with zero relative speed.
-    Rows of the same shape (K, D) go through the compiled pass of :func:`closest_and_closing`.
+    Rows of the same shape (K, D) go through one compiled pass (``_closest_rows``).
     """
     p = np.asarray(rel_pos_m, dtype=float)
     v = np.asarray(rel_vel_m_s, dtype=float)

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -99,6 +100,17 @@ PRESETS: dict[str, SensorModel] = {
 """The sensors a campaign or the mock names (``sensor.preset``)."""
 
 
+class Held(NamedTuple):
+    """The tracks a receiver holds at one time: their rows among the K, their positions and
+    velocities predicted to that time (NED m, m/s), and how long each has been dead-reckoned
+    since its report, s."""
+
+    rows: NDArray[np.int64]
+    position_m: NDArray[np.float64]
+    velocity_m_s: NDArray[np.float64]
+    age_s: NDArray[np.float64]
+
+
 @dataclass
 class _Report:
     position_m: NDArray[np.float64]
@@ -126,8 +138,6 @@ class TrackSensor:
         """Reports made (lost ones included)."""
         self.lost = 0
         """Reports lost to drop-outs."""
-        self.ages_s = np.zeros(0)
-        """How long each track :meth:`observe` last held had been dead-reckoned, s."""
 
     def _errors(self, k: int, t_s: float) -> NDArray[np.float64]:
         m = self.model
@@ -146,13 +156,11 @@ class TrackSensor:
 
     def observe(
         self, t_s: float, position_m: NDArray[np.float64], velocity_m_s: NDArray[np.float64]
-    ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
-        """The tracks held at ``t_s`` given the true states (K, 3) NED m, m/s: their rows, and
-        their positions and velocities as the receiver predicts them to ``t_s``."""
+    ) -> Held:
+        """The tracks held at ``t_s`` given the true states (K, 3) NED m, m/s."""
         m = self.model
         if m.perfect:
-            self.ages_s = np.zeros(self.count)
-            return np.arange(self.count), position_m, velocity_m_s
+            return Held(np.arange(self.count), position_m, velocity_m_s, np.zeros(self.count))
         for k in range(self.count):
             if t_s + 1e-9 < self._next[k]:
                 continue
@@ -190,9 +198,11 @@ class TrackSensor:
             for k, r in enumerate(self._held)
             if r is not None and t_s - r.dated_s <= m.track_timeout_s
         ]
-        self.ages_s = np.array([t_s - r.dated_s for _, r in kept])
         if not kept:
-            return np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros((0, 3))
+            return Held(
+                np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)
+            )
         pos = np.array([r.position_m + r.velocity_m_s * (t_s - r.dated_s) for _, r in kept])
         vel = np.array([r.velocity_m_s for _, r in kept])
-        return np.array([k for k, _ in kept], dtype=np.int64), pos, vel
+        ages = np.array([t_s - r.dated_s for _, r in kept])
+        return Held(np.array([k for k, _ in kept], dtype=np.int64), pos, vel, ages)

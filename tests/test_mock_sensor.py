@@ -68,7 +68,7 @@ def _campaign_reports(seconds: float, dt: float = 0.05):
     truth = np.array([[100.0, 200.0, -40.0]])
     errors, last = [], None
     for i in range(round(seconds / dt)):
-        rows, pos, _ = sensor.observe(i * dt, truth, np.zeros((1, 3)))
+        rows, pos, _, _ = sensor.observe(i * dt, truth, np.zeros((1, 3)))
         if len(rows) and (last is None or not np.array_equal(pos[0], last)):
             last = pos[0]
             errors.append(pos[0] - truth[0])

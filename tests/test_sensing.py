@@ -25,14 +25,14 @@ def _fly_sensor(model: SensorModel, seconds: float, dt: float = 0.1, seed: int =
     truth_p, truth_v = np.zeros((1, 3)), np.zeros((1, 3))
     out = []
     for i in range(round(seconds / dt)):
-        rows, pos, _ = sensor.observe(i * dt, truth_p, truth_v)
+        rows, pos, _, _ = sensor.observe(i * dt, truth_p, truth_v)
         out.append((i * dt, rows, pos))
     return sensor, out
 
 
 def test_the_perfect_sensor_hands_over_the_truth_itself():
     p, v = np.ones((2, 3)), np.zeros((2, 3))
-    rows, pos, vel = TrackSensor(PERFECT, 2, np.random.default_rng(0)).observe(0.0, p, v)
+    rows, pos, vel, _ = TrackSensor(PERFECT, 2, np.random.default_rng(0)).observe(0.0, p, v)
     assert rows.tolist() == [0, 1] and pos is p and vel is v
     assert PERFECT.perfect and not PRESETS["nacp-10"].perfect
 
@@ -72,7 +72,7 @@ def test_a_late_report_is_dated_by_its_stated_age_and_dead_reckoned():
     vel = np.array([[10.0, 0.0, 0.0]])
     for i in range(60):
         t = i * 0.1
-        rows, pos, _ = sensor.observe(t, vel * t, vel)
+        rows, pos, _, _ = sensor.observe(t, vel * t, vel)
         if len(rows):
             # Reported 2 s ago at the position of then, dated 2 s ago: predicted to now.
             assert pos[0, 0] == pytest.approx(10.0 * t, abs=1e-9)
@@ -111,9 +111,9 @@ def test_every_logic_of_an_encounter_sees_the_same_reports():
         observe = ctrl.sensor.observe
 
         def spy(t, p, v, observe=observe, log=log):
-            rows, pos, vel = observe(t, p, v)
-            log.append((t, rows.tolist(), pos.round(9).tolist()))
-            return rows, pos, vel
+            held = observe(t, p, v)
+            log.append((t, held.rows.tolist(), held.position_m.round(9).tolist()))
+            return held
 
         ctrl.sensor.observe = spy  # type: ignore[method-assign]
         simulate(enc.scenario, ctrl)

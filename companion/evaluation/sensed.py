@@ -48,6 +48,13 @@ class Sensed:
         obs_pos: NDArray[np.float64],
         obs_vel: NDArray[np.float64],
     ) -> ControlOutput:
-        rows, pos, vel = self.sensor.observe(t_s, obs_pos, obs_vel)
-        ages = self.sensor.ages_s
-        return self.inner(t_s, own_pos, own_vel, pos, vel, rows=rows, ages_s=ages)  # type: ignore[operator]
+        held = self.sensor.observe(t_s, obs_pos, obs_vel)
+        return self.inner(  # type: ignore[operator]
+            t_s,
+            own_pos,
+            own_vel,
+            held.position_m,
+            held.velocity_m_s,
+            rows=held.rows,
+            ages_s=held.age_s,
+        )
