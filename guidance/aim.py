@@ -172,6 +172,7 @@ def choose_aim_point(
     allow_vertical: bool = False,
     tie_side: int = 1,
     sides: tuple[int, ...] = (-1, 1),
+    tie_band_rad: float = 0.0,
 ) -> AimChoice:
     """Choose the aim point of minimum angle shift against K tracks.
 
@@ -187,6 +188,9 @@ def choose_aim_point(
         allow_vertical: also consider the vertical plane.
         tie_side: the side taken when both sides need the same shift (+1 right, -1 left).
         sides: the sides allowed (the paper's cases fix one).
+        tie_band_rad: shifts this close are a tie too: with uncertain tracks, which side needs
+            less cannot be told apart within it, and two aircraft that each avoid the other
+            must not choose by their own noise (head-on, both turn to ``tie_side``).
     """
     own_v = np.asarray(own_vel_m_s, dtype=float)
     p = np.asarray(rel_pos_m, dtype=float).reshape(-1, 3)
@@ -290,6 +294,14 @@ def choose_aim_point(
         return AimChoice(None, tuple(candidates), f"no tangent clears every cone ({reasons})")
     valid.sort(key=lambda item: item[:4])
     best = valid[0][4]
+    if tie_band_rad > 0.0 and best.side != tie_side:
+        # The sense convention: the tie side wins when it needs less than the band more.
+        for *_, aim in valid:
+            same_plane = aim.basis.plane is best.basis.plane
+            if aim.side == tie_side and same_plane:
+                if aim.angle_shift_rad <= best.angle_shift_rad + tie_band_rad:
+                    best = aim
+                break
     why = (
         f"track {best.track_index}: {best.basis.plane.value} tangent side {best.side:+d}, "
         f"shift {np.degrees(best.angle_shift_rad):.1f} deg, smallest of {len(valid)} valid "

@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 
 from guidance.limits import VehicleLimits
 from guidance.synthesis import SynthesisConfig
+from guidance.track_filter import EXACT, TrackFilterSettings
 
 
 @dataclass(frozen=True)
@@ -59,12 +60,9 @@ class AvoidanceSettings:
     """A threat must be gone this long before it is released."""
     replan_velocity_tolerance_m_s: float = 1.5
     """An intruder changing its velocity by more is planned for again."""
-    track_position_sigma_m: float = 0.0
-    """One standard deviation of a track's reported horizontal position, m (0: exact)."""
-    track_velocity_sigma_m_s: float = 0.0
-    """One standard deviation of a track's reported velocity, m/s."""
-    uncertainty_sigmas: float = 2.0
-    """The protected radius is widened by this many standard deviations of the position."""
+    tracks: TrackFilterSettings = EXACT
+    """What the receiver assumes of the tracks' reports: their filter and the widening of
+    their protected radii (``guidance.track_filter``; default: exact)."""
     allow_vertical: bool = False
     """Also consider the vertical-plane tangent and take it when it needs the smaller shift."""
     tie_side: int = 1

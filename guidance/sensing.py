@@ -7,11 +7,12 @@ vertically, a first-order Gauss-Markov error of standard deviation ``position_er
 ``vertical_error_m`` (``velocity_error_m_s`` for the velocity) and correlation time
 ``error_correlation_s`` (0: a fresh error each report). It arrives ``latency_s`` later, give or
 take ``latency_spread_s`` (uniform), and states its age rounded to a whole second, as ADS-B's
-``tslc`` does; the receiver dates it by that age and dead-reckons it at the reported velocity
-until the next, as the service's world does. With probability ``dropout_probability`` a report
-begins a drop-out: it and every report for an exponentially distributed ``dropout_burst_s``
-(mean) after it are lost. A track whose last report is older than ``track_timeout_s`` is no
-longer held.
+``tslc`` does; the receiver dates it by that age and holds its tracks as the service's world
+does (``guidance.track_filter``: a Kalman filter over the reports, or, with the receiver's
+sigmas 0, each report dead-reckoned at its velocity until the next). With probability
+``dropout_probability`` a report begins a drop-out: it and every report for an exponentially
+distributed ``dropout_burst_s`` (mean) after it are lost. A track whose last report is older
+than ``track_timeout_s`` is no longer held.
 
 The presets are the ADS-B navigation accuracy categories (NACp: the 95 % horizontal bound on
 the position error, EPU; NACv: on the velocity error) at ADS-B's 1 Hz with 0.5-1.5 s of
@@ -29,6 +30,8 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
+
+from guidance.track_filter import EXACT, TrackFilter, TrackFilterSettings, position_sigma_m
 
 EPU_TO_SIGMA = 2.448
 """A 2D Gaussian error's 95 % radius, in standard deviations per axis."""
@@ -102,13 +105,13 @@ PRESETS: dict[str, SensorModel] = {
 
 class Held(NamedTuple):
     """The tracks a receiver holds at one time: their rows among the K, their positions and
-    velocities predicted to that time (NED m, m/s), and how long each has been dead-reckoned
-    since its report, s."""
+    velocities predicted to that time (NED m, m/s), and each one's horizontal position
+    standard deviation then, m (``guidance.track_filter.position_sigma_m``)."""
 
     rows: NDArray[np.int64]
     position_m: NDArray[np.float64]
     velocity_m_s: NDArray[np.float64]
-    age_s: NDArray[np.float64]
+    sigma_m: NDArray[np.float64]
 
 
 @dataclass
@@ -120,10 +123,18 @@ class _Report:
 
 
 class TrackSensor:
-    """The sensor over the K tracks of one encounter, seeded: :meth:`observe` at each step."""
+    """The sensor over the K tracks of one encounter, seeded: :meth:`observe` at each step.
+    ``receiver`` is what the receiver assumes of the reports (its filter)."""
 
-    def __init__(self, model: SensorModel, count: int, rng: np.random.Generator) -> None:
+    def __init__(
+        self,
+        model: SensorModel,
+        count: int,
+        rng: np.random.Generator,
+        receiver: TrackFilterSettings = EXACT,
+    ) -> None:
         self.model = model
+        self.receiver = receiver
         self.rng = rng
         self.count = count
         rate = model.update_rate_hz
@@ -133,7 +144,7 @@ class TrackSensor:
         self._error = np.zeros((count, 6))
         self._error_t = np.full(count, -math.inf)
         self._pending: list[tuple[float, int, _Report]] = []
-        self._held: list[_Report | None] = [None] * count
+        self._held: list[TrackFilter | None] = [None] * count
         self.reports = 0
         """Reports made (lost ones included)."""
         self.lost = 0
@@ -161,6 +172,14 @@ class TrackSensor:
         m = self.model
         if m.perfect:
             return Held(np.arange(self.count), position_m, velocity_m_s, np.zeros(self.count))
+        self._report(t_s, position_m, velocity_m_s)
+        return self._holding(t_s)
+
+    def _report(
+        self, t_s: float, position_m: NDArray[np.float64], velocity_m_s: NDArray[np.float64]
+    ) -> None:
+        """Make the reports due at ``t_s`` and fuse those that have arrived."""
+        m = self.model
         for k in range(self.count):
             if t_s + 1e-9 < self._next[k]:
                 continue
@@ -191,18 +210,26 @@ class TrackSensor:
             while self._pending and self._pending[0][0] <= t_s + 1e-9:
                 _, k, report = self._pending.pop(0)
                 held = self._held[k]
-                if held is None or report.dated_s >= held.dated_s:
-                    self._held[k] = report
+                if held is None or t_s - held.t_s > m.track_timeout_s:
+                    self._held[k] = TrackFilter(
+                        self.receiver, report.dated_s, report.position_m, report.velocity_m_s
+                    )
+                else:
+                    held.update(report.dated_s, report.position_m, report.velocity_m_s)
+
+    def _holding(self, t_s: float) -> Held:
+        """The tracks held at ``t_s``, predicted to it."""
         kept = [
-            (k, r)
-            for k, r in enumerate(self._held)
-            if r is not None and t_s - r.dated_s <= m.track_timeout_s
+            (k, f)
+            for k, f in enumerate(self._held)
+            if f is not None and t_s - f.t_s <= self.model.track_timeout_s
         ]
         if not kept:
             return Held(
                 np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)
             )
-        pos = np.array([r.position_m + r.velocity_m_s * (t_s - r.dated_s) for _, r in kept])
-        vel = np.array([r.velocity_m_s for _, r in kept])
-        ages = np.array([t_s - r.dated_s for _, r in kept])
-        return Held(np.array([k for k, _ in kept], dtype=np.int64), pos, vel, ages)
+        ages = np.array([t_s - f.t_s for _, f in kept])
+        vel = np.array([f.velocity_m_s for _, f in kept])
+        pos = np.array([f.position_m for _, f in kept]) + vel * ages[:, None]
+        sigma = position_sigma_m([f for _, f in kept], ages, self.receiver)
+        return Held(np.array([k for k, _ in kept], dtype=np.int64), pos, vel, sigma)

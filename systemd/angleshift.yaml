@@ -40,10 +40,13 @@ avoidance:
   clear_hysteresis_s: 2.0       # a threat must be gone this long before it is released
   replan_velocity_tolerance_m_s: 1.5   # an intruder changing velocity by more is re-planned for
   track_position_sigma_m: 0.0    # 1-sigma horizontal error of a track as your receiver reports it
-                                #   (ADS-B NACp 10: 4.1, NACp 9: 12.3, Remote ID's 30 m class: 12.3);
+                                #   (ADS-B NACp 10: 4.1, NACp 9: 12.3, Remote ID's 30 m class: 12.3):
+                                #   each track is then a Kalman filter of its reports, and the plan
+                                #   holds while a track stays within its uncertainty;
                                 #   0 with the velocity's: tracks taken as exact
-  track_velocity_sigma_m_s: 0.0  # 1-sigma velocity error (NACv 3: 0.4): grows the above with a
-                                #   report's age
+  track_velocity_sigma_m_s: 0.0  # 1-sigma velocity error (NACv 3: 0.4)
+  track_acceleration_sigma_m_s2: 3.0  # the filter's allowance for an intruder's manoeuvres
+  track_time_sigma_s: 0.29      # 1-sigma error of a report's date (ADS-B's whole-second age)
   uncertainty_sigmas: 2.0       # each track's protected radius is widened by this many sigmas
   allow_vertical: false         # also consider climbing or descending over/under
   tie_break: right              # side when both tangents need the same shift (rules of the air)

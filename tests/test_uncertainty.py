@@ -1,6 +1,6 @@
 """A track's protected radius widened by how uncertain its position is
-(companion.core.uncertainty): in the world the service decides on, in the avoider's threat
-test, and in a campaign flown through a noisy sensor."""
+(guidance.track_filter): in the world the service decides on, in the avoider's threat test,
+and in a campaign flown through a noisy sensor."""
 
 from __future__ import annotations
 
@@ -13,28 +13,20 @@ import pytest
 from companion.core.avoider import AvoiderConfig, AvoiderState, step
 from companion.core.ingest import TrafficReport
 from companion.core.scene import Ownship, Scene, Track, TrackSource, VehicleStatus
-from companion.core.uncertainty import widening_m
 from companion.evaluation.campaign import load_campaign
 from companion.evaluation.evaluate import run_local
 from guidance.frames import ned_to_geodetic
 from guidance.limits import VehicleLimits
+from guidance.track_filter import EXACT, TrackFilterSettings, widening_m
 from tests.test_obstacles import fix, world
 
-
-def test_the_widening_grows_with_the_age_of_the_report():
-    np.testing.assert_allclose(widening_m([0.0, 3.0], 4.0, 1.0, 2.0), [8.0, 10.0])
-    np.testing.assert_allclose(widening_m([-1.0], 4.0, 1.0, 2.0), [8.0])  # never below sigma_p
-    assert widening_m([5.0], 0.0, 0.0, 2.0).tolist() == [0.0]  # exact tracks: as before
+TRACKS = TrackFilterSettings(
+    position_sigma_m=4.0, velocity_sigma_m_s=1.0, acceleration_sigma_m_s2=0.5, time_sigma_s=0.0
+)
 
 
 def test_the_world_widens_each_track_by_its_reports_age_and_not_the_obstacles():
-    w = world(
-        ownship_radius_m=5.0,
-        intruder_radius_m=10.0,
-        track_position_sigma_m=4.0,
-        track_velocity_sigma_m_s=1.0,
-        uncertainty_sigmas=2.0,
-    )
+    w = world(ownship_radius_m=5.0, intruder_radius_m=10.0, tracks=TRACKS)
     w.update(fix(10.0), 10.0)
     lat, lon, _ = ned_to_geodetic(np.array([500.0, 0.0, 0.0]), (47.0, 8.0, 500.0))
     # Reported with a tslc of 3 s at t = 10 s: dead-reckoned 3 s by the time of the scene.
@@ -43,13 +35,15 @@ def test_the_world_widens_each_track_by_its_reports_age_and_not_the_obstacles():
         10.0,
     )
     sc = w.scene(10.0)
-    assert sc.radius_m[0] == pytest.approx(15.0 + 2.0 * math.hypot(4.0, 3.0))
+    # 2 sigma of: the report's 4 m, its velocity's 1 m/s for 3 s, a 0.5 m/s^2 manoeuvre.
+    sigma = math.sqrt(16.0 + 9.0 + 0.25 * 3.0**4 / 4)
+    assert sc.radius_m[0] == pytest.approx(15.0 + 2.0 * sigma)
 
 
 def _scene(radius_m: float) -> Scene:
     own = Ownship(0.0, np.zeros(3), np.array([10.0, 0.0, 0.0]))
-    # Passing 24 m to the side: outside the alert radius (15 + 5) of an exact track.
-    track = Track("A1", np.array([300.0, 24.0, 0.0]), np.array([-8.0, 0.0, 0.0]), 10.0)
+    # Passing 20 m to the side: outside the protected radius (15) of an exact track.
+    track = Track("A1", np.array([300.0, 20.0, 0.0]), np.array([-8.0, 0.0, 0.0]), 10.0)
     return Scene.of(0.0, own, VehicleStatus(armed=True, mode="MISSION"), (track,), 5.0)
 
 
@@ -59,18 +53,16 @@ def test_a_track_that_may_be_closer_than_reported_is_a_threat():
     exact = _scene(15.0)
     decision, _ = step(exact, AvoiderState(), cfg)
     assert decision.threat is None
-    # The same track known to 4 m: its radius widened by 8 m, the pass at 24 m is a threat.
-    wide = replace(_scene(15.0), radius_m=exact.radius_m + widening_m([0.0], 4.0, 0.0, 2.0))
+    # The same track known to 4 m: its radius widened by 8 m, the pass at 20 m is a threat.
+    wide = replace(_scene(15.0), radius_m=exact.radius_m + widening_m([4.0], TRACKS))
     decision, _ = step(wide, AvoiderState(), cfg)
     assert decision.threat is not None and decision.threat.id == "A1"
 
 
 def test_widening_by_the_sensors_uncertainty_keeps_more_encounters_clear():
     noisy = load_campaign("small-uas-noisy")
-    assert noisy.model.avoidance.track_position_sigma_m > 0.0
-    exact_avoidance = replace(
-        noisy.model.avoidance, track_position_sigma_m=0.0, track_velocity_sigma_m_s=0.0
-    )
+    assert not noisy.model.avoidance.tracks.exact
+    exact_avoidance = replace(noisy.model.avoidance, tracks=EXACT)
     exact = replace(noisy, model=replace(noisy.model, avoidance=exact_avoidance))
     logics = ("angleshift",)
     lost = {}

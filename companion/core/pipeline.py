@@ -49,9 +49,9 @@ from companion.core.sources import (
     remote_id_track_id,
     utm_track_id,
 )
-from companion.core.uncertainty import widening_m
 from companion.core.world import OwnTransponder, World, WorldSettings
 from guidance.cone import closest_approach
+from guidance.track_filter import position_sigma_m, widening_m
 
 log = logging.getLogger("angleshift.pipeline")
 
@@ -454,11 +454,8 @@ class Pipeline:
         rel_v = np.array(velocities, dtype=float) - entry.velocity_m_s
         ca = closest_approach(rel_p, rel_v, cfg.alert_horizon_s)
         radius = w.ownship_radius_m + w.intruder_radius_m + cfg.release_radius_extra_m
-        radius += float(
-            widening_m(
-                0.0, w.track_position_sigma_m, w.track_velocity_sigma_m_s, w.uncertainty_sigmas
-            )
-        )
+        sigma = position_sigma_m([entry.estimate], np.zeros(1), w.tracks)
+        radius += float(widening_m(sigma, w.tracks)[0])
         return bool((ca.distance_m < radius).any())
 
     def scene(self, t_s: float):

@@ -48,6 +48,13 @@ class Plan:
     track_id: str
     track_velocity_m_s: NDArray[np.float64]
     heading_shift_rad: float
+    track_position_m: NDArray[np.float64] | None = None
+    """Where the binding track was when planned (NED m), when tracks are uncertain: the law
+    then flies against the track as planned, moving on at ``track_velocity_m_s``, not against
+    each noisy estimate (the plan's hysteresis; a track leaving its predicted path by more than
+    its uncertainty is planned for again)."""
+    track_uncertainty_m: float = 0.0
+    """How far the binding track could be from ``track_position_m`` when planned, m."""
     """The ownship's planned heading change, rad: from its course when planned to the course
     once converged on the tangent, positive clockwise seen from above (a right turn)."""
     climb_change_m_s: float = 0.0
@@ -111,6 +118,8 @@ def _new_plan(scene: Scene, aim: AimPoint, reason: str, params, bounds, synth) -
         track_id=scene.ids[row],
         track_velocity_m_s=scene.velocity_m_s[row].copy(),
         heading_shift_rad=heading_change_rad(own.velocity_m_s, after),
+        track_position_m=None if scene.uncertainty_m is None else scene.position_m[row].copy(),
+        track_uncertainty_m=0.0 if scene.uncertainty_m is None else float(scene.uncertainty_m[row]),
         climb_change_m_s=float(own.velocity_m_s[2] - after[2]),
         start_height_m=own.height_m,
     )
@@ -150,6 +159,7 @@ def plan_avoidance(
         allow_vertical=cfg.allow_vertical,
         tie_side=cfg.tie_side,
         sides=sides,
+        tie_band_rad=tie_band_rad(scene, urgent, cfg),
     )
     fallback = ""
     if choice.aim is None and urgent >= 0:
@@ -222,6 +232,23 @@ def plan_avoidance(
         f"{abs(math.degrees(plan.heading_shift_rad)):.0f} deg, B in {aim.t_reach_s:.1f} s"
     )
     return plan, txt + fallback
+
+
+def tie_band_rad(scene: Scene, row: int, cfg: AvoiderConfig) -> float:
+    """How close two sides' shifts must be to count as a tie, rad: twice what track ``row``'s
+    uncertainty makes of the geometry, the angle its position's subtends plus the turn of
+    the relative velocity its velocity's (``uncertainty_sigmas`` of it) can make (0 for exact
+    tracks, or none urgent)."""
+    if scene.uncertainty_m is None or row < 0:
+        return 0.0
+    rel_p = scene.rel_position_m[row]
+    rel_v = scene.own.velocity_m_s - scene.velocity_m_s[row]
+    rng = float(np.sqrt(rel_p @ rel_p))
+    speed = float(np.sqrt(rel_v @ rel_v))
+    tracks = cfg.tracks
+    sight = math.atan2(float(scene.uncertainty_m[row]), max(rng, 1e-6))
+    course = math.atan2(tracks.sigmas * tracks.velocity_sigma_m_s, max(speed, 1e-6))
+    return 2.0 * (sight + course)
 
 
 def escape_command(scene: Scene, row: int, cfg: AvoiderConfig) -> NDArray[np.float64]:
@@ -316,6 +343,29 @@ class Command:
     vehicle's own (what a vehicle that follows flies)."""
 
 
+def planned_track(
+    scene: Scene, plan: Plan, row: int
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The binding track's position and velocity (NED m, m/s) the law flies against now: as
+    the scene gives it when tracks are exact, else as planned (``Plan.track_position_m``)."""
+    if plan.track_position_m is None:
+        return scene.position_m[row], scene.velocity_m_s[row]
+    dt = scene.t_s - plan.start_s
+    return plan.track_position_m + plan.track_velocity_m_s * dt, plan.track_velocity_m_s
+
+
+def off_plan_m(scene: Scene, plan: Plan, row: int) -> float:
+    """How much further the binding track is from where the plan expects it than the
+    uncertainties allow, m (<= 0: within them; always 0 when tracks are exact): the estimate
+    now and the one the plan was anchored on are both uncertain (their widenings together)."""
+    if plan.track_position_m is None or scene.uncertainty_m is None:
+        return 0.0
+    expected, _ = planned_track(scene, plan, row)
+    miss = scene.position_m[row] - expected
+    allowed = math.hypot(float(scene.uncertainty_m[row]), plan.track_uncertainty_m)
+    return float(np.sqrt(miss @ miss)) - allowed
+
+
 def avoidance_command(
     scene: Scene, plan: Plan, last_command_m_s: NDArray | None, cfg: AvoiderConfig
 ) -> Command:
@@ -333,6 +383,7 @@ def avoidance_command(
         raw = last_command_m_s if last_command_m_s is not None else own.velocity_m_s
         phase = "tangent" if plan.reached_s is not None else "law"
     else:
+        track_p, track_v = planned_track(scene, plan, row)
         ls = law_state_one(
             plan.aim,
             plan.params.nav_gain,
@@ -340,8 +391,8 @@ def avoidance_command(
             plan.params.b1_per_s,
             scene.t_s - plan.start_s,
             own.position_m,
-            scene.position_m[row],
-            scene.velocity_m_s[row],
+            track_p,
+            track_v,
         )
         if bool(ls.reached) and plan.reached_s is None:
             plan = replace(plan, reached_s=scene.t_s)

@@ -118,6 +118,9 @@ class Scene:
     velocity_m_s: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)))
     radius_m: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
     """Combined protected radius of the ownship with each track, m."""
+    uncertainty_m: NDArray[np.float64] | None = None
+    """(K,) how far each track may be from where it is given, m: what its radius was widened
+    by (``guidance.track_filter``). None: the tracks are exact."""
     sources: tuple[TrackSource, ...] = ()
     numbers: tuple[int, ...] = ()
     origin: tuple[float, float, float] | None = None

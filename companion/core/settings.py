@@ -13,6 +13,7 @@ from enum import StrEnum
 from guidance.aim import ALERT_MARGIN_FRACTION, RELEASE_MARGIN_FRACTION
 from guidance.limits import VehicleLimits
 from guidance.synthesis import SynthesisConfig
+from guidance.track_filter import EXACT, TrackFilterSettings
 
 
 class Logic(StrEnum):
@@ -42,15 +43,9 @@ class AvoiderConfig:
     alert_confirm_s: float = 0.5
     clear_hysteresis_s: float = 2.0
     replan_velocity_tolerance_m_s: float = 1.5
-    track_position_sigma_m: float = 0.0
-    """One standard deviation of a track's reported horizontal position, m
-    (``companion.core.uncertainty``; 0 with the velocity's: tracks taken as exact)."""
-    track_velocity_sigma_m_s: float = 0.0
-    """One standard deviation of a track's reported velocity, m/s: its position's uncertainty
-    grows with it while the track is dead-reckoned."""
-    uncertainty_sigmas: float = 2.0
-    """Each track's protected radius is widened by this many standard deviations of its
-    position."""
+    tracks: TrackFilterSettings = EXACT
+    """What the receiver assumes of the tracks' reports (``guidance.track_filter``): the
+    simulator's receiver filters with it, and widens each protected radius by it."""
     allow_vertical: bool = False
     tie_side: int = 1
     velocity_time_constant_s: float = 0.3

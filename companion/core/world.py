@@ -1,13 +1,16 @@
 """The world as the avoider sees it: the ownship and a bounded track table in a local NED frame.
 
 The frame's origin is the vehicle's home (HOME_POSITION) or, until that arrives, the first
-ownship fix; it is fixed from then on. Times are the continuous vehicle clock's. Tracks are
-predicted at constant velocity to the decision time and dropped after ``track_timeout_s``
-without a report. The table holds at most ``max_tracks``: beyond that the farthest track (at its
-last report) goes, found in O(log n) through a heap, and is counted. A track that sits on the
-ownship and moves with it for ``own_transponder_confirm_s`` is the vehicle's own transponder: it
-is never given to the avoider, and the world says so once with its address; the same holds
-for a Remote ID track (the vehicle's own broadcast heard by its own receiver).
+ownship fix; it is fixed from then on. Times are the continuous vehicle clock's. Each track is
+the estimate of its reports (``guidance.track_filter``: taken as exact, or a Kalman filter when
+the receiver's accuracy is set), predicted at constant velocity to the decision time, its
+protected radius widened by its uncertainty then; a report dated before the one a track holds is
+not fused. A track is dropped after ``track_timeout_s`` without a report. The table holds at
+most ``max_tracks``: beyond that the farthest track (at its last report) goes, found in O(log n)
+through a heap, and is counted. A track that sits on the ownship and moves with it for
+``own_transponder_confirm_s`` is the vehicle's own transponder: it is never given to the
+avoider, and the world says so once with its address; the same holds for a Remote ID track (the
+vehicle's own broadcast heard by its own receiver).
 
 Remote ID and UTM reports are tracks like ADS-B's, in the same table. Proximity-sensor returns
 are static obstacle points (``companion.core.obstacles``) placed from where the vehicle was and
@@ -39,8 +42,15 @@ from companion.core.ingest import (
 from companion.core.obstacles import ObstacleMap
 from companion.core.scene import Ownship, Scene, TrackSource, VehicleStatus
 from companion.core.sources import ObstacleFrame, ObstaclePoint, ObstacleScan
-from companion.core.uncertainty import widening_m
 from guidance.frames import geodetic_to_ned
+from guidance.track_filter import (
+    EXACT,
+    ReportAccuracy,
+    TrackFilter,
+    TrackFilterSettings,
+    position_sigma_m,
+    widening_m,
+)
 
 
 @dataclass(frozen=True)
@@ -67,11 +77,10 @@ class WorldSettings:
     """A return not seen again for this long is dropped."""
     max_obstacles: int = 100
     """Beyond this many returns the farthest goes."""
-    track_position_sigma_m: float = 0.0
-    track_velocity_sigma_m_s: float = 0.0
-    uncertainty_sigmas: float = 2.0
-    """Each track's protected radius is widened by its position's uncertainty
-    (``companion.core.uncertainty``); the obstacles' are not (a proximity sensor's return)."""
+    tracks: TrackFilterSettings = EXACT
+    """Each track is the Kalman filter of its reports, its protected radius widened by its
+    position's uncertainty (``guidance.track_filter``; default: reports taken as exact); the
+    obstacles' are not (a proximity sensor's return)."""
     airspeed_timeout_s: float = 2.0
     """An airspeed (VFR_HUD) older than this is not given to the scene."""
 
@@ -87,16 +96,31 @@ HISTORY_MAX = 256
 
 @dataclass
 class TrackEntry:
+    """A held track: its identity and its estimate (``guidance.track_filter``)."""
+
     id: str
     source: TrackSource
     number: int
-    position_m: NDArray[np.float64]
-    velocity_m_s: NDArray[np.float64]
-    t_s: float
+    estimate: TrackFilter
     altitude_known: bool
     reports: int = 1
     callsign: str = ""
     version: int = 0
+
+    @property
+    def position_m(self) -> NDArray[np.float64]:
+        """Where the track was at ``t_s``, NED m."""
+        return self.estimate.position_m
+
+    @property
+    def velocity_m_s(self) -> NDArray[np.float64]:
+        """Its velocity, NED m/s."""
+        return self.estimate.velocity_m_s
+
+    @property
+    def t_s(self) -> float:
+        """The vehicle time of the estimate: its last report's date, s."""
+        return self.estimate.t_s
 
 
 @dataclass(frozen=True)
@@ -145,6 +169,8 @@ class World:
         self.seen_count = 0
         self.evicted = 0
         self.out_of_range = 0
+        self.out_of_date = 0
+        """Reports dated before the one their track holds (not fused)."""
         self.own_ids: set[str] = set()
         self._own_since: dict[str, float] = {}
         self.obstacles = ObstacleMap(settings.obstacle_timeout_s, settings.max_obstacles)
@@ -254,14 +280,23 @@ class World:
             notice = self._own_transponder(ev, rel, vel - own.velocity_m_s, t_s)
             if notice is not None or ev.id in self._own_since:
                 return notice
+        accuracy = _accuracy(ev)
+        if old is not None and t_report >= old.t_s - s.track_timeout_s:
+            if not old.estimate.update(t_report, pos, ev.velocity_m_s, accuracy):
+                self.out_of_date += 1  # dated before the report the track holds
+                return None
+            estimate = old.estimate
+        else:  # a new track (or one whose clock went back: a restarted transmitter)
+            filtered = not s.tracks.exact or accuracy is not None
+            estimate = TrackFilter(
+                s.tracks, t_report, pos, ev.velocity_m_s if filtered else vel, accuracy
+            )
         self._version += 1
         self.tracks[ev.id] = TrackEntry(
             ev.id,
             ev.source,
             ev.number,
-            pos,
-            vel,
-            t_report,
+            estimate,
             ev.alt_m is not None,
             (old.reports + 1) if old else 1,
             ev.callsign,
@@ -344,13 +379,14 @@ class World:
         k = len(entries)
         pos = np.empty((k + len(obstacles), 3))
         vel = np.zeros((k + len(obstacles), 3))
-        age_s = np.zeros(k)
+        sigma_m = np.zeros(k)
         if k:
-            # Each track dead-reckoned from its report to t_s, all rows at once.
+            # Each track predicted from its estimate to t_s, all rows at once.
             vel[:k] = [e.velocity_m_s for e in entries]
             age_s = np.fromiter((t_s - e.t_s for e in entries), float, k)
             pos[:k] = [e.position_m for e in entries]
             pos[:k] += vel[:k] * np.maximum(age_s, 0.0)[:, None]
+            sigma_m = position_sigma_m([e.estimate for e in entries], age_s, s.tracks)
         if obstacles:
             pos[k:] = [o.position_m for o in obstacles]  # static: zero velocity
         hb = self.heartbeat
@@ -383,6 +419,7 @@ class World:
             companion_mode_s=self.companion_mode_t_s,
             rebooted_s=rebooted_s,
         )
+        widening = widening_m(sigma_m, s.tracks)
         return Scene(
             t_s=t_s,
             ownship=own,
@@ -392,21 +429,25 @@ class World:
             velocity_m_s=vel,
             radius_m=np.concatenate(
                 [
-                    s.ownship_radius_m
-                    + s.intruder_radius_m
-                    + widening_m(
-                        age_s,
-                        s.track_position_sigma_m,
-                        s.track_velocity_sigma_m_s,
-                        s.uncertainty_sigmas,
-                    ),
+                    s.ownship_radius_m + s.intruder_radius_m + widening,
                     np.full(len(obstacles), s.ownship_radius_m + s.obstacle_radius_m),
                 ]
+            ),
+            uncertainty_m=(
+                None
+                if all(e.estimate.exact for e in entries)
+                else np.concatenate([widening, np.zeros(len(obstacles))])
             ),
             sources=tuple(e.source for e in entries) + (TrackSource.OBSTACLE,) * len(obstacles),
             numbers=tuple(e.number for e in entries) + tuple(o.number for o in obstacles),
             origin=self.origin,
         )
+
+
+def _accuracy(ev: TrafficReport) -> ReportAccuracy | None:
+    """What a report states of its own accuracy (Remote ID, UTM), None if nothing."""
+    a = (ev.horizontal_accuracy_m, ev.vertical_accuracy_m, ev.speed_accuracy_m_s)
+    return None if a == (None, None, None) else ReportAccuracy(*a)
 
 
 def _body_to_ned(roll_rad: float, pitch_rad: float, yaw_rad: float) -> NDArray[np.float64]:

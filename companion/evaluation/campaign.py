@@ -142,7 +142,10 @@ def controller_for(logic: str, encounter: Encounter, campaign: Campaign):
     if sensor.perfect:
         return inner
     count = len(encounter.scenario.intruders)
-    return Sensed(inner, sensor, count, sensor_rng(encounter.seed, encounter.index))
+    # Every logic's receiver holds the tracks alike: as the campaign's avoidance assumes.
+    receiver = encounter.scenario.avoidance.tracks
+    rng = sensor_rng(encounter.seed, encounter.index)
+    return Sensed(inner, sensor, count, rng, receiver)
 
 
 def _controller(logic: str, encounter: Encounter, campaign: Campaign):

@@ -11,11 +11,11 @@ from numpy.typing import NDArray
 from companion.core.avoider import Action, AvoiderState, Decision, State, step
 from companion.core.scene import Ownship, Scene, TrackSource, VehicleStatus
 from companion.core.settings import AvoiderConfig
-from companion.core.uncertainty import widening_m
 from companion.schema import mapping
 from guidance.limits import shape_command
 from guidance.scenario import Scenario
 from guidance.sim import ControlOutput, SimResult, simulate
+from guidance.track_filter import widening_m
 
 MISSION_MODE = "MISSION"
 COMPANION_MODE = "OFFBOARD"
@@ -52,11 +52,11 @@ class SimAutopilot:
         self._numbers = tuple(range(1, len(self._ids) + 1))
 
     def __call__(
-        self, t_s, own_pos, own_vel, obs_pos, obs_vel, rows=None, ages_s=None
+        self, t_s, own_pos, own_vel, obs_pos, obs_vel, rows=None, sigma_m=None
     ) -> ControlOutput:
         """One decision; ``rows`` are the intruders ``obs_pos``/``obs_vel`` hold (None: all),
-        dead-reckoned ``ages_s`` since their reports, as a sensor reports them
-        (``companion.evaluation.sensed``)."""
+        their positions uncertain by ``sigma_m`` (one standard deviation, m), as a receiver
+        holds them (``companion.evaluation.sensed``)."""
         sc, cfg = self.scenario, self.config
         ids, radius, sources, numbers = self._ids, self._radius, self._sources, self._numbers
         if rows is not None and len(rows) != len(ids):
@@ -64,15 +64,11 @@ class SimAutopilot:
             radius = radius[rows]
             sources = (TrackSource.SIMULATED,) * len(ids)
             numbers = tuple(numbers[i] for i in rows)
-        if cfg.track_position_sigma_m or cfg.track_velocity_sigma_m_s:
+        uncertainty = None
+        if sigma_m is not None and not cfg.tracks.exact:
             # Widened by each track's uncertainty, as the service's world widens it.
-            ages = np.zeros(len(ids)) if ages_s is None else ages_s
-            radius = radius + widening_m(
-                ages,
-                cfg.track_position_sigma_m,
-                cfg.track_velocity_sigma_m_s,
-                cfg.uncertainty_sigmas,
-            )
+            uncertainty = widening_m(sigma_m, cfg.tracks)
+            radius = radius + uncertainty
         # The simulator replaces (never mutates) its arrays between steps: no copies needed.
         scene = Scene(
             t_s=t_s,
@@ -89,6 +85,7 @@ class SimAutopilot:
             position_m=obs_pos,
             velocity_m_s=obs_vel,
             radius_m=radius,
+            uncertainty_m=uncertainty,
             sources=sources,
             numbers=numbers,
         )

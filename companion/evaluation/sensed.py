@@ -2,9 +2,10 @@
 
 :class:`Sensed` stands between the simulator and a controller: the simulator knows the truth
 (and measures the separation on it), the controller gets what the sensor reports, predicted to
-the step's time, and only for the tracks it holds. Each encounter's sensor is seeded by the
-campaign seed and the encounter's index, apart from the encounter's own draw, so that every
-logic of an encounter sees the same reports while the ownship flies differently.
+the step's time, and only for the tracks it holds: filtered as the service's world filters them,
+with what the campaign's ``avoidance:`` assumes of the reports. Each encounter's sensor is
+seeded by the campaign seed and the encounter's index, apart from the encounter's own draw, so
+that every logic of an encounter sees the same reports while the ownship flies differently.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from numpy.typing import NDArray
 
 from guidance.sensing import SensorModel, TrackSensor
 from guidance.sim import ControlOutput
+from guidance.track_filter import EXACT, TrackFilterSettings
 
 SENSOR_STREAM = 1
 """The encounter's random stream for its sensor: (seed, (index, SENSOR_STREAM))."""
@@ -35,10 +37,12 @@ class Sensed:
     model: SensorModel
     count: int
     rng: np.random.Generator
+    receiver: TrackFilterSettings = EXACT
+    """What the receiver assumes of the reports (the avoider's ``tracks``)."""
     sensor: TrackSensor = field(init=False)
 
     def __post_init__(self) -> None:
-        self.sensor = TrackSensor(self.model, self.count, self.rng)
+        self.sensor = TrackSensor(self.model, self.count, self.rng, self.receiver)
 
     def __call__(
         self,
@@ -56,5 +60,5 @@ class Sensed:
             held.position_m,
             held.velocity_m_s,
             rows=held.rows,
-            ages_s=held.age_s,
+            sigma_m=held.sigma_m,
         )

@@ -22,6 +22,18 @@ from companion.schema.sections import TIE_SIDES, AvoidanceSection
 from companion.schema.service import CompanionConfig, SafetyConfig
 from guidance.limits import VehicleLimits
 from guidance.scenario import AvoidanceSettings
+from guidance.track_filter import TrackFilterSettings
+
+
+def track_filter_settings(section: AvoidanceSection) -> TrackFilterSettings:
+    """What the receiver assumes of its tracks' reports, from an ``avoidance:`` section."""
+    return TrackFilterSettings(
+        position_sigma_m=section.track_position_sigma_m,
+        velocity_sigma_m_s=section.track_velocity_sigma_m_s,
+        acceleration_sigma_m_s2=section.track_acceleration_sigma_m_s2,
+        time_sigma_s=section.track_time_sigma_s,
+        sigmas=section.uncertainty_sigmas,
+    )
 
 
 def avoidance_settings(
@@ -41,9 +53,7 @@ def avoidance_settings(
         alert_confirm_s=section.alert_confirm_s,
         clear_hysteresis_s=section.clear_hysteresis_s,
         replan_velocity_tolerance_m_s=section.replan_velocity_tolerance_m_s,
-        track_position_sigma_m=section.track_position_sigma_m,
-        track_velocity_sigma_m_s=section.track_velocity_sigma_m_s,
-        uncertainty_sigmas=section.uncertainty_sigmas,
+        tracks=track_filter_settings(section),
         allow_vertical=section.allow_vertical,
         tie_side=TIE_SIDES[section.tie_break],
         recover_load_fraction=section.recover_load_fraction,
@@ -86,9 +96,7 @@ def avoider_config(
         alert_confirm_s=a.alert_confirm_s,
         clear_hysteresis_s=a.clear_hysteresis_s,
         replan_velocity_tolerance_m_s=a.replan_velocity_tolerance_m_s,
-        track_position_sigma_m=a.track_position_sigma_m,
-        track_velocity_sigma_m_s=a.track_velocity_sigma_m_s,
-        uncertainty_sigmas=a.uncertainty_sigmas,
+        tracks=a.tracks,
         allow_vertical=a.allow_vertical,
         tie_side=a.tie_side,
         velocity_time_constant_s=velocity_time_constant_s,
@@ -145,9 +153,7 @@ def world_settings(cfg: CompanionConfig) -> WorldSettings:
         obstacle_radius_m=cfg.avoidance.obstacle_radius_m,
         obstacle_timeout_s=s.obstacle_timeout_s,
         max_obstacles=s.max_obstacles,
-        track_position_sigma_m=cfg.avoidance.track_position_sigma_m,
-        track_velocity_sigma_m_s=cfg.avoidance.track_velocity_sigma_m_s,
-        uncertainty_sigmas=cfg.avoidance.uncertainty_sigmas,
+        tracks=track_filter_settings(cfg.avoidance),
     )
 
 

@@ -172,19 +172,38 @@ class AvoidanceSection:
             1_000.0,
             "m",
             "One standard deviation of a track's reported horizontal position (ADS-B NACp 10: "
-            "4.1, NACp 9: 12.3); 0 with the velocity's: tracks taken as exact.",
+            "4.1, NACp 9: 12.3): each track is then the Kalman filter of its reports; 0 with "
+            "the velocity's: reports taken as exact.",
         ),
-    ] = _CORE.track_position_sigma_m
+    ] = _CORE.tracks.position_sigma_m
     track_velocity_sigma_m_s: Annotated[
         float,
         number(
             0.0,
             100.0,
             "m/s",
-            "One standard deviation of a track's reported velocity (NACv 3: 0.4): the position's "
-            "uncertainty grows with it while a report is dead-reckoned.",
+            "One standard deviation of a track's reported velocity (NACv 3: 0.4).",
         ),
-    ] = _CORE.track_velocity_sigma_m_s
+    ] = _CORE.tracks.velocity_sigma_m_s
+    track_acceleration_sigma_m_s2: Annotated[
+        float,
+        number(
+            0.01,
+            50.0,
+            "m/s^2",
+            "The filter's allowance for an intruder's manoeuvres: one standard deviation of its "
+            "unknown acceleration (larger follows a turn sooner, smooths the reports less).",
+        ),
+    ] = _CORE.tracks.acceleration_sigma_m_s2
+    track_time_sigma_s: Annotated[
+        float,
+        number(
+            0.0,
+            10.0,
+            "s",
+            "One standard deviation of a report's date (ADS-B's whole-second age: 0.29).",
+        ),
+    ] = _CORE.tracks.time_sigma_s
     uncertainty_sigmas: Annotated[
         float,
         number(
@@ -194,7 +213,7 @@ class AvoidanceSection:
             "Each track's protected radius is widened by this many standard deviations of its "
             "position.",
         ),
-    ] = _CORE.uncertainty_sigmas
+    ] = _CORE.tracks.sigmas
     allow_vertical: Annotated[
         bool, flag("Also consider climbing or descending over or under a threat.")
     ] = _CORE.allow_vertical

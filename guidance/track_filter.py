@@ -1,0 +1,241 @@
+"""A track's position, velocity and uncertainty from its noisy, late reports: a Kalman filter.
+
+Each axis (NED) is a constant-velocity filter of state (position, velocity) whose velocity is
+disturbed by the intruder's unknown manoeuvres: a white acceleration of standard deviation
+``acceleration_sigma_m_s2``, held over each interval between reports (the discrete white
+noise acceleration model). A report measures the position (one standard deviation
+``position_sigma_m`` per horizontal axis, twice that vertically) and, when it carries one, the
+velocity (``velocity_sigma_m_s``, half that vertically). The report is dated by its stated age
+(ADS-B's ``tslc``, whole seconds): that date is uncertain by ``time_sigma_s`` (a whole-second
+age rounds away up to half a second: 0.29 s standard deviation), which along the track's
+velocity is a position error too, added to the measurement's.
+
+A report that states its own accuracy (Remote ID, UTM: ``ReportAccuracy``) is taken at its word;
+the settings' sigmas are for those that do not (ADS-B's ADSB_VEHICLE carries none). A report
+dated before the one the filter holds is out of date: it is not fused. A track is never held as
+known better than its last report says: the errors of one transmitter are correlated from report
+to report (a GNSS error drifts over tens of seconds), so averaging reports does not beat them.
+
+Both sigmas 0 (``exact``) and no accuracy stated: no filtering. A report is taken as the truth
+and the track is dead-reckoned from it at its velocity, with no uncertainty.
+
+Frames: NED metres and m/s; times in seconds of the receiver's clock.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+VERTICAL_POSITION_FACTOR = 2.0
+"""The vertical position error against the horizontal one (ADS-B: geometric altitude's
+vertical bound is about twice the horizontal one at the same category)."""
+VERTICAL_VELOCITY_FACTOR = 0.5
+"""The vertical velocity error against the horizontal one."""
+UNKNOWN_SPEED_SIGMA_M_S = 30.0
+"""The velocity uncertainty of a track first seen without a velocity, per axis, m/s."""
+WHOLE_SECOND_TIME_SIGMA_S = 0.29
+"""The standard deviation of a date from a whole-second age, s: uniform over a second,
+1 / sqrt(12)."""
+
+
+@dataclass(frozen=True)
+class TrackFilterSettings:
+    """What the receiver assumes of its tracks (module docstring). Units in the names."""
+
+    position_sigma_m: float = 0.0
+    """One standard deviation of a report's horizontal position, per axis, m."""
+    velocity_sigma_m_s: float = 0.0
+    """One standard deviation of a report's horizontal velocity, per axis, m/s."""
+    acceleration_sigma_m_s2: float = 3.0
+    """The intruder's unknown manoeuvres: one standard deviation of its acceleration, m/s^2."""
+    time_sigma_s: float = WHOLE_SECOND_TIME_SIGMA_S
+    """One standard deviation of a report's date, s."""
+    sigmas: float = 2.0
+    """A track's protected radius is widened by this many standard deviations of its
+    position (``widening_m``)."""
+
+    @property
+    def exact(self) -> bool:
+        """Whether reports are taken as the truth (no filter, no widening)."""
+        return self.position_sigma_m == 0.0 and self.velocity_sigma_m_s == 0.0
+
+
+EXACT = TrackFilterSettings()
+
+
+def _axes(horizontal: float, vertical: float) -> NDArray[np.float64]:
+    return np.array([horizontal, horizontal, vertical])
+
+
+MIN_VARIANCE = 1e-6
+"""A floor on each report's variances (m^2, m^2/s^2): a stated zero error stays finite."""
+
+
+class ReportAccuracy(NamedTuple):
+    """What a report says of its own accuracy (Remote ID, UTM): one standard deviation, m or
+    m/s; None where it says nothing (the receiver's settings apply)."""
+
+    horizontal_m: float | None = None
+    vertical_m: float | None = None
+    velocity_m_s: float | None = None
+
+
+class TrackFilter:
+    """One track's estimate: ``position_m``, ``velocity_m_s`` (NED) at ``t_s``, and per axis
+    the covariance of (position, velocity) as ``variance`` rows (P_pp, P_pv, P_vv).
+
+    A track is ``exact`` while the settings are and no report has stated its accuracy; a
+    report that states it (Remote ID, UTM) is taken at its word, and from then on the track is
+    filtered. ``floor_m`` is the last report's horizontal standard deviation."""
+
+    __slots__ = ("exact", "floor_m", "position_m", "settings", "t_s", "variance", "velocity_m_s")
+
+    def __init__(
+        self,
+        settings: TrackFilterSettings,
+        t_s: float,
+        position_m: NDArray[np.float64],
+        velocity_m_s: NDArray[np.float64] | None,
+        accuracy: ReportAccuracy | None = None,
+    ) -> None:
+        self.settings = settings
+        self.t_s = t_s
+        self.position_m = np.array(position_m, dtype=float)
+        self.velocity_m_s = np.zeros(3) if velocity_m_s is None else np.array(velocity_m_s, float)
+        self.variance = np.zeros((3, 3))
+        self.exact = settings.exact and accuracy is None
+        self.floor_m = 0.0
+        if not self.exact:
+            self._start(velocity_m_s is None, accuracy)
+
+    def _start(self, no_velocity: bool, accuracy: ReportAccuracy | None) -> None:
+        """The covariance of a first report (or the first to state its accuracy)."""
+        pos, vel, self.floor_m = self._noise(accuracy)
+        self.variance = np.zeros((3, 3))
+        self.variance[:, 0] = pos
+        self.variance[:, 2] = np.full(3, UNKNOWN_SPEED_SIGMA_M_S**2) if no_velocity else vel
+
+    def _noise(
+        self, accuracy: ReportAccuracy | None
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+        """A report's position and velocity variances per axis (m^2, m^2/s^2), its position's
+        with its date's error, and its horizontal standard deviation, m."""
+        s, a = self.settings, accuracy or ReportAccuracy()
+        h = s.position_sigma_m if a.horizontal_m is None else a.horizontal_m
+        v = VERTICAL_POSITION_FACTOR * h if a.vertical_m is None else a.vertical_m
+        sv = s.velocity_sigma_m_s if a.velocity_m_s is None else a.velocity_m_s
+        pos = _axes(h, v) ** 2 + (self.velocity_m_s * s.time_sigma_s) ** 2
+        vel = _axes(sv, VERTICAL_VELOCITY_FACTOR * sv) ** 2
+        return np.maximum(pos, MIN_VARIANCE), np.maximum(vel, MIN_VARIANCE), h
+
+    def update(
+        self,
+        t_s: float,
+        position_m: NDArray[np.float64],
+        velocity_m_s: NDArray[np.float64] | None,
+        accuracy: ReportAccuracy | None = None,
+    ) -> bool:
+        """Fuse a report dated ``t_s`` (position NED m, velocity m/s or None, what it says of
+        its accuracy); False (and nothing changes) when it is dated before the estimate."""
+        if t_s < self.t_s:
+            return False
+        if self.exact and accuracy is not None:
+            # The first report to state its accuracy: filtered from here, started from it.
+            self.exact = False
+            self.velocity_m_s = (
+                self.velocity_m_s if velocity_m_s is None else np.array(velocity_m_s, float)
+            )
+            self.position_m, self.t_s = np.array(position_m, dtype=float), t_s
+            self._start(False, accuracy)
+            return True
+        if self.exact:
+            if velocity_m_s is None:
+                dt = t_s - self.t_s
+                if dt > 0.2:  # no velocity reported: the last two positions give one
+                    self.velocity_m_s = (np.asarray(position_m, float) - self.position_m) / dt
+            else:
+                self.velocity_m_s = np.array(velocity_m_s, dtype=float)
+            self.position_m = np.array(position_m, dtype=float)
+            self.t_s = t_s
+            return True
+        self._predict(t_s - self.t_s)
+        self.t_s = t_s
+        p, v = self.position_m, self.velocity_m_s
+        a, b, c = self.variance[:, 0], self.variance[:, 1], self.variance[:, 2]
+        rp, rv, self.floor_m = self._noise(accuracy)
+        yp = np.asarray(position_m, float) - p
+        if velocity_m_s is None:
+            # Position only: gains P_pp / S and P_pv / S on the position's innovation.
+            s_pp = a + rp
+            k0, k1 = a / s_pp, b / s_pp
+            self.position_m = p + k0 * yp
+            self.velocity_m_s = v + k1 * yp
+            self.variance = np.stack([(1 - k0) * a, (1 - k0) * b, c - k1 * b], axis=1)
+            return True
+        yv = np.asarray(velocity_m_s, float) - v
+        # Innovation covariance S = P + R (2x2 per axis) and the gain K = P S^-1.
+        s00, s01, s11 = a + rp, b, c + rv
+        det = s00 * s11 - s01 * s01
+        k00 = (a * s11 - b * s01) / det
+        k01 = (b * s00 - a * s01) / det
+        k10 = (b * s11 - c * s01) / det
+        k11 = (c * s00 - b * s01) / det
+        self.position_m = p + k00 * yp + k01 * yv
+        self.velocity_m_s = v + k10 * yp + k11 * yv
+        # P' = (I - K) P.
+        self.variance = np.stack(
+            [(1 - k00) * a - k01 * b, (1 - k00) * b - k01 * c, (1 - k11) * c - k10 * b], axis=1
+        )
+        return True
+
+    def _predict(self, dt_s: float) -> None:
+        self.position_m = self.position_m + self.velocity_m_s * dt_s
+        self.variance = predicted_variance(self.variance, dt_s, self.settings)
+
+
+def predicted_variance(
+    variance: NDArray[np.float64], dt_s: NDArray[np.float64] | float, s: TrackFilterSettings
+) -> NDArray[np.float64]:
+    """The (position, velocity) covariance rows (..., 3 axes, 3) predicted ``dt_s`` ahead
+    (one per leading row, or one for all): constant velocity plus a white acceleration of
+    ``acceleration_sigma_m_s2`` held over the interval."""
+    dt = np.asarray(dt_s, dtype=float)[..., None] if np.ndim(dt_s) else float(dt_s)
+    q = s.acceleration_sigma_m_s2**2
+    a, b, c = variance[..., 0], variance[..., 1], variance[..., 2]
+    return np.stack(
+        [
+            a + 2 * dt * b + dt * dt * c + q * dt**4 / 4,
+            b + dt * c + q * dt**3 / 2,
+            c + q * dt * dt,
+        ],
+        axis=-1,
+    )
+
+
+def position_sigma_m(
+    filters: Sequence[TrackFilter], age_s: NDArray[np.float64], s: TrackFilterSettings
+) -> NDArray[np.float64]:
+    """Each track's horizontal position standard deviation, m (K,): its covariance predicted
+    ``age_s`` (K,) past its estimate, never below its last report's (``floor_m``, module
+    docstring). Zero for exact tracks."""
+    out = np.zeros(len(filters))
+    rows = [i for i, f in enumerate(filters) if not f.exact]
+    if not rows:
+        return out
+    variance = np.array([filters[i].variance for i in rows])
+    ahead = predicted_variance(variance, np.maximum(np.asarray(age_s, float)[rows], 0.0), s)
+    horizontal = np.maximum(ahead[:, 0, 0], ahead[:, 1, 0])
+    floor = np.array([filters[i].floor_m for i in rows])
+    out[rows] = np.sqrt(np.maximum(horizontal, floor**2))
+    return out
+
+
+def widening_m(sigma_m: NDArray[np.float64], s: TrackFilterSettings) -> NDArray[np.float64]:
+    """What to add to each track's protected radius, m: ``sigmas`` of its position's
+    standard deviation ``sigma_m`` (K,)."""
+    return s.sigmas * np.asarray(sigma_m, dtype=float)

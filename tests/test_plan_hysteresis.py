@@ -1,0 +1,109 @@
+"""With uncertain tracks the plan is a commitment: the law flies against the binding track as
+planned while its estimate stays within the uncertainties, and plans again when it leaves
+them or the course no longer clears it (companion.core.planning.planned_track, off_plan_m)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from companion.core.avoider import Action, AvoiderConfig, AvoiderState, Event, State, step
+from companion.core.scene import Ownship, Scene, Track, VehicleStatus
+from guidance.limits import VehicleLimits
+from guidance.track_filter import TrackFilterSettings
+
+LIM = VehicleLimits(max_load_factor_g=0.5, max_speed_m_s=12, max_tangential_accel_m_s2=3)
+TRACKS = TrackFilterSettings(position_sigma_m=4.0, velocity_sigma_m_s=0.2)
+CFG = AvoiderConfig(limits=LIM, alert_confirm_s=0.0, tracks=TRACKS)
+DT = 0.1
+UNCERTAINTY_M = 8.0
+"""What the world would widen each track by: 2 sigma of 4 m."""
+
+
+def _scene(t, own_p, own_v, track_p, track_v=(-8.0, 0.0, 0.0), mode="MISSION"):
+    track = Track("X", np.asarray(track_p, float), np.asarray(track_v, float), 10.0)
+    sc = Scene.of(
+        t,
+        Ownship(t, np.asarray(own_p, float), np.asarray(own_v, float)),
+        VehicleStatus(mode=mode, companion_mode=mode == "OFFBOARD", setpoint_gap_s=0.05),
+        (track,),
+        ownship_radius_m=5.0,
+    )
+    return replace(
+        sc, radius_m=sc.radius_m + UNCERTAINTY_M, uncertainty_m=np.full(1, UNCERTAINTY_M)
+    )
+
+
+def _fly(noise_m, jump_at_s=None, jump_m=0.0, seconds=8.0):
+    """Take over against a head-on track and fly the commands (a vehicle that follows), its
+    reported position off the truth by ``noise_m`` (a fresh error each second, as a 1 Hz
+    receiver's), and by ``jump_m`` more east from ``jump_at_s``."""
+    rng = np.random.default_rng(7)
+    own_p, own_v = np.zeros(3), np.array([10.0, 0.0, 0.0])
+    st = AvoiderState()
+    error = np.zeros(3)
+    decisions = []
+    for i in range(int(seconds / DT)):
+        t = i * DT
+        if i % 10 == 0:
+            error = np.append(rng.uniform(-noise_m, noise_m, 2), 0.0)
+        truth = np.array([300.0 - 8.0 * t, 3.0, 0.0])
+        if jump_at_s is not None and t >= jump_at_s:
+            truth = truth + np.array([0.0, jump_m, 0.0])
+        mode = "MISSION" if i == 0 else "OFFBOARD"
+        d, st = step(_scene(t, own_p, own_v, truth + error, mode=mode), st, CFG)
+        decisions.append(d)
+        if d.velocity_cmd_m_s is not None:
+            own_v = d.velocity_cmd_m_s
+        own_p = own_p + own_v * DT
+    return decisions
+
+
+def test_noise_within_the_uncertainty_changes_neither_the_plan_nor_the_commands():
+    calm, noisy = _fly(0.0), _fly(3.0)
+    assert calm[0].action is Action.TAKE_OVER and noisy[0].action is Action.TAKE_OVER
+    assert not [d for d in noisy if d.action is Action.REPLAN]
+    # The take-over saw the noisy estimate, so the plans differ a little; from then on each
+    # flies its own plan smoothly: no command jumps with the reports.
+    cmds = np.array([d.velocity_cmd_m_s for d in noisy if d.velocity_cmd_m_s is not None])
+    step_m_s = np.linalg.norm(np.diff(cmds, axis=0), axis=1)
+    assert step_m_s.max() < 0.3  # m/s per tick: the turn, not a report's 3 m jump
+    assert all(d.state is State.AVOIDING for d in noisy[1:])
+
+
+def test_a_track_leaving_its_planned_path_is_planned_for_again():
+    decisions = _fly(0.0, jump_at_s=3.0, jump_m=-12.0)
+    replans = [d for d in decisions if d.action is Action.REPLAN]
+    assert replans and replans[0].t_s >= 3.0
+    assert replans[0].event is Event.REPLAN
+    assert "planned path" in replans[0].reason or "new threat X" in replans[0].reason
+
+
+def test_exact_tracks_are_followed_as_before():
+    exact = replace(CFG, tracks=TrackFilterSettings())
+    sc = replace(_scene(0.0, np.zeros(3), [10.0, 0, 0], [300.0, 3.0, 0.0]), uncertainty_m=None)
+    d, _ = step(sc, AvoiderState(), exact)
+    assert d.plan is not None and d.plan.track_position_m is None
+    d, _ = step(_scene(0.0, np.zeros(3), [10.0, 0, 0], [300.0, 3.0, 0.0]), AvoiderState(), CFG)
+    assert d.plan is not None and d.plan.track_position_m is not None
+
+
+def test_a_manoeuvre_that_leaves_the_plan_clear_keeps_it_and_one_that_does_not_plans_again():
+    from tests.test_avoider import CFG as EXACT_CFG
+    from tests.test_avoider import HEAD_ON, REVERSED, avoiding, ours
+
+    start = avoiding(EXACT_CFG)
+    # Turning 3 m/s sideways (an intruder avoiding too): flown on, relative to its new velocity.
+    turned = replace(HEAD_ON, velocity_m_s=np.array([-8.0, 3.0, 0.0]))
+    d, _ = step(ours(1.5, (turned,)), start, EXACT_CFG)
+    assert d.action is Action.REPLAN and "kept" in d.reason
+    assert d.plan.aim.angle_shift_rad == start.plan.aim.angle_shift_rad  # the same aim point
+    np.testing.assert_allclose(d.plan.track_velocity_m_s, [-8.0, 3.0, 0.0])
+    np.testing.assert_allclose(
+        d.plan.aim.own_velocity_after_m_s,
+        start.plan.aim.own_velocity_after_m_s + np.array([0, 3, 0]),
+    )
+    # Turning back the ownship's way: the plan flown on would break the speed limit.
+    d, _ = step(ours(1.5, (REVERSED,)), start, EXACT_CFG)
+    assert d.action is Action.REPLAN and "kept" not in d.reason
