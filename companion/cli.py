@@ -496,7 +496,8 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="NAME|FILE",
         help=(
             "small-uas (default: perfect tracks, straight intruders), small-uas-noisy, "
-            "small-uas-manoeuvring, small-uas-all, fast-aircraft, or a campaign YAML"
+            "small-uas-manoeuvring, small-uas-equipped, small-uas-all, fast-aircraft, or a "
+            "campaign YAML"
         ),
     )
     ev.add_argument("--encounters", type=int, default=1000, help="how many (default 1000)")

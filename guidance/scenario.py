@@ -43,6 +43,9 @@ class Body:
     velocity_m_s: NDArray[np.float64]
     radius_m: float
     manoeuvres: tuple[Manoeuvre, ...] = ()
+    equipped: bool = False
+    """An intruder that runs the avoidance itself (a campaign's ``equipped_share``): the
+    simulator flies it by its own controller, not by a script."""
 
 
 @dataclass(frozen=True)

@@ -1,15 +1,17 @@
 """Fast closed-loop encounter simulator: fixed step, ownship point mass, scripted intruders.
 
 The ownship tracks the velocity command of its controller within its limits
-(``guidance.vehicle_model.track_velocity_1``: load factor, tangential acceleration, speed band and
-vertical rates, first-order or dead-beat response). Intruders fly straight, or turn and climb
-as their scripted manoeuvres say. The applied acceleration is recorded, so the load factor
-reported is the one the vehicle actually pulled.
+(``guidance.vehicle_model.track_velocity_1``: load factor, tangential acceleration, speed band
+and vertical rates, first-order or dead-beat response). Intruders fly straight, or turn and
+climb as their scripted manoeuvres say, or, equipped, by a controller of their own (a pilot)
+that sees the ownship and the other intruders as its traffic, with the same vehicle model. The
+applied acceleration is recorded, so the load factor reported is the one the vehicle actually
+pulled.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,7 +19,7 @@ from numpy.typing import NDArray
 
 from guidance.limits import model_limits
 from guidance.scenario import Body, Scenario
-from guidance.vehicle_model import track_velocity_rows
+from guidance.vehicle_model import ModelLimits, track_velocity_rows
 
 
 @dataclass(frozen=True)
@@ -107,7 +109,9 @@ def _batch_check(scenarios: Sequence[Scenario]) -> None:
 
 
 def simulate_batch(
-    scenarios: Sequence[Scenario], controllers: Sequence[Controller]
+    scenarios: Sequence[Scenario],
+    controllers: Sequence[Controller],
+    pilots: Sequence[Mapping[int, Controller]] | None = None,
 ) -> list[SimResult]:
     """Fly several scenarios side by side, each with its own controller.
 
@@ -115,6 +119,10 @@ def simulate_batch(
     of the vehicle model dominates a single small run); each controller still sees only its
     own encounter. The scenarios must share the step, the limits and the velocity response.
     Results are the same as flying each one alone with :func:`simulate`.
+
+    ``pilots[e]`` maps an intruder of encounter ``e`` (its index) to the controller that flies
+    it: it is called as a controller is, from that intruder, with the ownship then the other
+    intruders (in order) as its traffic, and its command is flown with the same vehicle model.
     """
     if len(scenarios) != len(controllers):
         raise ValueError(
@@ -138,6 +146,13 @@ def simulate_batch(
     obs_p = np.array([b.position_m for b in bodies], dtype=float).reshape(-1, 3)
     obs_v = np.array([b.velocity_m_s for b in bodies], dtype=float).reshape(-1, 3)
     manoeuvring = [j for j, b in enumerate(bodies) if b.manoeuvres]
+    # Intruders flown by their own controllers: (encounter, row in the batch, controller).
+    piloted = [
+        (e, int(edges[e]) + k, ctl)
+        for e, by_index in enumerate(pilots or [{}] * n)
+        for k, ctl in sorted(by_index.items())
+    ]
+    piloted_rows = np.array([row for _, row, _ in piloted], dtype=int)
 
     pos_h = np.empty((last + 1, n, 3))
     vel_h = np.empty((last + 1, n, 3))
@@ -187,6 +202,11 @@ def simulate_batch(
             obs_v = obs_v.copy()
             for j in manoeuvring:
                 obs_v[j] = intruder_velocity(bodies[j], obs_v[j], t, dt)
+        if piloted:
+            obs_v = obs_v.copy()
+            obs_v[piloted_rows] = _piloted_velocities(
+                piloted, span, i, steps, t, pos_h[i], vel_h[i], obs_ph[i], obs_vh[i], dt, lim, tau
+            )
         obs_p = obs_p + obs_v * dt
 
     results = []
@@ -215,6 +235,39 @@ def simulate_batch(
             )
         )
     return results
+
+
+def _piloted_velocities(
+    piloted: list[tuple[int, int, Controller]],
+    span: list[slice],
+    i: int,
+    steps: list[int],
+    t_s: float,
+    own_p: NDArray,
+    own_v: NDArray,
+    obs_p: NDArray,
+    obs_v: NDArray,
+    dt_s: float,
+    lim: ModelLimits,
+    tau_s: float,
+) -> NDArray[np.float64]:
+    """The piloted intruders' velocities after this step: each one's controller asked from
+    where it is, with the ownship and the other intruders as its traffic."""
+    cmds = np.empty((len(piloted), 3))
+    for n, (e, row, ctl) in enumerate(piloted):
+        if i > steps[e]:
+            cmds[n] = obs_v[row]  # its encounter is over: coast
+            continue
+        sl = span[e]
+        others = [r for r in range(sl.start, sl.stop) if r != row]
+        traffic_p = np.vstack([own_p[e][None, :], obs_p[others]])
+        traffic_v = np.vstack([own_v[e][None, :], obs_v[others]])
+        cmds[n] = ctl(
+            t_s, obs_p[row].copy(), obs_v[row].copy(), traffic_p, traffic_v
+        ).velocity_cmd_m_s
+    rows = [row for _, row, _ in piloted]
+    velocity, _, _, _ = track_velocity_rows(obs_v[rows], cmds, dt_s, lim, tau_s)
+    return velocity
 
 
 def _last_zero(values: NDArray) -> NDArray[np.float64]:

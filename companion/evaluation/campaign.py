@@ -30,7 +30,13 @@ from companion.evaluation.encounters import (
     encounter_model,
 )
 from companion.evaluation.feasibility import Feasibility, feasibility
-from companion.evaluation.metrics import RunMetrics, Volume, run_metrics
+from companion.evaluation.metrics import (
+    STANDARD_NMAC,
+    RunMetrics,
+    Volume,
+    paths_in_volume,
+    run_metrics,
+)
 from companion.evaluation.sensed import Sensed, sensor_rng
 from companion.schema.campaign import CampaignError, parse_campaign
 from companion.schema.yamlfile import file_label, read_yaml
@@ -148,6 +154,27 @@ def controller_for(logic: str, encounter: Encounter, campaign: Campaign):
     return Sensed(inner, sensor, count, rng, receiver)
 
 
+def pilots_for(encounter: Encounter, campaign: Campaign) -> dict[int, Any]:
+    """The controllers of the encounter's equipped intruders, by index: each runs angleshift
+    with the campaign's avoidance and limits, from its own seat (the ownship and the other
+    intruders its traffic), seeing them through its own seeded copy of the campaign's
+    sensor. Fresh for each run: a pilot's state is its run's."""
+    sc = encounter.scenario
+    sensor = campaign.model.sensor
+    pilots: dict[int, Any] = {}
+    for k, body in enumerate(sc.intruders):
+        if not body.equipped:
+            continue
+        others = (sc.ownship, *(b for j, b in enumerate(sc.intruders) if j != k))
+        seat = replace(sc, name=f"{sc.name}-{body.id}", ownship=body, intruders=others)
+        pilot: Any = SimAutopilot(seat, avoider_config(seat))
+        if not sensor.perfect:
+            rng = sensor_rng(encounter.seed, encounter.index, viewer=k + 1)
+            pilot = Sensed(pilot, sensor, len(others), rng, sc.avoidance.tracks)
+        pilots[k] = pilot
+    return pilots
+
+
 def _controller(logic: str, encounter: Encounter, campaign: Campaign):
     sc = encounter.scenario
     mission = sc.ownship.velocity_m_s.copy()
@@ -178,6 +205,34 @@ def _controller(logic: str, encounter: Encounter, campaign: Campaign):
     return SimAutopilot(sc, cfg)
 
 
+def scripted_paths(
+    scenario, t_s: np.ndarray, obs_pos_m: np.ndarray, obs_vel_m_s: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The intruders' paths (steps, K, 3) as scripted: a run's, with each equipped intruder's
+    replaced by its straight course as drawn."""
+    equipped = [k for k, b in enumerate(scenario.intruders) if b.equipped]
+    if not equipped:
+        return obs_pos_m, obs_vel_m_s
+    p, v = obs_pos_m.copy(), obs_vel_m_s.copy()
+    for k in equipped:
+        body = scenario.intruders[k]
+        p[:, k] = body.position_m + t_s[:, None] * body.velocity_m_s
+        v[:, k] = body.velocity_m_s
+    return p, v
+
+
+def _unequipped_pair(
+    scenario, t_s: np.ndarray, paths_p: np.ndarray, campaign: Campaign
+) -> tuple[float, bool, bool]:
+    """The unequipped pair's least clearance (m), NMAC and small-UAS NMAC: the ownship on its
+    initial velocity against the intruders' scripted paths (steps, K, 3)."""
+    own = scenario.ownship.position_m + t_s[:, None] * scenario.ownship.velocity_m_s
+    sep = np.linalg.norm(paths_p - own[:, None, :], axis=-1)
+    clearance = float((sep - scenario.protected_radius_m[None, :]).min())
+    nmac = paths_in_volume(own, paths_p, STANDARD_NMAC)
+    return clearance, nmac, paths_in_volume(own, paths_p, campaign.small_uas_nmac)
+
+
 def _control(logic: str, result) -> tuple[np.ndarray, bool]:
     """Per-step mask of when the logic had the vehicle, and whether it gave it back."""
     ctrl = result.controller
@@ -201,7 +256,13 @@ GEOMETRY_FIELDS = (
     "intruder_speed_m_s",
     "feasible",
     "alert_s",
+    "pair_min_clearance_m",
+    "pair_nmac",
+    "pair_small_nmac",
 )
+"""Per encounter: its drawn geometry, whether it was feasible, and how the unequipped pair
+(the ownship on its course, every intruder as scripted, equipped ones straight) fared: the
+reference of the risk ratios, the induced losses and the unnecessary alerts."""
 
 
 def run_chunk(
@@ -217,15 +278,20 @@ def run_chunk(
     results = simulate_batch(
         [enc.scenario for _, enc in runs],
         [controller_for(lg, enc, campaign) for lg, enc in runs],
+        [pilots_for(enc, campaign) for _, enc in runs],
     )
     per_logic: dict[str, list[RunMetrics]] = {lg: [] for lg in logics}
     verdicts: dict[int, Feasibility] = {}
+    pairs: dict[int, tuple[float, bool, bool]] = {}
     for (lg, enc), res in zip(runs, results, strict=True):
         mask, back = _control(lg, res)
         per_logic[lg].append(run_metrics(res, mask, back, campaign.small_uas_nmac))
         if enc.index not in verdicts:
-            # The intruders fly the same whatever the ownship does: any run's paths will do.
-            verdicts[enc.index] = feasibility(enc.scenario, res.obs_pos_m, res.obs_vel_m_s)
+            # Scripted intruders fly the same whatever the ownship does: any run's paths will
+            # do; an equipped one is judged on its course as drawn (had it not avoided).
+            paths_p, paths_v = scripted_paths(enc.scenario, res.t_s, res.obs_pos_m, res.obs_vel_m_s)
+            verdicts[enc.index] = feasibility(enc.scenario, paths_p, paths_v)
+            pairs[enc.index] = _unequipped_pair(enc.scenario, res.t_s, paths_p, campaign)
     geometry = {
         "intruders": np.array([len(e.scenario.intruders) for e in encounters]),
         "horizontal_miss_m": np.array([e.horizontal_miss_m[0] for e in encounters]),
@@ -236,6 +302,9 @@ def run_chunk(
         "intruder_speed_m_s": np.array([e.intruder_speed_m_s[0] for e in encounters]),
         "feasible": np.array([verdicts[e.index].feasible for e in encounters], dtype=bool),
         "alert_s": np.array([verdicts[e.index].start_s for e in encounters]),
+        "pair_min_clearance_m": np.array([pairs[e.index][0] for e in encounters]),
+        "pair_nmac": np.array([pairs[e.index][1] for e in encounters], dtype=bool),
+        "pair_small_nmac": np.array([pairs[e.index][2] for e in encounters], dtype=bool),
     }
     return {
         "index": np.asarray(indices, dtype=np.int64),

@@ -60,6 +60,8 @@ class ManoeuvreModel:
 MANOEUVRE_STREAM = 2
 """An encounter's random stream for its intruders' manoeuvres: (seed, (index, 2)), apart from
 the geometry's, so that adding manoeuvres leaves every encounter's geometry as drawn."""
+EQUIPPED_STREAM = 3
+"""... and for which intruders are equipped: (seed, (index, 3))."""
 
 
 @dataclass(frozen=True)
@@ -97,6 +99,8 @@ class EncounterModel:
     sensor: SensorModel = PERFECT
     """How every logic sees the traffic (``guidance.sensing``)."""
     manoeuvres: ManoeuvreModel = ManoeuvreModel()
+    equipped_share: float = 0.0
+    """The share of intruders that run the avoidance themselves (``Body.equipped``)."""
 
     @property
     def protected_radius_m(self) -> float:
@@ -194,6 +198,15 @@ def draw_encounter(model: EncounterModel, seed: int, index: int) -> Encounter:
     duration = max(tcpa) + model.tail_s
     if model.manoeuvres.share > 0.0:
         bodies = _manoeuvring(model, seed, index, bodies, own_p, own_v, duration)
+    if model.equipped_share > 0.0:
+        rng = np.random.default_rng(
+            np.random.SeedSequence(seed, spawn_key=(index, EQUIPPED_STREAM))
+        )
+        # An equipped intruder flies its mission straight, and avoids like the ownship.
+        bodies = [
+            replace(b, manoeuvres=(), equipped=True) if rng.random() < model.equipped_share else b
+            for b in bodies
+        ]
     scenario = Scenario(
         name=f"{model.name}-{seed}-{index}",
         duration_s=duration,
@@ -299,6 +312,7 @@ def encounter_model(doc: CampaignFile, name: str) -> EncounterModel:
         avoidance=avoidance_settings(doc.avoidance),
         sensor=sensor_model(doc),
         manoeuvres=manoeuvre_model(doc),
+        equipped_share=e.equipped_share,
     )
 
 

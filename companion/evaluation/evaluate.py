@@ -250,9 +250,17 @@ def summarise(
     n = cols.encounters
     draws = bootstrap_indices(n, resamples, seed)
     limit = campaign.model.limits.max_load_factor_g
-    ref = cols.logics.get("unequipped")
     feasible = cols.geometry["feasible"].astype(bool)
     risk_key = "small_nmac" if campaign.risk_volume == "small_uas" else "nmac"
+    # The reference is the unequipped pair (the ownship on its course, the intruders as
+    # scripted, equipped ones flying straight): the "unequipped" logic itself when no
+    # intruder is equipped.
+    g = cols.geometry
+    ref = {
+        "nmac": g["pair_nmac"],
+        "small_nmac": g["pair_small_nmac"],
+        "min_clearance_m": g["pair_min_clearance_m"],
+    }
     out: dict[str, Any] = {}
     for lg, m in cols.logics.items():
         los = m["min_clearance_m"] < 0.0
@@ -272,16 +280,11 @@ def summarise(
             "los_rate_feasible": los_feasible,
             "los_rate_feasible_ci95": los_feasible_ci,
         }
-        if ref is not None:
-            rr, rr_ci = _ratio(m[risk_key], ref[risk_key], draws)
-            ref_los = ref["min_clearance_m"] < 0.0
-            lr, lr_ci = _ratio(los, ref_los, draws)
-            unnecessary = alerted & ~ref_los
-            induced, induced_ci = _rate(los & ~ref_los, draws)
-        else:
-            rr, rr_ci, lr, lr_ci = None, [None, None], None, [None, None]
-            unnecessary = np.zeros(n, dtype=bool)
-            induced, induced_ci = None, [None, None]
+        rr, rr_ci = _ratio(m[risk_key], ref[risk_key], draws)
+        ref_los = ref["min_clearance_m"] < 0.0
+        lr, lr_ci = _ratio(los, ref_los, draws)
+        unnecessary = alerted & ~ref_los
+        induced, induced_ci = _rate(los & ~ref_los, draws)
         load = m["max_load_factor_g"][alerted]
         shift = m["heading_shift_rad"][alerted]
         boot_shift = [float(np.median(shift[d])) for d in draws_within(alerted, draws) if d.size]

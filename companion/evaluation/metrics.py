@@ -66,7 +66,13 @@ class RunMetrics:
 
 def in_volume(result: SimResult, volume: Volume) -> bool:
     """Whether any intruder was ever inside ``volume`` around the ownship."""
-    rel = result.obs_pos_m - result.own_pos_m[:, None, :]
+    return paths_in_volume(result.own_pos_m, result.obs_pos_m, volume)
+
+
+def paths_in_volume(own_pos_m: NDArray, obs_pos_m: NDArray, volume: Volume) -> bool:
+    """Whether any intruder (steps, K, 3) was ever inside ``volume`` around the ownship
+    (steps, 3), NED m."""
+    rel = obs_pos_m - own_pos_m[:, None, :]
     horizontal = np.hypot(rel[..., 0], rel[..., 1])
     return bool(
         ((horizontal < volume.horizontal_m) & (np.abs(rel[..., 2]) < volume.vertical_m)).any()

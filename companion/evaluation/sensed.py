@@ -23,9 +23,11 @@ SENSOR_STREAM = 1
 """The encounter's random stream for its sensor: (seed, (index, SENSOR_STREAM))."""
 
 
-def sensor_rng(seed: int, index: int) -> np.random.Generator:
-    """The sensor's generator for encounter ``index`` of the campaign seeded ``seed``."""
-    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(index, SENSOR_STREAM)))
+def sensor_rng(seed: int, index: int, viewer: int = 0) -> np.random.Generator:
+    """The sensor's generator for encounter ``index`` of the campaign seeded ``seed``: the
+    ownship's (``viewer`` 0), or equipped intruder ``viewer - 1``'s own."""
+    key = (index, SENSOR_STREAM) if viewer == 0 else (index, SENSOR_STREAM, viewer)
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
 
 
 @dataclass

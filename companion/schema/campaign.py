@@ -134,6 +134,17 @@ class EncounterSection:
         ]
         | None
     ) = None
+    equipped_share: Annotated[
+        float,
+        number(
+            0.0,
+            1.0,
+            "",
+            "The share of intruders that run the same avoidance (angleshift, with the "
+            "campaign's avoidance and limits, seeing the others through the same sensor); "
+            "they fly no random manoeuvres.",
+        ),
+    ] = 0.0
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,5 @@
-# small-uas with both: the traffic seen through NACp 10 ADS-B, and half the intruders manoeuvring
-# (as small-uas-noisy and small-uas-manoeuvring).
+# small-uas with everything at once: the traffic seen through NACp 10 ADS-B, half the intruders
+# manoeuvring (as small-uas-noisy and small-uas-manoeuvring), and half of them equipped.
 name: small-uas-all
 step_s: 0.1
 tail_s: 15
@@ -18,6 +18,7 @@ encounter:
   ownship_radius_m: 5
   intruder_radius_m: 10
   altitude_m: 80
+  equipped_share: 0.5
 limits:
   max_load_factor_g: 0.5
   max_speed_m_s: 15
