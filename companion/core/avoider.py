@@ -59,7 +59,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, fields
 from enum import StrEnum
 
 import numpy as np
@@ -69,18 +69,18 @@ from companion.core.airframe_guard import Violation
 from companion.core.planning import (
     Plan,
     avoidance_command,
+    held_on_tangent,
+    kept_through_manoeuvre,
     off_plan_m,
     plan_avoidance,
     plan_summary,
     recovery_command,
     resume_velocity,
+    still_clears,
 )
 from companion.core.scene import Scene, TrackSource
 from companion.core.settings import AvoiderConfig, Logic
 from companion.core.threats import Threat, conflicts, find_threats, most_urgent, still_closing
-from guidance.aim import Plane
-from guidance.cone import closest_of_states
-from guidance.limits import velocity_within_limits
 
 __all__ = [
     "TABLE",
@@ -544,7 +544,7 @@ def _replan(k: _Tick) -> _Fired | None:
     if why is None and row is not None:
         change = scene.velocity_m_s[row] - plan.track_velocity_m_s
         if float(np.sqrt(change @ change)) > cfg.replan_velocity_tolerance_m_s:
-            kept = _kept_through_manoeuvre(k, plan, row, change)
+            kept = kept_through_manoeuvre(scene, plan, row, change, cfg)
             if kept is not None:
                 why = f"{plan.track_id} manoeuvred; the plan still clears it: kept, re-anchored"
                 return _Fired(Event.REPLAN, why, k.best, plan=kept)
@@ -554,7 +554,7 @@ def _replan(k: _Tick) -> _Fired | None:
             # anchored on the estimate now, and planned again only if that no longer flies.
             # (Once it opens, it has passed: anchoring the law on it then would only swing
             # the command at close range.)
-            kept = _kept_through_manoeuvre(k, plan, row, change)
+            kept = kept_through_manoeuvre(scene, plan, row, change, cfg)
             if kept is not None:
                 why = f"{plan.track_id} {off:.1f} m off its planned path: plan kept, re-anchored"
                 return _Fired(Event.REPLAN, why, k.best, plan=kept)
@@ -566,9 +566,14 @@ def _replan(k: _Tick) -> _Fired | None:
             scene, cfg.alert_radius_extra_m, cfg.alert_horizon_s, plan.aim.own_velocity_after_m_s
         )
         new = [t for t in on_course if t.id != plan.track_id]
+        flown = st.intended_m_s if st.intended_m_s is not None else scene.own.velocity_m_s
         if new:
             why = f"new threat {new[0].id}: re-planning"
-        elif row is not None and _held_on_tangent(plan, row) and not _still_clears(k, row):
+        elif (
+            row is not None
+            and held_on_tangent(plan, row)
+            and not still_clears(scene, row, flown, cfg.alert_horizon_s)
+        ):
             why = f"{plan.track_id} no longer cleared on the course flown: re-planning"
         else:
             return None
@@ -576,65 +581,6 @@ def _replan(k: _Tick) -> _Fired | None:
     if fresh is None:
         return _Fired(Event.NO_BETTER_PLAN, f"{why}; no better aim point: keeping the plan")
     return _Fired(Event.REPLAN, f"{why}; {how}", k.best, plan=fresh)
-
-
-def _held_on_tangent(plan: Plan, row: int | None) -> bool:
-    """Whether the plan holds the binding track on its planned path (uncertain tracks) and has
-    converged on the tangent (before that, the law's course is still turning onto it)."""
-    return plan.track_position_m is not None and row is not None and plan.reached_s is not None
-
-
-def _still_clears(k: _Tick, row: int) -> bool:
-    """Held against its planned path (uncertain tracks), whether the binding track still stays
-    outside its protected radius (widened by its uncertainty) on the course the plan asks for
-    now: the law no longer follows its estimate, so this is what notices a plan that stopped
-    clearing it. Noise between that radius and the planned margin does not re-plan."""
-    scene, st = k.scene, k.st
-    own = scene.own
-    flown = st.intended_m_s if st.intended_m_s is not None else own.velocity_m_s
-    ca, closing = closest_of_states(
-        scene.position_m[row : row + 1],
-        scene.velocity_m_s[row : row + 1],
-        own.position_m,
-        np.asarray(flown, dtype=float),
-        k.cfg.alert_horizon_s,
-    )
-    return not (ca.distance_m[0] < scene.radius_m[row] and closing[0] > 0.0)
-
-
-def _kept_through_manoeuvre(
-    k: _Tick, plan: Plan, row: int, change: NDArray[np.float64]
-) -> Plan | None:
-    """The plan flown on against the binding track's new velocity, if it still does: eq 13
-    guides the relative velocity, so the tangent is the same relative to the track and the
-    ownship's velocity once on it moves by the track's change. Kept when that velocity is
-    within the limits and brings no other track into conflict (an intruder avoiding too turns
-    away: planning again each time it does would have the two chase each other's turns);
-    None: plan again."""
-    scene, cfg = k.scene, k.cfg
-    if plan.escape or plan.aim.basis.plane is not Plane.HORIZONTAL:
-        return None
-    # A horizontal turn: the track's vertical speed (often the noisiest) moves nothing.
-    after = plan.aim.own_velocity_after_m_s + np.array([change[0], change[1], 0.0])
-    if not bool(velocity_within_limits(after, cfg.limits)):
-        return None
-    others = find_threats(scene, cfg.alert_radius_extra_m, cfg.alert_horizon_s, after)
-    if any(t.id != plan.track_id for t in others):
-        return None
-    velocity = scene.velocity_m_s[row].copy()
-    anchor = plan.track_position_m
-    uncertainty = plan.track_uncertainty_m
-    if anchor is not None and scene.uncertainty_m is not None:
-        # Held against its path: the path from where the track is now, at its new velocity.
-        anchor = scene.position_m[row] - velocity * (scene.t_s - plan.start_s)
-        uncertainty = float(scene.uncertainty_m[row])
-    return replace(
-        plan,
-        aim=replace(plan.aim, own_velocity_after_m_s=after),
-        track_velocity_m_s=velocity,
-        track_position_m=anchor,
-        track_uncertainty_m=uncertainty,
-    )
 
 
 def _resumable(k: _Tick) -> bool:

@@ -13,6 +13,7 @@ from numpy.typing import NDArray
 
 from companion.core.scene import Scene
 from companion.core.settings import AvoiderConfig, Logic
+from companion.core.threats import find_threats
 from guidance.aim import (
     HORIZONTAL_BASIS,
     AimChoice,
@@ -21,6 +22,7 @@ from guidance.aim import (
     choose_aim_point,
     escape_velocity,
 )
+from guidance.cone import closest_of_states
 from guidance.engagement import law_state_one
 from guidance.frames import heading_change_rad, norm_last
 from guidance.law import (
@@ -31,7 +33,7 @@ from guidance.law import (
     paper_parameters,
     plain_pn_parameters,
 )
-from guidance.limits import limit_velocity, shape_command
+from guidance.limits import limit_velocity, shape_command, velocity_within_limits
 from guidance.synthesis import Synthesis, synthesize
 
 
@@ -364,6 +366,64 @@ def off_plan_m(scene: Scene, plan: Plan, row: int) -> float:
     miss = scene.position_m[row] - expected
     allowed = math.hypot(float(scene.uncertainty_m[row]), plan.track_uncertainty_m)
     return float(np.sqrt(miss @ miss)) - allowed
+
+
+def held_on_tangent(plan: Plan, row: int | None) -> bool:
+    """Whether the plan holds the binding track on its planned path (uncertain tracks) and has
+    converged on the tangent (before that, the law's course is still turning onto it)."""
+    return plan.track_position_m is not None and row is not None and plan.reached_s is not None
+
+
+def still_clears(scene: Scene, row: int, flown_m_s: NDArray[np.float64], horizon_s: float) -> bool:
+    """Held against its planned path (uncertain tracks), whether the binding track ``row``
+    still stays outside its protected radius (widened by its uncertainty) on the course the
+    plan asks for now (``flown_m_s``, NED m/s), within the alert horizon: the law no longer
+    follows its estimate, so this is what notices a plan that stopped clearing it. Noise
+    between that radius and the planned margin does not re-plan."""
+    own = scene.own
+    ca, closing = closest_of_states(
+        scene.position_m[row : row + 1],
+        scene.velocity_m_s[row : row + 1],
+        own.position_m,
+        np.asarray(flown_m_s, dtype=float),
+        horizon_s,
+    )
+    return not (ca.distance_m[0] < scene.radius_m[row] and closing[0] > 0.0)
+
+
+def kept_through_manoeuvre(
+    scene: Scene, plan: Plan, row: int, change_m_s: NDArray[np.float64], cfg: AvoiderConfig
+) -> Plan | None:
+    """The plan flown on against the binding track's new velocity (it changed by
+    ``change_m_s``, NED m/s), if it still does: eq 13 guides the relative velocity, so the
+    tangent is the same relative to the track and the ownship's velocity once on it moves by
+    the track's (horizontal) change. Kept when that velocity is within the limits and brings no
+    other track into conflict (an intruder avoiding too turns away: planning again each time it
+    does would have the two chase each other's turns); held against its planned path, the plan
+    is anchored on where the track is now. None: plan again."""
+    if plan.escape or plan.aim.basis.plane is not Plane.HORIZONTAL:
+        return None
+    # A horizontal turn: the track's vertical speed (often the noisiest) moves nothing.
+    after = plan.aim.own_velocity_after_m_s + np.array([change_m_s[0], change_m_s[1], 0.0])
+    if not bool(velocity_within_limits(after, cfg.limits)):
+        return None
+    others = find_threats(scene, cfg.alert_radius_extra_m, cfg.alert_horizon_s, after)
+    if any(t.id != plan.track_id for t in others):
+        return None
+    velocity = scene.velocity_m_s[row].copy()
+    anchor = plan.track_position_m
+    uncertainty = plan.track_uncertainty_m
+    if anchor is not None and scene.uncertainty_m is not None:
+        # Held against its path: the path from where the track is now, at its new velocity.
+        anchor = scene.position_m[row] - velocity * (scene.t_s - plan.start_s)
+        uncertainty = float(scene.uncertainty_m[row])
+    return replace(
+        plan,
+        aim=replace(plan.aim, own_velocity_after_m_s=after),
+        track_velocity_m_s=velocity,
+        track_position_m=anchor,
+        track_uncertainty_m=uncertainty,
+    )
 
 
 def avoidance_command(
