@@ -604,11 +604,15 @@ def _clear_to_resume(k: _Tick) -> _Fired | None:
     if st.state is State.AVOIDING:
         plan = st.plan
         done = plan is None or plan.reached_s is not None or plan.escape
+        # Early, only once the binding track has also flown steady that long: an intruder
+        # still manoeuvring (avoiding too, say) may turn back into the course handed back to.
+        steady = plan is None or scene.t_s - plan.anchored_s >= cfg.clear_hysteresis_s - 1e-9
         quiet = (
             cfg.early_hand_back
             and not k.threats
             and st.quiet_since_s is not None
             and scene.t_s - st.quiet_since_s >= cfg.clear_hysteresis_s - 1e-9
+            and steady
         )
         if not (done or quiet or plan is None or scene.index(plan.track_id) is None):
             return None

@@ -57,6 +57,9 @@ class Plan:
     its uncertainty is planned for again)."""
     track_uncertainty_m: float = 0.0
     """How far the binding track could be from ``track_position_m`` when planned, m."""
+    anchored_s: float = -math.inf
+    """When the plan was last anchored on the binding track's manoeuvre or path (kept through
+    it, ``kept_through_manoeuvre``), vehicle s."""
     """The ownship's planned heading change, rad: from its course when planned to the course
     once converged on the tangent, positive clockwise seen from above (a right turn)."""
     climb_change_m_s: float = 0.0
@@ -423,6 +426,7 @@ def kept_through_manoeuvre(
         track_velocity_m_s=velocity,
         track_position_m=anchor,
         track_uncertainty_m=uncertainty,
+        anchored_s=scene.t_s,
     )
 
 
