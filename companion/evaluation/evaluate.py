@@ -331,6 +331,7 @@ def summarise(
         "risk_ratio_volume": campaign.risk_volume,
         "sensor": campaign.model.sensor.name,
         "intruders_manoeuvring": campaign.model.manoeuvres.share,
+        "intruders_equipped": campaign.model.equipped_share,
         "feasible_fraction": float(feasible.mean()) if n else None,
         "bootstrap_resamples": resamples,
         "logics": out,
