@@ -430,7 +430,10 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument(
         "--scenario",
         metavar="NAME|FILE",
-        help="demo (default), demo-multi (three intruders), demo-fixed-wing, or a scenario file",
+        help=(
+            "demo (default), demo-multi (three intruders), demo-fixed-wing, demo-noisy (the "
+            "intruder through NACp 10 ADS-B), or a scenario file"
+        ),
     )
     demo.add_argument("--speedup", type=float, default=10.0, help="sim time per wall second")
     demo.add_argument("--out", default="demo-out", help="output directory (default demo-out)")

@@ -72,12 +72,16 @@ def test_noise_within_the_uncertainty_changes_neither_the_plan_nor_the_commands(
     assert all(d.state is State.AVOIDING for d in noisy[1:])
 
 
-def test_a_track_leaving_its_planned_path_is_planned_for_again():
-    decisions = _fly(0.0, jump_at_s=3.0, jump_m=-12.0)
+def test_a_track_leaving_its_planned_path_into_the_turn_is_planned_for_again():
+    # The plan turns right (east); the track is found 12 m further east than planned: the
+    # course would no longer clear it by its alert radius, so the plan is anchored on it.
+    decisions = _fly(0.0, jump_at_s=3.0, jump_m=12.0)
     replans = [d for d in decisions if d.action is Action.REPLAN]
     assert replans and replans[0].t_s >= 3.0
-    assert replans[0].event is Event.REPLAN
-    assert "planned path" in replans[0].reason or "new threat X" in replans[0].reason
+    assert replans[0].event is Event.REPLAN and "planned path" in replans[0].reason
+    # Found 25 m west instead (away from the turn), the course still clears it: kept as is.
+    away = _fly(0.0, jump_at_s=3.0, jump_m=-25.0)
+    assert not [d for d in away if d.action is Action.REPLAN]
 
 
 def test_exact_tracks_are_followed_as_before():

@@ -549,11 +549,14 @@ def _replan(k: _Tick) -> _Fired | None:
                 why = f"{plan.track_id} manoeuvred; the plan still clears it: kept, re-anchored"
                 return _Fired(Event.REPLAN, why, k.best, plan=kept)
             why = f"{plan.track_id} manoeuvred: re-planning"
-        elif scene.closing_product[row] > 0.0 and (off := off_plan_m(scene, plan, row)) > 0.0:
-            # Its path was misjudged beyond the noise (a velocity error adds up): the plan is
+        elif (off := off_plan_m(scene, plan, row)) > 0.0 and not still_clears(
+            scene, row, _flown(k), cfg.alert_horizon_s, cfg.alert_radius_extra_m
+        ):
+            # Its path was misjudged beyond the noise (a velocity error adds up) and the
+            # course flown no longer clears its estimate by the alert radius: the plan is
             # anchored on the estimate now, and planned again only if that no longer flies.
-            # (Once it opens, it has passed: anchoring the law on it then would only swing
-            # the command at close range.)
+            # (A course that still clears it is kept: anchoring the law anew at close range
+            # would only swing the command.)
             kept = kept_through_manoeuvre(scene, plan, row, change, cfg)
             if kept is not None:
                 why = f"{plan.track_id} {off:.1f} m off its planned path: plan kept, re-anchored"
@@ -566,13 +569,12 @@ def _replan(k: _Tick) -> _Fired | None:
             scene, cfg.alert_radius_extra_m, cfg.alert_horizon_s, plan.aim.own_velocity_after_m_s
         )
         new = [t for t in on_course if t.id != plan.track_id]
-        flown = st.intended_m_s if st.intended_m_s is not None else scene.own.velocity_m_s
         if new:
             why = f"new threat {new[0].id}: re-planning"
         elif (
             row is not None
             and held_on_tangent(plan, row)
-            and not still_clears(scene, row, flown, cfg.alert_horizon_s)
+            and not still_clears(scene, row, _flown(k), cfg.alert_horizon_s)
         ):
             why = f"{plan.track_id} no longer cleared on the course flown: re-planning"
         else:
@@ -581,6 +583,13 @@ def _replan(k: _Tick) -> _Fired | None:
     if fresh is None:
         return _Fired(Event.NO_BETTER_PLAN, f"{why}; no better aim point: keeping the plan")
     return _Fired(Event.REPLAN, f"{why}; {how}", k.best, plan=fresh)
+
+
+def _flown(k: _Tick) -> NDArray[np.float64]:
+    """The velocity the plan asks for now (its last unshaped command), else the vehicle's own,
+    NED m/s."""
+    st = k.st
+    return st.intended_m_s if st.intended_m_s is not None else k.scene.own.velocity_m_s
 
 
 def _resumable(k: _Tick) -> bool:

@@ -377,12 +377,14 @@ def held_on_tangent(plan: Plan, row: int | None) -> bool:
     return plan.track_position_m is not None and row is not None and plan.reached_s is not None
 
 
-def still_clears(scene: Scene, row: int, flown_m_s: NDArray[np.float64], horizon_s: float) -> bool:
+def still_clears(
+    scene: Scene, row: int, flown_m_s: NDArray[np.float64], horizon_s: float, extra_m: float = 0.0
+) -> bool:
     """Held against its planned path (uncertain tracks), whether the binding track ``row``
-    still stays outside its protected radius (widened by its uncertainty) on the course the
-    plan asks for now (``flown_m_s``, NED m/s), within the alert horizon: the law no longer
-    follows its estimate, so this is what notices a plan that stopped clearing it. Noise
-    between that radius and the planned margin does not re-plan."""
+    still stays outside its protected radius (widened by its uncertainty) plus ``extra_m`` on
+    the course the plan asks for now (``flown_m_s``, NED m/s), within ``horizon_s``: the law no
+    longer follows its estimate, so this is what notices a plan that stopped clearing it.
+    Noise between that radius and the planned margin does not re-plan."""
     own = scene.own
     ca, closing = closest_of_states(
         scene.position_m[row : row + 1],
@@ -391,7 +393,7 @@ def still_clears(scene: Scene, row: int, flown_m_s: NDArray[np.float64], horizon
         np.asarray(flown_m_s, dtype=float),
         horizon_s,
     )
-    return not (ca.distance_m[0] < scene.radius_m[row] and closing[0] > 0.0)
+    return not (ca.distance_m[0] < scene.radius_m[row] + extra_m and closing[0] > 0.0)
 
 
 def kept_through_manoeuvre(
