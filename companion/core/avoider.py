@@ -28,8 +28,11 @@ The rules, in order:
 5. HOLD_OFF: suspended, and the retry delay has not passed.
 6. STILL_YIELDED: yielded to a pilot, and a track of that encounter is still closing.
 7. REPLAN / NO_BETTER_PLAN: while avoiding, the binding intruder's velocity changed by more
-   than ``replan_velocity_tolerance_m_s``, or a new threat conflicts with the manoeuvre; at
-   most every ``replan_min_interval_s``.
+   than ``replan_velocity_tolerance_m_s`` (the plan kept, re-anchored on the new velocity,
+   when eq 13 can fly it on), or, with uncertain tracks, it strayed off its planned path while
+   the course no longer clears it (re-anchored likewise) or stopped being cleared on the
+   tangent, or a new threat conflicts with the manoeuvre; at most every
+   ``replan_min_interval_s`` (``companion.core.planning``, "holding the plan").
 8. CLEAR_TO_RESUME / RESUME_PLAN / RESUME_BLOCKED: avoiding with the aim point reached (or
    escaping, or the track gone), or suspended with no threat on the present course and the
    vehicle still the companion's (or in the mode the autopilot's failsafe or restart put it
@@ -549,7 +552,7 @@ def _replan(k: _Tick) -> _Fired | None:
                 why = f"{plan.track_id} manoeuvred; the plan still clears it: kept, re-anchored"
                 return _Fired(Event.REPLAN, why, k.best, plan=kept)
             why = f"{plan.track_id} manoeuvred: re-planning"
-        elif (off := off_plan_m(scene, plan, row)) > 0.0 and not still_clears(
+        elif (strayed := off_plan_m(scene, plan, row)) > 0.0 and not still_clears(
             scene, row, _flown(k), cfg.alert_horizon_s, cfg.alert_radius_extra_m
         ):
             # Its path was misjudged beyond the noise (a velocity error adds up) and the
@@ -559,9 +562,11 @@ def _replan(k: _Tick) -> _Fired | None:
             # would only swing the command.)
             kept = kept_through_manoeuvre(scene, plan, row, change, cfg)
             if kept is not None:
-                why = f"{plan.track_id} {off:.1f} m off its planned path: plan kept, re-anchored"
+                why = (
+                    f"{plan.track_id} {strayed:.1f} m off its planned path: plan kept, re-anchored"
+                )
                 return _Fired(Event.REPLAN, why, k.best, plan=kept)
-            why = f"{plan.track_id} {off:.1f} m further off its planned path than its uncertainty"
+            why = f"{plan.track_id} {strayed:.1f} m off its planned path: re-planning"
     if why is None:
         # A track the plan did not clear: the same test the aim choice passed (alert radius,
         # alert horizon), so that a re-plan is not asked for again and again.
