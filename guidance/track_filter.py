@@ -154,12 +154,7 @@ class TrackFilter:
             self._start(False, accuracy)
             return True
         if self.exact:
-            if velocity_m_s is None:
-                dt = t_s - self.t_s
-                if dt > 0.2:  # no velocity reported: the last two positions give one
-                    self.velocity_m_s = (np.asarray(position_m, float) - self.position_m) / dt
-            else:
-                self.velocity_m_s = np.array(velocity_m_s, dtype=float)
+            self.velocity_m_s = reported_velocity(self, t_s, position_m, velocity_m_s)
             self.position_m = np.array(position_m, dtype=float)
             self.t_s = t_s
             return True
@@ -196,6 +191,29 @@ class TrackFilter:
     def _predict(self, dt_s: float) -> None:
         self.position_m = self.position_m + self.velocity_m_s * dt_s
         self.variance = predicted_variance(self.variance, dt_s, self.settings)
+
+
+TWO_POSITIONS_MIN_S = 0.2
+"""Two positions closer in time than this give no velocity (their noise would)."""
+
+
+def reported_velocity(
+    held: TrackFilter | None,
+    t_s: float,
+    position_m: NDArray[np.float64],
+    velocity_m_s: NDArray[np.float64] | None,
+) -> NDArray[np.float64]:
+    """A report's velocity (NED m/s) as taken at face value: the one it carries, or, with none,
+    one from the last two positions (the estimate ``held`` and this report at ``t_s``, at least
+    ``TWO_POSITIONS_MIN_S`` apart), else the held one, else stationary."""
+    if velocity_m_s is not None:
+        return np.array(velocity_m_s, dtype=float)
+    if held is None:
+        return np.zeros(3)
+    dt = t_s - held.t_s
+    if dt > TWO_POSITIONS_MIN_S:
+        return (np.asarray(position_m, dtype=float) - held.position_m) / dt
+    return held.velocity_m_s
 
 
 def predicted_variance(

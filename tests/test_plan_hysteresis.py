@@ -12,6 +12,8 @@ from companion.core.avoider import Action, AvoiderConfig, AvoiderState, Event, S
 from companion.core.scene import Ownship, Scene, Track, VehicleStatus
 from guidance.limits import VehicleLimits
 from guidance.track_filter import TrackFilterSettings
+from tests.test_avoider import CFG as EXACT_CFG
+from tests.test_avoider import HEAD_ON, REVERSED, avoiding, ours
 
 LIM = VehicleLimits(max_load_factor_g=0.5, max_speed_m_s=12, max_tangential_accel_m_s2=3)
 TRACKS = TrackFilterSettings(position_sigma_m=4.0, velocity_sigma_m_s=0.2)
@@ -94,9 +96,6 @@ def test_exact_tracks_are_followed_as_before():
 
 
 def test_a_manoeuvre_that_leaves_the_plan_clear_keeps_it_and_one_that_does_not_plans_again():
-    from tests.test_avoider import CFG as EXACT_CFG
-    from tests.test_avoider import HEAD_ON, REVERSED, avoiding, ours
-
     start = avoiding(EXACT_CFG)
     # Turning 3 m/s sideways (an intruder avoiding too): flown on, relative to its new velocity.
     turned = replace(HEAD_ON, velocity_m_s=np.array([-8.0, 3.0, 0.0]))

@@ -49,6 +49,7 @@ from guidance.track_filter import (
     TrackFilter,
     TrackFilterSettings,
     position_sigma_m,
+    reported_velocity,
     widening_m,
 )
 
@@ -261,14 +262,7 @@ class World:
         pos = geodetic_to_ned(ev.lat_deg, ev.lon_deg, alt, self.origin)
         t_report = t_s - ev.age_s
         old = self.tracks.get(ev.id)
-        vel = ev.velocity_m_s
-        if vel is None:
-            # No velocity reported: estimate it from the last two positions, else stationary.
-            if old is not None and t_report - old.t_s > 0.2:
-                vel = (pos - old.position_m) / (t_report - old.t_s)
-            else:
-                vel = np.zeros(3) if old is None else old.velocity_m_s
-        vel = np.asarray(vel, dtype=float)
+        vel = reported_velocity(old.estimate if old else None, t_report, pos, ev.velocity_m_s)
         ref = own.position_m if own is not None else np.zeros(3)  # home until the first fix
         rel = pos - ref
         rng = float(math.sqrt(rel @ rel))
