@@ -139,6 +139,77 @@ def threat_rows(
     return out[:n]
 
 
+@njit(cache=True)
+def threatened_rows(
+    pos: NDArray[np.float64],
+    vel: NDArray[np.float64],
+    first: NDArray[np.int64],
+    stop: NDArray[np.int64],
+    own_pos: NDArray[np.float64],
+    own_vel: NDArray[np.float64],
+    radius_m: NDArray[np.float64],
+    extra_m: NDArray[np.float64],
+    horizon_s: NDArray[np.float64],
+) -> NDArray[np.bool_]:
+    """For each of E ownships (``own_pos``, ``own_vel``: NED m, m/s, (E, 3)), whether any of
+    its tracks (rows ``first[e]:stop[e]`` of ``pos``, ``vel``, ``radius_m``) is a threat as
+    :func:`threat_rows` finds one on the closest approach of the current velocities: inside
+    ``radius_m + extra_m[e]`` within ``horizon_s[e]`` with the range closing or constant."""
+    # The watching ticks of many ownships in one call; each is the very computation a single
+    # scene makes (its approach, no horizon, then threat_rows), so the answers agree bit for bit.
+    e_count = own_pos.shape[0]
+    out = np.zeros(e_count, dtype=np.bool_)
+    extra = np.empty(1)
+    for e in range(e_count):
+        a, b = first[e], stop[e]
+        if b <= a:
+            continue
+        t, d, pv = _closest_states(pos[a:b], vel[a:b], own_pos[e], own_vel[e], np.inf)
+        extra[0] = extra_m[e]
+        out[e] = threat_rows(t, d, pv, radius_m[a:b], extra, horizon_s[e], False).shape[0] > 0
+    return out
+
+
+@njit(cache=True)
+def _closest_apart(
+    pos: NDArray[np.float64],
+    vel: NDArray[np.float64],
+    own_pos: NDArray[np.float64],
+    own_vel: NDArray[np.float64],
+    horizon_s: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    rel_p = pos - own_pos
+    rel_v = own_vel - vel
+    _, xy, _ = _closest_rows(
+        np.ascontiguousarray(rel_p[:, :2]), np.ascontiguousarray(rel_v[:, :2]), horizon_s
+    )
+    _, z, _ = _closest_rows(
+        np.ascontiguousarray(rel_p[:, 2:]), np.ascontiguousarray(rel_v[:, 2:]), horizon_s
+    )
+    return xy, z, rel_p
+
+
+def closest_apart(
+    position_m: NDArray[np.float64],
+    velocity_m_s: NDArray[np.float64],
+    own_position_m: NDArray[np.float64],
+    own_velocity_m_s: NDArray[np.float64],
+    horizon_s: float = np.inf,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """The horizontal and the vertical closest approach apart (m, (K,) each: each plane's own
+    :func:`closest_approach` within ``horizon_s``) of K tracks (NED m, m/s, (K, 3)) seen from
+    an ownship (NED m, m/s), and each track's position relative to it (NED m, (K, 3)): one
+    compiled pass."""
+    f64 = np.float64
+    return _closest_apart(
+        np.ascontiguousarray(position_m, dtype=f64),
+        np.ascontiguousarray(velocity_m_s, dtype=f64),
+        np.ascontiguousarray(own_position_m, dtype=f64),
+        np.ascontiguousarray(own_velocity_m_s, dtype=f64),
+        float(horizon_s),
+    )
+
+
 def closest_approach(
     rel_pos_m: ArrayLike, rel_vel_m_s: ArrayLike, horizon_s: float = np.inf
 ) -> ClosestApproach:

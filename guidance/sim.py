@@ -39,6 +39,16 @@ Controller = Callable[[float, NDArray, NDArray, NDArray, NDArray], ControlOutput
 """(t_s, own_pos_m, own_vel_m_s, obs_pos_m (K,3), obs_vel_m_s (K,3)) -> ControlOutput."""
 
 
+BatchDecide = Callable[
+    [float, Sequence[int], NDArray, NDArray, NDArray, NDArray], Sequence[ControlOutput]
+]
+"""(t_s, encounters, own_pos_m (N,3), own_vel_m_s (N,3), obs_pos_m (R,3), obs_vel_m_s (R,3))
+-> one ControlOutput per encounter: a group of controllers stepped together, from the batch's
+whole arrays (encounter e's intruders are its rows of obs_*). A controller class offers one
+through ``batch(controllers: {e: controller}, spans: {e: slice}) -> BatchDecide``; each of its
+outputs must be what the controller alone would have returned."""
+
+
 @dataclass(frozen=True)
 class SimResult:
     """Time histories of one run; time along the first axis, tracks along the second."""
@@ -170,14 +180,26 @@ def simulate_batch(
     tau = float(first.velocity_time_constant_s)
     dt = float(dt)
 
+    groups = _batched(controllers, span)
+    grouped = {e for members, _ in groups for e in members}
+    alone = [e for e in range(n) if e not in grouped]
+
     for i in range(last + 1):
         t = i * dt
+        outputs: list[tuple[int, ControlOutput]] = []
+        for members, decide in groups:
+            live = [e for e in members if i <= steps[e]]
+            if live:
+                outputs.extend(zip(live, decide(t, live, own_p, own_v, obs_p, obs_v), strict=True))
+        for e in alone:
+            if i <= steps[e]:
+                sl = span[e]
+                out = controllers[e](t, own_p[e].copy(), own_v[e].copy(), obs_p[sl], obs_v[sl])
+                outputs.append((e, out))
         for e in range(n):
             if i > steps[e]:
                 cmd[e] = own_v[e]  # finished: coast (trimmed from its result)
-                continue
-            sl = span[e]
-            out = controllers[e](t, own_p[e].copy(), own_v[e].copy(), obs_p[sl], obs_v[sl])
+        for e, out in outputs:
             cmd[e] = out.velocity_cmd_m_s
             phases[e].append(out.phase)
             if out.sight_angle_rad is not None:
@@ -235,6 +257,21 @@ def simulate_batch(
             )
         )
     return results
+
+
+def _batched(
+    controllers: Sequence[Controller], span: Sequence[slice]
+) -> list[tuple[list[int], BatchDecide]]:
+    """The controllers whose class decides a batch together (a ``batch`` classmethod), by
+    class: each group's encounters and its decide function."""
+    by_class: dict[type, list[int]] = {}
+    for e, ctl in enumerate(controllers):
+        if callable(getattr(type(ctl), "batch", None)):
+            by_class.setdefault(type(ctl), []).append(e)
+    return [
+        (members, cls.batch({e: controllers[e] for e in members}, {e: span[e] for e in members}))
+        for cls, members in by_class.items()
+    ]
 
 
 def _piloted_velocities(

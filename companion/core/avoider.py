@@ -61,12 +61,12 @@ planning over a scene in ``companion.core.planning``; this module only sequences
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
 from enum import StrEnum
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from companion.core.airframe_guard import Violation
 from companion.core.planning import (
@@ -81,9 +81,16 @@ from companion.core.planning import (
     resume_velocity,
     still_clears,
 )
-from companion.core.scene import Scene, TrackSource
+from companion.core.scene import Scene, TrackSource, VehicleStatus
 from companion.core.settings import AvoiderConfig, Logic
-from companion.core.threats import Threat, conflicts, find_threats, most_urgent, still_closing
+from companion.core.threats import (
+    Threat,
+    conflicts,
+    find_threats,
+    most_urgent,
+    still_closing,
+    threatened,
+)
 
 __all__ = [
     "TABLE",
@@ -96,9 +103,12 @@ __all__ = [
     "Logic",
     "State",
     "TransitionError",
+    "fresh",
     "inject",
     "plan_summary",
+    "quiet",
     "step",
+    "watch",
 ]
 
 
@@ -787,6 +797,31 @@ INJECTED = frozenset({Event.SHUTDOWN, Event.INTERNAL_ERROR})
 
 def step(scene: Scene, st: AvoiderState, cfg: AvoiderConfig) -> tuple[Decision, AvoiderState]:
     """One decision at vehicle time ``scene.t_s``."""
+    own = scene.ownship
+    if quiet(st) and own is not None and fresh(scene.t_s, own.t_s, scene.vehicle, cfg):
+        # Most ticks of a watching service: the quiet watch, a batch of one.
+        (decided,) = watch(
+            scene.t_s,
+            (st,),
+            (cfg,),
+            own.position_m,
+            own.velocity_m_s,
+            scene.position_m,
+            scene.velocity_m_s,
+            scene.radius_m,
+            (0,),
+            (scene.count,),
+            (scene.vehicle.mode,),
+        )
+        if decided is not None:
+            return decided, st
+    return _step_rules(scene, st, cfg)
+
+
+def _step_rules(
+    scene: Scene, st: AvoiderState, cfg: AvoiderConfig
+) -> tuple[Decision, AvoiderState]:
+    """One decision by the rules, in order (what ``step`` does unless the tick is quiet)."""
     k = _Tick(scene, st, cfg)
     fired = None
     for rule in RULES:
@@ -796,6 +831,93 @@ def step(scene: Scene, st: AvoiderState, cfg: AvoiderConfig) -> tuple[Decision, 
                 break
     assert fired is not None  # the last rule always fires
     return _transition(k, fired)
+
+
+def fresh(t_s: float, own_t_s: float, vehicle: VehicleStatus, cfg: AvoiderConfig) -> bool:
+    """Whether an ownship state of vehicle time ``own_t_s`` is fresh at ``t_s`` (s): the stale
+    rule's test on a scene with an ownship, negated as written there (a NaN age is not stale)."""
+    return vehicle.heartbeat_ok and not t_s - own_t_s > cfg.state_timeout_s
+
+
+def quiet(st: AvoiderState) -> bool:
+    """Whether a tick from ``st`` can only end as a quiet watch unless a track threatens: CLEAR,
+    no threat held and none timing. Such a tick (fresh data, no threat) decides NO_THREAT and
+    leaves the state as it is."""
+    return (
+        st.state is State.CLEAR
+        and not st.threat_ids
+        and st.threat_since_s is None
+        and st.quiet_since_s is not None
+        and st.off_command_since_s is None
+    )
+
+
+def watch(
+    t_s: float,
+    states: Sequence[AvoiderState],
+    configs: Sequence[AvoiderConfig],
+    own_position_m: ArrayLike,
+    own_velocity_m_s: ArrayLike,
+    position_m: ArrayLike,
+    velocity_m_s: ArrayLike,
+    radius_m: ArrayLike,
+    first: Sequence[int],
+    stop: Sequence[int],
+    vehicle_modes: Sequence[str],
+) -> list[Decision | None]:
+    """The watching ticks of E avoiders at vehicle time ``t_s`` at once, every one with a fresh
+    ownship state (heartbeat seen, age within ``state_timeout_s``: the caller's test).
+
+    Avoider e is in ``states[e]`` with ``configs[e]``, its ownship at ``own_position_m[e]``
+    flying ``own_velocity_m_s[e]`` (NED m, m/s, (E, 3)), its tracks rows ``first[e]:stop[e]`` of
+    ``position_m``, ``velocity_m_s`` (NED m, m/s) and ``radius_m`` (combined protected radius,
+    m), its vehicle in ``vehicle_modes[e]``. For each one whose state is :func:`quiet` and whose
+    tracks hold no threat: the decision :func:`step` makes (the state stays as it is); else
+    None, and ``step`` decides.
+    """
+    extra = np.array([c.alert_radius_extra_m for c in configs], dtype=np.float64)
+    horizon = np.array([c.alert_horizon_s for c in configs], dtype=np.float64)
+    hit = threatened(
+        own_position_m,
+        own_velocity_m_s,
+        position_m,
+        velocity_m_s,
+        radius_m,
+        first,
+        stop,
+        extra,
+        horizon,
+    )
+    return [
+        None if h or not quiet(st) else _quiet_decision(t_s, st, mode)
+        for h, st, mode in zip(hit.tolist(), states, vehicle_modes, strict=True)
+    ]
+
+
+def _quiet_decision(t_s: float, st: AvoiderState, mode: str) -> Decision:
+    """The decision of a quiet watch: the fields _transition gives (CLEAR, NO_THREAT)."""
+    return _decision(
+        t_s=t_s,
+        state=State.CLEAR,
+        previous=State.CLEAR,
+        event=Event.NO_THREAT,
+        action=TABLE[(State.CLEAR, Event.NO_THREAT)][1],
+        reason="no threat",
+        velocity_cmd_m_s=None,
+        restore_mode=None,
+        vehicle_mode=mode,
+        cause=None,
+        state_age_s=None,
+        setpoint_gap_s=None,
+        threat=None,
+        threat_source=None,
+        threat_number=0,
+        plan=st.plan,
+        phase="",
+        sight_angle_rad=None,
+        psi_cmd_rad=None,
+        violation=None,
+    )
 
 
 def inject(

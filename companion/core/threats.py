@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from companion.core.scene import Scene
-from guidance.cone import ClosestApproach, closest_of_states, threat_rows
+from guidance.cone import ClosestApproach, closest_of_states, threat_rows, threatened_rows
 
 
 @dataclass(frozen=True)
@@ -61,6 +61,35 @@ def find_threats(
     return [
         Threat(scene.ids[i], int(i), float(ca.distance_m[i]), float(ca.time_s[i])) for i in rows
     ]
+
+
+def threatened(
+    own_position_m: ArrayLike,
+    own_velocity_m_s: ArrayLike,
+    position_m: ArrayLike,
+    velocity_m_s: ArrayLike,
+    radius_m: ArrayLike,
+    first: ArrayLike,
+    stop: ArrayLike,
+    extra_m: ArrayLike,
+    horizon_s: ArrayLike,
+) -> NDArray[np.bool_]:
+    """For E ownships at once (NED m and m/s, (E, 3)), whether :func:`find_threats` on the
+    current velocity would find any threat among each one's tracks: rows ``first[e]:stop[e]``
+    of ``position_m``, ``velocity_m_s`` (NED, (R, 3)) and ``radius_m`` (m, (R,)), alert radius
+    ``radius_m + extra_m[e]`` (m), horizon ``horizon_s[e]`` (s). One compiled call."""
+    f64 = np.float64
+    return threatened_rows(
+        np.ascontiguousarray(position_m, dtype=f64).reshape(-1, 3),
+        np.ascontiguousarray(velocity_m_s, dtype=f64).reshape(-1, 3),
+        np.ascontiguousarray(first, dtype=np.int64),
+        np.ascontiguousarray(stop, dtype=np.int64),
+        np.ascontiguousarray(own_position_m, dtype=f64).reshape(-1, 3),
+        np.ascontiguousarray(own_velocity_m_s, dtype=f64).reshape(-1, 3),
+        np.ascontiguousarray(radius_m, dtype=f64),
+        np.ascontiguousarray(extra_m, dtype=f64),
+        np.ascontiguousarray(horizon_s, dtype=f64),
+    )
 
 
 def most_urgent(threats: list[Threat]) -> Threat | None:

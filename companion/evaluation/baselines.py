@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from guidance.cone import closest_approach
+from guidance.cone import closest_apart
 from guidance.limits import VehicleLimits, limit_velocity, shape_command
 from guidance.sim import ControlOutput
 
@@ -62,10 +62,7 @@ class PerpendicularEscape:
     def most_serious_threat(self, own_pos, own_vel, obs_pos, obs_vel) -> int | None:
         """Index of the nearest track inside both fail distances within the fail time."""
         # AP_Avoidance judges the horizontal and the vertical closest approach apart.
-        rel_p = obs_pos - own_pos
-        rel_v = own_vel - obs_vel
-        xy = closest_approach(rel_p[:, :2], rel_v[:, :2], self.fail_time_s).distance_m
-        z = closest_approach(rel_p[:, 2:], rel_v[:, 2:], self.fail_time_s).distance_m
+        xy, z, rel_p = closest_apart(obs_pos, obs_vel, own_pos, own_vel, self.fail_time_s)
         high = (xy < self.fail_distance_xy_m) & (z < self.fail_distance_z_m)
         if not high.any():
             return None

@@ -3,12 +3,13 @@ simulator standing in for the autopilot (it takes and gives back the vehicle at 
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
-from companion.core.avoider import Action, AvoiderState, Decision, State, step
+from companion.core.avoider import Action, AvoiderState, Decision, State, quiet, step, watch
 from companion.core.scene import Ownship, Scene, TrackSource, VehicleStatus
 from companion.core.settings import AvoiderConfig
 from companion.schema import mapping
@@ -57,7 +58,7 @@ class SimAutopilot:
         """One decision; ``rows`` are the intruders ``obs_pos``/``obs_vel`` hold (None: all),
         their positions uncertain by ``sigma_m`` (one standard deviation, m), as a receiver
         holds them (``companion.evaluation.sensed``)."""
-        sc, cfg = self.scenario, self.config
+        cfg = self.config
         ids, radius, sources, numbers = self._ids, self._radius, self._sources, self._numbers
         if rows is not None and len(rows) != len(ids):
             ids = tuple(ids[i] for i in rows)
@@ -90,6 +91,17 @@ class SimAutopilot:
             numbers=numbers,
         )
         decision, self.state = step(scene, self.state, self.config)
+        return self._fly(decision)
+
+    @classmethod
+    def batch(cls, controllers: Mapping[int, SimAutopilot], spans: Mapping[int, slice]) -> Watching:
+        """The controllers of one simulated batch (by encounter) decided together
+        (``guidance.sim.simulate_batch``): their watching ticks in one call."""
+        return Watching(controllers, spans)
+
+    def _fly(self, decision: Decision) -> ControlOutput:
+        """What the simulated autopilot flies on ``decision`` (this step's, recorded)."""
+        sc = self.scenario
         self.decisions.append(decision)
         # The simulated autopilot obeys at once.
         if decision.action is Action.TAKE_OVER:
@@ -139,6 +151,66 @@ class SimAutopilot:
         """Time the companion had the vehicle (one decision per simulator step)."""
         steps = sum(d.state in (State.AVOIDING, State.RECOVERING) for d in self.decisions)
         return steps * self.scenario.step_s
+
+
+class Watching:
+    """Avoiders flown side by side in ``guidance.sim.simulate_batch``: the ticks that can only
+    be quiet watches are decided for all of them in one call (``companion.core.avoider.watch``),
+    the others one by one through ``step``, as each alone would be."""
+
+    def __init__(self, controllers: Mapping[int, SimAutopilot], spans: Mapping[int, slice]):
+        self.controllers = dict(controllers)
+        self.spans = dict(spans)
+        size = max((sl.stop for sl in self.spans.values()), default=0)
+        n = max(self.controllers, default=-1) + 1
+        self.radius_m = np.zeros(size)
+        self.first = np.zeros(n, dtype=np.int64)
+        self.stop = np.zeros(n, dtype=np.int64)
+        for e, ctl in self.controllers.items():
+            sl = self.spans[e]
+            self.radius_m[sl] = ctl._radius
+            self.first[e], self.stop[e] = sl.start, sl.stop
+
+    def __call__(
+        self,
+        t_s: float,
+        encounters: Sequence[int],
+        own_pos: NDArray[np.float64],
+        own_vel: NDArray[np.float64],
+        obs_pos: NDArray[np.float64],
+        obs_vel: NDArray[np.float64],
+    ) -> list[ControlOutput]:
+        """One step of ``encounters`` (the batch's indices) from the batch's arrays: ownships
+        (N, 3) and every intruder (R, 3), NED m and m/s."""
+        ctls = [self.controllers[e] for e in encounters]
+        decided: list[Decision | None] = [None] * len(ctls)
+        quiet_ones = [j for j, c in enumerate(ctls) if quiet(c.state)]
+        if quiet_ones:
+            rows = np.array([encounters[j] for j in quiet_ones], dtype=np.int64)
+            # The simulator's ownship state is always this step's: fresh by construction.
+            found = watch(
+                t_s,
+                [ctls[j].state for j in quiet_ones],
+                [ctls[j].config for j in quiet_ones],
+                own_pos[rows],
+                own_vel[rows],
+                obs_pos,
+                obs_vel,
+                self.radius_m,
+                self.first[rows],
+                self.stop[rows],
+                [ctls[j].mode for j in quiet_ones],
+            )
+            for j, d in zip(quiet_ones, found, strict=True):
+                decided[j] = d
+        out = []
+        for e, ctl, d in zip(encounters, ctls, decided, strict=True):
+            if d is None:
+                sl = self.spans[e]
+                out.append(ctl(t_s, own_pos[e].copy(), own_vel[e].copy(), obs_pos[sl], obs_vel[sl]))
+            else:
+                out.append(ctl._fly(d))
+        return out
 
 
 def fly(scenario: Scenario) -> SimResult:
