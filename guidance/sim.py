@@ -268,10 +268,13 @@ def _batched(
     for e, ctl in enumerate(controllers):
         if callable(getattr(type(ctl), "batch", None)):
             by_class.setdefault(type(ctl), []).append(e)
-    return [
-        (members, cls.batch({e: controllers[e] for e in members}, {e: span[e] for e in members}))
-        for cls, members in by_class.items()
-    ]
+    groups = []
+    for cls, members in by_class.items():
+        make = cls.batch  # type: ignore[attr-defined]  # the classmethod found above
+        groups.append(
+            (members, make({e: controllers[e] for e in members}, {e: span[e] for e in members}))
+        )
+    return groups
 
 
 def _piloted_velocities(
