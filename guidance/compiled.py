@@ -43,6 +43,8 @@ KERNELS = (
     cone._closest_rows,
     cone.threat_rows,
     cone._closest_states,
+    cone.threatened_rows,
+    cone._closest_apart,
     engagement.law_state_1,
     engagement._law_state_rows,
     synthesis._fly_candidates,
@@ -142,6 +144,13 @@ def warm_up() -> WarmUp:
     shape_command(own_v, own_v, lim, 0.3)
     ca, closing = cone.closest_of_states(rel, obs_v, np.zeros(3), own_v)
     cone.threat_rows(ca.time_s, ca.distance_m, closing, radius, radius, 30.0, False)
+    # The quiet watch (companion.core.threats.threatened) and the baselines' split approach.
+    one = np.zeros(1, dtype=np.int64)
+    own = np.zeros((1, 3))
+    cone.threatened_rows(
+        rel, obs_v, one, one + 1, own, own_v[None, :], radius, radius, radius, False
+    )
+    cone.closest_apart(rel, obs_v, np.zeros(3), own_v, 30.0)
     hits, misses = _counts()
     return WarmUp(
         seconds=time.perf_counter() - t0,

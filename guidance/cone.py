@@ -150,11 +150,13 @@ def threatened_rows(
     radius_m: NDArray[np.float64],
     extra_m: NDArray[np.float64],
     horizon_s: NDArray[np.float64],
+    strictly_closing: bool,
 ) -> NDArray[np.bool_]:
     """For each of E ownships (``own_pos``, ``own_vel``: NED m, m/s, (E, 3)), whether any of
     its tracks (rows ``first[e]:stop[e]`` of ``pos``, ``vel``, ``radius_m``) is a threat as
     :func:`threat_rows` finds one on the closest approach of the current velocities: inside
-    ``radius_m + extra_m[e]`` within ``horizon_s[e]`` with the range closing or constant."""
+    ``radius_m + extra_m[e]`` within ``horizon_s[e]`` with the range closing (or constant,
+    unless ``strictly_closing``)."""
     # The watching ticks of many ownships in one call; each is the very computation a single
     # scene makes (its approach, no horizon, then threat_rows), so the answers agree bit for bit.
     e_count = own_pos.shape[0]
@@ -164,9 +166,11 @@ def threatened_rows(
         a, b = first[e], stop[e]
         if b <= a:
             continue
-        t, d, pv = _closest_states(pos[a:b], vel[a:b], own_pos[e], own_vel[e], np.inf)
+        # _closest_states' own expression, on this ownship's rows.
+        t, d, pv = _closest_rows(pos[a:b] - own_pos[e], own_vel[e] - vel[a:b], np.inf)
         extra[0] = extra_m[e]
-        out[e] = threat_rows(t, d, pv, radius_m[a:b], extra, horizon_s[e], False).shape[0] > 0
+        hits = threat_rows(t, d, pv, radius_m[a:b], extra, horizon_s[e], strictly_closing)
+        out[e] = hits.shape[0] > 0
     return out
 
 

@@ -89,6 +89,7 @@ def threatened(
         np.ascontiguousarray(radius_m, dtype=f64),
         np.ascontiguousarray(extra_m, dtype=f64),
         np.ascontiguousarray(horizon_s, dtype=f64),
+        False,
     )
 
 
