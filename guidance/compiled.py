@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from guidance import cone, engagement, synthesis, vehicle_model
+from guidance import cone, engagement, synthesis, track_filter, vehicle_model
 from guidance.aim import choose_aim_point
 from guidance.engagement import law_state
 from guidance.limits import (
@@ -48,10 +48,11 @@ KERNELS = (
     engagement.law_state_1,
     engagement._law_state_rows,
     synthesis._fly_candidates,
+    track_filter._horizontal_sigma_rows,
 )
 """Every compiled function called from Python (the scalar ones are compiled into these)."""
 
-COMPILED_MODULES = (vehicle_model, engagement, synthesis, cone)
+COMPILED_MODULES = (vehicle_model, engagement, synthesis, cone, track_filter)
 """The modules whose compiled functions the kernels inline: their sources stamp the cache."""
 
 STAMP_NAME = "angleshift-kernels.stamp"
@@ -151,6 +152,9 @@ def warm_up() -> WarmUp:
         rel, obs_v, one, one + 1, own, own_v[None, :], radius, radius, radius, False
     )
     cone.closest_apart(rel, obs_v, np.zeros(3), own_v, 30.0)
+    noisy = track_filter.TrackFilterSettings(position_sigma_m=5.0, velocity_sigma_m_s=1.0)
+    held = track_filter.TrackFilter(noisy, 0.0, rel[0], obs_v[0])
+    track_filter.position_sigma_m([held], np.ones(1), noisy)
     hits, misses = _counts()
     return WarmUp(
         seconds=time.perf_counter() - t0,

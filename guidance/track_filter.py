@@ -24,11 +24,13 @@ Frames: NED metres and m/s; times in seconds of the receiver's clock.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 VERTICAL_POSITION_FACTOR = 2.0
@@ -225,14 +227,38 @@ def predicted_variance(
     dt = np.asarray(dt_s, dtype=float)[..., None] if np.ndim(dt_s) else float(dt_s)
     q = s.acceleration_sigma_m_s2**2
     a, b, c = variance[..., 0], variance[..., 1], variance[..., 2]
+    # Powers as products: the compiled _horizontal_sigma_rows computes the same, bit for bit.
+    dt2 = dt * dt
     return np.stack(
         [
-            a + 2 * dt * b + dt * dt * c + q * dt**4 / 4,
-            b + dt * c + q * dt**3 / 2,
-            c + q * dt * dt,
+            a + 2 * dt * b + dt2 * c + q * dt2 * dt2 / 4,
+            b + dt * c + q * dt2 * dt / 2,
+            c + q * dt2,
         ],
         axis=-1,
     )
+
+
+@njit(cache=True)
+def _horizontal_sigma_rows(
+    variance: NDArray[np.float64],
+    age_s: NDArray[np.float64],
+    floor_m: NDArray[np.float64],
+    q: float,
+) -> NDArray[np.float64]:
+    # predicted_variance's position term on the two horizontal axes of each (3, 3) row, then
+    # position_sigma_m's larger of the two, floored: one pass instead of a dozen array calls.
+    k = variance.shape[0]
+    out = np.empty(k)
+    for i in range(k):
+        dt = max(age_s[i], 0.0)
+        dt2 = dt * dt
+        h = 0.0
+        for axis in range(2):
+            a, b, c = variance[i, axis, 0], variance[i, axis, 1], variance[i, axis, 2]
+            h = max(h, a + 2 * dt * b + dt2 * c + q * dt2 * dt2 / 4)
+        out[i] = math.sqrt(max(h, floor_m[i] * floor_m[i]))
+    return out
 
 
 def position_sigma_m(
@@ -245,11 +271,10 @@ def position_sigma_m(
     rows = [i for i, f in enumerate(filters) if not f.exact]
     if not rows:
         return out
-    variance = np.array([filters[i].variance for i in rows])
-    ahead = predicted_variance(variance, np.maximum(np.asarray(age_s, float)[rows], 0.0), s)
-    horizontal = np.maximum(ahead[:, 0, 0], ahead[:, 1, 0])
-    floor = np.array([filters[i].floor_m for i in rows])
-    out[rows] = np.sqrt(np.maximum(horizontal, floor**2))
+    variance = np.array([filters[i].variance for i in rows], dtype=np.float64).reshape(-1, 3, 3)
+    floor = np.array([filters[i].floor_m for i in rows], dtype=np.float64)
+    age = np.ascontiguousarray(np.asarray(age_s, dtype=np.float64)[rows])
+    out[rows] = _horizontal_sigma_rows(variance, age, floor, float(s.acceleration_sigma_m_s2**2))
     return out
 
 

@@ -17,6 +17,7 @@ from guidance.track_filter import (
     TrackFilter,
     TrackFilterSettings,
     position_sigma_m,
+    predicted_variance,
     widening_m,
 )
 from tests.test_obstacles import ORIGIN, fix, world
@@ -187,3 +188,22 @@ def test_a_report_that_states_its_accuracy_is_taken_at_its_word():
     # It grows while the track goes unreported, by its stated velocity error among the rest.
     later = w.scene(13.0)
     assert later.uncertainty_m[later.ids.index("RID1")] > sc.uncertainty_m[rid] + 2 * 1.0
+
+
+def test_the_compiled_sigma_is_the_predicted_covariance_bit_for_bit():
+    # position_sigma_m's kernel against predicted_variance, the filter's own prediction.
+    rng = np.random.default_rng(4)
+    settings = TrackFilterSettings(position_sigma_m=8.0, velocity_sigma_m_s=1.5)
+    filters = []
+    for _ in range(200):
+        f = TrackFilter(settings, 0.0, rng.uniform(-500, 500, 3), rng.uniform(-15, 15, 3))
+        for t in np.cumsum(rng.uniform(0.2, 2.0, int(rng.integers(0, 6)))):
+            f.update(float(t), rng.uniform(-500, 500, 3), rng.uniform(-15, 15, 3))
+        filters.append(f)
+    age = rng.uniform(-0.5, 8.0, len(filters))
+    got = position_sigma_m(filters, age, settings)
+    variance = np.array([f.variance for f in filters])
+    ahead = predicted_variance(variance, np.maximum(age, 0.0), settings)
+    floor = np.array([f.floor_m for f in filters])
+    want = np.sqrt(np.maximum(np.maximum(ahead[:, 0, 0], ahead[:, 1, 0]), floor**2))
+    assert np.array_equal(got, want)
