@@ -145,6 +145,7 @@ class TrackSensor:
         self._error_t = np.full(count, -math.inf)
         self._pending: list[tuple[float, int, _Report]] = []
         self._held: list[TrackFilter | None] = [None] * count
+        self._perfect = model.perfect  # asked every step; the model is frozen
         self.reports = 0
         """Reports made (lost ones included)."""
         self.lost = 0
@@ -169,8 +170,7 @@ class TrackSensor:
         self, t_s: float, position_m: NDArray[np.float64], velocity_m_s: NDArray[np.float64]
     ) -> Held:
         """The tracks held at ``t_s`` given the true states (K, 3) NED m, m/s."""
-        m = self.model
-        if m.perfect:
+        if self._perfect:
             return Held(np.arange(self.count), position_m, velocity_m_s, np.zeros(self.count))
         self._report(t_s, position_m, velocity_m_s)
         return self._holding(t_s)
