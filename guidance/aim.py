@@ -17,6 +17,7 @@ the union of the collision cones. The one of smallest angle shift wins; its trac
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import StrEnum
 
@@ -173,6 +174,8 @@ def choose_aim_point(
     tie_side: int = 1,
     sides: tuple[int, ...] = (-1, 1),
     tie_band_rad: float = 0.0,
+    vertical_room_m: tuple[float, float] = (math.inf, math.inf),
+    altitude_guard_gain_per_s: float = math.inf,
 ) -> AimChoice:
     """Choose the aim point of minimum angle shift against K tracks.
 
@@ -191,6 +194,12 @@ def choose_aim_point(
         tie_band_rad: shifts this close are a tie too: with uncertain tracks, which side needs
             less cannot be told apart within it, and two aircraft that each avoid the other
             must not choose by their own noise (head-on, both turn to ``tie_side``).
+        vertical_room_m: how far the ownship may climb and descend from here (m, both >= 0):
+            a vertical-plane candidate whose climb or descent to its tangent point needs more
+            is invalid (the altitude band would stop it short of the tangent).
+        altitude_guard_gain_per_s: the altitude guard slows a climb or descent to this gain
+            times the room left (1/s): the room a candidate needs grows by its vertical speed
+            over the gain, where the guard would begin to hold it back.
     """
     own_v = np.asarray(own_vel_m_s, dtype=float)
     p = np.asarray(rel_pos_m, dtype=float).reshape(-1, 3)
@@ -246,6 +255,15 @@ def choose_aim_point(
                 ok, why, depth = _check_candidate(
                     own_after, int(k), p, vo, alert_radius, horizon_s, limits
                 )
+                if ok and plane is Plane.VERTICAL:
+                    short = _vertical_room_why(
+                        float(own_after[2]),
+                        float(cone.tangent_length_m[0]) / rel_speed,
+                        vertical_room_m,
+                        altitude_guard_gain_per_s,
+                    )
+                    if short:
+                        ok, why, depth = False, short, np.inf
                 tangent_pt = basis.from_plane(cone.tangent_point_m[0, 0 if s < 0 else 1])
                 candidates.append(Candidate(int(k), plane, s, shift, ok, why))
                 if ok or np.isfinite(depth):
@@ -391,6 +409,20 @@ def _angle_between(a: NDArray, b: NDArray) -> float:
     if na < 1e-12 or nb < 1e-12:
         return 0.0
     return float(np.arccos(np.clip(a @ b / (na * nb), -1.0, 1.0)))
+
+
+def _vertical_room_why(
+    vz_m_s: float, t_reach_s: float, room_m: tuple[float, float], gain_per_s: float
+) -> str:
+    """Why a vertical candidate flying ``vz_m_s`` (NED: > 0 descends) for ``t_reach_s`` to its
+    tangent point does not fit the room to climb and descend (``room_m``), or ""."""
+    up, down = room_m
+    need = abs(vz_m_s) * t_reach_s + abs(vz_m_s) / gain_per_s
+    room = down if vz_m_s > 0 else up
+    if need <= room:
+        return ""
+    way = "descends" if vz_m_s > 0 else "climbs"
+    return f"{way} {need:.1f} m to its tangent point, {room:.1f} m of altitude band left"
 
 
 def _check_candidate(

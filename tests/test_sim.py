@@ -111,20 +111,35 @@ def test_intruder_turning_mid_avoidance_is_re_engaged_and_missed():
     check_result(res)
 
 
+def aloft(body: Body, height_m: float, below_m: float = 0.0) -> Body:
+    """``body`` ``height_m`` above the ground (and ``below_m`` lower), NED."""
+    p = np.add(body.position_m, [0.0, 0.0, below_m - height_m])
+    return Body(body.id, p, body.velocity_m_s, body.radius_m, body.manoeuvres)
+
+
 def test_vertical_plane_is_used_when_allowed_and_cheaper():
+    # 50 m up, inside a 10 m altitude band either way; the intruder 12 m below the way: the
+    # climb over it (about 8 m) fits the band.
     intruder, own = encounter(20.0, 0.0, 8.0, math.pi)
-    intruder = Body(
-        intruder.id,
-        np.add(intruder.position_m, [0.0, 0.0, 10.0]),
-        intruder.velocity_m_s,
-        intruder.radius_m,
-    )
+    intruder, own = aloft(intruder, 50.0, below_m=12.0), aloft(own, 50.0)
     res = fly(scenario([intruder], own, allow_vertical=True))
     check_result(res)
     rec = engagements(res)[0]
     assert rec.aim.basis.plane is Plane.VERTICAL
-    assert res.own_pos_m[:, 2].min() < -5.0  # it climbed (NED: up is negative)
+    assert res.own_pos_m[:, 2].min() < -55.0  # it climbed (NED: up is negative)
+    assert res.own_pos_m[:, 2].min() >= -60.0 - 1e-6  # within the band
     assert np.all(res.own_vel_m_s[:, 2] >= -LIM.max_climb_rate_m_s - 1e-9)
+
+
+def test_a_climb_the_altitude_band_would_stop_short_is_not_planned():
+    # Intruder 10 m below the ownship's way: the climb over it needs more than 4 m of band, so
+    # the turn is flown instead, and separation is kept (before, the climb was planned, the
+    # guard held the vehicle at the band's edge, and the intruder passed inside).
+    intruder, own = encounter(20.0, 0.0, 8.0, math.pi)
+    intruder, own = aloft(intruder, 50.0, below_m=10.0), aloft(own, 50.0)
+    res = fly(scenario([intruder], own, allow_vertical=True, altitude_band_m=4.0))
+    check_result(res)
+    assert engagements(res)[0].aim.basis.plane is Plane.HORIZONTAL
 
 
 def test_no_threat_means_no_engagement():

@@ -145,6 +145,8 @@ def plan_avoidance(
         return escape_plan(scene, j, cfg), f"{scene.ids[j]} inside the protected circle: escaping"
     threat = np.array([i in threat_ids for i in scene.ids], dtype=bool)
     sides = (cfg.fixed_side,) if cfg.fixed_side is not None else (-1, 1)
+    # A new plan's altitude band is taken about the height it starts from (Plan.start_height_m).
+    room = vertical_room_m(scene, own.height_m, cfg)
     urgent = -1
     if threat.any():
         ca = scene.closest
@@ -165,6 +167,8 @@ def plan_avoidance(
         tie_side=cfg.tie_side,
         sides=sides,
         tie_band_rad=tie_band_rad(scene, urgent, cfg),
+        vertical_room_m=room,
+        altitude_guard_gain_per_s=ALTITUDE_GUARD_GAIN_PER_S,
     )
     fallback = ""
     if choice.aim is None and urgent >= 0:
@@ -182,6 +186,8 @@ def plan_avoidance(
             allow_vertical=cfg.allow_vertical,
             tie_side=cfg.tie_side,
             sides=sides,
+            vertical_room_m=room,
+            altitude_guard_gain_per_s=ALTITUDE_GUARD_GAIN_PER_S,
         )
         fallback = " (no tangent clears every cone: most urgent first)"
     if choice.aim is None:
@@ -290,6 +296,36 @@ ALTITUDE_GUARD_GAIN_PER_S = 0.5
 bound of the altitude band (or the floor) exponentially, never crossing it."""
 
 
+def altitude_band_m(
+    scene: Scene, reference_m: float | None, cfg: AvoiderConfig
+) -> tuple[float, float] | None:
+    """The heights above home (m) the guard keeps a command between: the floor
+    (``min_altitude_agl_m``) or ``altitude_band_m`` below the lower of the reference height and
+    the mission's next item, and that much above the higher; None when the height is unknown."""
+    own = scene.ownship
+    h = own.height_m if own is not None else None
+    if h is None:
+        return None
+    heights = [x for x in (reference_m, scene.vehicle.mission_height_m) if x is not None]
+    if not heights:
+        heights = [h]
+    low = max(cfg.min_altitude_agl_m, min(heights) - cfg.altitude_band_m)
+    return low, max(heights) + cfg.altitude_band_m
+
+
+def vertical_room_m(
+    scene: Scene, reference_m: float | None, cfg: AvoiderConfig
+) -> tuple[float, float]:
+    """How far the vehicle may climb and descend from its height (m, >= 0) inside the altitude
+    band; unbounded when its height is unknown."""
+    band = altitude_band_m(scene, reference_m, cfg)
+    h = scene.own.height_m
+    if band is None or h is None:
+        return math.inf, math.inf
+    low, high = band
+    return max(high - h, 0.0), max(h - low, 0.0)
+
+
 def guard_altitude(
     cmd_m_s: NDArray[np.float64], scene: Scene, reference_m: float | None, cfg: AvoiderConfig
 ) -> NDArray[np.float64]:
@@ -299,13 +335,10 @@ def guard_altitude(
     vehicle's height is unknown."""
     own = scene.own
     h = own.height_m if own is not None else None
-    if h is None:
+    band = altitude_band_m(scene, reference_m, cfg)
+    if h is None or band is None:
         return cmd_m_s
-    heights = [x for x in (reference_m, scene.vehicle.mission_height_m) if x is not None]
-    if not heights:
-        heights = [h]
-    low = max(cfg.min_altitude_agl_m, min(heights) - cfg.altitude_band_m)
-    high = max(heights) + cfg.altitude_band_m
+    low, high = band
     k = ALTITUDE_GUARD_GAIN_PER_S
     # NED: a positive vertical speed descends. Descend at most k (h - low), climb at most
     # k (high - h): below the floor that forces a climb, above the band a descent.
