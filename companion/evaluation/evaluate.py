@@ -306,6 +306,7 @@ def summarise(
                 "median_heading_shift_rad_ci95": list(interval95(np.array(boot_shift)))
                 if boot_shift
                 else [None, None],
+                "altitude_change_m": _quantiles(m["altitude_change_m"][alerted]),
                 "median_path_length_increase_m": _median(m["path_length_increase_m"][alerted]),
                 "max_jerk_m_s3": _quantiles(m["max_jerk_m_s3"][alerted]),
                 "mean_turn_reversals": float(m["turn_reversals"][alerted].mean())
@@ -382,6 +383,7 @@ _ROWS: tuple[tuple[str, Callable[[dict], Any], str], ...] = (
     ("max load factor max (g)", lambda e: e["max_load_factor_g"]["max"], "num:3"),
     ("over the limit", lambda e: e["over_limit_fraction"], "pct"),
     ("heading shift median (deg)", lambda e: e["median_heading_shift_rad"], "deg"),
+    ("altitude change p95 (m)", lambda e: e["altitude_change_m"]["p95"], "num:1"),
     ("path length increase median (m)", lambda e: e["median_path_length_increase_m"], "num:1"),
     ("max jerk median (m/s^3)", lambda e: e["max_jerk_m_s3"]["median"], "num:1"),
     ("turn reversals (mean)", lambda e: e["mean_turn_reversals"], "num:2"),

@@ -50,6 +50,8 @@ class RunMetrics:
     """Largest the vehicle actually pulled while the logic had it (its limits applied)."""
     heading_shift_rad: float
     """Largest departure of the course (horizontal) from the initial one."""
+    altitude_change_m: float
+    """Largest departure of the height from the initial vertical course (climb or descent), m."""
     path_length_increase_m: float
     """Distance flown minus the distance the unchanged initial velocity would have flown."""
     max_jerk_m_s3: float
@@ -106,6 +108,9 @@ def run_metrics(
     clearance = float((result.separation_m - radius[None, :]).min())
     course = course_rad(result.own_vel_m_s)
     shift = float(np.abs(wrap_pi(course - course[0])).max())
+    elapsed = result.t_s - result.t_s[0]
+    straight_z = result.own_pos_m[0, 2] + result.own_vel_m_s[0, 2] * elapsed
+    altitude_change = float(np.abs(result.own_pos_m[:, 2] - straight_z).max())
     flown = float(np.linalg.norm(np.diff(result.own_pos_m, axis=0), axis=-1).sum())
     nominal = float(np.linalg.norm(result.own_vel_m_s[0])) * (result.t_s[-1] - result.t_s[0])
     alerted = bool(ctl.any())
@@ -127,6 +132,7 @@ def run_metrics(
         max_load_factor_g=demand,
         max_applied_load_factor_g=applied,
         heading_shift_rad=shift,
+        altitude_change_m=altitude_change,
         path_length_increase_m=flown - nominal,
         max_jerk_m_s3=max_jerk,
         turn_reversals=turn_reversals(course, dt, ctl),
