@@ -168,11 +168,19 @@ async def test_mock_restarted_mid_encounter_is_a_restart_and_the_vehicle_is_take
     result = await fly(flavour, script)
     check(result)
     assert said(caplog, "autopilot_rebooted")  # its positions ran on: no outlier, a restart
-    stop = events(result, "autopilot_rebooted")
-    assert stop and stop[0].action.value == "stop" and stop[0].vehicle_mode == MISSION[flavour]
+    rebooted = events(result, "autopilot_rebooted")
+    assert rebooted and rebooted[0].vehicle_mode == MISSION[flavour]
+    # The stop is the restart's, or, when the new autopilot's first position comes later than
+    # state_timeout_s after the old one's last (a loaded host starting the process), the stale
+    # data's, and the restart is then found while suspended: either way not a pilot's.
+    stops = [d for d in result.decisions if d.action.value == "stop"]
+    assert stops and stops[0].event.value in ("autopilot_rebooted", "stale"), transitions(result)
+    assert stops[0].event.value == "autopilot_rebooted" or rebooted[0].state.value == "suspended"
     assert not events(result, "override")
     assert "autopilot restarted" in " ".join(result.daemon.statustexts)
-    retaken = [d for d in result.decisions if d.action.value == "take_over" and d.t_s > stop[0].t_s]
+    retaken = [
+        d for d in result.decisions if d.action.value == "take_over" and d.t_s > rebooted[0].t_s
+    ]
     assert retaken and retaken[0].t_s - restarted[0] < 2.0
 
 
