@@ -16,7 +16,7 @@ from companion.evaluation.evaluate import rounded, run_local, summarise
 from companion.evaluation.sensed import Sensed
 from companion.schema.campaign import CampaignError
 from guidance.sensing import EPU_TO_SIGMA, PERFECT, PRESETS, SensorModel, TrackSensor
-from guidance.sim import simulate
+from guidance.sim import simulate, simulate_batch
 
 
 def _fly_sensor(model: SensorModel, seconds: float, dt: float = 0.1, seed: int = 3):
@@ -195,3 +195,29 @@ def test_a_bad_sensor_or_manoeuvre_key_is_one_line_naming_it(section, message):
     with pytest.raises(CampaignError) as err:
         campaign_from_dict({**section}, where="c.yaml")
     assert message in str(err.value) and "\n" not in str(err.value)
+
+
+def test_the_logics_of_an_encounter_share_one_sensor_and_fly_as_with_their_own():
+    campaign = campaign_from_dict(NOISY)
+    enc = draw_encounter(campaign.model, 1, 4)
+    logics = ("unequipped", "perpendicular", "angleshift")
+    shared: dict = {}
+    together = [controller_for(lg, enc, campaign, shared) for lg in logics]
+    assert len(shared) == 1 and all(c.sensor is shared[enc.index] for c in together)
+    apart = [controller_for(lg, enc, campaign) for lg in logics]
+    a = simulate_batch([enc.scenario] * 3, together)
+    b = simulate_batch([enc.scenario] * 3, apart)
+    for x, y in zip(a, b, strict=True):
+        assert np.array_equal(x.own_pos_m, y.own_pos_m) and x.phase == y.phase
+
+
+def test_a_shared_sensor_refuses_a_different_truth_at_the_same_time():
+    campaign = campaign_from_dict(NOISY)
+    enc = draw_encounter(campaign.model, 1, 4)
+    shared: dict = {}
+    ctrl = controller_for("unequipped", enc, campaign, shared)
+    k = len(enc.scenario.intruders)
+    pos, vel = np.zeros((k, 3)), np.ones((k, 3))
+    ctrl.sensor.observe(1.0, pos, vel)
+    with pytest.raises(ValueError, match="no intruder is equipped"):
+        ctrl.sensor.observe(1.0, pos + 1.0, vel)

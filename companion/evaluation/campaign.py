@@ -37,9 +37,10 @@ from companion.evaluation.metrics import (
     paths_in_volume,
     run_metrics,
 )
-from companion.evaluation.sensed import Sensed, sensor_rng
+from companion.evaluation.sensed import Sensed, SharedSensor, sensor_rng
 from companion.schema.campaign import CampaignError, parse_campaign
 from companion.schema.yamlfile import file_label, read_yaml
+from guidance.sensing import TrackSensor
 from guidance.sim import simulate_batch
 
 LOGICS = ("unequipped", "perpendicular", "plain_pn", "greedy_vo", "paper", "angleshift")
@@ -140,9 +141,16 @@ def load_campaign(target: str) -> Campaign:
 # ----- flying ----------------------------------------------------------------------------
 
 
-def controller_for(logic: str, encounter: Encounter, campaign: Campaign):
+def controller_for(
+    logic: str,
+    encounter: Encounter,
+    campaign: Campaign,
+    shared: dict[int, SharedSensor] | None = None,
+):
     """A fresh controller of ``logic`` for one encounter, seeing the traffic through the
-    campaign's sensor (``companion.evaluation.sensed``) unless that sensor is perfect."""
+    campaign's sensor (``companion.evaluation.sensed``) unless that sensor is perfect. With
+    ``shared`` (by encounter index), the logics of an encounter with no equipped intruder read
+    one sensor: the same reports, made once a step instead of once a logic."""
     inner = _controller(logic, encounter, campaign)
     sensor = campaign.model.sensor
     if sensor.perfect:
@@ -151,7 +159,12 @@ def controller_for(logic: str, encounter: Encounter, campaign: Campaign):
     # Every logic's receiver holds the tracks alike: as the campaign's avoidance assumes.
     receiver = encounter.scenario.avoidance.tracks
     rng = sensor_rng(encounter.seed, encounter.index)
-    return Sensed(inner, sensor, count, rng, receiver)
+    one = None
+    if shared is not None and not any(b.equipped for b in encounter.scenario.intruders):
+        one = shared.get(encounter.index)
+        if one is None:
+            one = shared[encounter.index] = SharedSensor(TrackSensor(sensor, count, rng, receiver))
+    return Sensed(inner, sensor, count, rng, receiver, one)
 
 
 def pilots_for(encounter: Encounter, campaign: Campaign) -> dict[int, Any]:
@@ -275,9 +288,10 @@ def run_chunk(
     """
     encounters = [draw_encounter(campaign.model, seed, int(i)) for i in indices]
     runs = [(lg, enc) for enc in encounters for lg in logics]
+    shared: dict[int, SharedSensor] = {}
     results = simulate_batch(
         [enc.scenario for _, enc in runs],
-        [controller_for(lg, enc, campaign) for lg, enc in runs],
+        [controller_for(lg, enc, campaign, shared) for lg, enc in runs],
         [pilots_for(enc, campaign) for _, enc in runs],
     )
     per_logic: dict[str, list[RunMetrics]] = {lg: [] for lg in logics}

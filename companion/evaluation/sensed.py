@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from guidance.sensing import SensorModel, TrackSensor
+from guidance.sensing import Held, SensorModel, TrackSensor
 from guidance.sim import ControlOutput
 from guidance.track_filter import EXACT, TrackFilterSettings
 
@@ -30,6 +30,36 @@ def sensor_rng(seed: int, index: int, viewer: int = 0) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
 
 
+class SharedSensor:
+    """One encounter's sensor read by every logic flown on it: what it reports depends on the
+    intruders' true paths alone (never on the ownship), and those are the same in every
+    logic's run when no intruder is equipped. Each step's reports are made once, at the first
+    ask for that time; a later ask at the same time must bring the same truth."""
+
+    def __init__(self, sensor: TrackSensor) -> None:
+        self.sensor = sensor
+        self._t: float | None = None
+        self._truth: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+        self._held: Held | None = None
+
+    def observe(
+        self, t_s: float, position_m: NDArray[np.float64], velocity_m_s: NDArray[np.float64]
+    ) -> Held:
+        """The tracks held at ``t_s`` (``TrackSensor.observe``), made once for that time."""
+        if self._held is None or self._truth is None or t_s != self._t:
+            self._held = self.sensor.observe(t_s, position_m, velocity_m_s)
+            self._t, self._truth = t_s, (position_m.copy(), velocity_m_s.copy())
+        elif not (
+            np.array_equal(position_m, self._truth[0])
+            and np.array_equal(velocity_m_s, self._truth[1])
+        ):
+            raise ValueError(
+                f"a shared sensor was asked at t = {t_s:g} s about intruders that differ "
+                "from the first ask's: share it only when no intruder is equipped"
+            )
+        return self._held
+
+
 @dataclass
 class Sensed:
     """A controller (``controller(t, own_pos, own_vel, obs_pos, obs_vel, rows=...)``) fed by a
@@ -41,10 +71,15 @@ class Sensed:
     rng: np.random.Generator
     receiver: TrackFilterSettings = EXACT
     """What the receiver assumes of the reports (the avoider's ``tracks``)."""
-    sensor: TrackSensor = field(init=False)
+    shared: SharedSensor | None = None
+    """The encounter's sensor, read by every logic (``rng`` then unused); None: its own."""
+    sensor: TrackSensor | SharedSensor = field(init=False)
 
     def __post_init__(self) -> None:
-        self.sensor = TrackSensor(self.model, self.count, self.rng, self.receiver)
+        if self.shared is not None:
+            self.sensor = self.shared
+        else:
+            self.sensor = TrackSensor(self.model, self.count, self.rng, self.receiver)
 
     def __call__(
         self,
