@@ -63,40 +63,29 @@ def test_vertical_tangent_wins_when_the_intruder_is_mostly_above_or_below():
 
 def test_a_vertical_tangent_beyond_the_altitude_band_is_refused_for_the_turn():
     # The same climb over an intruder 15 m below: it fits 40 m of band, not 5 m.
-    rel, still = [[200.0, 0.0, 15.0]], [[0.0, 0.0, 0.0]]
-    roomy = choose_aim_point(
-        OWN_V, rel, still, 20.0, [True], LIM, allow_vertical=True, vertical_room_m=(40.0, 40.0)
-    )
-    climb = roomy.aim
+    def over(up_m: float, gain_per_s: float = math.inf):
+        return choose_aim_point(
+            OWN_V,
+            [[200.0, 0.0, 15.0]],
+            [[0.0, 0.0, 0.0]],
+            20.0,
+            [True],
+            LIM,
+            allow_vertical=True,
+            vertical_room_m=(up_m, 40.0),
+            altitude_guard_gain_per_s=gain_per_s,
+        )
+
+    climb = over(40.0).aim
     assert climb.basis.plane is Plane.VERTICAL and climb.own_velocity_after_m_s[2] < 0
-    needed = -climb.own_velocity_after_m_s[2] * climb.t_reach_s
-    tight = choose_aim_point(
-        OWN_V,
-        rel,
-        still,
-        20.0,
-        [True],
-        LIM,
-        allow_vertical=True,
-        vertical_room_m=(needed - 0.5, 40.0),
-    )
+    vz = -climb.own_velocity_after_m_s[2]
+    needed = vz * climb.t_reach_s
+    tight = over(needed - 0.5)
     assert tight.aim.basis.plane is Plane.HORIZONTAL
     refused = [c for c in tight.candidates if c.plane is Plane.VERTICAL and c.side == -1]
     assert refused and not refused[0].valid and "altitude band" in refused[0].reason
     # The guard slows a climb near the band's edge: the room needed grows by vz / gain.
-    vz = -climb.own_velocity_after_m_s[2]
-    guarded = choose_aim_point(
-        OWN_V,
-        rel,
-        still,
-        20.0,
-        [True],
-        LIM,
-        allow_vertical=True,
-        vertical_room_m=(needed + 0.5 * vz / 0.5, 40.0),
-        altitude_guard_gain_per_s=0.5,
-    )
-    assert guarded.aim.basis.plane is Plane.HORIZONTAL
+    assert over(needed + 0.5 * vz / 0.5, gain_per_s=0.5).aim.basis.plane is Plane.HORIZONTAL
 
 
 def test_a_tangent_the_kept_relative_speed_cannot_fly_is_flown_at_the_speed_limit():

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from companion.core.avoider import (
-    AvoiderConfig,
     AvoiderState,
     Event,
     State,
@@ -21,17 +20,9 @@ from companion.core.avoider import (
 from companion.core.scene import Ownship, Scene, TrackSource, VehicleStatus
 from companion.evaluation.campaign import controller_for, load_campaign
 from companion.evaluation.encounters import draw_encounter
-from guidance.limits import VehicleLimits
 from guidance.sim import simulate_batch
+from tests.test_avoider import CFG
 
-LIM = VehicleLimits(
-    max_load_factor_g=0.5,
-    max_speed_m_s=12,
-    max_climb_rate_m_s=3,
-    max_descent_rate_m_s=2,
-    max_tangential_accel_m_s2=3,
-)
-CFG = AvoiderConfig(limits=LIM, alert_confirm_s=0.0)
 QUIET = AvoiderState(quiet_since_s=0.0)
 
 
