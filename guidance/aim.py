@@ -147,6 +147,21 @@ class AimChoice:
     reason: str
 
 
+def _aim_radius(radius_m: float, margin_m: float, basis: PlaneBasis, p: NDArray) -> float:
+    """The radius whose tangent is flown: the protected radius plus the margin, or, for a track
+    already inside that circle (but outside the protected one), halfway from the protected
+    radius to the track's range in the plane, m: a tangent still exists and still clears."""
+    full = radius_m + margin_m
+    rng = (
+        float(np.linalg.norm(basis.to_plane(p)))
+        if basis.plane is Plane.HORIZONTAL
+        else float(np.linalg.norm(p))
+    )
+    if radius_m < rng <= full:
+        return radius_m + 0.5 * (rng - radius_m)
+    return full
+
+
 def _plane_cone(basis: PlaneBasis, p: NDArray, v: NDArray, radius: float):
     """In-plane cone of one track: projected geometry and the circle to clear (or None)."""
     p2, v2 = basis.to_plane(p), basis.to_plane(v)
@@ -220,7 +235,7 @@ def choose_aim_point(
             basis = (
                 HORIZONTAL_BASIS if plane is Plane.HORIZONTAL else vertical_basis(rel_v[k], p[k])
             )
-            aim_r = radius[k] + margin_m
+            aim_r = _aim_radius(float(radius[k]), margin_m, basis, p[k])
             cone, _, v2, rho = _plane_cone(basis, p[k], rel_v[k], aim_r)
             if cone is None:
                 for s in sides:

@@ -146,3 +146,18 @@ def test_an_escape_among_many_tracks_is_the_one_every_track_would_choose(seed):
     away = -np.array([p[0, 0], p[0, 1], 0.0]) / math.hypot(p[0, 0], p[0, 1])
     want = cand[int(np.argmax(np.round(worst, 2) + 1e-4 * (cand @ away) / speed))]
     np.testing.assert_allclose(got, want, atol=1e-12)
+
+
+def test_a_track_inside_the_margin_but_outside_the_protected_circle_still_has_a_tangent():
+    # 18 m off (radius 15, margin 10): the tangent of 25 m does not exist; one of the circle
+    # halfway to the track's range (16.5 m) does, and its closest approach clears that circle.
+    rel = np.array([[18.0, 1.0, 0.0]])
+    obs_v = np.array([[-2.0, 0.0, 0.0]])
+    choice = choose_aim_point(OWN_V, rel, obs_v, [15.0], [True], LIM, margin_m=10.0)
+    assert choice.aim is not None, choice.reason
+    new_rel_v = choice.aim.own_velocity_after_m_s - obs_v[0]
+    # The closest approach on the new course: the distance of rel from the line along new_rel_v.
+    along = new_rel_v / np.linalg.norm(new_rel_v)
+    miss = np.linalg.norm(rel[0] - (rel[0] @ along) * along)
+    assert 15.0 < miss < 18.0
+    assert miss == pytest.approx(15.0 + 0.5 * (math.hypot(18.0, 1.0) - 15.0))
