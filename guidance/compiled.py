@@ -44,11 +44,13 @@ KERNELS = (
     cone.threat_rows,
     cone._closest_states,
     cone.threatened_rows,
+    cone.alert_extra_rows,
     cone._closest_apart,
     engagement.law_state_1,
     engagement._law_state_rows,
     synthesis._fly_candidates,
     track_filter._horizontal_sigma_rows,
+    track_filter.gauge_rows,
 )
 """Every compiled function called from Python (the scalar ones are compiled into these)."""
 
@@ -149,11 +151,14 @@ def warm_up() -> WarmUp:
     one = np.zeros(1, dtype=np.int64)
     own = np.zeros((1, 3))
     cone.threatened_rows(
-        rel, obs_v, one, one + 1, own, own_v[None, :], radius, radius, radius, False
+        rel, obs_v, one, one + 1, own, own_v[None, :], radius, radius, radius, radius, False
     )
+    cone.alert_extra_rows(radius, radius, 5.0)
     cone.closest_apart(rel, obs_v, np.zeros(3), own_v, 30.0)
     noisy = track_filter.TrackFilterSettings(position_sigma_m=5.0, velocity_sigma_m_s=1.0)
     held = track_filter.TrackFilter(noisy, 0.0, rel[0], obs_v[0])
+    # An exact track's manoeuvre gauge (the service's world reads one per report).
+    track_filter.TrackFilter(track_filter.TrackFilterSettings(), 0.0, rel[0], obs_v[0])
     track_filter.position_sigma_m([held], np.ones(1), noisy)
     hits, misses = _counts()
     return WarmUp(

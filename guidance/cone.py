@@ -140,6 +140,25 @@ def threat_rows(
 
 
 @njit(cache=True)
+def alert_extra_rows(
+    t_s: NDArray[np.float64], acceleration_m_s2: NDArray[np.float64], cap_m: float
+) -> NDArray[np.float64]:
+    """Each track's alert margin (m, K): how far it may stray by its closest approach, in
+    ``t_s`` (s, K), at its measured acceleration (m/s^2, K), half a t^2, at most ``cap_m``;
+    the whole ``cap_m`` for an acceleration of inf (a track whose uncertainty covers it)."""
+    k = t_s.shape[0]
+    out = np.empty(k)
+    for i in range(k):
+        a = acceleration_m_s2[i]
+        if a == np.inf:
+            out[i] = cap_m
+        else:
+            t = max(t_s[i], 0.0)
+            out[i] = min(cap_m, 0.5 * a * t * t)
+    return out
+
+
+@njit(cache=True)
 def threatened_rows(
     pos: NDArray[np.float64],
     vel: NDArray[np.float64],
@@ -148,27 +167,28 @@ def threatened_rows(
     own_pos: NDArray[np.float64],
     own_vel: NDArray[np.float64],
     radius_m: NDArray[np.float64],
+    acceleration_m_s2: NDArray[np.float64],
     extra_m: NDArray[np.float64],
     horizon_s: NDArray[np.float64],
     strictly_closing: bool,
 ) -> NDArray[np.bool_]:
     """For each of E ownships (``own_pos``, ``own_vel``: NED m, m/s, (E, 3)), whether any of
-    its tracks (rows ``first[e]:stop[e]`` of ``pos``, ``vel``, ``radius_m``) is a threat as
-    :func:`threat_rows` finds one on the closest approach of the current velocities: inside
-    ``radius_m + extra_m[e]`` within ``horizon_s[e]`` with the range closing (or constant,
-    unless ``strictly_closing``)."""
+    its tracks (rows ``first[e]:stop[e]`` of ``pos``, ``vel``, ``radius_m``,
+    ``acceleration_m_s2``) is a threat as :func:`threat_rows` finds one on the closest approach
+    of the current velocities: inside ``radius_m`` plus its :func:`alert_extra_rows` margin (at
+    most ``extra_m[e]``) within ``horizon_s[e]`` with the range closing (or constant, unless
+    ``strictly_closing``)."""
     # The watching ticks of many ownships in one call; each is the very computation a single
     # scene makes (its approach, no horizon, then threat_rows), so the answers agree bit for bit.
     e_count = own_pos.shape[0]
     out = np.zeros(e_count, dtype=np.bool_)
-    extra = np.empty(1)
     for e in range(e_count):
         a, b = first[e], stop[e]
         if b <= a:
             continue
         # _closest_states' own expression, on this ownship's rows.
         t, d, pv = _closest_rows(pos[a:b] - own_pos[e], own_vel[e] - vel[a:b], np.inf)
-        extra[0] = extra_m[e]
+        extra = alert_extra_rows(t, acceleration_m_s2[a:b], extra_m[e])
         hits = threat_rows(t, d, pv, radius_m[a:b], extra, horizon_s[e], strictly_closing)
         out[e] = hits.shape[0] > 0
     return out

@@ -17,7 +17,10 @@ known better than its last report says: the errors of one transmitter are correl
 to report (a GNSS error drifts over tens of seconds), so averaging reports does not beat them.
 
 Both sigmas 0 (``exact``) and no accuracy stated: no filtering. A report is taken as the truth
-and the track is dead-reckoned from it at its velocity, with no uncertainty.
+and the track is dead-reckoned from it at its velocity, with no uncertainty. Such a track's
+manoeuvre is measured instead (its *gauge*): the horizontal acceleration between reports at
+least ``MANOEUVRE_BASELINE_S`` apart, which the alert volume grows with
+(``companion.core.threats.alert_extra_m``).
 
 Frames: NED metres and m/s; times in seconds of the receiver's clock.
 """
@@ -95,7 +98,16 @@ class TrackFilter:
     report that states it (Remote ID, UTM) is taken at its word, and from then on the track is
     filtered. ``floor_m`` is the last report's horizontal standard deviation."""
 
-    __slots__ = ("exact", "floor_m", "position_m", "settings", "t_s", "variance", "velocity_m_s")
+    __slots__ = (
+        "exact",
+        "floor_m",
+        "gauge",
+        "position_m",
+        "settings",
+        "t_s",
+        "variance",
+        "velocity_m_s",
+    )
 
     def __init__(
         self,
@@ -112,8 +124,17 @@ class TrackFilter:
         self.variance = np.zeros((3, 3))
         self.exact = settings.exact and accuracy is None
         self.floor_m = 0.0
+        self.gauge = new_gauges(1)
         if not self.exact:
             self._start(velocity_m_s is None, accuracy)
+        else:
+            gauge_rows(self.gauge, ONE_ROW, t_s, self.velocity_m_s[None])
+
+    @property
+    def acceleration_m_s2(self) -> float:
+        """The horizontal acceleration last measured on an exact track, m/s^2 (0: flying
+        straight or not yet measured); inf for a filtered one, whose uncertainty covers it."""
+        return float(self.gauge[0, 3]) if self.exact else math.inf
 
     def _start(self, no_velocity: bool, accuracy: ReportAccuracy | None) -> None:
         """The covariance of a first report (or the first to state its accuracy)."""
@@ -159,6 +180,7 @@ class TrackFilter:
             self.velocity_m_s = reported_velocity(self, t_s, position_m, velocity_m_s)
             self.position_m = np.array(position_m, dtype=float)
             self.t_s = t_s
+            gauge_rows(self.gauge, ONE_ROW, t_s, self.velocity_m_s[None])
             return True
         self._predict(t_s - self.t_s)
         self.t_s = t_s
@@ -216,6 +238,51 @@ def reported_velocity(
     if dt > TWO_POSITIONS_MIN_S:
         return (np.asarray(position_m, dtype=float) - held.position_m) / dt
     return held.velocity_m_s
+
+
+MANOEUVRE_BASELINE_S = 1.0
+"""The shortest interval a track's acceleration is measured over, s: over it, a velocity
+reported to 1 cm/s (ADSB_VEHICLE) reads as at most 0.014 m/s^2 of acceleration."""
+STRAIGHT_BELOW_M_S2 = 0.05
+"""A measured horizontal acceleration below this is a track flying straight, m/s^2: above the
+quantization over the baseline, below a turn of 1 deg/s at 3 m/s."""
+MANOEUVRE_MEMORY_S = 10.0
+"""How long a measured manoeuvre is remembered, s: a track that has just turned may turn again,
+so the largest acceleration measured within this is the one the alert margin grows with."""
+ONE_ROW = np.zeros(1, dtype=np.int64)
+"""The row index of a single gauge."""
+
+
+def new_gauges(k: int) -> NDArray[np.float64]:
+    """K manoeuvre gauges, none yet read: rows of (reference time s, reference north and east
+    velocity m/s, the acceleration held m/s^2, when it was measured s)."""
+    g = np.zeros((k, 5))
+    g[:, 0] = np.nan
+    return g
+
+
+@njit(cache=True)
+def gauge_rows(
+    gauge: NDArray[np.float64], rows: NDArray[np.int64], t_s: float, velocity_m_s: NDArray
+) -> None:
+    """Read the velocities ``velocity_m_s`` ((M, 3) NED m/s, at time ``t_s`` s) into the
+    gauges ``rows`` (M) of ``gauge`` (``new_gauges``), in place: once the velocity is
+    ``MANOEUVRE_BASELINE_S`` or more from its reference, the horizontal acceleration between
+    them is measured (0 below ``STRAIGHT_BELOW_M_S2``) and the velocity is the new reference.
+    The gauge holds the largest acceleration measured within ``MANOEUVRE_MEMORY_S``. A first
+    reading, or one dated before the reference (a clock gone back), starts afresh."""
+    for j in range(rows.shape[0]):
+        g = gauge[rows[j]]
+        vn, ve = velocity_m_s[j, 0], velocity_m_s[j, 1]
+        dt = t_s - g[0]
+        if not dt >= 0.0:  # first reading (NaN reference) or the clock went back
+            g[0], g[1], g[2], g[3], g[4] = t_s, vn, ve, 0.0, t_s
+        elif dt >= MANOEUVRE_BASELINE_S:
+            a = math.sqrt((vn - g[1]) ** 2 + (ve - g[2]) ** 2) / dt
+            a = a if a >= STRAIGHT_BELOW_M_S2 else 0.0
+            g[0], g[1], g[2] = t_s, vn, ve
+            if a >= g[3] or t_s - g[4] > MANOEUVRE_MEMORY_S:
+                g[3], g[4] = a, t_s
 
 
 def predicted_variance(

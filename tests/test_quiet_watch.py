@@ -12,6 +12,7 @@ from companion.core.avoider import (
     AvoiderState,
     Event,
     State,
+    _accelerations,
     _step_rules,
     quiet,
     step,
@@ -55,6 +56,10 @@ def random_scene(rng: np.random.Generator, t: float = 10.0) -> Scene:
     vel = np.where(rng.random((k, 1)) < 0.5, aim, rng.uniform(-12, 12, (k, 3)))
     if k and rng.random() < 0.2:
         vel[0] = own_v  # constant range
+    # Half the scenes measure their tracks' manoeuvres: straight, turning, or not measured.
+    accel = None
+    if rng.random() < 0.5:
+        accel = rng.choice([0.0, 0.05, 0.3, 2.0, np.inf], k)
     return Scene(
         t_s=t,
         ownship=Ownship(t - rng.uniform(0, 0.2), own_p, own_v),
@@ -63,6 +68,7 @@ def random_scene(rng: np.random.Generator, t: float = 10.0) -> Scene:
         position_m=pos,
         velocity_m_s=vel,
         radius_m=rng.uniform(5, 30, k),
+        acceleration_m_s2=accel,
         sources=(TrackSource.ADSB,) * k,
         numbers=tuple(range(1, k + 1)),
     )
@@ -99,6 +105,7 @@ def test_many_watching_ticks_in_one_call_are_each_one_alone():
         np.concatenate([s.position_m for s in scenes]),
         np.concatenate([s.velocity_m_s for s in scenes]),
         np.concatenate([s.radius_m for s in scenes]),
+        np.concatenate([_accelerations(s) for s in scenes]),
         first,
         first + counts,
         ["MISSION"] * len(scenes),

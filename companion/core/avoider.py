@@ -85,6 +85,7 @@ from companion.core.scene import Scene, TrackSource, VehicleStatus
 from companion.core.settings import AvoiderConfig, Logic
 from companion.core.threats import (
     Threat,
+    alert_extra_m,
     conflicts,
     find_threats,
     most_urgent,
@@ -413,9 +414,9 @@ class _Tick:
         self.threats: list[Threat] = []
         if scene.ownship is not None and scene.count:
             # Hysteresis: a track already a threat is released only outside the release radius.
-            extra: float | NDArray[np.float64] = cfg.alert_radius_extra_m
+            extra = alert_extra_m(scene, cfg.alert_radius_extra_m)
             if st.threat_ids:
-                extra = np.full(scene.count, cfg.alert_radius_extra_m)
+                extra = np.array(np.broadcast_to(extra, (scene.count,)))
                 rows = [scene.index(i) for i in st.threat_ids]
                 extra[[r for r in rows if r is not None]] = cfg.release_radius_extra_m
             self.threats = find_threats(scene, extra, cfg.alert_horizon_s)
@@ -809,6 +810,7 @@ def step(scene: Scene, st: AvoiderState, cfg: AvoiderConfig) -> tuple[Decision, 
             scene.position_m,
             scene.velocity_m_s,
             scene.radius_m,
+            _accelerations(scene),
             (0,),
             (scene.count,),
             (scene.vehicle.mode,),
@@ -816,6 +818,13 @@ def step(scene: Scene, st: AvoiderState, cfg: AvoiderConfig) -> tuple[Decision, 
         if decided is not None:
             return decided, st
     return _step_rules(scene, st, cfg)
+
+
+def _accelerations(scene: Scene) -> NDArray[np.float64]:
+    """The scene's measured accelerations for the watch: inf (the whole margin) when none."""
+    if scene.acceleration_m_s2 is None:
+        return np.full(scene.count, np.inf)
+    return scene.acceleration_m_s2
 
 
 def _step_rules(
@@ -861,6 +870,7 @@ def watch(
     position_m: ArrayLike,
     velocity_m_s: ArrayLike,
     radius_m: ArrayLike,
+    acceleration_m_s2: ArrayLike,
     first: Sequence[int],
     stop: Sequence[int],
     vehicle_modes: Sequence[str],
@@ -870,8 +880,9 @@ def watch(
 
     Avoider e is in ``states[e]`` with ``configs[e]``, its ownship at ``own_position_m[e]``
     flying ``own_velocity_m_s[e]`` (NED m, m/s, (E, 3)), its tracks rows ``first[e]:stop[e]`` of
-    ``position_m``, ``velocity_m_s`` (NED m, m/s) and ``radius_m`` (combined protected radius,
-    m), its vehicle in ``vehicle_modes[e]``. For each one whose state is :func:`quiet` and whose
+    ``position_m``, ``velocity_m_s`` (NED m, m/s), ``radius_m`` (combined protected radius,
+    m) and ``acceleration_m_s2`` (``Scene.acceleration_m_s2``, inf for none measured), its
+    vehicle in ``vehicle_modes[e]``. For each one whose state is :func:`quiet` and whose
     tracks hold no threat: the decision :func:`step` makes (the state stays as it is); else
     None, and ``step`` decides.
     """
@@ -883,6 +894,7 @@ def watch(
         position_m,
         velocity_m_s,
         radius_m,
+        acceleration_m_s2,
         first,
         stop,
         extra,

@@ -121,6 +121,11 @@ class Scene:
     uncertainty_m: NDArray[np.float64] | None = None
     """(K,) how far each track may be from where it is given, m: what its radius was widened
     by (``guidance.track_filter``). None: the tracks are exact."""
+    acceleration_m_s2: NDArray[np.float64] | None = None
+    """(K,) each track's horizontal acceleration as last measured, m/s^2 (0: flying straight;
+    inf: not measured, its uncertainty stands for it): its alert margin grows with it
+    (``companion.core.threats.alert_extra_m``). None: nothing measured, every track has the
+    whole alert margin."""
     sources: tuple[TrackSource, ...] = ()
     numbers: tuple[int, ...] = ()
     origin: tuple[float, float, float] | None = None

@@ -1,8 +1,12 @@
 """Which tracks threaten the ownship: closest approach against the alert volume, over a Scene.
 
 A threat is a track whose closest approach on a straight course falls inside its alert radius
-(protected radius plus part of the margin) within the alert horizon while the range is still
-closing: a track already opening is past its closest approach, however near.
+within the alert horizon while the range is still closing: a track already opening is past its
+closest approach, however near. The alert radius is the protected radius plus the track's alert
+margin (:func:`alert_extra_m`): as much as the track may stray from its straight line by then,
+at most half the separation margin. A track known exactly and flying straight has none, so it
+alerts only on a predicted loss of separation; one that manoeuvres, or whose reports are
+uncertain, has the whole half margin.
 """
 
 from __future__ import annotations
@@ -13,7 +17,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from companion.core.scene import Scene
-from guidance.cone import ClosestApproach, closest_of_states, threat_rows, threatened_rows
+from guidance.cone import (
+    ClosestApproach,
+    alert_extra_rows,
+    closest_of_states,
+    threat_rows,
+    threatened_rows,
+)
 
 
 @dataclass(frozen=True)
@@ -35,6 +45,15 @@ def _approach(
     return closest_of_states(
         scene.position_m, scene.velocity_m_s, scene.own.position_m, np.asarray(own_velocity_m_s)
     )
+
+
+def alert_extra_m(scene: Scene, cap_m: float) -> float | NDArray[np.float64]:
+    """Each track's alert margin, m (scalar or (K,)): for a track whose manoeuvre is measured
+    (``Scene.acceleration_m_s2``), half its acceleration times the square of the time to its
+    closest approach on the current velocity, at most ``cap_m``; otherwise ``cap_m``."""
+    if scene.acceleration_m_s2 is None or scene.count == 0 or scene.ownship is None:
+        return cap_m
+    return alert_extra_rows(scene.closest.time_s, scene.acceleration_m_s2, float(cap_m))
 
 
 def find_threats(
@@ -69,15 +88,18 @@ def threatened(
     position_m: ArrayLike,
     velocity_m_s: ArrayLike,
     radius_m: ArrayLike,
+    acceleration_m_s2: ArrayLike,
     first: ArrayLike,
     stop: ArrayLike,
     extra_m: ArrayLike,
     horizon_s: ArrayLike,
 ) -> NDArray[np.bool_]:
     """For E ownships at once (NED m and m/s, (E, 3)), whether :func:`find_threats` on the
-    current velocity would find any threat among each one's tracks: rows ``first[e]:stop[e]``
-    of ``position_m``, ``velocity_m_s`` (NED, (R, 3)) and ``radius_m`` (m, (R,)), alert radius
-    ``radius_m + extra_m[e]`` (m), horizon ``horizon_s[e]`` (s). One compiled call."""
+    current velocity, with the margins :func:`alert_extra_m` gives, would find any threat among
+    each one's tracks: rows ``first[e]:stop[e]`` of ``position_m``, ``velocity_m_s`` (NED,
+    (R, 3)), ``radius_m`` (m, (R,)) and ``acceleration_m_s2`` (m/s^2, (R,); inf: the whole
+    margin), margin at most ``extra_m[e]`` (m), horizon ``horizon_s[e]`` (s). One compiled
+    call."""
     f64 = np.float64
     return threatened_rows(
         np.ascontiguousarray(position_m, dtype=f64).reshape(-1, 3),
@@ -87,6 +109,7 @@ def threatened(
         np.ascontiguousarray(own_position_m, dtype=f64).reshape(-1, 3),
         np.ascontiguousarray(own_velocity_m_s, dtype=f64).reshape(-1, 3),
         np.ascontiguousarray(radius_m, dtype=f64),
+        np.ascontiguousarray(acceleration_m_s2, dtype=f64),
         np.ascontiguousarray(extra_m, dtype=f64),
         np.ascontiguousarray(horizon_s, dtype=f64),
         False,

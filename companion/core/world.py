@@ -26,6 +26,7 @@ import math
 from collections import OrderedDict, deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from itertools import chain, repeat
 
 import numpy as np
 from numpy.typing import NDArray
@@ -431,6 +432,15 @@ class World:
                 None
                 if all(e.estimate.exact for e in entries)
                 else np.concatenate([widening, np.zeros(len(obstacles))])
+            ),
+            # An obstacle is a range sensor's reading, not a report: the whole alert margin.
+            acceleration_m_s2=np.fromiter(
+                chain(
+                    (e.estimate.acceleration_m_s2 for e in entries),
+                    repeat(math.inf, len(obstacles)),
+                ),
+                float,
+                k + len(obstacles),
             ),
             sources=tuple(e.source for e in entries) + (TrackSource.OBSTACLE,) * len(obstacles),
             numbers=tuple(e.number for e in entries) + tuple(o.number for o in obstacles),

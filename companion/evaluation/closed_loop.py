@@ -16,7 +16,7 @@ from companion.schema import mapping
 from guidance.limits import shape_command
 from guidance.scenario import Scenario
 from guidance.sim import ControlOutput, SimResult, simulate
-from guidance.track_filter import widening_m
+from guidance.track_filter import gauge_rows, new_gauges, widening_m
 
 MISSION_MODE = "MISSION"
 COMPANION_MODE = "OFFBOARD"
@@ -51,6 +51,20 @@ class SimAutopilot:
         self._radius = np.array([sc.ownship.radius_m + b.radius_m for b in sc.intruders])
         self._sources = (TrackSource.SIMULATED,) * len(self._ids)
         self._numbers = tuple(range(1, len(self._ids) + 1))
+        self._all_rows = np.arange(len(self._ids), dtype=np.int64)
+        # Each intruder's manoeuvre as the receiver measures it from the velocities it is
+        # given (guidance.track_filter.gauge_rows, as the service's world does per track).
+        self.gauge = new_gauges(len(self._ids))
+
+    def observe(
+        self, t_s: float, obs_vel: NDArray[np.float64], rows: NDArray[np.int64] | None = None
+    ) -> NDArray[np.float64]:
+        """Read this step's intruder velocities (NED m/s; ``rows``: which intruders, None all)
+        into the manoeuvre gauges; their measured accelerations, m/s^2. Reading the same step
+        twice changes nothing."""
+        idx = self._all_rows if rows is None else np.asarray(rows, dtype=np.int64)
+        gauge_rows(self.gauge, idx, t_s, obs_vel)
+        return self.gauge[idx, 3]
 
     def __call__(
         self, t_s, own_pos, own_vel, obs_pos, obs_vel, rows=None, sigma_m=None
@@ -66,10 +80,13 @@ class SimAutopilot:
             sources = (TrackSource.SIMULATED,) * len(ids)
             numbers = tuple(numbers[i] for i in rows)
         uncertainty = None
+        acceleration = self.observe(t_s, obs_vel, None if rows is None else np.asarray(rows))
         if sigma_m is not None and not cfg.tracks.exact:
-            # Widened by each track's uncertainty, as the service's world widens it.
+            # Widened by each track's uncertainty, as the service's world widens it; that
+            # uncertainty stands for the manoeuvre too (the whole alert margin).
             uncertainty = widening_m(sigma_m, cfg.tracks)
             radius = radius + uncertainty
+            acceleration = np.full(len(ids), np.inf)
         # The simulator replaces (never mutates) its arrays between steps: no copies needed.
         scene = Scene(
             t_s=t_s,
@@ -87,6 +104,7 @@ class SimAutopilot:
             velocity_m_s=obs_vel,
             radius_m=radius,
             uncertainty_m=uncertainty,
+            acceleration_m_s2=acceleration,
             sources=sources,
             numbers=numbers,
         )
@@ -170,6 +188,13 @@ class Watching:
             sl = self.spans[e]
             self.radius_m[sl] = ctl._radius
             self.first[e], self.stop[e] = sl.start, sl.stop
+        # Every controller's gauges as rows of one array (each keeps a view of its own rows),
+        # so that the batch reads all of a step's velocities in one call.
+        self.gauge = new_gauges(size)
+        for e, ctl in self.controllers.items():
+            sl = self.spans[e]
+            self.gauge[sl] = ctl.gauge
+            ctl.gauge = self.gauge[sl]
 
     def __call__(
         self,
@@ -187,6 +212,12 @@ class Watching:
         quiet_ones = [j for j, c in enumerate(ctls) if quiet(c.state)]
         if quiet_ones:
             rows = np.array([encounters[j] for j in quiet_ones], dtype=np.int64)
+            # This step's velocities into the quiet ones' gauges (a controller that steps
+            # reads its own; reading a step twice changes nothing).
+            tracks = np.concatenate(
+                [np.arange(self.first[e], self.stop[e], dtype=np.int64) for e in rows]
+            )
+            gauge_rows(self.gauge, tracks, t_s, obs_vel[tracks])
             # The simulator's ownship state is always this step's: fresh by construction.
             found = watch(
                 t_s,
@@ -197,6 +228,7 @@ class Watching:
                 obs_pos,
                 obs_vel,
                 self.radius_m,
+                self.gauge[:, 3],
                 self.first[rows],
                 self.stop[rows],
                 [ctls[j].mode for j in quiet_ones],

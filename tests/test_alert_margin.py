@@ -1,0 +1,157 @@
+"""The alert margin (companion.core.threats.alert_extra_m): a track known exactly and flying
+straight alerts only on a predicted loss of separation; one that manoeuvres, or whose reports
+are uncertain, has the whole half margin. Its manoeuvre is measured from the velocities it is
+reported with (guidance.track_filter.gauge_rows), the same way in the world and the simulator."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from companion.core.avoider import AvoiderState, Event, State, step
+from companion.core.scene import Ownship, Scene, TrackSource, VehicleStatus
+from companion.core.settings import AvoiderConfig
+from companion.core.threats import alert_extra_m, find_threats
+from companion.evaluation.campaign import controller_for, load_campaign
+from companion.evaluation.encounters import draw_encounter
+from guidance.limits import VehicleLimits
+from guidance.track_filter import (
+    MANOEUVRE_BASELINE_S,
+    MANOEUVRE_MEMORY_S,
+    STRAIGHT_BELOW_M_S2,
+    TrackFilter,
+    TrackFilterSettings,
+    gauge_rows,
+    new_gauges,
+)
+from tests.test_obstacles import fix, world
+from tests.test_track_filter import NOISY, _report
+
+CFG = AvoiderConfig(
+    limits=VehicleLimits(max_load_factor_g=0.5, max_speed_m_s=15.0),
+    separation_margin_m=10.0,
+    alert_horizon_s=30.0,
+    alert_confirm_s=0.0,
+)
+RADIUS_M = 15.0
+
+
+def _gauge(velocities, step_s=0.1):
+    """One gauge read with ``velocities`` (north, east) every ``step_s``; its acceleration."""
+    g = new_gauges(1)
+    rows = np.zeros(1, dtype=np.int64)
+    for i, (vn, ve) in enumerate(velocities):
+        gauge_rows(g, rows, i * step_s, np.array([[vn, ve, 0.0]]))
+    return float(g[0, 3])
+
+
+def test_the_gauge_reads_a_turn_and_not_a_straight_line():
+    assert _gauge([(10.0, 0.0)] * 40) == 0.0
+    # 10 m/s turning at 10 deg/s: 1.75 m/s^2 of lateral acceleration.
+    rate = math.radians(10.0)
+    turn = [(10 * math.cos(rate * 0.1 * i), 10 * math.sin(rate * 0.1 * i)) for i in range(40)]
+    assert _gauge(turn) == pytest.approx(10.0 * rate, rel=0.02)
+    # A velocity reported to 1 cm/s, jittering by one count, is a straight line.
+    jitter = [(10.0 + 0.01 * (i % 2), 0.0) for i in range(40)]
+    assert _gauge(jitter) == 0.0
+    assert 0.02 / MANOEUVRE_BASELINE_S < STRAIGHT_BELOW_M_S2
+    # Speeding up at 1 m/s^2.
+    assert _gauge([(5.0 + 0.1 * i, 0.0) for i in range(40)]) == pytest.approx(1.0)
+
+
+def test_the_gauge_remembers_a_manoeuvre_for_a_while():
+    turn = [(10.0, 0.0)] * 5 + [(10.0 - 1.0 * 0.1 * i, 0.0) for i in range(20)]
+    held = _gauge(turn + [(8.0, 0.0)] * 50)  # slowing at 1 m/s^2, then 5 s straight
+    assert held == pytest.approx(1.0, rel=0.05)
+    steps = int((MANOEUVRE_MEMORY_S + 2.0) / 0.1)
+    assert _gauge(turn + [(8.0, 0.0)] * steps) == 0.0
+
+
+def test_the_gauge_starts_afresh_when_the_clock_goes_back():
+    g = new_gauges(1)
+    rows = np.zeros(1, dtype=np.int64)
+    gauge_rows(g, rows, 10.0, np.array([[0.0, 0.0, 0.0]]))
+    gauge_rows(g, rows, 11.0, np.array([[2.0, 0.0, 0.0]]))
+    assert g[0, 3] == pytest.approx(2.0)
+    gauge_rows(g, rows, 3.0, np.array([[2.0, 0.0, 0.0]]))  # a restarted transmitter
+    assert g[0, 3] == 0.0 and g[0, 0] == 3.0
+
+
+def _scene(acceleration, miss_m, north_m=250.0):
+    """A track closing head-on at 20 m/s, passing ``miss_m`` east of the ownship."""
+    return Scene(
+        t_s=0.0,
+        ownship=Ownship(0.0, np.zeros(3), np.array([10.0, 0.0, 0.0])),
+        vehicle=VehicleStatus(mode="MISSION", setpoint_gap_s=0.05),
+        ids=("A",),
+        position_m=np.array([[north_m, miss_m, 0.0]]),
+        velocity_m_s=np.array([[-10.0, 0.0, 0.0]]),
+        radius_m=np.array([RADIUS_M]),
+        acceleration_m_s2=None if acceleration is None else np.array([acceleration]),
+        sources=(TrackSource.ADSB,),
+        numbers=(1,),
+    )
+
+
+def test_a_straight_exact_track_alerts_only_on_a_predicted_loss():
+    cap = CFG.alert_radius_extra_m
+    assert alert_extra_m(_scene(0.0, 18.0), cap).tolist() == [0.0]
+    assert not find_threats(_scene(0.0, 18.0), alert_extra_m(_scene(0.0, 18.0), cap), 30.0)
+    assert find_threats(_scene(0.0, 14.0), 0.0, 30.0)
+    # Manoeuvring, or not measured, or uncertain: the whole half margin.
+    for a in (2.0, math.inf, None):
+        sc = _scene(a, 18.0)
+        assert np.all(np.asarray(alert_extra_m(sc, cap)) == cap)
+        assert find_threats(sc, alert_extra_m(sc, cap), 30.0)
+    # A gentle manoeuvre: as far as it could stray by the closest approach (12.5 s away).
+    sc = _scene(0.05, 18.0)
+    assert alert_extra_m(sc, cap)[0] == pytest.approx(min(cap, 0.5 * 0.05 * 12.5**2))
+
+
+@pytest.mark.parametrize(("acceleration", "alerts"), [(0.0, False), (1.0, True), (None, True)])
+def test_the_avoider_takes_the_vehicle_as_the_margin_says(acceleration, alerts):
+    d, st = step(_scene(acceleration, 18.0), AvoiderState(), CFG)
+    assert (st.state is not State.CLEAR) is alerts
+    assert (d.event is not Event.NO_THREAT) is alerts
+
+
+def test_the_world_measures_an_exact_tracks_manoeuvre_and_not_a_filtered_ones():
+    w = world(ownship_radius_m=5.0, intruder_radius_m=10.0)
+    w.update(fix(0.0), 0.0)
+    rate = math.radians(10.0)
+    for i in range(31):
+        t = 0.1 * i
+        v = (-10 * math.cos(rate * t), -10 * math.sin(rate * t), 0.0)
+        w.update(_report(500.0 - 10.0 * t, vel=v), t)
+    sc = w.scene(3.0)
+    assert sc.acceleration_m_s2 is not None
+    assert sc.acceleration_m_s2[0] == pytest.approx(10 * rate, rel=0.05)
+    noisy = world(ownship_radius_m=5.0, intruder_radius_m=10.0, tracks=NOISY)
+    noisy.update(fix(0.0), 0.0)
+    noisy.update(_report(500.0, vel=(-10.0, 0.0, 0.0)), 0.0)
+    assert noisy.scene(0.0).acceleration_m_s2.tolist() == [math.inf]
+    straight = TrackFilter(TrackFilterSettings(), 0.0, np.zeros(3), np.array([5.0, 0.0, 0.0]))
+    for i in range(1, 30):
+        straight.update(0.1 * i, np.array([0.5 * i, 0.0, 0.0]), np.array([5.0, 0.0, 0.0]))
+    assert straight.acceleration_m_s2 == 0.0
+
+
+def test_the_simulator_measures_it_the_same_way():
+    campaign = load_campaign("small-uas-manoeuvring")
+    enc = next(
+        e
+        for e in (draw_encounter(campaign.model, 1, i) for i in range(50))
+        if any(b.manoeuvres for b in e.scenario.intruders)
+    )
+    ctl = controller_for("angleshift", enc, campaign)
+    ref = new_gauges(len(enc.scenario.intruders))
+    rows = np.arange(len(enc.scenario.intruders), dtype=np.int64)
+    rng = np.random.default_rng(2)
+    for i in range(30):
+        vel = rng.normal(0.0, 3.0, (len(rows), 3))
+        got = ctl.observe(0.1 * i, vel)
+        gauge_rows(ref, rows, 0.1 * i, vel)
+        assert got.tolist() == ref[:, 3].tolist()
+    assert ctl.observe(2.9, vel).tolist() == ref[:, 3].tolist()  # a step read twice
