@@ -13,10 +13,11 @@ import pytest
 from companion.core.avoider import AvoiderState, Event, State, step
 from companion.core.scene import Ownship, Scene, TrackSource, VehicleStatus
 from companion.core.settings import AvoiderConfig
-from companion.core.threats import alert_extra_m, find_threats
-from companion.evaluation.campaign import controller_for, load_campaign
+from companion.core.threats import alert_extra_m, alert_threats, find_threats
+from companion.evaluation.campaign import controller_for, load_campaign, pilots_for
 from companion.evaluation.encounters import draw_encounter
 from guidance.limits import VehicleLimits
+from guidance.sim import simulate_batch
 from guidance.track_filter import (
     MANOEUVRE_BASELINE_S,
     MANOEUVRE_MEMORY_S,
@@ -155,3 +156,25 @@ def test_the_simulator_measures_it_the_same_way():
         gauge_rows(ref, rows, 0.1 * i, vel)
         assert got.tolist() == ref[:, 3].tolist()
     assert ctl.observe(2.9, vel).tolist() == ref[:, 3].tolist()  # a step read twice
+
+
+def test_the_course_flown_is_checked_with_the_same_margin():
+    # A straight exact track passing 18 m off on the course asked for is no threat there; one
+    # that manoeuvres is.
+    course = np.array([10.0, 0.0, 0.0])
+    assert not alert_threats(_scene(0.0, 18.0), CFG.alert_radius_extra_m, 30.0, course)
+    assert alert_threats(_scene(2.0, 18.0), CFG.alert_radius_extra_m, 30.0, course)
+
+
+def test_a_second_straight_track_outside_the_protected_radius_sets_off_no_replans():
+    # small-uas encounter 894: avoiding intruder3, the course passes intruder2 between its
+    # protected radius and its radius plus half the margin. Checked with the whole half margin
+    # while the alert gave it none, it asked for a re-plan every second, each one planning
+    # the same turn, until the vehicle escaped and turned around (180 degrees).
+    campaign = load_campaign("small-uas")
+    enc = draw_encounter(campaign.model, 1, 894)
+    ctl = controller_for("angleshift", enc, campaign)
+    res = simulate_batch([enc.scenario], [ctl], [pilots_for(enc, campaign)])[0]
+    assert not [d for d in ctl.decisions if d.event is Event.REPLAN]
+    clearance = res.separation_m - res.scenario.protected_radius_m[None, :]
+    assert clearance.min() > 0.0

@@ -86,6 +86,7 @@ from companion.core.settings import AvoiderConfig, Logic
 from companion.core.threats import (
     Threat,
     alert_extra_m,
+    alert_threats,
     conflicts,
     find_threats,
     most_urgent,
@@ -579,9 +580,10 @@ def _replan(k: _Tick) -> _Fired | None:
                 return _Fired(Event.REPLAN, why, k.best, plan=kept)
             why = f"{plan.track_id} {strayed:.1f} m off its planned path: re-planning"
     if why is None:
-        # A track the plan did not clear: the same test the aim choice passed (alert radius,
-        # alert horizon), so that a re-plan is not asked for again and again.
-        on_course = find_threats(
+        # A track the plan did not clear: the alert's own test on the course flown (its alert
+        # radius, at most the one the aim choice checked, and its horizon), so that a re-plan
+        # is asked for only for a track that would be a threat there.
+        on_course = alert_threats(
             scene, cfg.alert_radius_extra_m, cfg.alert_horizon_s, plan.aim.own_velocity_after_m_s
         )
         new = [t for t in on_course if t.id != plan.track_id]

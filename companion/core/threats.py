@@ -47,13 +47,28 @@ def _approach(
     )
 
 
-def alert_extra_m(scene: Scene, cap_m: float) -> float | NDArray[np.float64]:
+def alert_extra_m(
+    scene: Scene, cap_m: float, own_velocity_m_s: ArrayLike | None = None
+) -> float | NDArray[np.float64]:
     """Each track's alert margin, m (scalar or (K,)): for a track whose manoeuvre is measured
     (``Scene.acceleration_m_s2``), half its acceleration times the square of the time to its
-    closest approach on the current velocity, at most ``cap_m``; otherwise ``cap_m``."""
+    closest approach on ``own_velocity_m_s`` (default: the current velocity), at most
+    ``cap_m``; otherwise ``cap_m``."""
     if scene.acceleration_m_s2 is None or scene.count == 0 or scene.ownship is None:
         return cap_m
-    return alert_extra_rows(scene.closest.time_s, scene.acceleration_m_s2, float(cap_m))
+    ca, _ = _approach(scene, own_velocity_m_s)
+    return alert_extra_rows(ca.time_s, scene.acceleration_m_s2, float(cap_m))
+
+
+def alert_threats(
+    scene: Scene, cap_m: float, horizon_s: float, own_velocity_m_s: ArrayLike | None = None
+) -> list[Threat]:
+    """The threats on ``own_velocity_m_s`` (default: the current velocity) inside each
+    track's alert radius: its protected radius plus :func:`alert_extra_m` (at most ``cap_m``,
+    m), within ``horizon_s`` (s)."""
+    return find_threats(
+        scene, alert_extra_m(scene, cap_m, own_velocity_m_s), horizon_s, own_velocity_m_s
+    )
 
 
 def find_threats(
