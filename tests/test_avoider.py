@@ -64,9 +64,10 @@ HEAD_ON = Track("X", np.array([300.0, 1.0, 0.0]), np.array([-8.0, 0.0, 0.0]), 10
 STALLING = Violation(Limit.AIRSPEED_LOW, 12.5, 15.0, 0.1)
 """What the airframe guard says of a fixed-wing slowing below its floor."""
 FAR = Track("F", np.array([3000.0, 3000.0, 0.0]), np.array([0.0, 0.0, 0.0]), 10.0)
-REVERSED = replace(HEAD_ON, velocity_m_s=np.array([4.0, 3.0, 0.0]))
-"""HEAD_ON turned back toward the ownship's way: flying the plan on against it would take the
-ownship past its speed limit, so it is planned for again."""
+STOPPED = replace(HEAD_ON, position_m=np.array([150.0, 1.0, 0.0]), velocity_m_s=np.zeros(3))
+"""HEAD_ON stopped dead 150 m ahead, still on the course flown (so that course cannot simply be
+held): flying the plan on against it (its velocity change added to the tangent's) would take
+the ownship past its speed limit, so it is planned for again."""
 
 
 def scene(t, tracks=(HEAD_ON,), own_t=None, own_v=(8.0, 0.0, 0.0), **vehicle):
@@ -208,7 +209,7 @@ def _rows():
             CFG,
         ),
         (State.AVOIDING, Event.NO_BETTER_PLAN): lambda mp: then_no_plan(
-            mp, (avoiding(), ours(1.5, (REVERSED,)), CFG)
+            mp, (avoiding(), ours(1.5, (STOPPED,)), CFG)
         ),
         (State.AVOIDING, Event.CLEAR_TO_RESUME): lambda mp: (avoiding(), ours(0.3, ()), CFG),
         (State.AVOIDING, Event.THREAT_CONFIRMED): lambda mp: (avoiding(), ours(0.3), CFG),
@@ -588,7 +589,7 @@ def test_an_internal_error_suspends_and_planning_resumes_after_the_delay():
 def test_no_better_plan_is_not_asked_for_again_every_tick(monkeypatch):
     start = avoiding()
     no_plan(monkeypatch)
-    turned = (REVERSED,)
+    turned = (STOPPED,)
     d, s = step(ours(1.5, turned), start, CFG)
     assert d.event is Event.NO_BETTER_PLAN
     d, s = step(ours(1.6, turned), s, CFG)

@@ -9,11 +9,12 @@ from dataclasses import replace
 import numpy as np
 
 from companion.core.avoider import Action, AvoiderConfig, AvoiderState, Event, State, step
+from companion.core.planning import avoidance_command
 from companion.core.scene import Ownship, Scene, Track, VehicleStatus
 from guidance.limits import VehicleLimits
 from guidance.track_filter import TrackFilterSettings
 from tests.test_avoider import CFG as EXACT_CFG
-from tests.test_avoider import HEAD_ON, REVERSED, avoiding, ours
+from tests.test_avoider import HEAD_ON, STOPPED, avoiding, ours
 
 LIM = VehicleLimits(max_load_factor_g=0.5, max_speed_m_s=12, max_tangential_accel_m_s2=3)
 TRACKS = TrackFilterSettings(position_sigma_m=4.0, velocity_sigma_m_s=0.2)
@@ -97,16 +98,42 @@ def test_exact_tracks_are_followed_as_before():
 
 def test_a_manoeuvre_that_leaves_the_plan_clear_keeps_it_and_one_that_does_not_plans_again():
     start = avoiding(EXACT_CFG)
-    # Turning 3 m/s sideways (an intruder avoiding too): flown on, relative to its new velocity.
-    turned = replace(HEAD_ON, velocity_m_s=np.array([-8.0, 3.0, 0.0]))
+    # Speeding up and edging sideways, still in conflict with the course flown now: the plan
+    # is flown on, relative to its new velocity.
+    turned = replace(HEAD_ON, velocity_m_s=np.array([-11.0, 1.2, 0.0]))
     d, _ = step(ours(1.5, (turned,)), start, EXACT_CFG)
     assert d.action is Action.REPLAN and "kept" in d.reason
+    assert d.plan.hold_m_s is None
     assert d.plan.aim.angle_shift_rad == start.plan.aim.angle_shift_rad  # the same aim point
-    np.testing.assert_allclose(d.plan.track_velocity_m_s, [-8.0, 3.0, 0.0])
+    np.testing.assert_allclose(d.plan.track_velocity_m_s, [-11.0, 1.2, 0.0])
     np.testing.assert_allclose(
         d.plan.aim.own_velocity_after_m_s,
-        start.plan.aim.own_velocity_after_m_s + np.array([0, 3, 0]),
+        start.plan.aim.own_velocity_after_m_s + np.array([-3.0, 1.2, 0]),
     )
-    # Turning back the ownship's way: the plan flown on would break the speed limit.
-    d, _ = step(ours(1.5, (REVERSED,)), start, EXACT_CFG)
+    # Stopped dead ahead: the plan flown on would break the speed limit.
+    d, _ = step(ours(1.5, (STOPPED,)), start, EXACT_CFG)
     assert d.action is Action.REPLAN and "kept" not in d.reason
+
+
+def test_an_intruder_turning_away_leaves_the_course_held_until_it_turns_back():
+    start = avoiding(EXACT_CFG)
+    # Turning 3 m/s sideways (an intruder avoiding too): the course flown now clears it by
+    # the whole margin, so that course is held, and the intruder's turns are not followed.
+    away = replace(HEAD_ON, velocity_m_s=np.array([-8.0, 3.0, 0.0]))
+    d, held = step(ours(1.5, (away,)), start, EXACT_CFG)
+    assert d.action is Action.REPLAN and "holding the course" in d.reason
+    course = held.plan.hold_m_s
+    assert course is not None
+    np.testing.assert_allclose(course, start.intended_m_s)
+    cmd = avoidance_command(ours(1.6, (away,)), held.plan, None, EXACT_CFG)
+    assert cmd.phase == "tangent"
+    np.testing.assert_allclose(cmd.intended_m_s, course)  # flown as it is, not eq 13
+    # The course back is clear of it too: handed back, no chase of its turns.
+    d, _ = step(ours(1.6, (away,)), held, EXACT_CFG)
+    assert d.state is State.RECOVERING, d.reason
+    # It turns back into the course held: planned again.
+    back = replace(
+        HEAD_ON, position_m=np.array([150.0, 20.0, 0.0]), velocity_m_s=np.array([-8.0, -1.0, 0.0])
+    )
+    d, _ = step(ours(3.0, (back,)), held, EXACT_CFG)
+    assert d.action is Action.REPLAN and "into the course held" in d.reason, d.reason

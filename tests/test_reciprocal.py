@@ -108,3 +108,16 @@ def test_mirrored_encounters_seen_through_noise_follow_one_convention():
             for pilot in (a, b):
                 if pilot.plans():
                     assert pilot.plans()[0].plan.heading_shift_rad > 0.0, (offset_m, seed)
+
+
+def test_an_intruder_that_turns_away_is_not_followed_round():
+    # small-uas-equipped encounter 24: every intruder avoids too. Flying eq 13 on, the
+    # ownship's command (v_rel + v_obs) took up each of the intruder's turns and the two turned
+    # after each other until the ownship had turned round (180 degrees). Once the intruder's
+    # turn leaves the course flown clear, that course is held instead.
+    campaign = load_campaign("small-uas-equipped")
+    cols = run_chunk(campaign, 1, range(24, 25), logics=("angleshift",))
+    ours = cols["logics"]["angleshift"]
+    assert ours["min_clearance_m"][0] >= 0.0
+    assert np.degrees(ours["heading_shift_rad"][0]) < 30.0
+    assert ours["turn_reversals"][0] <= 2

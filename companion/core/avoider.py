@@ -73,6 +73,7 @@ from companion.core.planning import (
     Plan,
     avoidance_command,
     held_on_tangent,
+    held_through_manoeuvre,
     kept_through_manoeuvre,
     off_plan_m,
     plan_avoidance,
@@ -559,6 +560,16 @@ def _replan(k: _Tick) -> _Fired | None:
     if why is None and row is not None:
         change = scene.velocity_m_s[row] - plan.track_velocity_m_s
         if float(np.sqrt(change @ change)) > cfg.replan_velocity_tolerance_m_s:
+            held = held_through_manoeuvre(scene, plan, row, _flown(k), cfg)
+            if held is not None:
+                why = f"{plan.track_id} manoeuvred clear of the course flown: holding the course"
+                return _Fired(Event.REPLAN, why, k.best, plan=held)
+            if plan.hold_m_s is not None:
+                why = f"{plan.track_id} manoeuvred into the course held: re-planning"
+                fresh, how = plan_avoidance(scene, k.threat_ids, cfg)
+                if fresh is None:
+                    return _Fired(Event.NO_BETTER_PLAN, f"{why}; no better aim point: holding")
+                return _Fired(Event.REPLAN, f"{why}; {how}", k.best, plan=fresh)
             kept = kept_through_manoeuvre(scene, plan, row, change, cfg)
             if kept is not None:
                 why = f"{plan.track_id} manoeuvred; the plan still clears it: kept, re-anchored"
@@ -583,10 +594,11 @@ def _replan(k: _Tick) -> _Fired | None:
         # A track the plan did not clear: the alert's own test on the course flown (its alert
         # radius, at most the one the aim choice checked, and its horizon), so that a re-plan
         # is asked for only for a track that would be a threat there.
-        on_course = alert_threats(
-            scene, cfg.alert_radius_extra_m, cfg.alert_horizon_s, plan.aim.own_velocity_after_m_s
-        )
-        new = [t for t in on_course if t.id != plan.track_id]
+        holding = plan.hold_m_s is not None
+        course = plan.hold_m_s if plan.hold_m_s is not None else plan.aim.own_velocity_after_m_s
+        on_course = alert_threats(scene, cfg.alert_radius_extra_m, cfg.alert_horizon_s, course)
+        # A course held is checked against the binding track too (the law no longer is).
+        new = [t for t in on_course if holding or t.id != plan.track_id]
         if new:
             why = f"new threat {new[0].id}: re-planning"
         elif (

@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 
 from companion.core.scene import Scene
 from companion.core.settings import AvoiderConfig, Logic
-from companion.core.threats import find_threats
+from companion.core.threats import conflicts, find_threats
 from guidance.aim import (
     HORIZONTAL_BASIS,
     AimChoice,
@@ -67,6 +67,10 @@ class Plan:
     start_height_m: float | None = None
     """The vehicle's height above home when planned, m (the altitude band's centre)."""
     reached_s: float | None = None
+    hold_m_s: NDArray[np.float64] | None = None
+    """The course held (NED m/s) once the binding track turned away from it
+    (``held_through_manoeuvre``): flown as it is, no longer eq 13 against the track. None:
+    the law is flown."""
     escape: bool = False
     provisional: bool = False
     """Flown for want of a feasible turn (an escape, or the turn predicted closest to clear):
@@ -429,6 +433,31 @@ def still_clears(
     return not (ca.distance_m[0] < scene.radius_m[row] + extra_m and closing[0] > 0.0)
 
 
+def held_through_manoeuvre(
+    scene: Scene, plan: Plan, row: int, flown_m_s: NDArray[np.float64], cfg: AvoiderConfig
+) -> Plan | None:
+    """The plan turned into holding the course flown now (``flown_m_s``, NED m/s), if the
+    binding track ``row``'s manoeuvre left that course clear of it: exact tracks only, within
+    the limits, and no track in conflict with it (protected radius plus the whole separation
+    margin, the hand-back's test, within the alert horizon). An intruder that avoids too turns
+    away; eq 13 adds each of its turns to the ownship's command (``v_rel + v_obs``), and the two
+    would turn after each other. None: the law flies on (``kept_through_manoeuvre``)."""
+    if plan.escape or scene.uncertainty_m is not None:
+        return None
+    course = np.asarray(flown_m_s, dtype=float)
+    if not bool(velocity_within_limits(course, cfg.limits)):
+        return None
+    if conflicts(scene, course, cfg.separation_margin_m, cfg.alert_horizon_s):
+        return None
+    return replace(
+        plan,
+        hold_m_s=course.copy(),
+        reached_s=plan.reached_s if plan.reached_s is not None else scene.t_s,
+        track_velocity_m_s=scene.velocity_m_s[row].copy(),
+        anchored_s=scene.t_s,
+    )
+
+
 def kept_through_manoeuvre(
     scene: Scene, plan: Plan, row: int, change_m_s: NDArray[np.float64], cfg: AvoiderConfig
 ) -> Plan | None:
@@ -477,6 +506,9 @@ def avoidance_command(
         # Re-chosen every tick: this close, the geometry changes faster than a re-plan.
         raw = plan.aim.own_velocity_after_m_s if row is None else escape_command(scene, row, cfg)
         phase = "escape"
+    elif plan.hold_m_s is not None:
+        raw = plan.hold_m_s  # the binding track turned away: its turns are not followed
+        phase = "tangent"
     elif row is None:
         # The binding track is gone (timed out): keep the last command.
         raw = last_command_m_s if last_command_m_s is not None else own.velocity_m_s
