@@ -437,12 +437,12 @@ def held_through_manoeuvre(
     scene: Scene, plan: Plan, row: int, flown_m_s: NDArray[np.float64], cfg: AvoiderConfig
 ) -> Plan | None:
     """The plan turned into holding the course flown now (``flown_m_s``, NED m/s), if the
-    binding track ``row``'s manoeuvre left that course clear of it: exact tracks only, within
-    the limits, and no track in conflict with it (protected radius plus the whole separation
+    binding track ``row``'s manoeuvre left that course clear of it: within the limits, and no
+    track in conflict with it (protected radius plus the whole separation
     margin, the hand-back's test, within the alert horizon). An intruder that avoids too turns
     away; eq 13 adds each of its turns to the ownship's command (``v_rel + v_obs``), and the two
     would turn after each other. None: the law flies on (``kept_through_manoeuvre``)."""
-    if plan.escape or scene.uncertainty_m is not None:
+    if plan.escape:
         return None
     course = np.asarray(flown_m_s, dtype=float)
     if not bool(velocity_within_limits(course, cfg.limits)):
