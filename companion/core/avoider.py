@@ -418,7 +418,8 @@ class _Tick:
             # Hysteresis: a track already a threat is released only outside the release radius.
             extra = alert_extra_m(scene, cfg.alert_radius_extra_m)
             if st.threat_ids:
-                extra = np.array(np.broadcast_to(extra, (scene.count,)))
+                if isinstance(extra, float):
+                    extra = np.full(scene.count, extra)  # (a per-track margin is a new array)
                 rows = [scene.index(i) for i in st.threat_ids]
                 extra[[r for r in rows if r is not None]] = cfg.release_radius_extra_m
             self.threats = find_threats(scene, extra, cfg.alert_horizon_s)
