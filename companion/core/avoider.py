@@ -567,15 +567,12 @@ def _replan(k: _Tick) -> _Fired | None:
                 return _Fired(Event.REPLAN, why, k.best, plan=held)
             if plan.hold_m_s is not None:
                 why = f"{plan.track_id} manoeuvred into the course held: re-planning"
-                fresh, how = plan_avoidance(scene, k.threat_ids, cfg)
-                if fresh is None:
-                    return _Fired(Event.NO_BETTER_PLAN, f"{why}; no better aim point: holding")
-                return _Fired(Event.REPLAN, f"{why}; {how}", k.best, plan=fresh)
-            kept = kept_through_manoeuvre(scene, plan, row, change, cfg)
-            if kept is not None:
-                why = f"{plan.track_id} manoeuvred; the plan still clears it: kept, re-anchored"
-                return _Fired(Event.REPLAN, why, k.best, plan=kept)
-            why = f"{plan.track_id} manoeuvred: re-planning"
+            else:
+                kept = kept_through_manoeuvre(scene, plan, row, change, cfg)
+                if kept is not None:
+                    why = f"{plan.track_id} manoeuvred; the plan still clears it: kept, re-anchored"
+                    return _Fired(Event.REPLAN, why, k.best, plan=kept)
+                why = f"{plan.track_id} manoeuvred: re-planning"
         elif (strayed := off_plan_m(scene, plan, row)) > 0.0 and not still_clears(
             scene, row, _flown(k), cfg.alert_horizon_s, cfg.alert_radius_extra_m
         ):

@@ -80,13 +80,14 @@ class SimAutopilot:
             sources = (TrackSource.SIMULATED,) * len(ids)
             numbers = tuple(numbers[i] for i in rows)
         uncertainty = None
-        acceleration = self.observe(t_s, obs_vel, None if rows is None else np.asarray(rows))
         if sigma_m is not None and not cfg.tracks.exact:
             # Widened by each track's uncertainty, as the service's world widens it; that
-            # uncertainty stands for the manoeuvre too (the whole alert margin).
+            # uncertainty stands for the manoeuvre too (the whole alert margin: no gauge read).
             uncertainty = widening_m(sigma_m, cfg.tracks)
             radius = radius + uncertainty
             acceleration = np.full(len(ids), np.inf)
+        else:
+            acceleration = self.observe(t_s, obs_vel, rows)
         # The simulator replaces (never mutates) its arrays between steps: no copies needed.
         scene = Scene(
             t_s=t_s,
@@ -191,6 +192,7 @@ class Watching:
         # Every controller's gauges as rows of one array (each keeps a view of its own rows),
         # so that the batch reads all of a step's velocities in one call.
         self.gauge = new_gauges(size)
+        self._rows = np.arange(size, dtype=np.int64)
         for e, ctl in self.controllers.items():
             sl = self.spans[e]
             self.gauge[sl] = ctl.gauge
@@ -212,12 +214,10 @@ class Watching:
         quiet_ones = [j for j, c in enumerate(ctls) if quiet(c.state)]
         if quiet_ones:
             rows = np.array([encounters[j] for j in quiet_ones], dtype=np.int64)
-            # This step's velocities into the quiet ones' gauges (a controller that steps
-            # reads its own; reading a step twice changes nothing).
-            tracks = np.concatenate(
-                [np.arange(self.first[e], self.stop[e], dtype=np.int64) for e in rows]
-            )
-            gauge_rows(self.gauge, tracks, t_s, obs_vel[tracks])
+            # This step's velocities into every gauge of the batch at once (a controller that
+            # steps reads its own again: reading a step twice changes nothing; one whose
+            # encounter is over is never asked again).
+            gauge_rows(self.gauge, self._rows, t_s, obs_vel)
             # The simulator's ownship state is always this step's: fresh by construction.
             found = watch(
                 t_s,
