@@ -41,6 +41,7 @@ KERNELS = (
     vehicle_model.track_velocity_rows,
     vehicle_model.shape_command_1,
     cone._closest_rows,
+    cone._cone_rows,
     cone.threat_rows,
     cone._closest_states,
     cone.threatened_rows,

@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
-from guidance.frames import norm_last, plane_angle, unit_vector, wrap_pi
+from guidance.frames import norm_last, wrap_pi
 
 COINCIDENT_RANGE_M = 1e-6
 """Below this range the line of sight has no direction."""
@@ -282,6 +282,83 @@ class CollisionCone:
         return wrap_pi(self.tangent_rad - self.rel_angle_rad[:, None])
 
 
+@njit(cache=True)
+def _cone_rows(
+    p: NDArray[np.float64], v: NDArray[np.float64], radius: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]:
+    # collision_cone on (K, 2) rows in one pass. Per row, ``out`` holds range, range rate, los,
+    # half-angle, relative speed, relative angle, tangent length, the two tangent angles, the
+    # two tangent points and the closest approach's time and distance; ``geometry`` the case;
+    # ``in_cone`` 1.0 or 0.0.
+    k = p.shape[0]
+    out = np.empty((k, 15))
+    out[:, 13], out[:, 14], _ = _closest_rows(p, v, np.inf)
+    geometry = np.empty(k, dtype=np.int64)
+    in_cone = np.empty(k)
+    two_pi = 2.0 * math.pi
+    for i in range(k):
+        px, py, vx, vy, r = p[i, 0], p[i, 1], v[i, 0], v[i, 1], radius[i]
+        rng = math.hypot(px, py)
+        speed = math.hypot(vx, vy)
+        coincident = rng < COINCIDENT_RANGE_M
+        still = speed < ZERO_SPEED_M_S
+        inside = rng <= r and not coincident
+        rel_angle = math.atan2(vy, vx)
+        los = math.atan2(py, px)
+        # Coincident: no line of sight. Take it along the relative velocity, so that "escape
+        # along the line of sight" (away from the intruder) means reversing the relative
+        # velocity.
+        if coincident:
+            los = 0.0 if still else rel_angle
+        # Zero relative speed: no direction of motion. Report it along the line of sight so
+        # that the angle shifts measure from there, and flag the case.
+        if still:
+            rel_angle = los
+        # eq 4: r_dot = -v_rel cos(theta - psi)
+        range_rate = -speed if coincident else -(px * vx + py * vy) / rng
+        outside = not (inside or coincident)
+        if outside:
+            half = math.asin(min(max(r / rng, 0.0), 1.0))
+            length = math.sqrt(max(rng * rng - r * r, 0.0))
+        else:
+            # Inside (or on) the circle every closing direction is a collision; the limiting
+            # directions are perpendicular to the line of sight, where the range stops closing.
+            half = math.pi / 2.0
+            length = 0.0
+        t_minus = (los - half + math.pi) % two_pi - math.pi
+        t_plus = (los + half + math.pi) % two_pi - math.pi
+        off_axis = abs((rel_angle - los + math.pi) % two_pi - math.pi)
+        g = 0  # Geometry.CLEAR
+        if outside and not still:
+            if range_rate >= 0.0:
+                g = 1  # DIVERGING
+            elif off_axis < half:
+                g = 2  # IN_CONE
+        if outside and still:
+            g = 4  # ZERO_RELATIVE_SPEED
+        if inside:
+            g = 3  # INSIDE_PROTECTED
+        if coincident:
+            g = 5  # COINCIDENT
+        geometry[i] = g
+        eq1 = outside and not still and off_axis < half
+        in_cone[i] = 1.0 if (eq1 or inside or coincident) else 0.0
+        out[i, 0] = rng
+        out[i, 1] = range_rate
+        out[i, 2] = los
+        out[i, 3] = half
+        out[i, 4] = speed
+        out[i, 5] = rel_angle
+        out[i, 6] = length
+        out[i, 7] = t_minus
+        out[i, 8] = t_plus
+        out[i, 9] = math.cos(t_minus) * length
+        out[i, 10] = math.sin(t_minus) * length
+        out[i, 11] = math.cos(t_plus) * length
+        out[i, 12] = math.sin(t_plus) * length
+    return out, geometry, in_cone
+
+
 def collision_cone(
     rel_pos_m: ArrayLike, rel_vel_m_s: ArrayLike, radius_m: ArrayLike
 ) -> CollisionCone:
@@ -296,62 +373,25 @@ def collision_cone(
     The relative velocity angle ``psi`` is inside when ``los - gamma < psi < los + gamma``,
     which is the paper's ``theta_Ru - 2 gamma < psi_rel < theta_Ru`` with
     ``theta_Ru = los + gamma``. Tangent points lie at ``sqrt(r^2 - R^2)`` along each tangent.
+    The rows go through one compiled pass (``_cone_rows``).
     """
-    p = np.atleast_2d(np.asarray(rel_pos_m, dtype=float))
-    v = np.atleast_2d(np.asarray(rel_vel_m_s, dtype=float))
-    radius = np.broadcast_to(np.asarray(radius_m, dtype=float), p.shape[:1])
-    rng = np.hypot(p[:, 0], p[:, 1])
-    speed = np.hypot(v[:, 0], v[:, 1])
-
-    coincident = rng < COINCIDENT_RANGE_M
-    still = speed < ZERO_SPEED_M_S
-    inside = (rng <= radius) & ~coincident
-
-    rel_angle = plane_angle(v)
-    los = plane_angle(p)
-    # Coincident: no line of sight. Take it along the relative velocity, so that "escape along
-    # the line of sight" (away from the intruder) means reversing the relative velocity.
-    los = np.where(coincident, np.where(still, 0.0, rel_angle), los)
-    # Zero relative speed: no direction of motion. Report it along the line of sight so that
-    # the angle shifts below measure from there, and flag the case.
-    rel_angle = np.where(still, los, rel_angle)
-
-    safe_rng = np.where(coincident, 1.0, rng)
-    range_rate = np.where(
-        coincident, -speed, -np.einsum("ki,ki->k", p, v) / safe_rng
-    )  # eq 4: r_dot = -v_rel cos(theta - psi)
-
-    outside = ~(inside | coincident)
-    ratio = np.where(outside, radius / np.where(outside, rng, 1.0), 1.0)
-    # Inside (or on) the circle every closing direction is a collision; the limiting directions
-    # are perpendicular to the line of sight, where the range stops closing.
-    half = np.where(outside, np.arcsin(np.clip(ratio, 0.0, 1.0)), np.pi / 2.0)
-    tangent = np.stack([wrap_pi(los - half), wrap_pi(los + half)], axis=1)
-    length = np.where(outside, np.sqrt(np.maximum(rng**2 - radius**2, 0.0)), 0.0)
-    tangent_point = unit_vector(tangent) * length[:, None, None]
-
-    off_axis = np.abs(wrap_pi(rel_angle - los))
-    in_cone_eq1 = outside & ~still & (off_axis < half)
-    diverging = outside & ~still & (range_rate >= 0.0)
-
-    geometry = np.full(p.shape[0], int(Geometry.CLEAR), dtype=np.int64)
-    geometry[in_cone_eq1] = Geometry.IN_CONE
-    geometry[diverging] = Geometry.DIVERGING
-    geometry[outside & still] = Geometry.ZERO_RELATIVE_SPEED
-    geometry[inside] = Geometry.INSIDE_PROTECTED
-    geometry[coincident] = Geometry.COINCIDENT
-
+    p = np.ascontiguousarray(np.atleast_2d(np.asarray(rel_pos_m, dtype=float)))
+    v = np.ascontiguousarray(np.atleast_2d(np.asarray(rel_vel_m_s, dtype=float)))
+    radius = np.ascontiguousarray(
+        np.broadcast_to(np.asarray(radius_m, dtype=float), p.shape[:1]), dtype=float
+    )
+    out, geometry, in_cone = _cone_rows(p, v, radius)
     return CollisionCone(
-        range_m=rng,
-        range_rate_m_s=range_rate,
-        los_rad=los,
-        half_angle_rad=half,
-        rel_speed_m_s=speed,
-        rel_angle_rad=rel_angle,
+        range_m=out[:, 0],
+        range_rate_m_s=out[:, 1],
+        los_rad=out[:, 2],
+        half_angle_rad=out[:, 3],
+        rel_speed_m_s=out[:, 4],
+        rel_angle_rad=out[:, 5],
         geometry=geometry,
-        in_cone=in_cone_eq1 | inside | coincident,
-        tangent_rad=tangent,
-        tangent_length_m=length,
-        tangent_point_m=tangent_point,
-        closest=closest_approach(p, v),
+        in_cone=in_cone.astype(bool),
+        tangent_rad=out[:, 7:9],
+        tangent_length_m=out[:, 6],
+        tangent_point_m=out[:, 9:13].reshape(-1, 2, 2),
+        closest=ClosestApproach(time_s=out[:, 13], distance_m=out[:, 14]),
     )

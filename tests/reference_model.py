@@ -154,3 +154,43 @@ def predict(aim, b0, gains, b1s, own_pos, own_vel, obs_pos, obs_vel, radius, lim
                 clear = min(clear, math.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2) - radius[j])
         out.append((peak, clear, reached_at, ok))
     return out
+
+
+def collision_cone_row(p, v, radius):
+    """Eq 1 for one track in a plane: (geometry, in_cone, range, range rate, los, half-angle,
+    relative speed, relative angle, (tangent -, tangent +), tangent length), geometry as the
+    ``guidance.cone.Geometry`` value."""
+    wrap = lambda a: (a + math.pi) % (2.0 * math.pi) - math.pi  # noqa: E731
+    rng = math.hypot(p[0], p[1])
+    speed = math.hypot(v[0], v[1])
+    if rng < 1e-6:
+        los = 0.0 if speed < 1e-9 else math.atan2(v[1], v[0])
+        rel = los if speed < 1e-9 else math.atan2(v[1], v[0])
+        return (
+            5,
+            True,
+            rng,
+            -speed,
+            los,
+            math.pi / 2,
+            speed,
+            rel,
+            (wrap(los - math.pi / 2), wrap(los + math.pi / 2)),
+            0.0,
+        )
+    los = math.atan2(p[1], p[0])
+    rel = los if speed < 1e-9 else math.atan2(v[1], v[0])
+    rate = -(p[0] * v[0] + p[1] * v[1]) / rng
+    if rng <= radius:
+        half = math.pi / 2
+        return 3, True, rng, rate, los, half, speed, rel, (wrap(los - half), wrap(los + half)), 0.0
+    half = math.asin(radius / rng)
+    length = math.sqrt(rng**2 - radius**2)
+    tangents = (wrap(los - half), wrap(los + half))
+    if speed < 1e-9:
+        return 4, False, rng, rate, los, half, speed, rel, tangents, length
+    if rate >= 0.0:
+        return 1, False, rng, rate, los, half, speed, rel, tangents, length
+    if abs(wrap(rel - los)) < half:
+        return 2, True, rng, rate, los, half, speed, rel, tangents, length
+    return 0, False, rng, rate, los, half, speed, rel, tangents, length

@@ -5,6 +5,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from guidance.cone import Geometry, closest_approach, collision_cone
+from tests.reference_model import collision_cone_row as reference_cone
 
 R = 10.0
 
@@ -64,6 +65,37 @@ def test_vectorised_cone_matches_one_track_at_a_time():
         assert one.geometry[0] == all_at_once.geometry[i]
         np.testing.assert_allclose(one.tangent_rad[0], all_at_once.tangent_rad[i])
         np.testing.assert_allclose(one.closest.distance_m[0], all_at_once.closest.distance_m[i])
+
+
+def test_cone_matches_the_plain_reference_row_by_row():
+    # The compiled pass against tests/reference_model.py's plain eq 1, on random rows with the
+    # edge cases mixed in: coincident, inside, still, diverging.
+    rng = np.random.default_rng(11)
+    n = 3000
+    p = rng.uniform(-300, 300, (n, 2))
+    v = rng.uniform(-25, 25, (n, 2))
+    radius = rng.uniform(5, 60, n)
+    p[::50] = 0.0
+    v[::37] = 0.0
+    p[::41] *= 0.05
+    cone = collision_cone(p, v, radius)
+    for i in range(n):
+        g, inside, rng_m, rate, los, half, speed, rel, tangents, length = reference_cone(
+            p[i], v[i], radius[i]
+        )
+        assert cone.geometry[i] == g, i
+        assert bool(cone.in_cone[i]) == inside, i
+        got = (cone.range_m[i], cone.range_rate_m_s[i], cone.los_rad[i], cone.half_angle_rad[i])
+        np.testing.assert_allclose(got, (rng_m, rate, los, half), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(
+            (cone.rel_speed_m_s[i], cone.rel_angle_rad[i], cone.tangent_length_m[i]),
+            (speed, rel, length),
+            rtol=1e-12,
+            atol=1e-12,
+        )
+        np.testing.assert_allclose(cone.tangent_rad[i], tangents, rtol=1e-12, atol=1e-12)
+        points = np.array([[math.cos(t), math.sin(t)] for t in tangents]) * length
+        np.testing.assert_allclose(cone.tangent_point_m[i], points, rtol=1e-12, atol=1e-9)
 
 
 def test_closest_approach_in_3d():
