@@ -24,8 +24,8 @@ from enum import StrEnum
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from guidance.cone import Geometry, closest_of_states, collision_cone
-from guidance.frames import norm_last, unit_vector
+from guidance.cone import COINCIDENT_RANGE_M, Geometry, closest_of_states, collision_cone
+from guidance.frames import norm_last, unit_vector, wrap_pi
 from guidance.limits import VehicleLimits, velocity_within_limits
 
 TIE_TOLERANCE_RAD = 1e-6
@@ -147,19 +147,22 @@ class AimChoice:
     reason: str
 
 
-def _aim_radius(radius_m: float, margin_m: float, basis: PlaneBasis, p: NDArray) -> float:
+def _aim_radius(radius_m: float, margin_m: float, range_m: float) -> float:
     """The radius whose tangent is flown: the protected radius plus the margin, or, for a track
-    already inside that circle (but outside the protected one), halfway from the protected
-    radius to the track's range in the plane, m: a tangent still exists and still clears."""
+    already inside that circle (but outside the protected one) at in-plane range ``range_m``,
+    halfway from the protected radius to that range, m: a tangent still exists and still
+    clears."""
     full = radius_m + margin_m
-    rng = (
-        float(np.linalg.norm(basis.to_plane(p)))
-        if basis.plane is Plane.HORIZONTAL
-        else float(np.linalg.norm(p))
-    )
-    if radius_m < rng <= full:
-        return radius_m + 0.5 * (rng - radius_m)
+    if radius_m < range_m <= full:
+        return radius_m + 0.5 * (range_m - radius_m)
     return full
+
+
+def _plane_range(basis: PlaneBasis, p: NDArray) -> float:
+    """A track's range in the avoidance plane (horizontal) or in 3D (vertical plane), m."""
+    if basis.plane is Plane.HORIZONTAL:
+        return math.hypot(float(p[0]), float(p[1]))
+    return float(np.linalg.norm(p))
 
 
 def _plane_cone(basis: PlaneBasis, p: NDArray, v: NDArray, radius: float):
@@ -235,7 +238,7 @@ def choose_aim_point(
             basis = (
                 HORIZONTAL_BASIS if plane is Plane.HORIZONTAL else vertical_basis(rel_v[k], p[k])
             )
-            aim_r = _aim_radius(float(radius[k]), margin_m, basis, p[k])
+            aim_r = _aim_radius(float(radius[k]), margin_m, _plane_range(basis, p[k]))
             cone, _, v2, rho = _plane_cone(basis, p[k], rel_v[k], aim_r)
             if cone is None:
                 for s in sides:
@@ -341,6 +344,38 @@ def choose_aim_point(
         f"of {len(candidates)} candidates"
     )
     return AimChoice(best, tuple(candidates), why)
+
+
+def horizontal_edge_velocity(
+    own_vel_m_s: NDArray[np.float64],
+    rel_pos_m: NDArray[np.float64],
+    obs_vel_m_s: NDArray[np.float64],
+    radius_m: float,
+    margin_m: float,
+    side: int,
+    limits: VehicleLimits,
+) -> NDArray[np.float64] | None:
+    """:func:`choose_aim_point`'s horizontal candidate for one track (``rel_pos_m`` NED m,
+    ``obs_vel_m_s`` NED m/s, protected radius m) on one ``side``: the ownship velocity (NED m/s)
+    that puts the relative velocity on that tangent of the circle of radius plus ``margin_m``,
+    its speed kept (within the band); None where that candidate is invalid. For a caller that
+    re-chooses the edge every tick (greedy_vo) without the whole choice's bookkeeping."""
+    rel_v = own_vel_m_s - obs_vel_m_s
+    rng = math.hypot(float(rel_pos_m[0]), float(rel_pos_m[1]))
+    aim_r = _aim_radius(radius_m, margin_m, rng)
+    speed2 = math.hypot(float(rel_v[0]), float(rel_v[1]))
+    # No tangent inside the circle (or on the track), none without in-plane relative motion.
+    if rng < COINCIDENT_RANGE_M or rng <= aim_r or speed2 <= 1e-6:
+        return None
+    los = math.atan2(float(rel_pos_m[1]), float(rel_pos_m[0]))
+    theta0 = float(wrap_pi(los + side * math.asin(aim_r / rng)))
+    along = np.array([math.cos(theta0), math.sin(theta0), 0.0])
+    out_of_plane = np.array([0.0, 0.0, float(rel_v[2])])
+    rel_speed = _speed_on_tangent(along, out_of_plane + obs_vel_m_s, speed2, limits)
+    own_after = along * rel_speed + out_of_plane + obs_vel_m_s
+    if not bool(velocity_within_limits(own_after, limits)):
+        return None
+    return own_after
 
 
 ESCAPE_HEADINGS = 72

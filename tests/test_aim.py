@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from guidance.aim import Plane, choose_aim_point
+from guidance.aim import Plane, choose_aim_point, horizontal_edge_velocity
 from guidance.limits import VehicleLimits
 
 LIM = VehicleLimits(max_load_factor_g=1.0, max_speed_m_s=20.0)
@@ -161,3 +161,32 @@ def test_a_track_inside_the_margin_but_outside_the_protected_circle_still_has_a_
     miss = np.linalg.norm(rel[0] - (rel[0] @ along) * along)
     assert 15.0 < miss < 18.0
     assert miss == pytest.approx(15.0 + 0.5 * (math.hypot(18.0, 1.0) - 15.0))
+
+
+def test_the_horizontal_edge_is_the_choice_of_one_track_on_one_side():
+    # greedy_vo re-chooses its edge every tick through horizontal_edge_velocity: it must be the
+    # very candidate choose_aim_point gives for that track and side, or none where it has none
+    # (inside the circle, inside the margin's circle, outside the speed band, no motion).
+    rng = np.random.default_rng(5)
+    lim = VehicleLimits(max_load_factor_g=0.5, max_speed_m_s=15.0, min_speed_m_s=2.0)
+    nones = 0
+    for i in range(1500):
+        own = np.append(rng.uniform(-12, 12, 2), rng.uniform(-1, 1))
+        obs = np.append(rng.uniform(-15, 15, 2), rng.uniform(-1, 1))
+        rel = np.append(rng.uniform(-150, 150, 2), rng.uniform(-10, 10))
+        if i % 7 == 0:
+            rel[:2] *= 0.15  # inside or near the circles
+        if i % 11 == 0:
+            obs = own.copy()  # no relative motion
+        radius, side = float(rng.uniform(10, 30)), int(rng.choice([-1, 1]))
+        got = horizontal_edge_velocity(own, rel, obs, radius, 10.0, side, lim)
+        choice = choose_aim_point(
+            own, rel[None], obs[None], [radius], [True], lim, margin_m=10.0, sides=(side,)
+        )
+        if choice.aim is None:
+            assert got is None, i
+            nones += 1
+        else:
+            assert got is not None, i
+            np.testing.assert_allclose(got, choice.aim.own_velocity_after_m_s, atol=1e-9)
+    assert 50 < nones < 1000

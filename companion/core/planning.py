@@ -21,6 +21,7 @@ from guidance.aim import (
     Plane,
     choose_aim_point,
     escape_velocity,
+    horizontal_edge_velocity,
 )
 from guidance.cone import closest_of_states
 from guidance.engagement import law_state_one
@@ -564,6 +565,17 @@ def _cone_edge_velocity(
 ) -> NDArray:
     """Greedy velocity obstacle: the ownship velocity that puts the relative velocity on the
     binding track's cone edge (the plan's side) from where the ownship is now."""
+    if plan.aim.basis.plane is Plane.HORIZONTAL:
+        edge = horizontal_edge_velocity(
+            scene.own.velocity_m_s,
+            scene.rel_position_m[row],
+            scene.velocity_m_s[row],
+            float(scene.radius_m[row]),
+            cfg.separation_margin_m,
+            plan.aim.side,
+            cfg.limits,
+        )
+        return default if edge is None else edge
     choice = choose_aim_point(
         scene.own.velocity_m_s,
         scene.rel_position_m[row][None, :],
