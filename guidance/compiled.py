@@ -147,6 +147,7 @@ def warm_up() -> WarmUp:
     track_velocity(own_v[None, :], own_v[None, :], 0.05, lim, 0.3)
     shape_command(own_v, own_v, lim, 0.3)
     ca, closing = cone.closest_of_states(rel, obs_v, np.zeros(3), own_v)
+    cone.closest_approach(rel, obs_v)  # a newcomer's test (companion.core.pipeline)
     cone.threat_rows(ca.time_s, ca.distance_m, closing, radius, radius, 30.0, False)
     # The quiet watch (companion.core.threats.threatened) and the baselines' split approach.
     one = np.zeros(1, dtype=np.int64)
