@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -71,3 +73,23 @@ def test_when_no_turn_onto_a_tangent_fits_the_limits_the_plan_is_the_escape():
     plan, why = plan_avoidance(scene, ("X",), stiff)
     assert plan is not None and plan.escape and plan.provisional
     assert why.startswith("escaping X: no turn onto a tangent fits (infeasible:")
+
+
+def test_when_no_turn_fits_but_the_closest_approach_is_far_the_least_bad_turn_is_flown():
+    # 300 m head-on: the closest approach is 19 s away, beyond the escape's look-ahead. An
+    # escape there turned vehicles round; the least-bad turn is flown (shaped within the
+    # limits like every command) and planned again.
+    from companion.core.planning import ESCAPE_NEAR_FIELD_S, plan_avoidance
+    from companion.core.scene import Track
+    from guidance.limits import VehicleLimits
+
+    stiff = AvoiderConfig(limits=VehicleLimits(max_load_factor_g=0.02, max_speed_m_s=12.0))
+    own = Ownship(0.0, np.zeros(3), np.array([8.0, 0.0, 0.0]), height_m=30.0)
+    head_on = Track("X", np.array([300.0, 1.0, 0.0]), np.array([-8.0, 0.0, 0.0]), 10.0)
+    scene = Scene.of(0.0, own, VehicleStatus(), [head_on], ownship_radius_m=5.0)
+    assert scene.closest.time_s[0] > ESCAPE_NEAR_FIELD_S
+    plan, why = plan_avoidance(scene, ("X",), stiff)
+    assert plan is not None and not plan.escape and plan.provisional
+    assert plan.synthesis is not None and not plan.synthesis.flyable
+    assert "no turn fits yet: infeasible:" in why and why.endswith("planning again)")
+    assert abs(math.degrees(plan.heading_shift_rad)) < 15.0

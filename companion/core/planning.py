@@ -15,6 +15,7 @@ from companion.core.scene import Scene
 from companion.core.settings import AvoiderConfig, Logic
 from companion.core.threats import conflicts, find_threats
 from guidance.aim import (
+    ESCAPE_LOOK_S,
     HORIZONTAL_BASIS,
     AimChoice,
     AimPoint,
@@ -36,6 +37,10 @@ from guidance.law import (
 )
 from guidance.limits import limit_velocity, shape_command, velocity_within_limits
 from guidance.synthesis import Synthesis, synthesize
+
+ESCAPE_NEAR_FIELD_S = float(ESCAPE_LOOK_S.max())
+"""When no turn onto a tangent fits the limits, the vehicle escapes only from a closest
+approach this close in time (s): the look-ahead over which an escape heading is judged."""
 
 
 @dataclass(frozen=True)
@@ -229,15 +234,22 @@ def plan_avoidance(
             replace(cfg.synthesis, time_constant_s=cfg.velocity_time_constant_s),
         )
         params = synth.params
-        if not synth.flyable:
-            # No (N, b1) flies onto the tangent within the load-factor limit: the least bad
-            # would be shaped into something the law never meant. Escape instead (re-chosen
-            # every tick), as documented, and plan again soon.
-            row = aim.track_index
+        row = aim.track_index
+        if not synth.flyable and float(scene.closest.time_s[row]) <= ESCAPE_NEAR_FIELD_S:
+            # No (N, b1) flies onto the tangent within the load-factor limit, and the closest
+            # approach is in the near field: the least bad would be shaped into something the
+            # law never meant. Escape instead (re-chosen every tick) and plan again soon.
             why = f"escaping {scene.ids[row]}: no turn onto a tangent fits ({synth.reason})"
             return replace(escape_plan(scene, row, cfg), provisional=True), why[:300]
+        if not synth.flyable:
+            # Further out, an escape (the fastest heading that its near-field look-ahead
+            # scores best) turned vehicles round for what a moment later was a small turn:
+            # the least-bad turn is flown, shaped within the limits, and planned again.
+            fallback += f" (no turn fits yet: {synth.reason}; planning again)"
     plan = _new_plan(scene, aim, choice.reason, params, bounds, synth)
-    if synth is not None and not synth.feasible:
+    if synth is not None and not synth.flyable:
+        plan = replace(plan, provisional=True)
+    elif synth is not None and not synth.feasible:
         # Flyable, but predicted short of clearance from some track flying straight: the
         # turn with the most clearance is flown and planned again every re-plan interval.
         plan = replace(plan, provisional=True)
