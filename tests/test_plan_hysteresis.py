@@ -128,8 +128,12 @@ def test_an_intruder_turning_away_leaves_the_course_held_until_it_turns_back():
     cmd = avoidance_command(ours(1.6, (away,)), held.plan, None, EXACT_CFG)
     assert cmd.phase == "tangent"
     np.testing.assert_allclose(cmd.intended_m_s, course)  # flown as it is, not eq 13
-    # The course back is clear of it too: handed back, no chase of its turns.
+    # The course back is clear of it too: handed back once it has flown steady for
+    # clear_hysteresis_s (it is the track most likely to turn back), no chase of its turns.
     d, _ = step(ours(1.6, (away,)), held, EXACT_CFG)
+    assert d.state is State.AVOIDING, d.reason
+    steady = 1.5 + EXACT_CFG.clear_hysteresis_s
+    d, _ = step(ours(steady, (away,)), held, EXACT_CFG)
     assert d.state is State.RECOVERING, d.reason
     # It turns back into the course held: planned again.
     back = replace(

@@ -640,10 +640,13 @@ def _clear_to_resume(k: _Tick) -> _Fired | None:
         return None
     if st.state is State.AVOIDING:
         plan = st.plan
-        done = plan is None or plan.reached_s is not None or plan.escape
         # Early, only once the binding track has also flown steady that long: an intruder
         # still manoeuvring (avoiding too, say) may turn back into the course handed back to.
         steady = plan is None or scene.t_s - plan.anchored_s >= cfg.clear_hysteresis_s - 1e-9
+        # A held velocity (a course the binding track turned clear of, or a change of speed)
+        # is done the same way: the binding track is the one most likely to turn back.
+        held = plan is not None and plan.hold_m_s is not None
+        done = plan is None or plan.escape or (plan.reached_s is not None and (steady or not held))
         quiet = (
             cfg.early_hand_back
             and not k.threats
