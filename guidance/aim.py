@@ -43,6 +43,9 @@ RELEASE_MARGIN_FRACTION = 0.75
 
 DOWN = np.array([0.0, 0.0, 1.0])
 
+SPEED_CHANGE_MIN_SPEED_M_S = 0.5
+"""Below this ground speed the ownship has no heading to keep: no speed change is offered."""
+
 
 class Plane(StrEnum):
     HORIZONTAL = "horizontal"
@@ -119,6 +122,9 @@ class AimPoint:
     """Radius of the circle whose tangent is flown (protected radius plus margin)."""
     own_velocity_after_m_s: NDArray[np.float64]
     """Ownship velocity once converged on the tangent, NED m/s."""
+    speed_change: bool = False
+    """The tangent is reached by a change of speed on the course flown (the heading kept),
+    not by eq 13's turn: the ownship flies ``own_velocity_after_m_s`` at once."""
 
     @property
     def t_reach_s(self) -> float:
@@ -194,6 +200,7 @@ def choose_aim_point(
     tie_band_rad: float = 0.0,
     vertical_room_m: tuple[float, float] = (math.inf, math.inf),
     altitude_guard_gain_per_s: float = math.inf,
+    speed_change: bool = False,
 ) -> AimChoice:
     """Choose the aim point of minimum angle shift against K tracks.
 
@@ -227,7 +234,7 @@ def choose_aim_point(
     rel_v = own_v[None, :] - vo
 
     candidates: list[Candidate] = []
-    valid: list[tuple[float, int, int, int, AimPoint]] = []
+    valid: list[tuple[float, float, int, int, int, AimPoint]] = []
     # Tangents that only fail by entering another cone, with how far in: the least bad of
     # them is flown when the union of the cones leaves no edge at all.
     least_bad: list[tuple[float, int, AimPoint, str]] = []
@@ -263,12 +270,20 @@ def choose_aim_point(
                     )
                 continue
             out_of_plane = rel_v[k] - basis.from_plane(v2)
-            for s in sides:
-                theta0 = float(cone.tangent_rad[0, 0 if s < 0 else 1])
+            for s, theta0, rel_speed, shift, speed_kept in _variants(
+                cone,
+                basis,
+                sides,
+                own_v,
+                rel_v[k],
+                vo[k],
+                out_of_plane,
+                speed2,
+                limits,
+                speed_change and plane is Plane.HORIZONTAL,
+            ):
                 along = basis.from_plane(unit_vector(theta0))
-                rel_speed = _speed_on_tangent(along, out_of_plane + vo[k], speed2, limits)
                 new_rel = along * rel_speed + out_of_plane
-                shift = _angle_between(rel_v[k], new_rel)
                 own_after = new_rel + vo[k]
                 ok, why, depth = _check_candidate(
                     own_after, int(k), p, vo, alert_radius, horizon_s, limits
@@ -298,14 +313,18 @@ def choose_aim_point(
                         rel_vel_out_of_plane_m_s=out_of_plane,
                         aim_radius_m=rho,
                         own_velocity_after_m_s=own_after,
+                        speed_change=speed_kept,
                     )
                     if not ok:
                         least_bad.append((depth, len(least_bad), aim, why))
                         continue
-                    # Sort key: shift (ties broken by side, then plane: horizontal first).
+                    # Sort key: shift (ties broken by the change of the ownship's velocity, a
+                    # speed change against the turn onto the same tangent; then side; then
+                    # plane, horizontal first).
                     valid.append(
                         (
                             round(shift / TIE_TOLERANCE_RAD),
+                            round(float(np.linalg.norm(own_after - own_v)), 3),
                             0 if s == tie_side else 1,
                             0 if plane is Plane.HORIZONTAL else 1,
                             len(valid),
@@ -328,8 +347,8 @@ def choose_aim_point(
             for c in candidates
         )
         return AimChoice(None, tuple(candidates), f"no tangent clears every cone ({reasons})")
-    valid.sort(key=lambda item: item[:4])
-    best = valid[0][4]
+    valid.sort(key=lambda item: item[:5])
+    best = valid[0][5]
     if tie_band_rad > 0.0 and best.side != tie_side:
         # The sense convention: the tie side wins when it needs less than the band more.
         for *_, aim in valid:
@@ -427,6 +446,48 @@ def escape_velocity(
     # Clearances within a centimetre are a tie: then the heading nearest "away" wins.
     score = np.round(worst, 2) + 1e-4 * (cand @ away) / speed
     return cand[int(np.argmax(score))]
+
+
+def _variants(
+    cone,
+    basis: PlaneBasis,
+    sides: tuple[int, ...],
+    own_v: NDArray,
+    rel_v: NDArray,
+    vo: NDArray,
+    out_of_plane: NDArray,
+    speed2: float,
+    limits: VehicleLimits,
+    speed_change: bool,
+) -> list[tuple[int, float, float, float, bool]]:
+    """The ways onto each side's tangent of one track's cone: (side, tangent angle rad,
+    relative speed m/s, angle shift rad, heading kept). The paper's turn keeps the relative
+    speed (``_speed_on_tangent``); with ``speed_change`` (horizontal plane) the same tangent is
+    also offered at the relative speed that keeps the ownship's heading, when the speed that
+    needs is within the band: the intruder is let past, or passed, by a change of speed."""
+    out = []
+    for s in sides:
+        theta0 = float(cone.tangent_rad[0, 0 if s < 0 else 1])
+        along = basis.from_plane(unit_vector(theta0))
+        rel_speed = _speed_on_tangent(along, out_of_plane + vo, speed2, limits)
+        shift = _angle_between(rel_v, along * rel_speed + out_of_plane)
+        out.append((s, theta0, rel_speed, shift, False))
+        heading = math.hypot(float(own_v[0]), float(own_v[1]))
+        if not speed_change or heading < SPEED_CHANGE_MIN_SPEED_M_S:
+            continue
+        # speed * u - lam * along = v_obs (horizontal): the ownship on its heading u at
+        # ``speed``, the relative velocity on the tangent at ``lam``.
+        ux, uy = float(own_v[0]) / heading, float(own_v[1]) / heading
+        ax, ay = math.cos(theta0), math.sin(theta0)
+        bx, by = float(vo[0]), float(vo[1])
+        det = ax * uy - ux * ay
+        if abs(det) < 1e-6:
+            continue  # the tangent runs along the heading: no speed reaches it
+        speed = (ax * by - bx * ay) / det
+        lam = (ux * by - uy * bx) / det
+        if lam > 0.1 and max(limits.min_speed_m_s, 0.0) <= speed <= limits.max_speed_m_s:
+            out.append((s, theta0, lam, shift, True))
+    return out
 
 
 def _speed_on_tangent(

@@ -67,6 +67,7 @@ class AvoidanceSettings:
     """What the receiver assumes of the tracks' reports: their filter and the widening of
     their protected radii (``guidance.track_filter``; default: exact)."""
     allow_vertical: bool = False
+    allow_speed_change: bool = True
     """Also consider the vertical-plane tangent and take it when it needs the smaller shift."""
     tie_side: int = 1
     """Side taken when both tangents need the same shift: +1 right (rules of the air), -1 left."""

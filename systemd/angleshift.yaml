@@ -49,6 +49,7 @@ avoidance:
   track_time_sigma_s: 0.29      # 1-sigma error of a report's date (ADS-B's whole-second age)
   uncertainty_sigmas: 2.0       # each track's protected radius is widened by this many sigmas
   allow_vertical: false         # also consider climbing or descending over/under
+  allow_speed_change: true      # also slow down on course where that changes less (multirotor)
   tie_break: right              # side when both tangents need the same shift (rules of the air)
   recover_load_fraction: 0.5    # turning back toward the course uses this share of the limit
   min_altitude_agl_m: 5.0       # never commanded below this height above home

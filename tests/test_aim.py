@@ -190,3 +190,36 @@ def test_the_horizontal_edge_is_the_choice_of_one_track_on_one_side():
             assert got is not None, i
             np.testing.assert_allclose(got, choice.aim.own_velocity_after_m_s, atol=1e-9)
     assert 50 < nones < 1000
+
+
+CONVERGING = (np.array([22.0, -93.4, 0.0]), np.array([8.8, 6.3, 0.0]))
+"""An intruder ahead on the left converging on the ownship's course (10 m/s north)."""
+
+
+def test_a_converging_intruder_is_let_past_by_slowing_on_course_when_that_changes_less():
+    rel, vo = CONVERGING
+    lim = VehicleLimits(max_load_factor_g=0.5, max_speed_m_s=15.0)
+    args = (OWN_V, [rel], [vo], [15.0], [True], lim)
+    turn = choose_aim_point(*args, margin_m=10.0).aim
+    slow = choose_aim_point(*args, margin_m=10.0, speed_change=True).aim
+    assert turn is not None and not turn.speed_change
+    assert slow is not None and slow.speed_change and slow.side == turn.side
+    after = slow.own_velocity_after_m_s
+    assert after[1] == pytest.approx(0.0, abs=1e-9) and 0.0 < after[0] < OWN_V[0]  # slower, north
+    # On the same tangent: the straight courses pass at the circle's radius, as the turn's do.
+    for aim in (turn, slow):
+        rel_v = aim.own_velocity_after_m_s - vo
+        t = float(rel @ rel_v) / float(rel_v @ rel_v)
+        assert float(np.linalg.norm(rel - rel_v * t)) == pytest.approx(25.0, abs=1e-6)
+    assert np.linalg.norm(after - OWN_V) < np.linalg.norm(turn.own_velocity_after_m_s - OWN_V)
+    assert slow.rel_speed_in_plane_m_s == pytest.approx(float(np.linalg.norm((after - vo)[:2])))
+
+
+def test_a_speed_change_stays_in_the_speed_band_or_is_not_offered():
+    rel, vo = CONVERGING
+    # The slower speed this needs (8.6 m/s) is below a 9 m/s floor: the turn is flown.
+    floor = VehicleLimits(max_load_factor_g=0.5, max_speed_m_s=15.0, min_speed_m_s=9.0)
+    aim = choose_aim_point(
+        OWN_V, [rel], [vo], [15.0], [True], floor, margin_m=10.0, speed_change=True
+    ).aim
+    assert aim is not None and not aim.speed_change

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -93,3 +94,34 @@ def test_when_no_turn_fits_but_the_closest_approach_is_far_the_least_bad_turn_is
     assert plan.synthesis is not None and not plan.synthesis.flyable
     assert "no turn fits yet: infeasible:" in why and why.endswith("planning again)")
     assert abs(math.degrees(plan.heading_shift_rad)) < 15.0
+
+
+def test_a_speed_change_is_planned_as_the_new_velocity_held_and_never_for_a_fixed_wing():
+    from companion.core.planning import plan_avoidance
+    from companion.core.scene import Track
+    from companion.service.config import CompanionConfig, core_config
+    from guidance.limits import VehicleLimits
+    from tests.corefaults import Sim
+
+    cfg = AvoiderConfig(limits=VehicleLimits(max_load_factor_g=0.5, max_speed_m_s=15.0))
+    own = Ownship(0.0, np.zeros(3), np.array([10.0, 0.0, 0.0]), height_m=30.0)
+    converging = Track("X", np.array([22.0, -93.4, 0.0]), np.array([8.8, 6.3, 0.0]), 10.0)
+    scene = Scene.of(0.0, own, VehicleStatus(), [converging], ownship_radius_m=5.0)
+    plan, why = plan_avoidance(scene, ("X",), cfg)
+    assert plan is not None and plan.aim.speed_change and why.endswith("slow to 8.6 m/s on course")
+    np.testing.assert_array_equal(plan.hold_m_s, plan.aim.own_velocity_after_m_s)
+    assert plan.reached_s == 0.0 and plan.synthesis is None and not plan.provisional
+    turned, why = plan_avoidance(scene, ("X",), replace(cfg, allow_speed_change=False))
+    assert turned is not None and not turned.aim.speed_change and "left" in why
+
+    # The service turns it off for a fixed-wing (configured, or said by its heartbeat).
+    multi = Sim()
+    multi.run(1.0)
+    assert multi.pipe.adapter is not None and multi.pipe.config.avoider.allow_speed_change
+    base = CompanionConfig()
+    fixed = Sim(
+        config=core_config(replace(base, vehicle=replace(base.vehicle, frame="fixed_wing")))
+    )
+    fixed.run(1.0)
+    assert fixed.pipe.adapter is not None and fixed.pipe.adapter.fixed_wing
+    assert not fixed.pipe.config.avoider.allow_speed_change

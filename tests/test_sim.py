@@ -181,3 +181,23 @@ def test_the_vehicle_is_handed_back_before_a_far_aim_point_once_clear():
         return next(d.t_s for d in res.controller.decisions if d.action.name == "HAND_BACK")
 
     assert back(early) < back(late)
+
+
+def test_a_converging_intruder_is_let_past_by_a_speed_change_flown_on_course():
+    # Ahead on the left, converging on the course at 10.9 m/s: slowing on course changes the
+    # velocity less than turning onto the same tangent. Flown closed loop, the course stays
+    # north, the speed dips and comes back, and separation is kept within the limits.
+    rel, vo = np.array([22.0, -93.4, 0.0]), np.array([8.8, 6.3, 0.0])
+    own = Body("own", np.zeros(3), np.array([10.0, 0.0, 0.0]), 5.0)
+    intruder = Body("intruder", rel, vo, 10.0)
+    res = fly(scenario([intruder], own, duration=40.0, separation_margin_m=10.0))
+    check_result(res)
+    assert res.separation_m.min() >= 25.0 - 0.5  # the protected radius plus the margin
+    slowed = [d for d in res.controller.decisions if "slow to" in d.reason]
+    assert slowed, "no speed change was planned"
+    ctl = np.array(res.controller.commanding)
+    course = np.arctan2(res.own_vel_m_s[:, 1], res.own_vel_m_s[:, 0])
+    assert np.abs(np.degrees(wrap_pi(course[ctl]))).max() < 1.0
+    speed = np.linalg.norm(res.own_vel_m_s[:, :2], axis=1)
+    assert speed[ctl].min() < 9.5 and abs(speed[-1] - 10.0) < 0.1
+    assert res.controller.handed_back

@@ -354,6 +354,11 @@ class Pipeline:
                 self.config.vehicle.frame == "fixed_wing" or hb.mav_type == mav.MAV_TYPE_FIXED_WING
             )
             self.adapter = Adapter(flavour, fixed)
+            if fixed and self.config.avoider.allow_speed_change:
+                # A fixed-wing's autopilot keeps its airspeed: it avoids by turning only.
+                self.config = replace(
+                    self.config, avoider=replace(self.config.avoider, allow_speed_change=False)
+                )
             out.notices.append(
                 Notice(
                     "autopilot",

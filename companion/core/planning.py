@@ -179,6 +179,7 @@ def plan_avoidance(
         tie_band_rad=tie_band_rad(scene, urgent, cfg),
         vertical_room_m=room,
         altitude_guard_gain_per_s=ALTITUDE_GUARD_GAIN_PER_S,
+        speed_change=cfg.logic is Logic.ANGLESHIFT and cfg.allow_speed_change,
     )
     fallback = ""
     if choice.aim is None and urgent >= 0:
@@ -203,6 +204,17 @@ def plan_avoidance(
     if choice.aim is None:
         return None, choice.reason[:300]
     aim = choice.aim
+    if aim.speed_change:
+        # A change of speed on the course flown: the new velocity is held from the start
+        # (shaped within the tangential and load-factor limits), and checked against every
+        # track as a held course is; eq 13 is not flown.
+        params = paper_parameters(aim.theta0_rad, aim.psi0_rad, PAPER_NAV_GAIN, 1.0)
+        plan = _new_plan(scene, aim, choice.reason, params, (0.0, math.inf), None)
+        plan = replace(plan, hold_m_s=aim.own_velocity_after_m_s.copy(), reached_s=scene.t_s)
+        speed = float(np.linalg.norm(aim.own_velocity_after_m_s[:2]))
+        word = "slow" if speed < float(np.linalg.norm(own.velocity_m_s[:2])) else "speed up"
+        txt = f"avoiding {plan.track_id}: {word} to {speed:.1f} m/s on course"
+        return plan, txt + fallback
     b0 = aim.psi0_rad - aim.theta0_rad
     bounds = b1_bounds(
         b0,

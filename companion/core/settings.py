@@ -47,6 +47,10 @@ class AvoiderConfig:
     """What the receiver assumes of the tracks' reports (``guidance.track_filter``): the
     simulator's receiver filters with it, and widens each protected radius by it."""
     allow_vertical: bool = False
+    allow_speed_change: bool = True
+    """Also resolve by a change of speed on the course flown (the heading kept) where that
+    needs a smaller change of the ownship's velocity than the turn onto the same tangent
+    (a multirotor; never a fixed-wing, whose autopilot keeps its airspeed)."""
     tie_side: int = 1
     velocity_time_constant_s: float = 0.3
     """The autopilot's velocity response: a setpoint never implies more than the load factor

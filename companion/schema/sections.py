@@ -217,6 +217,13 @@ class AvoidanceSection:
     allow_vertical: Annotated[
         bool, flag("Also consider climbing or descending over or under a threat.")
     ] = _CORE.allow_vertical
+    allow_speed_change: Annotated[
+        bool,
+        flag(
+            "Also slow down (or speed up) on the course flown where that changes the velocity "
+            "less than the turn onto the same tangent (multirotors; a fixed-wing never does)."
+        ),
+    ] = _CORE.allow_speed_change
     tie_break: Annotated[
         Literal["right", "left"],
         choice("Side taken when both tangents need the same shift (rules of the air: right)."),
