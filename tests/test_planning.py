@@ -110,7 +110,7 @@ def test_a_speed_change_is_planned_as_the_new_velocity_held_and_never_for_a_fixe
     plan, why = plan_avoidance(scene, ("X",), cfg)
     assert plan is not None and plan.aim.speed_change and why.endswith("slow to 8.6 m/s on course")
     np.testing.assert_array_equal(plan.hold_m_s, plan.aim.own_velocity_after_m_s)
-    assert plan.reached_s == 0.0 and plan.synthesis is None and not plan.provisional
+    assert plan.reached_s is None and plan.synthesis is None and not plan.provisional
     turned, why = plan_avoidance(scene, ("X",), replace(cfg, allow_speed_change=False))
     assert turned is not None and not turned.aim.speed_change and "left" in why
 

@@ -3,6 +3,7 @@ call) is exactly the tick the rules decide, and the simulator's batch flies as e
 
 from __future__ import annotations
 
+import math
 from dataclasses import fields, is_dataclass
 
 import numpy as np
@@ -41,6 +42,8 @@ def same(a: object, b: object) -> bool:
             and len(a) == len(b)
             and all(same(x, y) for x, y in zip(a, b, strict=True))
         )
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a):
+        return math.isnan(b)  # a flown least-bad plan's B may never be reached: NaN
     return a == b
 
 

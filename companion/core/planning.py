@@ -38,6 +38,10 @@ from guidance.law import (
 from guidance.limits import limit_velocity, shape_command, velocity_within_limits
 from guidance.synthesis import Synthesis, synthesize
 
+SPEED_CHANGE_REACHED_M_S = 0.05
+"""A change of speed has put the relative velocity on its tangent once the vehicle's velocity
+is this close to the one held, m/s (the reports' tangent reached, the hand-back's "done")."""
+
 ESCAPE_NEAR_FIELD_S = float(ESCAPE_LOOK_S.max())
 """When no turn onto a tangent fits the limits, the vehicle escapes only from a closest
 approach this close in time (s): the look-ahead over which an escape heading is judged."""
@@ -210,7 +214,7 @@ def plan_avoidance(
         # track as a held course is; eq 13 is not flown.
         params = paper_parameters(aim.theta0_rad, aim.psi0_rad, PAPER_NAV_GAIN, 1.0)
         plan = _new_plan(scene, aim, choice.reason, params, (0.0, math.inf), None)
-        plan = replace(plan, hold_m_s=aim.own_velocity_after_m_s.copy(), reached_s=scene.t_s)
+        plan = replace(plan, hold_m_s=aim.own_velocity_after_m_s.copy())
         speed = float(np.linalg.norm(aim.own_velocity_after_m_s[:2]))
         word = "slow" if speed < float(np.linalg.norm(own.velocity_m_s[:2])) else "speed up"
         txt = f"avoiding {plan.track_id}: {word} to {speed:.1f} m/s on course"
@@ -532,8 +536,13 @@ def avoidance_command(
         raw = plan.aim.own_velocity_after_m_s if row is None else escape_command(scene, row, cfg)
         phase = "escape"
     elif plan.hold_m_s is not None:
-        raw = plan.hold_m_s  # the binding track turned away: its turns are not followed
-        phase = "tangent"
+        # The binding track turned away (its turns are not followed), or a change of speed.
+        raw = plan.hold_m_s
+        if plan.reached_s is None:
+            miss = own.velocity_m_s - plan.hold_m_s
+            if float(np.sqrt(miss @ miss)) <= SPEED_CHANGE_REACHED_M_S:
+                plan = replace(plan, reached_s=scene.t_s)  # on the tangent
+        phase = "tangent" if plan.reached_s is not None else "law"
     elif row is None:
         # The binding track is gone (timed out): keep the last command.
         raw = last_command_m_s if last_command_m_s is not None else own.velocity_m_s
