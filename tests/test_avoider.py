@@ -64,6 +64,8 @@ HEAD_ON = Track("X", np.array([300.0, 1.0, 0.0]), np.array([-8.0, 0.0, 0.0]), 10
 STALLING = Violation(Limit.AIRSPEED_LOW, 12.5, 15.0, 0.1)
 """What the airframe guard says of a fixed-wing slowing below its floor."""
 FAR = Track("F", np.array([3000.0, 3000.0, 0.0]), np.array([0.0, 0.0, 0.0]), 10.0)
+AWAY = replace(HEAD_ON, position_m=np.array([300.0, 1.0, 0.0]), velocity_m_s=np.array([8.0, 0, 0]))
+"""HEAD_ON turned round: flying away ahead of the ownship, never closer."""
 STOPPED = replace(HEAD_ON, position_m=np.array([150.0, 1.0, 0.0]), velocity_m_s=np.zeros(3))
 """HEAD_ON stopped dead 150 m ahead, still on the course flown (so that course cannot simply be
 held): flying the plan on against it (its velocity change added to the tangent's) would take
@@ -211,7 +213,13 @@ def _rows():
         (State.AVOIDING, Event.NO_BETTER_PLAN): lambda mp: then_no_plan(
             mp, (avoiding(), ours(1.5, (STOPPED,)), CFG)
         ),
-        (State.AVOIDING, Event.CLEAR_TO_RESUME): lambda mp: (avoiding(), ours(0.3, ()), CFG),
+        # The binding track last seen flying away vanishes (one that would cross the course
+        # back is remembered: test_a_threat_whose_reports_stop_...).
+        (State.AVOIDING, Event.CLEAR_TO_RESUME): lambda mp: (
+            step(ours(0.2, (AWAY,)), avoiding(), CFG)[1],
+            ours(0.3, ()),
+            CFG,
+        ),
         (State.AVOIDING, Event.THREAT_CONFIRMED): lambda mp: (avoiding(), ours(0.3), CFG),
         (State.AVOIDING, Event.THREAT): lambda mp: (
             replace(avoiding(), threat_since_s=0.25),
@@ -721,3 +729,24 @@ def test_the_follow_watch_can_be_turned_off():
     for k in range(40):
         d, s = step(ours(0.5 + 0.1 * k, own_v=slow), s, cfg)
         assert "off the command" not in d.reason
+
+
+def test_a_threat_whose_reports_stop_is_still_cleared_before_the_hand_back():
+    # The head-on track times out (its reports stop: a drop-out) while avoided. Flown on from
+    # where it was last seen it would still cross the course back: no hand-back until it has
+    # passed it, though the scene holds no track at all. One that was flying away does not
+    # hold the hand-back.
+    start = avoiding()
+    d, st = step(ours(0.3, ()), start, CFG)
+    assert d.state is State.AVOIDING and d.event is Event.NO_THREAT, d.reason
+    assert [lost.id for lost in st.lost] == ["X"]
+    d, st = step(ours(0.4, ()), st, CFG)
+    assert d.state is State.AVOIDING and [lost.id for lost in st.lost] == ["X"]
+    # After the alert horizon it is forgotten, and the course back is taken.
+    d, st = step(ours(0.3 + CFG.alert_horizon_s + 0.2, ()), st, CFG)
+    assert d.state is State.RECOVERING, d.reason
+    assert st.lost == ()
+    away = avoiding()
+    _, away = step(ours(0.2, (AWAY,)), away, CFG)
+    d, _ = step(ours(0.3, ()), away, CFG)
+    assert d.state is State.RECOVERING, d.reason

@@ -94,6 +94,7 @@ from companion.core.threats import (
     still_closing,
     threatened,
 )
+from guidance.cone import closest_of_states
 
 __all__ = [
     "TABLE",
@@ -270,6 +271,18 @@ TABLE: dict[tuple[State, Event], tuple[State, Action]] = {
 
 
 @dataclass(frozen=True)
+class LostTrack:
+    """A track last seen at ``t_s`` (vehicle s) at ``position_m`` (NED m) flying
+    ``velocity_m_s`` (NED m/s), with its protected radius then (m)."""
+
+    id: str
+    t_s: float
+    position_m: NDArray[np.float64]
+    velocity_m_s: NDArray[np.float64]
+    radius_m: float
+
+
+@dataclass(frozen=True)
 class AvoiderState:
     state: State = State.CLEAR
     since_s: float = 0.0
@@ -304,6 +317,11 @@ class AvoiderState:
     fallback_mode: str | None = None
     """The mode the autopilot's own failsafe (or its restart) put the vehicle in after the
     companion stopped."""
+    seen: Scene | None = None
+    """Avoiding or recovering: the last tick's scene (which tracks it held, and where)."""
+    lost: tuple[LostTrack, ...] = ()
+    """Tracks that vanished from the scene (timed out) while the companion had the vehicle,
+    remembered for ``alert_horizon_s``: the hand-back must clear where they may be."""
 
 
 @dataclass(frozen=True)
@@ -658,9 +676,61 @@ def _clear_to_resume(k: _Tick) -> _Fired | None:
             return None
     elif not _resumable(k):  # suspended: the threat has passed while the companion was stopped
         return None
-    if conflicts(scene, _resume_velocity(k), cfg.separation_margin_m, cfg.alert_horizon_s):
+    resume = _resume_velocity(k)
+    if conflicts(scene, resume, cfg.separation_margin_m, cfg.alert_horizon_s):
+        return None
+    if _lost_in_the_way(k, resume):
         return None
     return _Fired(Event.CLEAR_TO_RESUME, "clear of conflict: handing back")
+
+
+def _lost_in_the_way(k: _Tick, resume_m_s: NDArray[np.float64]) -> bool:
+    """Whether a track lost while the companion had the vehicle, flown on from where it was
+    last seen, would come within its protected radius plus the whole margin of the course to
+    resume within the alert horizon: its reports stopped (a drop-out), not the aircraft."""
+    lost, scene, cfg = _lost_now(k), k.scene, k.cfg
+    if not lost:
+        return False
+    own = scene.own
+    pos = np.array([t.position_m + t.velocity_m_s * (scene.t_s - t.t_s) for t in lost])
+    vel = np.array([t.velocity_m_s for t in lost])
+    ca, closing = closest_of_states(pos, vel, own.position_m, resume_m_s, cfg.alert_horizon_s)
+    reach = np.array([t.radius_m for t in lost]) + cfg.separation_margin_m
+    return bool(np.any((ca.distance_m < reach) & (closing > 0.0)))
+
+
+def _lost_now(k: _Tick) -> tuple[LostTrack, ...]:
+    """The tracks lost while the companion has had the vehicle, this tick's included: one the
+    last scene held and this one does not, remembered for the alert horizon; one that comes
+    back is forgotten."""
+    st, scene, cfg = k.st, k.scene, k.cfg
+    prev = st.seen
+    if not st.lost and prev is None:
+        return ()
+    ids = set(scene.ids)
+    kept = tuple(t for t in st.lost if t.id not in ids and scene.t_s - t.t_s <= cfg.alert_horizon_s)
+    if prev is not None and prev.t_s < scene.t_s:
+        kept += tuple(
+            LostTrack(
+                tid,
+                prev.t_s,
+                prev.position_m[i].copy(),
+                prev.velocity_m_s[i].copy(),
+                float(prev.radius_m[i]),
+            )
+            for i, tid in enumerate(prev.ids)
+            if tid not in ids and prev.sources[i] is not TrackSource.OBSTACLE
+        )
+    return kept
+
+
+def _remember_lost(k: _Tick, nxt: State) -> dict:
+    """The ``seen`` and ``lost`` fields after this tick: kept while the companion has the
+    vehicle (avoiding, recovering), cleared otherwise."""
+    st = k.st
+    if nxt not in (State.AVOIDING, State.RECOVERING) or k.scene.ownship is None:
+        return {"seen": None, "lost": ()} if st.seen is not None or st.lost else {}
+    return {"seen": k.scene, "lost": _lost_now(k)}
 
 
 def _resume_blocked(k: _Tick) -> _Fired | None:
@@ -1035,6 +1105,7 @@ def _transition(k: _Tick, fired: _Fired) -> tuple[Decision, AvoiderState]:
         )
     if action is Action.FALL_BACK:
         changes["airframe_fallback"] = True
+    changes.update(_remember_lost(k, nxt))
     new = _update(new, state=nxt, **changes)
     command = None
     if nxt is State.AVOIDING and new.plan is not None and scene.ownship is not None:
