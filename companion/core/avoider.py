@@ -447,6 +447,8 @@ class _Tick:
             # While avoiding, the binding track stays a threat until the hand-back decides.
             ids = tuple(dict.fromkeys((*ids, st.plan.track_id)))
         self.threat_ids = ids
+        self.lost: tuple[LostTrack, ...] | None = None
+        """The tracks lost while the companion has had the vehicle (``_lost_now``, once)."""
 
     @property
     def eligible(self) -> bool:
@@ -703,10 +705,13 @@ def _lost_now(k: _Tick) -> tuple[LostTrack, ...]:
     """The tracks lost while the companion has had the vehicle, this tick's included: one the
     last scene held and this one does not, remembered for the alert horizon; one that comes
     back is forgotten."""
+    if k.lost is not None:
+        return k.lost
     st, scene, cfg = k.st, k.scene, k.cfg
     prev = st.seen
-    if not st.lost and prev is None:
-        return ()
+    if not st.lost and (prev is None or prev.ids == scene.ids):
+        k.lost = ()  # nothing lost, nothing remembered: most ticks
+        return k.lost
     ids = set(scene.ids)
     kept = tuple(t for t in st.lost if t.id not in ids and scene.t_s - t.t_s <= cfg.alert_horizon_s)
     if prev is not None and prev.t_s < scene.t_s:
@@ -721,6 +726,7 @@ def _lost_now(k: _Tick) -> tuple[LostTrack, ...]:
             for i, tid in enumerate(prev.ids)
             if tid not in ids and prev.sources[i] is not TrackSource.OBSTACLE
         )
+    k.lost = kept
     return kept
 
 
