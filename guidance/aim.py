@@ -415,7 +415,10 @@ def escape_velocity(
     Among ESCAPE_HEADINGS horizontal headings at the maximum speed, the one whose straight
     course keeps the largest least clearance (distance minus protected radius) to every track
     over the next ESCAPE_LOOK_S, ties going to straight away from track ``nearest``. Fleeing one
-    intruder must not fly into another. ``rel_pos_m`` (K, 3) are the tracks seen from the
+    intruder must not fly into another. A track the vehicle is already inside counts by how
+    much deeper the course takes it than it is now (its clearance less today's): its depth
+    now is the same on every heading and would otherwise outweigh a track outside that one
+    heading runs into and another clears. ``rel_pos_m`` (K, 3) are the tracks seen from the
     ownship, NED m; ``obs_vel_m_s`` (K, 3) NED m/s; ``radius_m`` (K,) m. Returns NED m/s.
     """
     p = np.asarray(rel_pos_m, dtype=float).reshape(-1, 3)
@@ -425,23 +428,26 @@ def escape_velocity(
     n = float(np.linalg.norm(h))
     away = -h / n if n > 1e-6 else np.array([1.0, 0.0, 0.0])
     speed = limits.max_speed_m_s if np.isfinite(limits.max_speed_m_s) else 1.0
-    # Only the tracks that may be the nearest on some heading can set a heading's worst
-    # clearance: one whose least possible clearance over the look-ahead exceeds another's
-    # greatest never does, and leaving it out changes no score (among 200 tracks this was
-    # 115,000 distances a call).
+    rng = np.linalg.norm(p, axis=-1)
+    # A track's score is its clearance, raised by its depth now when it is inside (> 0).
+    depth = np.maximum(radius - rng, 0.0)
+    # Only the tracks that may be the lowest scored on some heading can set a heading's
+    # score: one whose least possible score over the look-ahead exceeds another's greatest
+    # never does, and leaving it out changes no score (among 200 tracks this was 115,000
+    # distances a call).
     rel_speed = speed + np.linalg.norm(vo, axis=-1)
     reach = rel_speed * float(ESCAPE_LOOK_S.max())
-    rng = np.linalg.norm(p, axis=-1)
-    may = rng - reach - radius <= float((rng + reach - radius).min())
+    base = rng - radius + depth
+    may = base - reach <= float((base + reach).min())
     if not may.all():
-        p, vo, radius = p[may], vo[may], radius[may]
+        p, vo, radius, depth = p[may], vo[may], radius[may], depth[may]
     angles = np.arange(ESCAPE_HEADINGS) * (2.0 * np.pi / ESCAPE_HEADINGS)
     cand = np.zeros((ESCAPE_HEADINGS, 3))
     cand[:, 0], cand[:, 1] = np.cos(angles) * speed, np.sin(angles) * speed
     # Separation from track k at time tau on heading j: p_k - (v_j - vo_k) tau.
     rel_v = cand[:, None, :] - vo[None, :, :]
     sep = p[None, None, :, :] - rel_v[:, None, :, :] * ESCAPE_LOOK_S[None, :, None, None]
-    clearance = norm_last(sep) - radius[None, None, :]
+    clearance = norm_last(sep) - radius[None, None, :] + depth[None, None, :]
     worst = clearance.min(axis=(1, 2))
     # Clearances within a centimetre are a tie: then the heading nearest "away" wins.
     score = np.round(worst, 2) + 1e-4 * (cand @ away) / speed

@@ -142,10 +142,33 @@ def test_an_escape_among_many_tracks_is_the_one_every_track_would_choose(seed):
     angles = np.arange(ESCAPE_HEADINGS) * (2.0 * np.pi / ESCAPE_HEADINGS)
     cand = np.stack([np.cos(angles) * speed, np.sin(angles) * speed, 0.0 * angles], axis=-1)
     sep = p[None, None] - (cand[:, None, :] - vo)[:, None] * ESCAPE_LOOK_S[None, :, None, None]
-    worst = (np.linalg.norm(sep, axis=-1) - radius).min(axis=(1, 2))
+    depth = np.maximum(radius - np.linalg.norm(p, axis=-1), 0.0)
+    worst = (np.linalg.norm(sep, axis=-1) - radius + depth).min(axis=(1, 2))
     away = -np.array([p[0, 0], p[0, 1], 0.0]) / math.hypot(p[0, 0], p[0, 1])
     want = cand[int(np.argmax(np.round(worst, 2) + 1e-4 * (cand @ away) / speed))]
     np.testing.assert_allclose(got, want, atol=1e-12)
+
+
+def test_an_escape_from_one_track_does_not_fly_into_another():
+    # Inside track 0's circle (widened, as an unheard track's is, to 80 m at 60 m): fleeing
+    # straight away from it runs into track 1, converging from that side 6 s out. Track 0's
+    # depth now is the same on every heading: the escape is judged by how much deeper a course
+    # takes it, so the heading chosen clears track 1 and still leaves track 0's circle.
+    from guidance.aim import ESCAPE_LOOK_S, escape_velocity
+
+    lim = VehicleLimits(max_load_factor_g=0.5, max_speed_m_s=12.0)
+    p = np.array([[0.0, 60.0, 0.0], [20.0, -70.0, 0.0]])
+    vo = np.array([[0.0, 0.0, 0.0], [-3.0, 9.0, 0.0]])
+    radius = np.array([80.0, 23.0])
+    v = escape_velocity(p, vo, radius, 0, lim)
+    sep = p[None] - (v - vo)[None] * ESCAPE_LOOK_S[:, None, None]
+    dist = np.linalg.norm(sep, axis=-1)
+    assert (dist[:, 1] > radius[1]).all()  # track 1 cleared over the look-ahead
+    assert (np.diff(dist[:, 0]) > 0).all()  # and track 0 left behind
+    # Straight away from track 0 (what a plain worst clearance picks) would enter track 1.
+    away = np.array([0.0, -12.0, 0.0])
+    sep_away = p[None] - (away - vo)[None] * ESCAPE_LOOK_S[:, None, None]
+    assert np.linalg.norm(sep_away[:, 1], axis=-1).min() < radius[1]
 
 
 def test_a_track_inside_the_margin_but_outside_the_protected_circle_still_has_a_tangent():
