@@ -673,9 +673,29 @@ def test_an_escape_for_want_of_a_feasible_turn_is_planned_again():
     assert d.event is not Event.REPLAN  # within replan_min_interval_s
     d, s = step(ours(1.2), s, CFG)
     assert d.event is Event.REPLAN and not s.plan.escape  # a turn onto a tangent now fits
-    inside = replace(escape_plan(ours(0.1), 0, CFG), provisional=False)
-    d, _ = step(ours(2.5), replace(s, plan=inside, last_plan_s=0.0), CFG)
-    assert d.event is not Event.REPLAN  # a true escape is re-chosen every tick instead
+    # A true escape (the track inside its circle) is re-chosen every tick instead.
+    close = Track("T1", np.array([12.0, 2.0, 0.0]), np.array([-8.0, 0.0, 0.0]), 10.0)
+    inside = escape_plan(ours(2.4, (close,)), 0, CFG)
+    d, _ = step(ours(2.5, (close,)), replace(s, plan=inside, last_plan_s=0.0), CFG)
+    assert d.event is not Event.REPLAN
+
+
+def test_an_escape_out_of_the_circle_or_from_a_track_gone_is_planned_again():
+    # Out of its circle, an escape would fly on straight away from it: past a new threat, or
+    # holding its last heading blind once the track is no longer heard (a seed-2 noisy loss:
+    # an escape from a dead-reckoned track held its heading 7 s into another intruder).
+    from companion.core.planning import escape_plan
+
+    close = Track("T1", np.array([12.0, 2.0, 0.0]), np.array([-8.0, 0.0, 0.0]), 10.0)
+    s = replace(avoiding(), plan=escape_plan(ours(0.1, (close,)), 0, CFG), last_plan_s=0.1)
+    away = Track("T1", HEAD_ON.position_m, HEAD_ON.velocity_m_s, 10.0)
+    d, s2 = step(ours(1.5, (away,)), s, CFG)  # T1 300 m out and closing: out of its circle
+    assert d.event is Event.REPLAN and "out of T1's protected circle" in d.reason
+    assert not s2.plan.escape
+    other = Track("T2", HEAD_ON.position_m, HEAD_ON.velocity_m_s, 10.0)
+    d, s2 = step(ours(1.5, (other,)), s, CFG)  # T1 no longer heard, T2 a threat
+    assert d.event is Event.REPLAN and "T1 no longer heard" in d.reason
+    assert s2.plan.track_id == "T2" and not s2.plan.escape
 
 
 def test_an_airframe_limit_stops_the_commanding_and_falls_back_to_the_mode_taken_from():

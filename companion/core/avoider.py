@@ -74,6 +74,7 @@ from companion.core.planning import (
     avoidance_command,
     held_on_tangent,
     held_through_manoeuvre,
+    inside_rows,
     kept_through_manoeuvre,
     off_plan_m,
     plan_avoidance,
@@ -565,10 +566,20 @@ def _replan(k: _Tick) -> _Fired | None:
     plan = st.plan
     if plan is None or scene.t_s - st.last_plan_s < cfg.replan_min_interval_s:
         return None
-    if plan.escape and not plan.provisional:
-        return None  # inside a protected circle: the escape is re-chosen every tick
     row = scene.index(plan.track_id)
     why = "no feasible turn yet: planning again" if plan.provisional else None
+    if plan.escape and not plan.provisional:
+        if row is not None and inside_rows(scene, cfg)[row]:
+            return None  # inside a protected circle: the escape is re-chosen every tick
+        if not k.threat_ids:
+            return None  # nothing to plan for: the hand-back's to judge
+        # Out of the circle, or the track gone (its escape would hold the last heading
+        # blind): a turn onto a tangent, or an escape from another track, from here.
+        why = (
+            f"{plan.track_id} no longer heard: planning again"
+            if row is None
+            else f"out of {plan.track_id}'s protected circle: planning again"
+        )
     off = st.off_command_since_s
     wanted = st.intended_m_s
     due = off is not None and scene.t_s - off >= cfg.follow_timeout_s - 1e-9

@@ -144,6 +144,12 @@ def _new_plan(scene: Scene, aim: AimPoint, reason: str, params, bounds, synth) -
     )
 
 
+def inside_rows(scene: Scene, cfg: AvoiderConfig) -> NDArray[np.bool_]:
+    """Which tracks the vehicle is inside the alert radius of (K,): no tangent to their
+    circle exists from here, and they are escaped from."""
+    return norm_last(scene.rel_position_m) < scene.radius_m + cfg.alert_radius_extra_m
+
+
 def plan_avoidance(
     scene: Scene, threat_ids: tuple[str, ...], cfg: AvoiderConfig
 ) -> tuple[Plan | None, str]:
@@ -153,7 +159,7 @@ def plan_avoidance(
     rel = scene.rel_position_m
     vel = scene.velocity_m_s
     radius = scene.radius_m
-    inside = norm_last(rel) < radius + cfg.alert_radius_extra_m
+    inside = inside_rows(scene, cfg)
     if inside.any():
         j = int(np.argmax(inside))
         return escape_plan(scene, j, cfg), f"{scene.ids[j]} inside the protected circle: escaping"
