@@ -177,7 +177,12 @@ def _rows():
             scene(1.0, (FAR,)),
             CFG,
         ),
-        (State.ALERT, Event.NO_THREAT): lambda mp: (alert(), scene(0.1, (FAR,)), CFG),
+        # Released for clear_hysteresis_s (a threat that has just gone is FADING first).
+        (State.ALERT, Event.NO_THREAT): lambda mp: (
+            replace(alert(), threat_ids=(), release_since_s=0.1),
+            scene(2.2, (FAR,)),
+            CFG,
+        ),
         # AVOIDING
         (State.AVOIDING, Event.STALE): lambda mp: (avoiding(), ours(0.3, own_t=-1.0), CFG),
         (State.AVOIDING, Event.OVERRIDE): lambda mp: (
@@ -770,3 +775,27 @@ def test_a_threat_whose_reports_stop_is_still_cleared_before_the_hand_back():
     _, away = step(ours(0.2, (AWAY,)), away, CFG)
     d, _ = step(ours(0.3, ()), away, CFG)
     assert d.state is State.RECOVERING, d.reason
+
+
+def test_a_threat_that_noise_drops_between_reports_is_confirmed_from_when_it_first_showed():
+    # Noisy tracks: the closest approach jumps in and out of the release radius from one
+    # report to the next. The alert fades (held for clear_hysteresis_s) instead of ending, and
+    # keeps its start, so the threat is confirmed alert_confirm_s after it first showed; a
+    # seed-3 noisy encounter flickered alert -> clear for 5 s and was confirmed too late.
+    cfg = replace(CFG, alert_confirm_s=0.5)
+    s = AvoiderState()
+    events = []
+    for i, present in enumerate([1, 0, 0, 1, 0, 1]):
+        d, s = step(scene(0.1 * i, (HEAD_ON,) if present else (FAR,)), s, cfg)
+        events.append(d.event)
+    assert events[:3] == [Event.THREAT, Event.FADING, Event.FADING]
+    assert events[3:] == [Event.THREAT, Event.FADING, Event.THREAT_CONFIRMED]  # at 0.5 s
+    # Gone for the whole hysteresis: the alert ends, and a new threat starts its count anew.
+    s, t = replace(AvoiderState(), state=State.ALERT), 0.0
+    d, s = step(scene(t, (HEAD_ON,)), s, cfg)
+    for t in (0.1, 1.0, 2.0, 2.2):
+        d, s = step(scene(t, (FAR,)), s, cfg)
+    assert (d.event, s.state, s.threat_since_s) == (Event.NO_THREAT, State.CLEAR, None)
+    d, s = step(scene(2.6, (HEAD_ON,)), s, cfg)
+    d, s = step(scene(3.0, (HEAD_ON,)), s, cfg)
+    assert d.event is Event.THREAT  # 0.4 s into the new one

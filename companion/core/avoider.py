@@ -778,11 +778,22 @@ def _threat_while_avoiding(k: _Tick) -> _Fired:
     return _Fired(event, _threat_text(k.best), k.best)
 
 
-def _fading(k: _Tick) -> _Fired | None:
+def _released_s(k: _Tick) -> float | None:
+    """Since when the threats have been released (no track within its release radius), s:
+    this tick if the last one still held one; None while one is held, or never was."""
     st = k.st
-    if k.best is not None or st.release_since_s is None:
+    if k.threat_ids:
         return None
-    if k.scene.t_s - st.release_since_s >= k.cfg.clear_hysteresis_s:
+    if st.release_since_s is None and st.threat_ids:
+        return k.scene.t_s
+    return st.release_since_s
+
+
+def _fading(k: _Tick) -> _Fired | None:
+    release = _released_s(k)
+    if k.best is not None or release is None:
+        return None
+    if k.scene.t_s - release >= k.cfg.clear_hysteresis_s:
         return None
     return _Fired(Event.FADING, "threat fading (hysteresis)")
 
@@ -1216,14 +1227,15 @@ def _timers(k: _Tick) -> AvoiderState:
     """The threat set and its timers (since when a threat, since when released) after this tick."""
     st, t = k.st, k.scene.t_s
     ids = k.threat_ids
-    threat_since = st.threat_since_s if ids else None
+    release = _released_s(k)
+    # An alert fading keeps its start: a threat that noise drops for a report or two and
+    # then shows again is confirmed from when it first showed, not held off each time.
+    fading = (
+        st.state is State.ALERT and release is not None and t - release < k.cfg.clear_hysteresis_s
+    )
+    threat_since = st.threat_since_s if ids or fading else None
     if ids and threat_since is None:
         threat_since = t
-    release = st.release_since_s
-    if ids:
-        release = None
-    elif st.threat_ids and release is None:
-        release = t
     quiet = None if k.threats else (st.quiet_since_s if st.quiet_since_s is not None else t)
     off = _off_command_since(k)
     old = (st.threat_ids, st.threat_since_s, st.release_since_s, st.quiet_since_s)
