@@ -141,3 +141,43 @@ def test_an_intruder_turning_away_leaves_the_course_held_until_it_turns_back():
     )
     d, _ = step(ours(3.0, (back,)), held, EXACT_CFG)
     assert d.action is Action.REPLAN and "into the course held" in d.reason, d.reason
+
+
+def test_an_estimate_drifting_across_the_tangent_within_the_uncertainties_is_planned_for():
+    # Found 11 m further east at 1 s, long before B (15 s away): within the uncertainties of
+    # the planned path (11.3 m), so not "off its planned path", but the tangent the law steers
+    # to would pass it inside its widened radius. Planned again at once, not once on the
+    # tangent (a seed-3 noisy loss: a slow overtake whose law ran 25 s against a path the
+    # estimate had left by 15 m). 9 m still clears the widened radius: kept.
+    decisions = _fly(0.0, jump_at_s=1.0, jump_m=11.0)
+    replans = [d for d in decisions if d.action is Action.REPLAN]
+    assert replans and replans[0].t_s < 1.5
+    assert "no longer cleared on the course flown" in replans[0].reason
+    assert decisions[int(1.0 / DT)].plan.reached_s is None
+    assert not [d for d in _fly(0.0, jump_at_s=1.0, jump_m=9.0) if d.action is Action.REPLAN]
+
+
+def test_an_uncertainty_growing_while_the_track_goes_unheard_does_not_replan_the_turn():
+    # A drop-out: the estimate flies on as planned while its uncertainty swells (a widening of
+    # 8 m at the take-over, 30 m three seconds later). Nothing the plan knew has moved, so the
+    # turn is flown on; planning against the swollen circle each second turned vehicles round.
+    own_p, own_v = np.zeros(3), np.array([10.0, 0.0, 0.0])
+    st = AvoiderState()
+    replans = []
+    for i in range(40):
+        t = i * DT
+        widening = UNCERTAINTY_M + (22.0 * (t - 1.0) / 3.0 if t > 1.0 else 0.0)
+        sc = _scene(
+            t, own_p, own_v, [300.0 - 8.0 * t, 3.0, 0.0], mode="MISSION" if i == 0 else "OFFBOARD"
+        )
+        sc = replace(
+            sc,
+            radius_m=sc.radius_m - UNCERTAINTY_M + widening,
+            uncertainty_m=np.full(1, widening),
+        )
+        d, st = step(sc, st, CFG)
+        replans += [d] if d.action is Action.REPLAN else []
+        if d.velocity_cmd_m_s is not None:
+            own_v = d.velocity_cmd_m_s
+        own_p = own_p + own_v * DT
+    assert st.state is State.AVOIDING and not replans

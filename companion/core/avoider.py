@@ -82,6 +82,7 @@ from companion.core.planning import (
     recovery_command,
     resume_velocity,
     still_clears,
+    tangent_clears,
 )
 from companion.core.scene import Scene, TrackSource, VehicleStatus
 from companion.core.settings import AvoiderConfig, Logic
@@ -630,11 +631,7 @@ def _replan(k: _Tick) -> _Fired | None:
         new = [t for t in on_course if holding or t.id != plan.track_id]
         if new:
             why = f"new threat {new[0].id}: re-planning"
-        elif (
-            row is not None
-            and held_on_tangent(plan, row)
-            and not still_clears(scene, row, _flown(k), cfg.alert_horizon_s)
-        ):
+        elif row is not None and plan.track_position_m is not None and not _course_clears(k, row):
             why = f"{plan.track_id} no longer cleared on the course flown: re-planning"
         else:
             return None
@@ -642,6 +639,17 @@ def _replan(k: _Tick) -> _Fired | None:
     if fresh is None:
         return _Fired(Event.NO_BETTER_PLAN, f"{why}; no better aim point: keeping the plan")
     return _Fired(Event.REPLAN, f"{why}; {how}", k.best, plan=fresh)
+
+
+def _course_clears(k: _Tick, row: int) -> bool:
+    """Whether the course a plan held against its track's planned path takes the vehicle
+    onto still clears that track's estimate: once on the tangent (or holding a velocity), the
+    course flown; before, the tangent the law steers to (``tangent_clears``)."""
+    plan = k.st.plan
+    assert plan is not None
+    if held_on_tangent(plan, row) or plan.hold_m_s is not None:
+        return still_clears(k.scene, row, _flown(k), k.cfg.alert_horizon_s)
+    return tangent_clears(k.scene, plan, row)
 
 
 def _flown(k: _Tick) -> NDArray[np.float64]:

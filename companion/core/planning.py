@@ -468,6 +468,49 @@ def still_clears(
     return not (ca.distance_m[0] < scene.radius_m[row] + extra_m and closing[0] > 0.0)
 
 
+def tangent_clears(scene: Scene, plan: Plan, row: int) -> bool:
+    """Before the tangent is reached (uncertain tracks), whether the binding track ``row``
+    still stays outside its protected radius (widened by its uncertainty) on the way the law
+    takes: from where the vehicle is to B, then along the tangent (the relative velocity
+    after), both in the frame of the track as planned (B is ``aim_offset_m`` from it), the
+    track where its estimate is now. The law flies against the planned path and not the
+    estimate, so an estimate that drifts across, within the uncertainties (``off_plan_m``) but
+    toward the way, is noticed here; and so is a law that has not brought the vehicle onto
+    the line to B (a slow overtake, whose closest approach comes before B).
+
+    The radius is widened by the track's uncertainty now or when planned, whichever is less:
+    an uncertainty that grows while the track goes unheard (a drop-out dead-reckons it) moves
+    nothing the plan knew, and chasing it turned vehicles round from a circle swelling by 20 m
+    a second; what the reports say when they come back does move the estimate."""
+    expected, velocity = planned_track(scene, plan, row)
+    here = scene.own.position_m - expected
+    aim = plan.aim.aim_offset_m
+    drift = scene.position_m[row] - expected
+    u = plan.aim.own_velocity_after_m_s - velocity
+    miss = min(_to_segment_m(drift, here, aim), _to_ray_m(drift, aim, u))
+    radius = float(scene.radius_m[row])
+    if scene.uncertainty_m is not None:
+        radius -= max(float(scene.uncertainty_m[row]) - plan.track_uncertainty_m, 0.0)
+    return miss >= radius
+
+
+def _to_segment_m(p: NDArray, a: NDArray, b: NDArray) -> float:
+    """Distance from point ``p`` to the segment from ``a`` to ``b`` (m)."""
+    ab = b - a
+    n2 = float(ab @ ab)
+    s = 0.0 if n2 < 1e-12 else min(max(float((p - a) @ ab) / n2, 0.0), 1.0)
+    d = p - (a + s * ab)
+    return float(np.sqrt(d @ d))
+
+
+def _to_ray_m(p: NDArray, a: NDArray, u: NDArray) -> float:
+    """Distance from point ``p`` to the ray from ``a`` along ``u`` (m)."""
+    n2 = float(u @ u)
+    s = 0.0 if n2 < 1e-12 else max(float((p - a) @ u) / n2, 0.0)
+    d = p - (a + s * u)
+    return float(np.sqrt(d @ d))
+
+
 def held_through_manoeuvre(
     scene: Scene, plan: Plan, row: int, flown_m_s: NDArray[np.float64], cfg: AvoiderConfig
 ) -> Plan | None:
@@ -511,6 +554,10 @@ def kept_through_manoeuvre(
         return None
     others = find_threats(scene, cfg.alert_radius_extra_m, cfg.alert_horizon_s, after)
     if any(t.id != plan.track_id for t in others):
+        return None
+    if held_on_tangent(plan, row) and not still_clears(scene, row, after, cfg.alert_horizon_s):
+        # On the tangent the course is what is flown: one that no longer clears the track's
+        # estimate is not kept by anchoring the plan on it (the law would not turn again).
         return None
     velocity = scene.velocity_m_s[row].copy()
     anchor = plan.track_position_m
