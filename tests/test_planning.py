@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -111,6 +112,15 @@ def test_a_speed_change_is_planned_as_the_new_velocity_held_and_never_for_a_fixe
     assert plan is not None and plan.aim.speed_change and why.endswith("slow to 8.6 m/s on course")
     np.testing.assert_array_equal(plan.hold_m_s, plan.aim.own_velocity_after_m_s)
     assert plan.reached_s is None and plan.synthesis is None and not plan.provisional
+    # Said and reported as what it is: no turn, and no eq 13 parameters (none are flown).
+    from companion.core.planning import plan_summary
+    from companion.core.session import Session
+
+    assert plan.turn_word == "slow" and plan.speed_change_m_s == pytest.approx(-1.4, abs=0.05)
+    summary = plan_summary(plan)
+    assert summary["turn"] == "slow" and summary["N"] is None and summary["b1"] is None
+    said = Session._plan_text(SimpleNamespace(plan=plan, reason=why), "avoiding")
+    assert said == "avoiding X: slow to 8.6 m/s on course"
     turned, why = plan_avoidance(scene, ("X",), replace(cfg, allow_speed_change=False))
     assert turned is not None and not turned.aim.speed_change and "left" in why
 

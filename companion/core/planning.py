@@ -74,6 +74,9 @@ class Plan:
     once converged on the tangent, positive clockwise seen from above (a right turn)."""
     climb_change_m_s: float = 0.0
     """The planned change of vertical speed, m/s, positive up (vertical-plane resolutions)."""
+    speed_change_m_s: float = 0.0
+    """The planned change of horizontal speed on the course flown, m/s, positive faster (a
+    change of speed, ``AimPoint.speed_change``: no eq 13 turn)."""
     start_height_m: float | None = None
     """The vehicle's height above home when planned, m (the altitude band's centre)."""
     reached_s: float | None = None
@@ -88,17 +91,27 @@ class Plan:
 
     @property
     def turn_word(self) -> str:
-        """What the vehicle itself does, in a word: right, left, climb, descend, escape."""
+        """What the vehicle itself does, in a word: right, left, climb, descend, slow, speed up,
+        escape."""
         if self.escape:
             return "escape"
+        if self.aim.speed_change:
+            return "slow" if self.speed_change_m_s < 0 else "speed up"
         if self.aim.basis.plane is Plane.VERTICAL:
             return "climb" if self.climb_change_m_s > 0 else "descend"
         return "right" if self.heading_shift_rad > 0 else "left"
 
 
+def speed_text(plan: Plan) -> str:
+    """A change of speed in words: "slow to 8.6 m/s on course" (or "speed up to")."""
+    assert plan.hold_m_s is not None
+    return f"{plan.turn_word} to {float(np.linalg.norm(plan.hold_m_s[:2])):.1f} m/s on course"
+
+
 def plan_summary(plan: Plan) -> dict:
     """The plan as the reports show it: aim point, the vehicle's turn, law parameters."""
     p = plan.params
+    flown = not plan.aim.speed_change  # a change of speed flies no eq 13: no parameters
     out = {
         "track": plan.track_id,
         "plane": plan.aim.basis.plane.value,
@@ -108,11 +121,14 @@ def plan_summary(plan: Plan) -> dict:
         "angle_shift_rad": round(plan.aim.angle_shift_rad, 5),
         "theta0_rad": round(p.theta0_rad, 5),
         "psi0_rad": round(p.psi0_rad, 5),
-        "N": p.nav_gain,
-        "c": round(p.c_rad, 5),
-        "b0": round(p.b0_rad, 5),
-        "b1": round(p.b1_per_s, 5),
-        "b1_bounds": [round(b, 5) if math.isfinite(b) else None for b in plan.b1_bounds],
+        "N": p.nav_gain if flown else None,
+        "c": round(p.c_rad, 5) if flown else None,
+        "b0": round(p.b0_rad, 5) if flown else None,
+        "b1": round(p.b1_per_s, 5) if flown else None,
+        "b1_bounds": [round(b, 5) if math.isfinite(b) else None for b in plan.b1_bounds]
+        if flown
+        else None,
+        "speed_change_m_s": round(plan.speed_change_m_s, 3),
         "t_reach_s": round(plan.aim.t_reach_s, 3),
         "aim_choice": plan.choice_reason,
     }
@@ -220,11 +236,10 @@ def plan_avoidance(
         # track as a held course is; eq 13 is not flown.
         params = paper_parameters(aim.theta0_rad, aim.psi0_rad, PAPER_NAV_GAIN, 1.0)
         plan = _new_plan(scene, aim, choice.reason, params, (0.0, math.inf), None)
-        plan = replace(plan, hold_m_s=aim.own_velocity_after_m_s.copy())
         speed = float(np.linalg.norm(aim.own_velocity_after_m_s[:2]))
-        word = "slow" if speed < float(np.linalg.norm(own.velocity_m_s[:2])) else "speed up"
-        txt = f"avoiding {plan.track_id}: {word} to {speed:.1f} m/s on course"
-        return plan, txt + fallback
+        change = speed - float(np.linalg.norm(own.velocity_m_s[:2]))
+        plan = replace(plan, hold_m_s=aim.own_velocity_after_m_s.copy(), speed_change_m_s=change)
+        return plan, f"avoiding {plan.track_id}: {speed_text(plan)}" + fallback
     b0 = aim.psi0_rad - aim.theta0_rad
     bounds = b1_bounds(
         b0,

@@ -49,6 +49,7 @@ from companion.core.autopilot import Adapter
 from companion.core.avoider import Action, Cause, Decision, Event, State
 from companion.core.clock import VehicleClock
 from companion.core.coverage import SetpointCoverage
+from companion.core.planning import speed_text
 from companion.core.scene import Scene, TrackSource
 from guidance.aim import Plane
 from guidance.frames import ned_to_geodetic, wrap_pi
@@ -420,6 +421,8 @@ class Session:
             return f"{word}: {d.reason}"
         if plan.escape:
             return f"{word} {plan.track_id}: escaping"
+        if plan.aim.speed_change:
+            return f"{word} {plan.track_id}: {speed_text(plan)}"
         deg = abs(math.degrees(plan.heading_shift_rad))
         return f"{word} {plan.track_id}: {plan.turn_word} {deg:.0f} deg"
 

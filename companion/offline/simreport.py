@@ -101,18 +101,22 @@ def summarise(result: SimResult, paper_frame: bool = False) -> dict[str, Any]:
     theta0 = _to_output_angle(p.theta0_rad, paper)
     psi0 = _to_output_angle(p.psi0_rad, paper)
     b0 = float(wrap_pi(psi0 - theta0))
-    out["parameters"] = {
-        "N": p.nav_gain,
-        "c": -(p.nav_gain - 1.0) * theta0,
-        "b0": b0,
-        "b1": p.b1_per_s,
-    }
-    out["b1"] = p.b1_per_s
-    out["b1_bounds"] = [
-        rec.b1_bounds[0],
-        rec.b1_bounds[1] if math.isfinite(rec.b1_bounds[1]) else None,
-    ]
-    out["b1_in_bounds"] = rec.b1_bounds[0] < p.b1_per_s < rec.b1_bounds[1]
+    out["speed_change_m_s"] = rec.speed_change_m_s
+    if rec.aim.speed_change:
+        out["b1_in_bounds"] = None  # a change of speed flies no eq 13: no (N, b1)
+    else:
+        out["parameters"] = {
+            "N": p.nav_gain,
+            "c": -(p.nav_gain - 1.0) * theta0,
+            "b0": b0,
+            "b1": p.b1_per_s,
+        }
+        out["b1"] = p.b1_per_s
+        out["b1_bounds"] = [
+            rec.b1_bounds[0],
+            rec.b1_bounds[1] if math.isfinite(rec.b1_bounds[1]) else None,
+        ]
+        out["b1_in_bounds"] = rec.b1_bounds[0] < p.b1_per_s < rec.b1_bounds[1]
     out["theta0_rad"] = theta0
     out["psi0_rad"] = psi0
     out["turn"] = rec.turn_word
