@@ -644,7 +644,7 @@ def _replan(k: _Tick) -> _Fired | None:
 def _course_clears(k: _Tick, row: int) -> bool:
     """Whether the course a plan held against its track's planned path takes the vehicle
     onto still clears that track's estimate: once on the tangent (or holding a velocity), the
-    course flown; before, the tangent the law steers to (``tangent_clears``)."""
+    course flown; before, the way the law takes to B and the tangent (``tangent_clears``)."""
     plan = k.st.plan
     assert plan is not None
     if held_on_tangent(plan, row) or plan.hold_m_s is not None:
