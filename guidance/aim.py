@@ -472,18 +472,19 @@ def _variants(
     also offered at the relative speed that keeps the ownship's heading, when the speed that
     needs is within the band: the intruder is let past, or passed, by a change of speed."""
     out = []
+    heading = math.hypot(float(own_v[0]), float(own_v[1]))
+    speed_change = speed_change and heading >= SPEED_CHANGE_MIN_SPEED_M_S
+    ux, uy = (float(own_v[0]) / heading, float(own_v[1]) / heading) if speed_change else (0.0, 0.0)
     for s in sides:
         theta0 = float(cone.tangent_rad[0, 0 if s < 0 else 1])
         along = basis.from_plane(unit_vector(theta0))
         rel_speed = _speed_on_tangent(along, out_of_plane + vo, speed2, limits)
         shift = _angle_between(rel_v, along * rel_speed + out_of_plane)
         out.append((s, theta0, rel_speed, shift, False))
-        heading = math.hypot(float(own_v[0]), float(own_v[1]))
-        if not speed_change or heading < SPEED_CHANGE_MIN_SPEED_M_S:
+        if not speed_change:
             continue
         # speed * u - lam * along = v_obs (horizontal): the ownship on its heading u at
         # ``speed``, the relative velocity on the tangent at ``lam``.
-        ux, uy = float(own_v[0]) / heading, float(own_v[1]) / heading
         ax, ay = math.cos(theta0), math.sin(theta0)
         bx, by = float(vo[0]), float(vo[1])
         det = ax * uy - ux * ay

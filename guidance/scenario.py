@@ -67,8 +67,9 @@ class AvoidanceSettings:
     """What the receiver assumes of the tracks' reports: their filter and the widening of
     their protected radii (``guidance.track_filter``; default: exact)."""
     allow_vertical: bool = False
-    allow_speed_change: bool = True
     """Also consider the vertical-plane tangent and take it when it needs the smaller shift."""
+    allow_speed_change: bool = True
+    """Also offer a change of speed on the course flown (a multirotor; never a fixed-wing)."""
     tie_side: int = 1
     """Side taken when both tangents need the same shift: +1 right (rules of the air), -1 left."""
     recover_load_fraction: float = 0.5

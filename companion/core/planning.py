@@ -24,7 +24,7 @@ from guidance.aim import (
     escape_velocity,
     horizontal_edge_velocity,
 )
-from guidance.cone import closest_of_states
+from guidance.cone import closest_approach, closest_of_states
 from guidance.engagement import law_state_one
 from guidance.frames import heading_change_rad, norm_last
 from guidance.law import (
@@ -502,28 +502,15 @@ def tangent_clears(scene: Scene, plan: Plan, row: int) -> bool:
     aim = plan.aim.aim_offset_m
     drift = scene.position_m[row] - expected
     u = plan.aim.own_velocity_after_m_s - velocity
-    miss = min(_to_segment_m(drift, here, aim), _to_ray_m(drift, aim, u))
+    # Each piece as a straight course's closest approach to the estimate: the segment run
+    # over unit "time" from here to B, the tangent from B on.
+    to_b = closest_approach((here - drift)[None], (here - aim)[None], 1.0)
+    beyond = closest_approach((aim - drift)[None], -u[None])
+    miss = min(float(to_b.distance_m[0]), float(beyond.distance_m[0]))
     radius = float(scene.radius_m[row])
     if scene.uncertainty_m is not None:
         radius -= max(float(scene.uncertainty_m[row]) - plan.track_uncertainty_m, 0.0)
     return miss >= radius
-
-
-def _to_segment_m(p: NDArray, a: NDArray, b: NDArray) -> float:
-    """Distance from point ``p`` to the segment from ``a`` to ``b`` (m)."""
-    ab = b - a
-    n2 = float(ab @ ab)
-    s = 0.0 if n2 < 1e-12 else min(max(float((p - a) @ ab) / n2, 0.0), 1.0)
-    d = p - (a + s * ab)
-    return float(np.sqrt(d @ d))
-
-
-def _to_ray_m(p: NDArray, a: NDArray, u: NDArray) -> float:
-    """Distance from point ``p`` to the ray from ``a`` along ``u`` (m)."""
-    n2 = float(u @ u)
-    s = 0.0 if n2 < 1e-12 else max(float((p - a) @ u) / n2, 0.0)
-    d = p - (a + s * u)
-    return float(np.sqrt(d @ d))
 
 
 def held_through_manoeuvre(
