@@ -699,3 +699,20 @@ SOURCE_MESSAGES = {
     "OBSTACLE_DISTANCE_3D": Ingest._obstacle_distance_3d,
 }
 """The track sources beyond ADS-B and other systems' positions, each message's reader."""
+
+READS = frozenset(
+    {
+        "HEARTBEAT",
+        "ADSB_VEHICLE",
+        "GLOBAL_POSITION_INT",
+        "ATTITUDE",
+        "SYSTEM_TIME",
+        "GPS_RAW_INT",
+        "VFR_HUD",
+        "EXTENDED_SYS_STATE",
+        "HOME_POSITION",
+        *SOURCE_MESSAGES,
+    }
+)
+"""The message types ``Ingest._events`` reads: a message of any other type gives no event (a
+reader of a recorded log may leave such frames undecoded)."""

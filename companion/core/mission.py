@@ -74,6 +74,10 @@ class Waypoint:
     relative: bool
 
 
+READS = frozenset({"MISSION_CURRENT", "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM"})
+"""The mission-protocol messages ``MissionReader.handle`` reads (any other is ignored)."""
+
+
 class MissionReader:
     """Downloads and keeps the autopilot's mission; every method returns the messages to send."""
 

@@ -28,6 +28,7 @@ from companion.core.autopilot import Adapter
 from companion.core.autopilot_limits import autopilot_caps, tighter
 from companion.core.avoider import AvoiderState, Decision, Event, State, inject, step
 from companion.core.clock import ClockSettings, VehicleClock, Verdict
+from companion.core.ingest import READS as INGEST_READS
 from companion.core.ingest import (
     AttitudeFix,
     AutopilotLocked,
@@ -39,6 +40,7 @@ from companion.core.ingest import (
     PositionStamp,
     TrafficReport,
 )
+from companion.core.mission import READS as MISSION_READS
 from companion.core.mission import MissionReader
 from companion.core.scene import Scene, TrackSource
 from companion.core.session import Session, SessionSettings
@@ -105,6 +107,10 @@ class Output:
 
 
 TRAFFIC = ("ADSB_VEHICLE", "OPEN_DRONE_ID_LOCATION", "UTM_GLOBAL_POSITION")
+
+READS = INGEST_READS | MISSION_READS | {"COMMAND_ACK", "PARAM_VALUE"}
+"""Every message type ``Pipeline.feed`` can act on; a message of any other type changes
+nothing, so a replay may leave it undecoded."""
 
 
 class Pipeline:

@@ -13,6 +13,7 @@ import math
 import sys
 import time
 from collections import Counter
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -21,9 +22,13 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from companion.core.avoider import Action, Decision, State
-from companion.core.pipeline import Pipeline
+from companion.core.pipeline import READS, Pipeline
+from companion.offline.tlog_index import TlogIndex
 from companion.service.config import CompanionConfig, core_config
 from guidance.frames import G_M_S2
+
+AUDITED = frozenset({"SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET", "STATUSTEXT"})
+"""What an audit reads beyond the pipeline's messages: the service's own setpoints and texts."""
 
 
 class ReplayError(Exception):
@@ -119,13 +124,36 @@ def _open(path: Path):
         raise ReplayError(f"{path}: pymavlink cannot open it: {exc}") from None
 
 
+def _stream(
+    log, size: int, report: ReplayReport
+) -> Iterator[tuple[str, float | None, object, int]]:
+    """Every frame through pymavlink's robust parser, in file order: (type name, recorder
+    time s, message, where it ends); for a file the frame index cannot lay out."""
+    while True:
+        try:
+            msg = log.recv_msg()
+        except Exception as exc:  # pymavlink on a mangled file: keep what was read
+            report.notes.append(f"stopped reading at a frame pymavlink could not decode: {exc}")
+            return
+        if msg is None:
+            if log.f.tell() >= size:
+                return
+            continue
+        yield msg.get_type(), getattr(msg, "_timestamp", None), msg, log.f.tell()
+
+
 def replay(
     path: str | Path,
     config: CompanionConfig | None = None,
     audit: bool = False,
     progress: bool = False,
+    indexed: bool = True,
 ) -> ReplayReport:
-    """Replay a tlog; raises ReplayError only for a file that is not a readable tlog."""
+    """Replay a tlog; raises ReplayError only for a file that is not a readable tlog.
+
+    ``indexed``: read through the frame index (``TlogIndex``: frames of types the pipeline
+    does not read are counted and CRC-checked, not decoded) where the file allows it; False
+    reads every frame through pymavlink's robust parser, as for a damaged file."""
     path = Path(path)
     cfg = config or CompanionConfig()
     log = _open(path)
@@ -144,80 +172,80 @@ def replay(
     """Where the last whole message ended in the file (bytes)."""
     wall0 = time.monotonic()
     next_progress = wall0 + 1.0
-    while True:
-        try:
-            msg = log.recv_msg()
-        except Exception as exc:  # pymavlink on a mangled file: keep what was read
-            report.notes.append(f"stopped reading at a frame pymavlink could not decode: {exc}")
-            break
-        if msg is None:
-            if log.f.tell() >= size:
-                break
-            continue
-        name = msg.get_type()
-        if name == "BAD_DATA" or name.startswith("UNKNOWN"):
-            report.bad_frames += 1
-            continue
-        read_to = log.f.tell()
-        report.messages += 1
-        report.by_type[name] += 1
-        ts = getattr(msg, "_timestamp", None)
-        if ts is not None:
-            if t_last is not None and ts < t_last:
-                backwards += 1
-            t_first = ts if t_first is None else min(t_first, ts)
-            t_last = ts if t_last is None else max(t_last, ts)
-        if audit and msg.get_srcComponent() == cfg.connection.component_id:
-            if name in ("SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET"):
-                recorded_setpoints.append((pipe.clock.now(ts), (name,)))
-            elif name == "STATUSTEXT":
-                recorded_texts.append((pipe.clock.now(ts), msg.text))
-        before = pipe.clock.t_s
-        own_before = pipe.world.ownship
-        if ts is not None and pipe.clock.t_s is not None:
-            # Time passes between messages as it did live: a gap in the log is a silence.
-            for decision in pipe.tick(pipe.clock.now(ts)).decisions:
+    wanted = READS | AUDITED if audit else READS
+    index = TlogIndex.open(path) if indexed else None
+    frames = index.frames(wanted) if index is not None else _stream(log, size, report)
+    try:
+        for name, ts, msg, end in frames:
+            if name == "BAD_DATA" or name.startswith("UNKNOWN"):
+                report.bad_frames += 1
+                continue
+            read_to = end
+            report.messages += 1
+            report.by_type[name] += 1
+            if ts is not None:
+                if t_last is not None and ts < t_last:
+                    backwards += 1
+                t_first = ts if t_first is None else min(t_first, ts)
+                t_last = ts if t_last is None else max(t_last, ts)
+            if ts is not None and pipe.clock.t_s is not None:
+                # Time passes between messages as it did live: a gap in the log is a silence.
+                for decision in pipe.tick(pipe.clock.now(ts)).decisions:
+                    report.decisions.append(decision)
+                    episode = _episode_step(report, episode, decision, pipe)
+            if progress and time.monotonic() > next_progress:
+                frac = min(end / size, 1.0)
+                bar = "#" * int(frac * 30)
+                print(
+                    f"\r  replay [{bar:<30}] {frac:4.0%} {report.messages} messages",
+                    end="",
+                    file=sys.stderr,
+                    flush=True,
+                )
+                next_progress += 0.25
+            if msg is None:
+                continue  # a type the pipeline does not read (left undecoded): it changes nothing
+            if audit and msg.get_srcComponent() == cfg.connection.component_id:
+                if name in ("SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET"):
+                    recorded_setpoints.append((pipe.clock.now(ts), (name,)))
+                elif name == "STATUSTEXT":
+                    recorded_texts.append((pipe.clock.now(ts), msg.text))
+            before = pipe.clock.t_s
+            own_before = pipe.world.ownship
+            out = pipe.feed(msg, ts)
+            now_v = pipe.clock.t_s
+            if now_v is not None and (
+                before is None or pipe.clock.reboots > reboots or not vt_spans
+            ):
+                vt_spans.append([now_v, now_v])
+                reboots = pipe.clock.reboots
+            elif now_v is not None:
+                vt_spans[-1][1] = now_v
+            if name in ("ADSB_VEHICLE", "GLOBAL_POSITION_INT"):
+                report.tracks_seen.update(pipe.world.tracks)
+            own = pipe.world.ownship
+            if own is not None and own is not own_before:
+                report.own_t.append(own.t_s)
+                report.own_pos.append(own.position_m.copy())
+                g = 0.0
+                if last_vel is not None and own.t_s - last_vel[0] > 1e-3:
+                    acc = (own.velocity_m_s - last_vel[1]) / (own.t_s - last_vel[0])
+                    v = own.velocity_m_s
+                    sp = float(np.linalg.norm(v))
+                    n = acc - (acc @ v) / sp**2 * v if sp > 0.5 else acc
+                    g = float(np.linalg.norm(n)) / G_M_S2
+                last_vel = (own.t_s, own.velocity_m_s.copy())
+                report.load_g.append(g)
+                for tid, tr in pipe.world.tracks.items():
+                    report.track_pos.setdefault(tid, []).append(
+                        (own.t_s, tr.position_m + tr.velocity_m_s * max(own.t_s - tr.t_s, 0))
+                    )
+            for decision in out.decisions:
                 report.decisions.append(decision)
                 episode = _episode_step(report, episode, decision, pipe)
-        out = pipe.feed(msg, ts)
-        now_v = pipe.clock.t_s
-        if now_v is not None and (before is None or pipe.clock.reboots > reboots or not vt_spans):
-            vt_spans.append([now_v, now_v])
-            reboots = pipe.clock.reboots
-        elif now_v is not None:
-            vt_spans[-1][1] = now_v
-        if name in ("ADSB_VEHICLE", "GLOBAL_POSITION_INT"):
-            report.tracks_seen.update(pipe.world.tracks)
-        own = pipe.world.ownship
-        if own is not None and own is not own_before:
-            report.own_t.append(own.t_s)
-            report.own_pos.append(own.position_m.copy())
-            g = 0.0
-            if last_vel is not None and own.t_s - last_vel[0] > 1e-3:
-                acc = (own.velocity_m_s - last_vel[1]) / (own.t_s - last_vel[0])
-                v = own.velocity_m_s
-                sp = float(np.linalg.norm(v))
-                n = acc - (acc @ v) / sp**2 * v if sp > 0.5 else acc
-                g = float(np.linalg.norm(n)) / G_M_S2
-            last_vel = (own.t_s, own.velocity_m_s.copy())
-            report.load_g.append(g)
-            for tid, tr in pipe.world.tracks.items():
-                report.track_pos.setdefault(tid, []).append(
-                    (own.t_s, tr.position_m + tr.velocity_m_s * max(own.t_s - tr.t_s, 0))
-                )
-        for decision in out.decisions:
-            report.decisions.append(decision)
-            episode = _episode_step(report, episode, decision, pipe)
-        if progress and time.monotonic() > next_progress:
-            frac = min(log.f.tell() / size, 1.0)
-            bar = "#" * int(frac * 30)
-            print(
-                f"\r  replay [{bar:<30}] {frac:4.0%} {report.messages} messages",
-                end="",
-                file=sys.stderr,
-                flush=True,
-            )
-            next_progress += 0.25
+    finally:
+        if index is not None:
+            index.close()
     if progress and time.monotonic() - wall0 > 1.0:
         print(file=sys.stderr)
     report.wall_s = time.monotonic() - wall0

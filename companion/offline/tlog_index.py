@@ -1,0 +1,138 @@
+"""A recorded tlog's frames in file order, decoding only the message types asked for.
+
+pymavlink's ``mavmmaplog`` indexes a tlog by message id (offsets into a read-only map of the
+file). ``TlogIndex`` lays that index out in file order with each frame's end, recorder time
+(the 8-byte big-endian microseconds before each frame) and CRC verdict (pymavlink's own
+``x25crc`` with the message's CRC extra, as ``MAVLink.decode`` checks it), and
+``TlogIndex.frames`` decodes through ``MAVLink.decode`` only the frames of the wanted types:
+the others are counted, not unpacked. A file whose frames do not follow one another exactly
+(bytes between frames, a message id outside the dialect, a recorder time after a bad frame
+that pymavlink would scan past) is not indexed: ``TlogIndex.open`` gives None and the caller
+reads it through pymavlink's robust parser, which resynchronises byte by byte.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+MARKER_V2 = 0xFD
+SIGNATURE_LEN = 13
+"""Bytes of a MAVLink 2 signature (link id, timestamp, signature)."""
+TIMESTAMP_JUMP_S = 3 * 24 * 3600
+"""After a bad frame pymavlink's tlog reader scans for a recorder time within this of the last
+good one; a file that needs that scan is left to it."""
+
+
+class TlogIndex:
+    """The frames of one tlog, in file order (see the module docstring)."""
+
+    def __init__(self, log: mavutil.mavmmaplog, offsets: np.ndarray, msgids: np.ndarray) -> None:
+        self._log = log
+        self.size = int(log.data_len)
+        buf = np.frombuffer(log.data_map, dtype=np.uint8)
+        v2 = buf[offsets + 8] == MARKER_V2
+        payload = buf[offsets + 9].astype(np.int64)
+        signed = v2 & ((buf[offsets + 10] & mav.MAVLINK_IFLAG_SIGNED) != 0)
+        header = np.where(v2, 10, 6)
+        self.offsets = offsets
+        self.msgids = msgids
+        self.crc_at = offsets + 8 + header + payload
+        """Where each frame's CRC is (bytes into the file)."""
+        self.ends = self.crc_at + 2 + np.where(signed, SIGNATURE_LEN, 0)
+        stamps = buf[offsets[:, None] + np.arange(8)].copy().view(">u8").ravel()
+        self.t_s = stamps * 1.0e-6
+        """Recorder time of each frame, s (as pymavlink's tlog reader gives it)."""
+        self.good = np.zeros(len(offsets), dtype=bool)
+
+    @classmethod
+    def open(cls, path: str | Path) -> TlogIndex | None:
+        """Index ``path``, or None when pymavlink's sequential reader should read it."""
+        try:
+            log = mavutil.mavmmaplog(str(path))
+        except Exception:  # pymavlink on a mangled file: the sequential reader says why
+            return None
+        if log.data_map is None or not log.offsets:
+            log.close()
+            return None
+        ids = [np.full(len(v), k, dtype=np.int64) for k, v in log.offsets.items()]
+        offsets = np.concatenate([np.asarray(v, dtype=np.int64) for v in log.offsets.values()])
+        order = np.argsort(offsets, kind="stable")
+        index = cls(log, offsets[order], np.concatenate(ids)[order])
+        if not index._chained():
+            index.close()
+            return None
+        return index
+
+    def _chained(self) -> bool:
+        """Whether the frames follow one another from the file's first byte, checking the
+        CRCs on the way (the last frame may be cut short: it is dropped)."""
+        if self.offsets[0] != 0 or np.any(self.ends[:-1] != self.offsets[1:]):
+            return False
+        if self.ends[-1] > self.size:  # the file stops inside its last frame
+            self.offsets, self.msgids, self.crc_at, self.ends, self.t_s = (
+                a[:-1] for a in (self.offsets, self.msgids, self.crc_at, self.ends, self.t_s)
+            )
+            self.good = self.good[:-1]
+            if not len(self.offsets):
+                return False
+        data = self._log.data_map
+        extra = {k: v.crc_extra for k, v in mav.mavlink_map.items()}
+        good = self.good
+        last_good_s = None
+        rows = zip(self.offsets.tolist(), self.crc_at.tolist(), self.msgids.tolist(), strict=True)
+        for i, (o, c, m) in enumerate(rows):
+            crc = mav.x25crc(data[o + 9 : c])
+            crc.accumulate(bytes((extra[m],)))
+            good[i] = crc.crc == data[c] | data[c + 1] << 8
+            if good[i]:
+                t = float(self.t_s[i])
+                after_bad = i and not good[i - 1] and last_good_s is not None
+                if after_bad and abs(t - last_good_s) > TIMESTAMP_JUMP_S:
+                    return False
+                last_good_s = t
+        return True
+
+    @property
+    def read_to(self) -> int:
+        """Where the last whole frame ends (bytes into the file)."""
+        return int(self.ends[-1])
+
+    def frames(self, wanted: frozenset[str]) -> Iterator[tuple[str, float, object | None, int]]:
+        """(type name, recorder time s, the decoded message or None when its type is not
+        wanted, where the frame ends) per frame in file order; a frame that fails its CRC or
+        does not decode is named "BAD_DATA" (as pymavlink's reader names it)."""
+        data = self._log.data_map
+        decode = self._log.mav.decode
+        names = {k: v.msgname for k, v in mav.mavlink_map.items()}
+        rows = zip(
+            self.offsets.tolist(),
+            self.ends.tolist(),
+            self.msgids.tolist(),
+            self.t_s.tolist(),
+            self.good.tolist(),
+            strict=True,
+        )
+        for o, e, m, t, ok in rows:
+            if not ok:
+                yield "BAD_DATA", t, None, e
+                continue
+            name = names[m]
+            if name not in wanted:
+                yield name, t, None, e
+                continue
+            try:
+                msg = decode(bytearray(data[o + 8 : e]))
+            except Exception:  # as pymavlink's robust reader: a frame it cannot read is bad data
+                yield "BAD_DATA", t, None, e
+                continue
+            msg._timestamp = t
+            yield name, t, msg, e
+
+    def close(self) -> None:
+        """Release the file and its map."""
+        self._log.close()
