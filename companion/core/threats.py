@@ -57,6 +57,11 @@ def alert_extra_m(
     if scene.acceleration_m_s2 is None or scene.count == 0 or scene.ownship is None:
         return cap_m
     ca, _ = _approach(scene, own_velocity_m_s)
+    return _extra_rows(scene, ca, cap_m)
+
+
+def _extra_rows(scene: Scene, ca: ClosestApproach, cap_m: float) -> NDArray[np.float64]:
+    assert scene.acceleration_m_s2 is not None
     return alert_extra_rows(ca.time_s, scene.acceleration_m_s2, float(cap_m))
 
 
@@ -66,9 +71,12 @@ def alert_threats(
     """The threats on ``own_velocity_m_s`` (default: the current velocity) inside each
     track's alert radius: its protected radius plus :func:`alert_extra_m` (at most ``cap_m``,
     m), within ``horizon_s`` (s)."""
-    return find_threats(
-        scene, alert_extra_m(scene, cap_m, own_velocity_m_s), horizon_s, own_velocity_m_s
-    )
+    if scene.count == 0 or scene.ownship is None:
+        return []
+    # One closest approach on that velocity serves the margins and the test.
+    ca, product = _approach(scene, own_velocity_m_s)
+    extra = cap_m if scene.acceleration_m_s2 is None else _extra_rows(scene, ca, cap_m)
+    return _threats_of(scene, ca, product, extra, horizon_s, False)
 
 
 def find_threats(
@@ -88,6 +96,17 @@ def find_threats(
     if scene.count == 0 or scene.ownship is None:
         return []
     ca, product = _approach(scene, own_velocity_m_s)
+    return _threats_of(scene, ca, product, extra_m, horizon_s, strictly_closing)
+
+
+def _threats_of(
+    scene: Scene,
+    ca: ClosestApproach,
+    product: NDArray[np.float64],
+    extra_m: ArrayLike,
+    horizon_s: float,
+    strictly_closing: bool,
+) -> list[Threat]:
     extra = np.asarray(extra_m, dtype=np.float64).reshape(-1)
     rows = threat_rows(
         ca.time_s, ca.distance_m, product, scene.radius_m, extra, float(horizon_s), strictly_closing
