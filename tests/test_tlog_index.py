@@ -109,3 +109,13 @@ def test_signed_mavlink1_and_bad_frames_read_as_through_the_parser(tmp_path):
     assert index is not None
     assert np.array_equal(index.t_s, (t0 + 50_000 * np.arange(len(index.t_s))) * 1e-6)
     index.close()
+
+
+@needs_logs
+def test_a_log_larger_than_the_index_bound_is_read_frame_by_frame(monkeypatch):
+    from companion.offline import tlog_index
+
+    small = TLOGS / "yakup_fork_arducopter_sitl_mav.tlog"
+    monkeypatch.setattr(tlog_index, "INDEX_MAX_BYTES", small.stat().st_size - 1)
+    assert not indexed(small)
+    assert report(small) == report(small, indexed=False)

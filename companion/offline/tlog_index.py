@@ -28,6 +28,13 @@ TIMESTAMP_JUMP_S = 3 * 24 * 3600
 good one; a file that needs that scan is left to it."""
 
 
+INDEX_MAX_BYTES = 256 * 1024 * 1024
+"""A larger file is read frame by frame: the index holds about 40 bytes a frame (a frame is
+40-60 bytes of file), and the sequential reader's memory does not grow with the file."""
+BLOCK_FRAMES = 4096
+"""Frames handed out per block (the index's arrays become Python numbers a block at a time)."""
+
+
 class TlogIndex:
     """The frames of one tlog, in file order (see the module docstring)."""
 
@@ -44,7 +51,9 @@ class TlogIndex:
         self.crc_at = offsets + 8 + header + payload
         """Where each frame's CRC is (bytes into the file)."""
         self.ends = self.crc_at + 2 + np.where(signed, SIGNATURE_LEN, 0)
-        stamps = buf[offsets[:, None] + np.arange(8)].copy().view(">u8").ravel()
+        stamps = np.zeros(len(offsets), dtype=np.uint64)
+        for j in range(8):  # big-endian, a byte at a time: no (frames, 8) array
+            stamps = (stamps << np.uint64(8)) | buf[offsets + j]
         self.t_s = stamps * 1.0e-6
         """Recorder time of each frame, s (as pymavlink's tlog reader gives it)."""
         self.good = np.zeros(len(offsets), dtype=bool)
@@ -53,6 +62,8 @@ class TlogIndex:
     def open(cls, path: str | Path) -> TlogIndex | None:
         """Index ``path``, or None when pymavlink's sequential reader should read it."""
         try:
+            if Path(path).stat().st_size > INDEX_MAX_BYTES:
+                return None
             log = mavutil.mavmmaplog(str(path))
         except Exception:  # pymavlink on a mangled file: the sequential reader says why
             return None
@@ -61,6 +72,7 @@ class TlogIndex:
             return None
         ids = [np.full(len(v), k, dtype=np.int64) for k, v in log.offsets.items()]
         offsets = np.concatenate([np.asarray(v, dtype=np.int64) for v in log.offsets.values()])
+        log.offsets = {}  # its lists of offsets (a Python int each) are in the arrays now
         order = np.argsort(offsets, kind="stable")
         index = cls(log, offsets[order], np.concatenate(ids)[order])
         if not index._chained():
@@ -84,8 +96,7 @@ class TlogIndex:
         extra = {k: v.crc_extra for k, v in mav.mavlink_map.items()}
         good = self.good
         last_good_s = None
-        rows = zip(self.offsets.tolist(), self.crc_at.tolist(), self.msgids.tolist(), strict=True)
-        for i, (o, c, m) in enumerate(rows):
+        for i, (o, c, m) in enumerate(self._blocks(self.offsets, self.crc_at, self.msgids)):
             crc = mav.x25crc(data[o + 9 : c])
             crc.accumulate(bytes((extra[m],)))
             good[i] = crc.crc == data[c] | data[c + 1] << 8
@@ -109,14 +120,7 @@ class TlogIndex:
         data = self._log.data_map
         decode = self._log.mav.decode
         names = {k: v.msgname for k, v in mav.mavlink_map.items()}
-        rows = zip(
-            self.offsets.tolist(),
-            self.ends.tolist(),
-            self.msgids.tolist(),
-            self.t_s.tolist(),
-            self.good.tolist(),
-            strict=True,
-        )
+        rows = self._blocks(self.offsets, self.ends, self.msgids, self.t_s, self.good)
         for o, e, m, t, ok in rows:
             if not ok:
                 yield "BAD_DATA", t, None, e
@@ -132,6 +136,12 @@ class TlogIndex:
                 continue
             msg._timestamp = t
             yield name, t, msg, e
+
+    @staticmethod
+    def _blocks(*columns: np.ndarray) -> Iterator[tuple]:
+        """The columns' rows as Python numbers, a block at a time."""
+        for a in range(0, len(columns[0]), BLOCK_FRAMES):
+            yield from zip(*(c[a : a + BLOCK_FRAMES].tolist() for c in columns), strict=True)
 
     def close(self) -> None:
         """Release the file and its map."""
