@@ -5,7 +5,10 @@ a damaged file is left to the parser."""
 from __future__ import annotations
 
 import json
+import os
 import struct
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -42,12 +45,23 @@ def test_every_real_log_is_indexed_and_replays_as_through_the_parser(path):
 @needs_logs
 def test_a_log_cut_inside_a_frame_is_indexed_up_to_it(tmp_path):
     data = SITL.read_bytes()
+    whole = TlogIndex.open(SITL)
+    assert whole is not None
+    i = int(np.argmax((whole.offsets > len(data) // 2) & (whole.ends - whole.offsets > 40)))
+    start = int(whole.offsets[i])
+    whole.close()
     cut = tmp_path / "cut.tlog"
-    cut.write_bytes(data[: len(data) // 2 + 7])
+    cut.write_bytes(data[: start + 30])  # inside that frame's payload
     assert indexed(cut)
     r = replay(cut)
     assert any("not a whole message (cut short?)" in n for n in r.notes)
     assert report(cut) == report(cut, indexed=False)
+    # Cut inside the recorder time or header of a frame, or with bytes after the last frame,
+    # the file goes to the parser (what it counts of such a tail is its own).
+    for end in (start + 5, start + 12):
+        cut.write_bytes(data[:end])
+        assert not indexed(cut)
+        assert report(cut) == report(cut, indexed=False)
 
 
 @needs_logs
@@ -119,3 +133,111 @@ def test_a_log_larger_than_the_index_bound_is_read_frame_by_frame(monkeypatch):
     monkeypatch.setattr(tlog_index, "INDEX_MAX_BYTES", small.stat().st_size - 1)
     assert not indexed(small)
     assert report(small) == report(small, indexed=False)
+
+
+def _record(t_us: int, frame: bytes) -> bytes:
+    return struct.pack(">Q", t_us) + frame
+
+
+def _frame(msg, incompat_flags: int = 0) -> bytes:
+    """``msg`` as a MAVLink 2 frame from 1/1, with ``incompat_flags`` and its CRC made again."""
+    b = bytearray(msg.pack(mav.MAVLink(None, srcSystem=1, srcComponent=1)))
+    if incompat_flags:
+        b[2] = incompat_flags
+        crc = mav.x25crc(bytes(b[1:-2]))
+        crc.accumulate(bytes((msg.crc_extra,)))
+        b[-2:] = struct.pack("<H", crc.crc)
+    return bytes(b)
+
+
+T0_US = 1_700_000_000_000_000
+HB = mav.MAVLink_heartbeat_message(2, 3, 81, 0, 4, 3)
+TIME = mav.MAVLink_system_time_message(0, 1000)
+
+
+def _position(ms: int):
+    return mav.MAVLink_global_position_int_message(
+        ms, 473977420, 85455940, 600000, 10000, 100, 0, 0, 0
+    )
+
+
+def _crafted() -> dict[str, bytes]:
+    good = b"".join(
+        _record(T0_US + i * 100_000, _frame(HB if i % 2 else _position(i * 100))) for i in range(20)
+    )
+    bad = bytearray(_frame(TIME))
+    bad[-1] ^= 0xFF
+    day_us = 86_400 * 10**6
+    adsb = mav.MAVLink_adsb_vehicle_message(
+        0xABC, 473977420, 85455940, 0, 600000, 0, 0, 0, b"TEST", 0, 1, 0, 0
+    )
+    return {
+        "junk_after_the_last_frame": good + b"\x00" * 20,
+        "two_bad_frames_the_second_a_time_jump": good
+        + _record(T0_US, bytes(bad))
+        + _record(T0_US + 10**13, bytes(bad))
+        + good,
+        "an_unknown_incompatibility_flag": good + _record(T0_US, _frame(HB, 2)) + good,
+        "a_second_session_ten_days_on": _record(T0_US, _frame(HB))
+        + _record(T0_US + 1000, _frame(_position(1000)))
+        + _record(T0_US + 10 * day_us, _frame(mav.MAVLink_attitude_message(0, 0, 0, 0, 0, 0, 0)))
+        + _record(T0_US + 10 * day_us, bytes(bad))
+        + _record(T0_US + 10 * day_us + 1000, _frame(_position(2000))),
+        "cut_in_the_first_frame_of_a_type": good + _record(T0_US, _frame(adsb))[:20],
+    }
+
+
+@pytest.mark.parametrize("name", sorted(_crafted()))
+def test_crafted_damage_reads_as_through_the_parser(tmp_path, name):
+    log = tmp_path / f"{name}.tlog"
+    log.write_bytes(_crafted()[name])
+    r = replay(log)
+    assert report(log) == report(log, indexed=False)
+    assert r.messages > 0
+    if name == "a_second_session_ten_days_on":
+        assert r.messages == 4 and r.vehicle["type"] == "MAV_TYPE_QUADROTOR"
+
+
+@needs_logs
+@pytest.mark.parametrize(
+    "name", ["bin/flight.tlog", "flight.bin", "flight.log", "at_11:03:34.tlog.1"]
+)
+def test_a_tlog_is_read_as_one_whatever_its_path_says(tmp_path, name):
+    # pymavlink's mavlink_connection picks a reader by the path's spelling: under a bin/
+    # directory it runs the file as a program, .bin is a DataFlash log, a colon a socket.
+    src = TLOGS / "yakup_fork_arducopter_sitl_mav.tlog"
+    path = tmp_path / name
+    path.parent.mkdir(exist_ok=True)
+    path.write_bytes(src.read_bytes())
+    damaged = path.with_name("damaged_" + path.name)
+    damaged.write_bytes(src.read_bytes() + b"\x00junk")  # read by the parser, not the index
+    assert report(path) == report(src)
+    assert not indexed(damaged)
+    assert replay(damaged).messages == replay(src).messages
+
+
+@needs_logs
+def test_a_log_reads_the_same_in_a_fresh_process_as_after_another_log(tmp_path):
+    # pymavlink's readers start on MAVLink 1 definitions and switch for good at the first
+    # MAVLink 2 frame: a MAVLink 1 log ending in a message above id 255 lost it when alone.
+    C = mav.MAVLink_utm_global_position_message
+    fields = dict.fromkeys(C.fieldnames, 0)
+    fields.update(time=T0_US, uas_id=b"\x01" * 18, lat=473977420, lon=85455940, flags=0xFF)
+    utm = C(**fields).pack(mav.MAVLink(None, srcSystem=7, srcComponent=1))
+    v1 = (TLOGS / "uavlogviewer_vtol.tlog").read_bytes()
+    log = tmp_path / "v1_then_v2.tlog"
+    log.write_bytes(v1 + struct.pack(">Q", struct.unpack(">Q", v1[:8])[0] + 1000) + utm)
+    code = (
+        "import sys; from companion.offline.replay import replay; "
+        "print(replay(sys.argv[1]).by_type['UTM_GLOBAL_POSITION'])"
+    )
+    fresh = {k: v for k, v in os.environ.items() if k != "MAVLINK20"}  # set by a switch
+    alone = subprocess.run(
+        [sys.executable, "-c", code, str(log)],
+        capture_output=True,
+        text=True,
+        check=True,
+        env=fresh,
+    )
+    assert alone.stdout.split()[-1] == "1"
+    assert replay(log).by_type["UTM_GLOBAL_POSITION"] == 1

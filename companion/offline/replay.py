@@ -23,7 +23,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from companion.core.avoider import Action, Decision, State
 from companion.core.pipeline import READS, Pipeline
-from companion.offline.tlog_index import TlogIndex
+from companion.offline.tlog_index import TlogIndex, use_mavlink2
 from companion.service.config import CompanionConfig, core_config
 from guidance.frames import G_M_S2
 
@@ -106,7 +106,8 @@ class ReplayReport:
         }
 
 
-def _open(path: Path):
+def _check(path: Path) -> None:
+    """Raise ReplayError unless ``path`` is a non-empty file this process can read."""
     if not path.exists():
         raise ReplayError(f"{path}: no such file")
     if not path.is_file():
@@ -118,8 +119,16 @@ def _open(path: Path):
         raise ReplayError(f"{path}: cannot read it: {exc.strerror}") from None
     if not head:
         raise ReplayError(f"{path}: empty file, not a tlog")
+
+
+def _sequential(path: Path):
+    """pymavlink's tlog reader on ``path`` (robust parsing), opened as a tlog whatever the
+    file is named: ``mavlink_connection`` picks a reader by the path's spelling (a name with a
+    colon is a socket, ``.bin`` a DataFlash log, anything under a ``/bin/`` directory a
+    program it runs)."""
+    use_mavlink2()
     try:
-        return mavutil.mavlink_connection(str(path), robust_parsing=True, dialect="ardupilotmega")
+        return mavutil.mavlogfile(str(path), robust_parsing=True)
     except Exception as exc:
         raise ReplayError(f"{path}: pymavlink cannot open it: {exc}") from None
 
@@ -156,7 +165,7 @@ def replay(
     reads every frame through pymavlink's robust parser, as for a damaged file."""
     path = Path(path)
     cfg = config or CompanionConfig()
-    log = _open(path)
+    _check(path)
     size = max(path.stat().st_size, 1)
     report = ReplayReport(str(path), "audit" if audit else "what-if")
     pipe = Pipeline(core_config(cfg))
@@ -174,6 +183,7 @@ def replay(
     next_progress = wall0 + 1.0
     wanted = READS | AUDITED if audit else READS
     index = TlogIndex.open(path) if indexed else None
+    log = _sequential(path) if index is None else None
     frames = index.frames(wanted) if index is not None else _stream(log, size, report)
     try:
         for name, ts, msg, end in frames:
@@ -246,6 +256,8 @@ def replay(
     finally:
         if index is not None:
             index.close()
+        if log is not None:
+            log.close()
     if progress and time.monotonic() - wall0 > 1.0:
         print(file=sys.stderr)
     report.wall_s = time.monotonic() - wall0

@@ -13,6 +13,7 @@ reads it through pymavlink's robust parser, which resynchronises byte by byte.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -35,6 +36,18 @@ BLOCK_FRAMES = 4096
 """Frames handed out per block (the index's arrays become Python numbers a block at a time)."""
 
 
+def use_mavlink2() -> None:
+    """Put pymavlink's tlog readers on the MAVLink 2 definitions of the dialect before one is
+    opened. They take their message definitions from a process-wide module that starts as
+    MAVLink 1 and switches for good at the first MAVLink 2 frame any reader meets (setting
+    ``MAVLINK20`` in the environment, as done here): before that, a message above id 255 is
+    unknown, so a log would read differently after another log than alone. The MAVLink 2
+    definitions decode MAVLink 1 frames as well."""
+    if mavutil.mavlink is not mav:
+        os.environ["MAVLINK20"] = "1"
+        mavutil.set_dialect("ardupilotmega")
+
+
 class TlogIndex:
     """The frames of one tlog, in file order (see the module docstring)."""
 
@@ -44,7 +57,11 @@ class TlogIndex:
         buf = np.frombuffer(log.data_map, dtype=np.uint8)
         v2 = buf[offsets + 8] == MARKER_V2
         payload = buf[offsets + 9].astype(np.int64)
-        signed = v2 & ((buf[offsets + 10] & mav.MAVLINK_IFLAG_SIGNED) != 0)
+        incompat = np.where(v2, buf[offsets + 10], 0)
+        signed = (incompat & mav.MAVLINK_IFLAG_SIGNED) != 0
+        self.flags_ok = (incompat & ~np.uint8(mav.MAVLINK_IFLAG_SIGNED)) == 0
+        """False for a MAVLink 2 frame with an incompatibility flag beyond signing: pymavlink
+        refuses it whatever its CRC."""
         header = np.where(v2, 10, 6)
         self.offsets = offsets
         self.msgids = msgids
@@ -64,6 +81,7 @@ class TlogIndex:
         try:
             if Path(path).stat().st_size > INDEX_MAX_BYTES:
                 return None
+            use_mavlink2()
             log = mavutil.mavmmaplog(str(path))
         except Exception:  # pymavlink on a mangled file: the sequential reader says why
             return None
@@ -86,25 +104,35 @@ class TlogIndex:
         if self.offsets[0] != 0 or np.any(self.ends[:-1] != self.offsets[1:]):
             return False
         if self.ends[-1] > self.size:  # the file stops inside its last frame
-            self.offsets, self.msgids, self.crc_at, self.ends, self.t_s = (
-                a[:-1] for a in (self.offsets, self.msgids, self.crc_at, self.ends, self.t_s)
+            self.offsets, self.msgids, self.crc_at, self.ends, self.t_s, self.flags_ok = (
+                a[:-1]
+                for a in (
+                    self.offsets,
+                    self.msgids,
+                    self.crc_at,
+                    self.ends,
+                    self.t_s,
+                    self.flags_ok,
+                )
             )
             self.good = self.good[:-1]
             if not len(self.offsets):
                 return False
+        elif self.ends[-1] < self.size:
+            return False  # bytes after the last frame: the parser's count of them is its own
         data = self._log.data_map
         extra = {k: v.crc_extra for k, v in mav.mavlink_map.items()}
         good = self.good
         last_good_s = None
-        for i, (o, c, m) in enumerate(self._blocks(self.offsets, self.crc_at, self.msgids)):
+        rows = self._blocks(self.offsets, self.crc_at, self.msgids, self.t_s, self.flags_ok)
+        for i, (o, c, m, t, flags_ok) in enumerate(rows):
+            after_bad = i and not good[i - 1] and last_good_s is not None
+            if after_bad and abs(t - last_good_s) > TIMESTAMP_JUMP_S:
+                return False  # pymavlink scans on for a plausible time here: left to it
             crc = mav.x25crc(data[o + 9 : c])
             crc.accumulate(bytes((extra[m],)))
-            good[i] = crc.crc == data[c] | data[c + 1] << 8
+            good[i] = flags_ok and crc.crc == data[c] | data[c + 1] << 8
             if good[i]:
-                t = float(self.t_s[i])
-                after_bad = i and not good[i - 1] and last_good_s is not None
-                if after_bad and abs(t - last_good_s) > TIMESTAMP_JUMP_S:
-                    return False
                 last_good_s = t
         return True
 
