@@ -15,7 +15,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from companion.service.config import CompanionConfig, load_config
-from companion.service.link import MAX_PEERS, MAX_READS_PER_WAKEUP, Link
+from companion.service.link import MAX_PEERS, MAX_READS_PER_WAKEUP, Link, open_connection
 from companion.service.signing import SigningParser, mavlink_timestamp
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -436,3 +436,17 @@ async def test_what_we_sign_carries_mavlink_time_increasing_and_a_sequence(tmp_p
     assert all(m.get_signed() and m.get_link_id() == 3 for m in msgs)
     # Stopping the link saved the last timestamp: a restart signs after it.
     assert int((tmp_path / "signing-timestamp").read_text()) == stamps[-1]
+
+
+def test_a_device_path_is_opened_as_a_serial_port_never_run_or_read_as_a_log(tmp_path):
+    # pymavlink's mavlink_connection runs a file under a bin/ directory as a program and
+    # reads a regular file as a log: a mistyped device path must do neither.
+    marker = tmp_path / "ran"
+    program = tmp_path / "bin" / "autopilot"
+    program.parent.mkdir()
+    program.write_text(f"#!/bin/sh\ntouch {marker}\n")
+    program.chmod(0o755)
+    for url in (str(program), f"{program},57600"):
+        with pytest.raises(Exception, match="port"):
+            open_connection(url, 1, 191)
+    assert not marker.exists()

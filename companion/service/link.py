@@ -53,9 +53,12 @@ def open_connection(url: str, system_id: int, component_id: int):
         # One attempt: pymavlink's own retries print to stdout and sleep in the event loop;
         # the link's reopening with backoff is the retry.
         kwargs["retries"] = 0
-    if url.startswith("/") and "," in url:
-        device, baud = url.rsplit(",", 1)
-        return mavutil.mavlink_connection(device, baud=int(baud), **kwargs)
+    if url.startswith("/"):
+        # A serial device, opened as one: mavlink_connection picks a reader by the path's
+        # spelling (a regular file is read as a log, anything under a /bin/ directory is run
+        # as a program).
+        device, _, baud = url.partition(",")
+        return mavutil.mavserial(device, baud=int(baud) if baud else 115200, **kwargs)
     return mavutil.mavlink_connection(url, **kwargs)
 
 
