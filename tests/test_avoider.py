@@ -27,6 +27,7 @@ from companion.core.avoider import (
     step,
 )
 from companion.core.scene import Ownship, Scene, Track, VehicleStatus
+from companion.core.threats import conflicts
 from guidance.frames import G_M_S2
 from guidance.kinematics import normal_acceleration_m_s2
 from guidance.limits import VehicleLimits, shape_command
@@ -701,6 +702,33 @@ def test_an_escape_out_of_the_circle_or_from_a_track_gone_is_planned_again():
     d, s2 = step(ours(1.5, (other,)), s, CFG)  # T1 no longer heard, T2 a threat
     assert d.event is Event.REPLAN and "T1 no longer heard" in d.reason
     assert s2.plan.track_id == "T2" and not s2.plan.escape
+
+
+def test_a_late_threat_on_the_way_to_b_is_planned_for_though_the_course_after_b_clears_it():
+    # The law turns the vehicle 9 deg left over 18 s: the course after B clears a track
+    # hovering 17 m right of the way ahead, but the vehicle reaches it in 4 s on the
+    # velocity it flies now (a manoeuvring-campaign loss: a second intruder 2.8 s out was
+    # checked against the course after B only, and planned for when already inside).
+    s = avoiding()
+    plan = s.plan
+    assert plan.reached_s is None and plan.aim.t_reach_s > 15.0
+    flown = s.intended_m_s
+    ahead = flown * 4.0
+    right = np.array([-flown[1], flown[0], 0.0]) / np.linalg.norm(flown)
+    hover = Track("Y", ahead + 17.0 * right, np.zeros(3), 10.0)
+    after = plan.aim.own_velocity_after_m_s
+    alert_m = 15.0 + CFG.alert_radius_extra_m
+    sc = ours(1.2, (HEAD_ON, hover))
+    assert not conflicts(sc, after, CFG.alert_radius_extra_m, CFG.alert_horizon_s)
+    assert conflicts(sc, flown, CFG.alert_radius_extra_m, CFG.alert_horizon_s)
+    assert abs(float(np.cross(after / np.linalg.norm(after), hover.position_m)[2])) > alert_m
+    d, s2 = step(sc, s, CFG)
+    assert d.event is Event.REPLAN and "new threat Y" in d.reason
+    assert not conflicts(sc, s2.intended_m_s, CFG.alert_radius_extra_m, 4.0)
+    # Past B the vehicle is on the course checked: no second look on the velocity flown.
+    reached = replace(s, plan=replace(plan, reached_s=0.5))
+    d, _ = step(sc, reached, CFG)
+    assert d.event is not Event.REPLAN
 
 
 def test_an_airframe_limit_stops_the_commanding_and_falls_back_to_the_mode_taken_from():

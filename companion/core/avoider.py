@@ -629,6 +629,8 @@ def _replan(k: _Tick) -> _Fired | None:
         on_course = alert_threats(scene, cfg.alert_radius_extra_m, cfg.alert_horizon_s, course)
         # A course held is checked against the binding track too (the law no longer is).
         new = [t for t in on_course if holding or t.id != plan.track_id]
+        if not new and not holding:
+            new = _threats_before_b(k)
         if new:
             why = f"new threat {new[0].id}: re-planning"
         elif row is not None and plan.track_position_m is not None and not _course_clears(k, row):
@@ -639,6 +641,23 @@ def _replan(k: _Tick) -> _Fired | None:
     if fresh is None:
         return _Fired(Event.NO_BETTER_PLAN, f"{why}; no better aim point: keeping the plan")
     return _Fired(Event.REPLAN, f"{why}; {how}", k.best, plan=fresh)
+
+
+def _threats_before_b(k: _Tick) -> list[Threat]:
+    """Before the law has brought the vehicle onto the course after B, it flies the law's way,
+    not that course: the tracks other than the binding one that threaten on the velocity flown
+    (the alert's test) with their closest approach before B is due. A late threat a few seconds
+    off is decided by where the vehicle goes now, not by where the plan will have it."""
+    plan, t = k.st.plan, k.scene.t_s
+    assert plan is not None
+    if plan.reached_s is not None:
+        return []
+    before_b_s = plan.start_s + plan.aim.t_reach_s - t
+    if before_b_s <= 0.0:
+        return []
+    cfg = k.cfg
+    flown = alert_threats(k.scene, cfg.alert_radius_extra_m, cfg.alert_horizon_s, _flown(k))
+    return [x for x in flown if x.id != plan.track_id and x.cpa_time_s < before_b_s]
 
 
 def _course_clears(k: _Tick, row: int) -> bool:
