@@ -9,6 +9,7 @@ import os
 import struct
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -241,3 +242,18 @@ def test_a_log_reads_the_same_in_a_fresh_process_as_after_another_log(tmp_path):
     )
     assert alone.stdout.split()[-1] == "1"
     assert replay(log).by_type["UTM_GLOBAL_POSITION"] == 1
+
+
+def test_a_file_pymavlink_cannot_index_leaves_no_file_open(tmp_path):
+    log = tmp_path / "cut.tlog"
+    log.write_bytes(_crafted()["cut_in_the_first_frame_of_a_type"])
+    fds = Path("/proc/self/fd")
+    import gc
+
+    gc.disable()  # pymavlink's log and its parser refer to each other: only gc would close it
+    try:
+        before = len(list(fds.iterdir()))
+        assert all(TlogIndex.open(log) is None for _ in range(5))
+        assert len(list(fds.iterdir())) == before
+    finally:
+        gc.enable()

@@ -29,9 +29,10 @@ TIMESTAMP_JUMP_S = 3 * 24 * 3600
 good one; a file that needs that scan is left to it."""
 
 
-INDEX_MAX_BYTES = 256 * 1024 * 1024
-"""A larger file is read frame by frame: the index holds about 40 bytes a frame (a frame is
-40-60 bytes of file), and the sequential reader's memory does not grow with the file."""
+INDEX_MAX_BYTES = 128 * 1024 * 1024
+"""A larger file is read frame by frame: the index holds about 40 bytes a frame and about 100
+while it is built (pymavlink's lists of offsets), a frame being 30-60 bytes of file, and the
+sequential reader's memory does not grow with the file."""
 BLOCK_FRAMES = 4096
 """Frames handed out per block (the index's arrays become Python numbers a block at a time)."""
 
@@ -46,6 +47,18 @@ def use_mavlink2() -> None:
     if mavutil.mavlink is not mav:
         os.environ["MAVLINK20"] = "1"
         mavutil.set_dialect("ardupilotmega")
+
+
+class _MapLog(mavutil.mavmmaplog):
+    """pymavlink's mmap log, closing its file and map when indexing fails (pymavlink leaves
+    them to the garbage collector: its parser refers back to the log)."""
+
+    def init_arrays(self, progress_callback=None) -> None:
+        try:
+            super().init_arrays(progress_callback)
+        except BaseException:
+            self.close()
+            raise
 
 
 class TlogIndex:
@@ -82,7 +95,7 @@ class TlogIndex:
             if Path(path).stat().st_size > INDEX_MAX_BYTES:
                 return None
             use_mavlink2()
-            log = mavutil.mavmmaplog(str(path))
+            log = _MapLog(str(path))
         except Exception:  # pymavlink on a mangled file: the sequential reader says why
             return None
         if log.data_map is None or not log.offsets:
@@ -123,6 +136,7 @@ class TlogIndex:
         data = self._log.data_map
         extra = {k: v.crc_extra for k, v in mav.mavlink_map.items()}
         good = self.good
+        ignore_crc = bool(mav.MAVLINK_IGNORE_CRC)  # MAV_IGNORE_CRC: pymavlink decodes them all
         last_good_s = None
         rows = self._blocks(self.offsets, self.crc_at, self.msgids, self.t_s, self.flags_ok)
         for i, (o, c, m, t, flags_ok) in enumerate(rows):
@@ -131,7 +145,7 @@ class TlogIndex:
                 return False  # pymavlink scans on for a plausible time here: left to it
             crc = mav.x25crc(data[o + 9 : c])
             crc.accumulate(bytes((extra[m],)))
-            good[i] = flags_ok and crc.crc == data[c] | data[c + 1] << 8
+            good[i] = flags_ok and (ignore_crc or crc.crc == data[c] | data[c + 1] << 8)
             if good[i]:
                 last_good_s = t
         return True
