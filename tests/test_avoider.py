@@ -731,7 +731,30 @@ def test_a_late_threat_on_the_way_to_b_is_planned_for_though_the_course_after_b_
     assert d.event is not Event.REPLAN
 
 
-def test_an_airframe_limit_stops_the_commanding_and_falls_back_to_the_mode_taken_from():
+def test_a_late_threat_answered_by_a_plan_does_not_replan_it_every_interval():
+    # A track hovering beside the way to a head-on's B: the law's mid-turn velocity passes
+    # through its alert radius. Planned for once, it is not a reason to plan again while the
+    # plan it got is flown (it had been: seven re-plans a second apart, ending in an escape).
+    hover = Track("Y", np.array([100.0, -5.0, 0.0]), np.zeros(3), 10.0)
+    tracks = [HEAD_ON, hover]
+    own_p, own_v = np.zeros(3), np.array([8.0, 0.0, 0.0])
+    st, reasons, closest = AvoiderState(), [], math.inf
+    for i in range(200):
+        t = i * 0.1
+        moved = tuple(replace(x, position_m=x.position_m + x.velocity_m_s * t) for x in tracks)
+        rel = tuple(replace(x, position_m=x.position_m - own_p) for x in moved)
+        mode = "OFFBOARD" if st.state is State.AVOIDING else "MISSION"
+        d, st = step(
+            scene(t, rel, own_v=own_v, mode=mode, companion_mode=mode == "OFFBOARD"), st, CFG
+        )
+        if d.event is Event.REPLAN and "new threat Y" in d.reason:
+            reasons.append(d.reason)
+        if d.velocity_cmd_m_s is not None:
+            own_v = own_v + (d.velocity_cmd_m_s - own_v) * 0.1 / 0.5
+        own_p = own_p + own_v * 0.1
+        closest = min(closest, float(np.linalg.norm(moved[1].position_m - own_p)))
+    assert 1 <= len(reasons) <= 2, reasons
+    assert closest > 15.0  # the combined protected radius
     d, s = step(ours(0.3, airframe=STALLING), avoiding(), CFG)
     assert (d.event, d.action, d.state) == (Event.AIRFRAME_LIMIT, Action.FALL_BACK, State.YIELDED)
     assert d.restore_mode == "MISSION" and d.velocity_cmd_m_s is None

@@ -62,7 +62,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from enum import StrEnum
 
 import numpy as np
@@ -569,6 +569,7 @@ def _replan(k: _Tick) -> _Fired | None:
         return None
     row = scene.index(plan.track_id)
     why = "no feasible turn yet: planning again" if plan.provisional else None
+    new: list[Threat] = []
     if plan.escape and not plan.provisional:
         if row is not None and inside_rows(scene, cfg)[row]:
             return None  # inside a protected circle: the escape is re-chosen every tick
@@ -640,14 +641,17 @@ def _replan(k: _Tick) -> _Fired | None:
     fresh, how = plan_avoidance(scene, k.threat_ids, cfg)
     if fresh is None:
         return _Fired(Event.NO_BETTER_PLAN, f"{why}; no better aim point: keeping the plan")
+    if new:
+        fresh = replace(fresh, answered_ids=tuple(t.id for t in new))
     return _Fired(Event.REPLAN, f"{why}; {how}", k.best, plan=fresh)
 
 
 def _threats_before_b(k: _Tick) -> list[Threat]:
     """Before the law has brought the vehicle onto the course after B, it flies the law's way,
     not that course: the tracks other than the binding one that threaten on the velocity flown
-    (the alert's test) with their closest approach before B is due. A late threat a few seconds
-    off is decided by where the vehicle goes now, not by where the plan will have it."""
+    (the alert's test) with their closest approach before B is due, once per plan
+    (``Plan.answered_ids``). A late threat a few seconds off is decided by where the vehicle
+    goes now, not by where the plan will have it."""
     plan, t = k.st.plan, k.scene.t_s
     assert plan is not None
     if plan.reached_s is not None:
@@ -657,7 +661,11 @@ def _threats_before_b(k: _Tick) -> list[Threat]:
         return []
     cfg = k.cfg
     flown = alert_threats(k.scene, cfg.alert_radius_extra_m, cfg.alert_horizon_s, _flown(k))
-    return [x for x in flown if x.id != plan.track_id and x.cpa_time_s < before_b_s]
+    return [
+        x
+        for x in flown
+        if x.id != plan.track_id and x.cpa_time_s < before_b_s and x.id not in plan.answered_ids
+    ]
 
 
 def _course_clears(k: _Tick, row: int) -> bool:

@@ -88,6 +88,10 @@ class Plan:
     provisional: bool = False
     """Flown for want of a feasible turn (an escape, or the turn predicted closest to clear):
     planned again every ``replan_min_interval_s`` (a feasible turn may have appeared)."""
+    answered_ids: tuple[str, ...] = ()
+    """The tracks other than the binding one whose threat this plan was made for: while it is
+    flown, their threat on the way to B is no reason to plan again (planned for again, they
+    would be planned for the same way, every re-plan interval)."""
 
     @property
     def turn_word(self) -> str:
