@@ -117,18 +117,8 @@ class TlogIndex:
         if self.offsets[0] != 0 or np.any(self.ends[:-1] != self.offsets[1:]):
             return False
         if self.ends[-1] > self.size:  # the file stops inside its last frame
-            self.offsets, self.msgids, self.crc_at, self.ends, self.t_s, self.flags_ok = (
-                a[:-1]
-                for a in (
-                    self.offsets,
-                    self.msgids,
-                    self.crc_at,
-                    self.ends,
-                    self.t_s,
-                    self.flags_ok,
-                )
-            )
-            self.good = self.good[:-1]
+            for column in ("offsets", "msgids", "crc_at", "ends", "t_s", "flags_ok", "good"):
+                setattr(self, column, getattr(self, column)[:-1])
             if not len(self.offsets):
                 return False
         elif self.ends[-1] < self.size:
@@ -149,11 +139,6 @@ class TlogIndex:
             if good[i]:
                 last_good_s = t
         return True
-
-    @property
-    def read_to(self) -> int:
-        """Where the last whole frame ends (bytes into the file)."""
-        return int(self.ends[-1])
 
     def frames(self, wanted: frozenset[str]) -> Iterator[tuple[str, float, object | None, int]]:
         """(type name, recorder time s, the decoded message or None when its type is not
