@@ -21,7 +21,7 @@ from companion.evaluation.campaign import (
 )
 from companion.evaluation.encounters import EncounterModelError, draw_encounter
 from companion.evaluation.evaluate import merge, rounded, run_dask, run_local, summarise
-from companion.evaluation.metrics import NMAC_HORIZONTAL_M
+from companion.evaluation.metrics import NMAC_HORIZONTAL_M, resampled_sums
 from guidance.sim import simulate, simulate_batch
 
 CAMPAIGN_SIZE = 240
@@ -272,3 +272,21 @@ def test_evaluate_cli_table(capsys):
     assert "loss of separation rate" in out and "angleshift" in out and "paper" not in out
     assert main(["evaluate", "--encounters", "4", "--logics", "magic"]) == 2
     assert "unknown logic 'magic'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("block_elements", [1, 7 * 13, 10**9])
+def test_resampled_sums_are_the_sums_over_one_draw_whatever_the_blocks(block_elements):
+    """The intervals' resamples are made a block at a time (so that 10^6 encounters do not hold
+    10^9 indices): the blocks are the rows of one (resamples, n) draw, and each resample's sum
+    counted from them is the sum over the encounters it drew."""
+    n, resamples, seed = 13, 50, 4
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(2**31,)))
+    whole = rng.integers(0, n, size=(resamples, n))
+    cols = (np.random.default_rng(1).random((3, n)) < 0.4).astype(float)
+    seen: list[tuple[int, np.ndarray]] = []
+    sums = resampled_sums(
+        cols, resamples, seed, lambda i, d: seen.append((i, d.copy())), block_elements
+    )
+    assert [i for i, _ in seen] == list(range(resamples))
+    assert np.array_equal(np.array([d for _, d in seen]), whole)
+    assert np.array_equal(sums, cols[:, whole].sum(axis=2).T)

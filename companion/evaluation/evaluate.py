@@ -29,12 +29,16 @@ from companion.evaluation.campaign import (
     Campaign,
     run_chunk,
 )
-from companion.evaluation.metrics import bootstrap_indices, interval95
+from companion.evaluation.metrics import interval95, resampled_sums
 
 DEFAULT_BATCH = 20
 """Encounters per batch: big enough that scheduling costs little next to flying them (about
 a second of work each), small enough to spread over the cores and show progress."""
 
+
+SHIFT_MEDIAN_RESAMPLES = 200
+"""Resamples the heading shift's interval is taken over (a median per resample is the slow
+part; the rates and ratios use them all)."""
 
 DASK_CONNECT_TIMEOUT_S = 10.0
 """How long to try a Dask scheduler's address before giving up."""
@@ -201,30 +205,31 @@ def run_dask(
 # ----- the figures ------------------------------------------------------------------------
 
 
-def _rate(values: np.ndarray, draws: np.ndarray) -> tuple[float, list[float]]:
-    v = values.astype(float)
-    boot = v[draws].mean(axis=1)
-    return float(v.mean()), list(interval95(boot))
+def _rate(values: np.ndarray, sums: np.ndarray) -> tuple[float, list[float]]:
+    """The rate of 0/1 ``values`` and its interval from their resampled ``sums``."""
+    return float(values.astype(float).mean()), list(interval95(sums / values.size))
 
 
-def _rate_within(values: np.ndarray, within: np.ndarray, draws: np.ndarray):
+def _rate_within(values: np.ndarray, within: np.ndarray, sums: np.ndarray, within_sums: np.ndarray):
     """The rate of ``values`` among the encounters ``within`` (None when there are none),
-    with its interval over the same paired draws."""
+    with its interval over the same paired resamples (``sums`` of ``values & within``,
+    ``within_sums`` of ``within``)."""
     if not within.any():
         return None, [None, None]
     v, w = values.astype(float) * within, within.astype(float)
     with np.errstate(divide="ignore", invalid="ignore"):
-        boot = v[draws].sum(axis=1) / w[draws].sum(axis=1)
+        boot = sums / within_sums
     boot = boot[np.isfinite(boot)]
     return float(v.sum() / w.sum()), list(interval95(boot)) if boot.size else [None, None]
 
 
-def _ratio(num: np.ndarray, den: np.ndarray, draws: np.ndarray):
+def _ratio(num: np.ndarray, den: np.ndarray, num_sums: np.ndarray, den_sums: np.ndarray):
     n, d = num.astype(float), den.astype(float)
     if d.sum() == 0:
         return None, [None, None]
+    size = num.size
     with np.errstate(divide="ignore", invalid="ignore"):
-        boot = n[draws].mean(axis=1) / d[draws].mean(axis=1)
+        boot = (num_sums / size) / (den_sums / size)
     return float(n.mean() / d.mean()), list(interval95(boot))
 
 
@@ -248,7 +253,6 @@ def summarise(
     """The campaign's figures per logic, with 95 % bootstrap intervals (paired over
     encounters: the same resampled encounters for every logic)."""
     n = cols.encounters
-    draws = bootstrap_indices(n, resamples, seed)
     limit = campaign.model.limits.max_load_factor_g
     feasible = cols.geometry["feasible"].astype(bool)
     risk_key = "small_nmac" if campaign.risk_volume == "small_uas" else "nmac"
@@ -261,15 +265,50 @@ def summarise(
         "small_nmac": g["pair_small_nmac"],
         "min_clearance_m": g["pair_min_clearance_m"],
     }
-    out: dict[str, Any] = {}
+    ref_los = ref["min_clearance_m"] < 0.0
+    # Every interval is over the same resamples: one pass over them sums every 0/1 column the
+    # rates and ratios need, and takes the heading shift's median in the first few.
+    columns: list[np.ndarray] = [feasible, ref[risk_key], ref_los]
+    rows: dict[str, dict[str, int]] = {}
     for lg, m in cols.logics.items():
         los = m["min_clearance_m"] < 0.0
+        wanted = {
+            "nmac": m["nmac"],
+            "small_nmac": m["small_nmac"],
+            "los": los,
+            "los_feasible": los & feasible,
+            "risk": m[risk_key],
+            "induced": los & ~ref_los,
+        }
+        rows[lg] = {}
+        for key, values in wanted.items():
+            rows[lg][key] = len(columns)
+            columns.append(values)
+    shift_boot: dict[str, list[float]] = {lg: [] for lg in cols.logics}
+
+    def shift_medians(number: int, draw: np.ndarray) -> None:
+        if number < SHIFT_MEDIAN_RESAMPLES:
+            for lg, m in cols.logics.items():
+                picked = draw[m["alerted"].astype(bool)[draw]]
+                if picked.size:
+                    shift_boot[lg].append(float(np.median(m["heading_shift_rad"][picked])))
+
+    sums = resampled_sums(
+        np.vstack([np.asarray(c, dtype=np.float64) for c in columns]),
+        resamples,
+        seed,
+        shift_medians,
+    ).T
+    out: dict[str, Any] = {}
+    for lg, m in cols.logics.items():
+        r = {key: sums[i] for key, i in rows[lg].items()}
+        los = m["min_clearance_m"] < 0.0
         alerted = m["alerted"].astype(bool)
-        nmac, nmac_ci = _rate(m["nmac"], draws)
-        small, small_ci = _rate(m["small_nmac"], draws)
-        los_rate, los_ci = _rate(los, draws)
+        nmac, nmac_ci = _rate(m["nmac"], r["nmac"])
+        small, small_ci = _rate(m["small_nmac"], r["small_nmac"])
+        los_rate, los_ci = _rate(los, r["los"])
         # Among the encounters some manoeuvre within the limits could have kept clear.
-        los_feasible, los_feasible_ci = _rate_within(los, feasible, draws)
+        los_feasible, los_feasible_ci = _rate_within(los, feasible, r["los_feasible"], sums[0])
         entry: dict[str, Any] = {
             "nmac_rate": nmac,
             "nmac_rate_ci95": nmac_ci,
@@ -280,14 +319,13 @@ def summarise(
             "los_rate_feasible": los_feasible,
             "los_rate_feasible_ci95": los_feasible_ci,
         }
-        rr, rr_ci = _ratio(m[risk_key], ref[risk_key], draws)
-        ref_los = ref["min_clearance_m"] < 0.0
-        lr, lr_ci = _ratio(los, ref_los, draws)
+        rr, rr_ci = _ratio(m[risk_key], ref[risk_key], r["risk"], sums[1])
+        lr, lr_ci = _ratio(los, ref_los, r["los"], sums[2])
         unnecessary = alerted & ~ref_los
-        induced, induced_ci = _rate(los & ~ref_los, draws)
+        induced, induced_ci = _rate(los & ~ref_los, r["induced"])
         load = m["max_load_factor_g"][alerted]
         shift = m["heading_shift_rad"][alerted]
-        boot_shift = [float(np.median(shift[d])) for d in draws_within(alerted, draws) if d.size]
+        boot_shift = shift_boot[lg]
         entry.update(
             {
                 "risk_ratio": rr,
@@ -337,13 +375,6 @@ def summarise(
         "bootstrap_resamples": resamples,
         "logics": out,
     }
-
-
-def draws_within(mask: np.ndarray, draws: np.ndarray, cap: int = 200) -> list[np.ndarray]:
-    """Bootstrap draws restricted to the encounters in ``mask``, as indices into the masked
-    array (at most ``cap`` of them: a median per draw is the slow part)."""
-    position = np.cumsum(mask) - 1
-    return [position[d[mask[d]]] for d in draws[:cap]]
 
 
 def rounded(value: Any, digits: int = 6) -> Any:

@@ -7,6 +7,7 @@ the mission flown before and after are not the logic's.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -142,11 +143,48 @@ def run_metrics(
     )
 
 
-def bootstrap_indices(n: int, resamples: int, seed: int) -> NDArray[np.int64]:
-    """(resamples, n) encounter indices drawn with replacement: the same draw serves every
-    logic, so that intervals of a ratio between logics are paired."""
+BOOTSTRAP_BLOCK_ELEMENTS = 4_000_000
+"""Resampled indices held at once (32 MB): the draws are made and used a block of resamples at a
+time, so that a campaign of 10^6 encounters does not hold 10^9 indices."""
+
+
+def bootstrap_blocks(
+    n: int, resamples: int, seed: int, block_elements: int = BOOTSTRAP_BLOCK_ELEMENTS
+) -> Iterator[NDArray[np.int64]]:
+    """The (resamples, n) encounter indices drawn with replacement, as consecutive blocks of
+    whole resamples (rows). The same draws serve every logic, so that intervals of a ratio
+    between logics are paired; one generator makes the blocks in turn, so they are the rows of a
+    single (resamples, n) draw whatever the block size."""
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(2**31,)))
-    return rng.integers(0, n, size=(resamples, n))
+    rows = max(1, block_elements // max(n, 1))
+    for start in range(0, resamples, rows):
+        yield rng.integers(0, n, size=(min(rows, resamples - start), n))
+
+
+def resampled_sums(
+    columns: NDArray[np.float64],
+    resamples: int,
+    seed: int,
+    visit: Callable[[int, NDArray[np.int64]], None] | None = None,
+    block_elements: int = BOOTSTRAP_BLOCK_ELEMENTS,
+) -> NDArray[np.float64]:
+    """Each column's sum over each resample (:func:`bootstrap_blocks` of n encounters):
+    (resamples, m) for ``columns`` (m, n). ``visit`` is called with every resample's number
+    and indices, in order (for a statistic that is no sum, such as a median). A resample is
+    counted as how often it drew each encounter, so all the sums of a block are one matrix
+    product; on 0/1 columns they are exact."""
+    m, n = columns.shape
+    out = np.empty((resamples, m))
+    done = 0
+    for block in bootstrap_blocks(n, resamples, seed, block_elements):
+        b = block.shape[0]
+        counts = np.bincount((block + (np.arange(b) * n)[:, None]).ravel(), minlength=b * n)
+        out[done : done + b] = counts.reshape(b, n).astype(np.float64) @ columns.T
+        if visit is not None:
+            for i, row in enumerate(block):
+                visit(done + i, row)
+        done += b
+    return out
 
 
 def interval95(samples: NDArray) -> tuple[float, float]:
