@@ -41,6 +41,13 @@ RELEASE_MARGIN_FRACTION = 0.75
 """A threat is released only outside its protected radius plus this fraction of the margin
 (hysteresis: a track on the cone's edge does not make the alert chatter)."""
 
+COURSE_MARGIN_FRACTION = 0.25
+"""A plan's course is planned anew for a track other than its binding one that comes inside its
+protected radius plus this fraction of the separation margin on it (or its alert margin, when
+more). The aim was checked against the alert radius (half the margin); a quarter leaves the
+law's convergence and the altitude guard room without a re-plan, while an exactly known track
+is no longer passed at the bare protected radius, which those same small deviations spend."""
+
 DOWN = np.array([0.0, 0.0, 1.0])
 
 SPEED_CHANGE_MIN_SPEED_M_S = 0.5

@@ -27,7 +27,7 @@ from companion.core.avoider import (
     step,
 )
 from companion.core.scene import Ownship, Scene, Track, VehicleStatus
-from companion.core.threats import conflicts
+from companion.core.threats import alert_threats, conflicts
 from guidance.frames import G_M_S2
 from guidance.kinematics import normal_acceleration_m_s2
 from guidance.limits import VehicleLimits, shape_command
@@ -850,3 +850,22 @@ def test_a_threat_that_noise_drops_between_reports_is_confirmed_from_when_it_fir
     d, s = step(scene(2.6, (HEAD_ON,)), s, cfg)
     d, s = step(scene(3.0, (HEAD_ON,)), s, cfg)
     assert d.event is Event.THREAT  # 0.4 s into the new one
+
+
+def test_a_plan_is_made_anew_for_an_exact_track_its_course_passes_at_the_bare_radius():
+    # small-uas encounters 47558 and 72007 of 100,000: a straight track known exactly has no
+    # alert margin, and the course flown passed one 0.4 m outside its protected radius; the
+    # law's last fraction of a degree and the altitude guard's change of climb spent that.
+    s = avoiding()
+    plan = replace(s.plan, reached_s=0.5)  # on the tangent: the course is what is flown
+    s = replace(s, plan=plan)
+    course = plan.aim.own_velocity_after_m_s
+    side = np.array([-course[1], course[0], 0.0]) / np.linalg.norm(course)
+    quarter_m = CFG.course_radius_extra_m
+    for off_m, replans in ((15.0 + 0.4, True), (15.0 + quarter_m + 0.4, False)):
+        hover = Track("Z", course * 12.0 + off_m * side, np.zeros(3), 10.0)
+        sc = replace(ours(1.2, (HEAD_ON, hover)), acceleration_m_s2=np.zeros(2))
+        # The alert's own test finds no threat there: known exactly, it has no margin.
+        assert not alert_threats(sc, CFG.alert_radius_extra_m, CFG.alert_horizon_s, course)
+        d, _ = step(sc, s, CFG)
+        assert (d.event is Event.REPLAN and "new threat Z" in d.reason) is replans, d.reason

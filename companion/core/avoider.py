@@ -623,11 +623,16 @@ def _replan(k: _Tick) -> _Fired | None:
             why = f"{plan.track_id} {strayed:.1f} m off its planned path: re-planning"
     if why is None:
         # A track the plan did not clear: the alert's own test on the course flown (its alert
-        # radius, at most the one the aim choice checked, and its horizon), so that a re-plan
-        # is asked for only for a track that would be a threat there.
+        # radius, at most the one the aim choice checked, and its horizon), with at least a
+        # quarter of the margin (COURSE_MARGIN_FRACTION): a track known exactly has no alert
+        # margin, and a course passing it at the bare protected radius loses separation to
+        # the law's last fraction of a degree or the altitude guard's change of climb.
         holding = plan.hold_m_s is not None
         course = plan.hold_m_s if plan.hold_m_s is not None else plan.aim.own_velocity_after_m_s
-        on_course = alert_threats(scene, cfg.alert_radius_extra_m, cfg.alert_horizon_s, course)
+        extra = np.maximum(
+            alert_extra_m(scene, cfg.alert_radius_extra_m, course), cfg.course_radius_extra_m
+        )
+        on_course = find_threats(scene, extra, cfg.alert_horizon_s, course)
         # A course held is checked against the binding track too (the law no longer is).
         new = [t for t in on_course if holding or t.id != plan.track_id]
         if not new and not holding:

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from enum import StrEnum
 
-from guidance.aim import ALERT_MARGIN_FRACTION, RELEASE_MARGIN_FRACTION
+from guidance.aim import ALERT_MARGIN_FRACTION, COURSE_MARGIN_FRACTION, RELEASE_MARGIN_FRACTION
 from guidance.limits import VehicleLimits
 from guidance.synthesis import SynthesisConfig
 from guidance.track_filter import EXACT, TrackFilterSettings
@@ -101,6 +101,12 @@ class AvoiderConfig:
     def alert_radius_extra_m(self) -> float:
         """Added to a pair's protected radius to give its alert radius, m."""
         return ALERT_MARGIN_FRACTION * self.separation_margin_m
+
+    @property
+    def course_radius_extra_m(self) -> float:
+        """Added to the protected radius of a track other than a plan's binding one that the
+        plan's course must keep it outside of, at least, m."""
+        return COURSE_MARGIN_FRACTION * self.separation_margin_m
 
     @property
     def release_radius_extra_m(self) -> float:
