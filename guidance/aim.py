@@ -24,7 +24,13 @@ from enum import StrEnum
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from guidance.cone import COINCIDENT_RANGE_M, Geometry, closest_of_states, collision_cone
+from guidance.cone import (
+    COINCIDENT_RANGE_M,
+    Geometry,
+    closest_of_states,
+    collision_cone,
+    entry_time_rows,
+)
 from guidance.frames import norm_last, unit_vector, wrap_pi
 from guidance.limits import VehicleLimits, velocity_within_limits
 
@@ -219,7 +225,7 @@ def choose_aim_point(
         threats: (K,) bool, the tracks to avoid (the others are only checked against).
         limits: the ownship's limits; a candidate velocity outside them is invalid.
         margin_m: added to each radius for the circle whose tangent is flown.
-        horizon_s: a candidate only has to clear conflicts closer in time than this.
+        horizon_s: a candidate only has to clear conflicts entered sooner than this.
         allow_vertical: also consider the vertical plane.
         tie_side: the side taken when both sides need the same shift (+1 right, -1 left).
         sides: the sides allowed (the paper's cases fix one).
@@ -567,8 +573,10 @@ def _check_candidate(
     if p.shape[0] == 1:
         return True, "clears the only cone", 0.0
     # Every row at once (no copies of the others), the binding track's own row left out.
-    ca, _ = closest_of_states(p, vo, _ORIGIN, own_after)
-    conflict = (ca.distance_m < radius) & (ca.time_s <= horizon_s)
+    ca, closing = closest_of_states(p, vo, _ORIGIN, own_after)
+    # Entered within the horizon, as the alert's test has it (threat_rows).
+    entry = entry_time_rows(ca.time_s, ca.distance_m, closing, np.ascontiguousarray(radius))
+    conflict = (ca.distance_m < radius) & (entry <= horizon_s)
     conflict[k] = False
     if conflict.any():
         inside = np.where(conflict, radius - ca.distance_m, -np.inf)

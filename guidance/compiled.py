@@ -43,6 +43,7 @@ KERNELS = (
     cone._closest_rows,
     cone._cone_rows,
     cone.threat_rows,
+    cone.entry_time_rows,
     cone._closest_states,
     cone.threatened_rows,
     cone.alert_extra_rows,
@@ -149,6 +150,7 @@ def warm_up() -> WarmUp:
     ca, closing = cone.closest_of_states(rel, obs_v, np.zeros(3), own_v)
     cone.closest_approach(rel, obs_v)  # a newcomer's test (companion.core.pipeline)
     cone.threat_rows(ca.time_s, ca.distance_m, closing, radius, radius, 30.0, False)
+    cone.entry_time_rows(ca.time_s, ca.distance_m, closing, radius)
     # The quiet watch (companion.core.threats.threatened) and the baselines' split approach.
     one = np.zeros(1, dtype=np.int64)
     own = np.zeros((1, 3))

@@ -111,6 +111,33 @@ def closest_of_states(
 
 
 @njit(cache=True)
+def entry_time_s(t_s: float, distance_m: float, closing: float, radius_m: float) -> float:
+    """When a straight course first comes inside ``radius_m`` (m), s (0: inside now), from its
+    closest approach (``distance_m`` m in ``t_s`` s, ``closing`` = rel_pos . rel_vel m^2/s);
+    ``t_s`` when it never does, or is closest now."""
+    if distance_m >= radius_m or t_s <= 0.0 or closing <= 0.0:
+        return t_s
+    # t* = closing / |rel_vel|^2, so the half chord's time, sqrt(R^2 - d^2) / |rel_vel|, is
+    # the square root of (R^2 - d^2) t* / closing.
+    return max(0.0, t_s - np.sqrt((radius_m * radius_m - distance_m * distance_m) * t_s / closing))
+
+
+@njit(cache=True)
+def entry_time_rows(
+    t_s: NDArray[np.float64],
+    distance_m: NDArray[np.float64],
+    closing: NDArray[np.float64],
+    radius_m: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """:func:`entry_time_s` of K closest approaches (s, m, m^2/s, m; K each), s."""
+    k = t_s.shape[0]
+    out = np.empty(k)
+    for i in range(k):
+        out[i] = entry_time_s(t_s[i], distance_m[i], closing[i], radius_m[i])
+    return out
+
+
+@njit(cache=True)
 def threat_rows(
     t_s: NDArray[np.float64],
     distance_m: NDArray[np.float64],
@@ -121,21 +148,24 @@ def threat_rows(
     strictly_closing: bool,
 ) -> NDArray[np.int64]:
     """The rows whose closest approach (``t_s``, ``distance_m``, K each) falls inside
-    ``radius_m + extra_m`` (m, K each; ``extra_m`` may be of length 1, for all) within
-    ``horizon_s`` while ``closing`` (rel_pos . rel_vel, m^2/s) says the range closes, in order.
-    With ``strictly_closing`` a constant range is not closing."""
+    ``radius_m + extra_m`` (m, K each; ``extra_m`` may be of length 1, for all), entered within
+    ``horizon_s`` (:func:`entry_time_s`), while ``closing`` (rel_pos . rel_vel, m^2/s) says the
+    range closes, in order. With ``strictly_closing`` a constant range is not closing."""
     # One pass instead of six array operations and a flatnonzero: this runs on every tick.
     k = t_s.shape[0]
     out = np.empty(k, dtype=np.int64)
     n = 0
     one = extra_m.shape[0] == 1
     for i in range(k):
-        extra = extra_m[0] if one else extra_m[i]
-        if distance_m[i] < radius_m[i] + extra and t_s[i] <= horizon_s:
-            c = closing[i]
-            if c > 0.0 or (c == 0.0 and not strictly_closing):
-                out[n] = i
-                n += 1
+        reach = radius_m[i] + (extra_m[0] if one else extra_m[i])
+        c = closing[i]
+        # The horizon bounds when the radius is entered, not when the range is least: a slow
+        # overtaker is inside long before its closest approach.
+        closes = c > 0.0 or (c == 0.0 and not strictly_closing)
+        inside = distance_m[i] < reach
+        if closes and inside and entry_time_s(t_s[i], distance_m[i], c, reach) <= horizon_s:
+            out[n] = i
+            n += 1
     return out[:n]
 
 

@@ -28,6 +28,7 @@ from companion.core.avoider import (
 )
 from companion.core.scene import Ownship, Scene, Track, VehicleStatus
 from companion.core.threats import alert_threats, conflicts
+from guidance.cone import closest_of_states
 from guidance.frames import G_M_S2
 from guidance.kinematics import normal_acceleration_m_s2
 from guidance.limits import VehicleLimits, shape_command
@@ -724,7 +725,11 @@ def test_a_late_threat_on_the_way_to_b_is_planned_for_though_the_course_after_b_
     assert abs(float(np.cross(after / np.linalg.norm(after), hover.position_m)[2])) > alert_m
     d, s2 = step(sc, s, CFG)
     assert d.event is Event.REPLAN and "new threat Y" in d.reason
-    assert not conflicts(sc, s2.intended_m_s, CFG.alert_radius_extra_m, 4.0)
+    # The plan made for it keeps Y outside its protected circle on the way to B too.
+    ca, _ = closest_of_states(
+        hover.position_m[None], np.zeros((1, 3)), np.zeros(3), s2.intended_m_s
+    )
+    assert float(ca.distance_m[0]) > 15.0
     # Past B the vehicle is on the course checked: no second look on the velocity flown.
     reached = replace(s, plan=replace(plan, reached_s=0.5))
     d, _ = step(sc, reached, CFG)

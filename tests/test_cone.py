@@ -4,7 +4,7 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from guidance.cone import Geometry, closest_approach, collision_cone
+from guidance.cone import Geometry, closest_approach, collision_cone, entry_time_s, threat_rows
 from tests.reference_model import collision_cone_row as reference_cone
 
 R = 10.0
@@ -120,3 +120,42 @@ def test_eq1_cone_agrees_with_closest_approach(px, py, vx, vy, radius):
         return
     ahead = cone.closest.time_s[0] > 0
     assert bool(cone.geometry[0] == Geometry.IN_CONE) == bool(miss < radius and ahead)
+
+
+@given(
+    st.floats(-300, 300),
+    st.floats(-300, 300),
+    st.floats(-20, 20),
+    st.floats(-20, 20),
+    st.floats(5, 60),
+)
+def test_entry_time_is_when_the_straight_course_first_comes_inside(px, py, vx, vy, radius):
+    """The alert horizon bounds when a track comes inside its radius: checked against the
+    range sampled along the course (the first sample inside is at most a step after it)."""
+    p, v = np.array([[px, py]]), np.array([[vx, vy]])
+    ca = closest_approach(p, v)
+    closing = float((p * v).sum())
+    t_in = entry_time_s(float(ca.time_s[0]), float(ca.distance_m[0]), closing, radius)
+    t = np.linspace(0.0, float(ca.time_s[0]), 2001)
+    r = np.linalg.norm(p - v * t[:, None], axis=1)
+    if ca.distance_m[0] >= radius or closing <= 0.0:
+        assert t_in == ca.time_s[0]
+        return
+    first = t[np.argmax(r < radius)] if (r < radius).any() else ca.time_s[0]
+    step = t[1] - t[0]
+    assert first - step - 1e-6 <= t_in <= first + 1e-6
+
+
+def test_a_slow_overtaker_is_a_threat_once_it_enters_within_the_horizon():
+    # 20 m ahead, 5 m aside, closed on at 0.5 m/s: closest (5 m) in 40 s, beyond a 30 s
+    # horizon, but inside its 15 m radius in 11.7 s.
+    rel = np.array([[20.0, 5.0, 0.0]])
+    rel_v = np.array([[0.5, 0.0, 0.0]])
+    ca = closest_approach(rel, rel_v)
+    closing = (rel * rel_v).sum(axis=1)
+    radius, none = np.array([15.0]), np.zeros(1)
+    assert ca.time_s[0] == 40.0
+    assert threat_rows(ca.time_s, ca.distance_m, closing, radius, none, 30.0, False).tolist() == [0]
+    assert entry_time_s(40.0, 5.0, float(closing[0]), 15.0) == 40.0 - math.sqrt(200.0) / 0.5
+    # One that would only enter after the horizon is not one yet.
+    assert not threat_rows(ca.time_s, ca.distance_m, closing, radius, none, 10.0, False).size

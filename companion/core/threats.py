@@ -1,8 +1,9 @@
 """Which tracks threaten the ownship: closest approach against the alert volume, over a Scene.
 
-A threat is a track whose closest approach on a straight course falls inside its alert radius
-within the alert horizon while the range is still closing: a track already opening is past its
-closest approach, however near. The alert radius is the protected radius plus the track's alert
+A threat is a track whose closest approach on a straight course falls inside its alert radius,
+entered within the alert horizon (a slow overtaker is inside long before it is closest), while
+the range is still closing: a track already opening is past its closest approach, however
+near. The alert radius is the protected radius plus the track's alert
 margin (:func:`alert_extra_m`): as much as the track may stray from its straight line by then,
 at most half the separation margin. A track known exactly and flying straight has none, so it
 alerts only on a predicted loss of separation; one that manoeuvres, or whose reports are

@@ -151,7 +151,12 @@ class AvoidanceSection:
     ] = _CORE.separation_margin_m
     alert_horizon_s: Annotated[
         float,
-        number(1.0, 600.0, "s", "Closest approaches further ahead than this are not yet threats."),
+        number(
+            1.0,
+            600.0,
+            "s",
+            "A track that would come inside its alert radius later than this is not yet a threat.",
+        ),
     ] = _CORE.alert_horizon_s
     alert_confirm_s: Annotated[
         float,
