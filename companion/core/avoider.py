@@ -629,10 +629,9 @@ def _replan(k: _Tick) -> _Fired | None:
         # the law's last fraction of a degree or the altitude guard's change of climb.
         holding = plan.hold_m_s is not None
         course = plan.hold_m_s if plan.hold_m_s is not None else plan.aim.own_velocity_after_m_s
-        extra = np.maximum(
-            alert_extra_m(scene, cfg.alert_radius_extra_m, course), cfg.course_radius_extra_m
+        on_course = alert_threats(
+            scene, cfg.alert_radius_extra_m, cfg.alert_horizon_s, course, cfg.course_radius_extra_m
         )
-        on_course = find_threats(scene, extra, cfg.alert_horizon_s, course)
         # A course held is checked against the binding track too (the law no longer is).
         new = [t for t in on_course if holding or t.id != plan.track_id]
         if not new and not holding:

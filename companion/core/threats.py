@@ -67,16 +67,22 @@ def _extra_rows(scene: Scene, ca: ClosestApproach, cap_m: float) -> NDArray[np.f
 
 
 def alert_threats(
-    scene: Scene, cap_m: float, horizon_s: float, own_velocity_m_s: ArrayLike | None = None
+    scene: Scene,
+    cap_m: float,
+    horizon_s: float,
+    own_velocity_m_s: ArrayLike | None = None,
+    floor_m: float = 0.0,
 ) -> list[Threat]:
     """The threats on ``own_velocity_m_s`` (default: the current velocity) inside each
     track's alert radius: its protected radius plus :func:`alert_extra_m` (at most ``cap_m``,
-    m), within ``horizon_s`` (s)."""
+    at least ``floor_m``, m), within ``horizon_s`` (s)."""
     if scene.count == 0 or scene.ownship is None:
         return []
     # One closest approach on that velocity serves the margins and the test.
     ca, product = _approach(scene, own_velocity_m_s)
     extra = cap_m if scene.acceleration_m_s2 is None else _extra_rows(scene, ca, cap_m)
+    if floor_m > 0.0:
+        extra = np.maximum(extra, floor_m)
     return _threats_of(scene, ca, product, extra, horizon_s, False)
 
 
