@@ -178,3 +178,21 @@ def test_a_second_straight_track_outside_the_protected_radius_sets_off_no_replan
     assert not [d for d in ctl.decisions if d.event is Event.REPLAN]
     clearance = res.separation_m - res.scenario.protected_radius_m[None, :]
     assert clearance.min() > 0.0
+
+
+def test_a_track_a_plan_was_made_for_does_not_replan_it_every_second_for_the_quarter_margin():
+    # small-uas encounter 11259 of 100,000: slowing on its course for intruder3, the vehicle's
+    # held course passed intruder1 inside its protected radius plus a quarter of the margin
+    # but outside its alert radius (an exact straight track's is the protected radius). The
+    # plan made for it came out the same, every second for 20 s, and the vehicle ended 6.4 m
+    # inside intruder1's radius.
+    campaign = load_campaign("small-uas")
+    enc = draw_encounter(campaign.model, 1, 11259)
+    ctl = controller_for("angleshift", enc, campaign)
+    res = simulate_batch([enc.scenario], [ctl], [pilots_for(enc, campaign)])[0]
+    again = [
+        d for d in ctl.decisions if d.event is Event.REPLAN and "new threat intruder1" in d.reason
+    ]
+    assert len(again) <= 2
+    clearance = res.separation_m - res.scenario.protected_radius_m[None, :]
+    assert clearance.min() > 0.0

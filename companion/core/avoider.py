@@ -634,6 +634,12 @@ def _replan(k: _Tick) -> _Fired | None:
         )
         # A course held is checked against the binding track too (the law no longer is).
         new = [t for t in on_course if holding or t.id != plan.track_id]
+        if any(t.id in plan.answered_ids for t in new):
+            # A track this plan was made for asks again only on the alert's own test: the
+            # plan made again for the quarter margin alone came out the same, every second.
+            alert = alert_threats(scene, cfg.alert_radius_extra_m, cfg.alert_horizon_s, course)
+            alerting = {t.id for t in alert}
+            new = [t for t in new if t.id not in plan.answered_ids or t.id in alerting]
         if not new and not holding:
             new = _threats_before_b(k)
         if new:
