@@ -196,3 +196,17 @@ def test_a_track_a_plan_was_made_for_does_not_replan_it_every_second_for_the_qua
     assert len(again) <= 2
     clearance = res.separation_m - res.scenario.protected_radius_m[None, :]
     assert clearance.min() > 0.0
+
+
+def test_the_quarter_margin_alone_does_not_trade_a_plan_for_an_escape():
+    # small-uas encounter 40689 of 100,000: 4 s before the binding intruder's closest approach,
+    # a second track inside the quarter margin of the course asked for a new plan; the new one
+    # was an escape from the binding intruder (no turn fitted any more), and it flew the
+    # vehicle 10.6 m inside that intruder's radius.
+    campaign = load_campaign("small-uas")
+    enc = draw_encounter(campaign.model, 1, 40689)
+    ctl = controller_for("angleshift", enc, campaign)
+    res = simulate_batch([enc.scenario], [ctl], [pilots_for(enc, campaign)])[0]
+    clearance = res.separation_m - res.scenario.protected_radius_m[None, :]
+    assert clearance.min() > 0.0
+    assert any(d.event is Event.NO_BETTER_PLAN and "new threat" in d.reason for d in ctl.decisions)

@@ -570,6 +570,7 @@ def _replan(k: _Tick) -> _Fired | None:
     row = scene.index(plan.track_id)
     why = "no feasible turn yet: planning again" if plan.provisional else None
     new: list[Threat] = []
+    margin_only = False
     if plan.escape and not plan.provisional:
         if row is not None and inside_rows(scene, cfg)[row]:
             return None  # inside a protected circle: the escape is re-chosen every tick
@@ -634,12 +635,13 @@ def _replan(k: _Tick) -> _Fired | None:
         )
         # A course held is checked against the binding track too (the law no longer is).
         new = [t for t in on_course if holding or t.id != plan.track_id]
-        if any(t.id in plan.answered_ids for t in new):
-            # A track this plan was made for asks again only on the alert's own test: the
-            # plan made again for the quarter margin alone came out the same, every second.
+        if new:
             alert = alert_threats(scene, cfg.alert_radius_extra_m, cfg.alert_horizon_s, course)
             alerting = {t.id for t in alert}
+            # A track this plan was made for asks again only on the alert's own test: the
+            # plan made again for the quarter margin alone came out the same, every second.
             new = [t for t in new if t.id not in plan.answered_ids or t.id in alerting]
+            margin_only = not any(t.id in alerting for t in new)
         if not new and not holding:
             new = _threats_before_b(k)
         if new:
@@ -651,6 +653,11 @@ def _replan(k: _Tick) -> _Fired | None:
     fresh, how = plan_avoidance(scene, k.threat_ids, cfg)
     if fresh is None:
         return _Fired(Event.NO_BETTER_PLAN, f"{why}; no better aim point: keeping the plan")
+    if margin_only and (fresh.escape or fresh.provisional) and not plan.escape:
+        # Asked for by the quarter margin alone (no track a threat on the course by the
+        # alert's test), a plan is not traded for an escape or a turn that does not fit: four
+        # seconds before the binding track's closest approach that flew the vehicle into it.
+        return _Fired(Event.NO_BETTER_PLAN, f"{why}; {how}: keeping the plan")
     if new:
         fresh = replace(fresh, answered_ids=tuple(t.id for t in new))
     return _Fired(Event.REPLAN, f"{why}; {how}", k.best, plan=fresh)
