@@ -641,7 +641,7 @@ def _replan(k: _Tick) -> _Fired | None:
             # A track this plan was made for asks again only on the alert's own test: the
             # plan made again for the quarter margin alone came out the same, every second.
             new = [t for t in new if t.id not in plan.answered_ids or t.id in alerting]
-            margin_only = not any(t.id in alerting for t in new)
+            margin_only = bool(new) and not any(t.id in alerting for t in new)
         if not new and not holding:
             new = _threats_before_b(k)
         if new:
