@@ -166,17 +166,23 @@ def test_the_course_flown_is_checked_with_the_same_margin():
     assert alert_threats(_scene(2.0, 18.0), CFG.alert_radius_extra_m, 30.0, course)
 
 
+def _fly_small_uas(index):
+    """Seed 1's small-uas encounter ``index`` flown by angleshift: its controller (with the
+    decisions) and the clearance to each intruder's protected radius over the flight, m."""
+    campaign = load_campaign("small-uas")
+    enc = draw_encounter(campaign.model, 1, index)
+    ctl = controller_for("angleshift", enc, campaign)
+    res = simulate_batch([enc.scenario], [ctl], [pilots_for(enc, campaign)])[0]
+    return ctl, res.separation_m - res.scenario.protected_radius_m[None, :]
+
+
 def test_a_second_straight_track_outside_the_protected_radius_sets_off_no_replans():
     # small-uas encounter 894: avoiding intruder3, the course passes intruder2 between its
     # protected radius and its radius plus half the margin. Checked with the whole half margin
     # while the alert gave it none, it asked for a re-plan every second, each one planning
     # the same turn, until the vehicle escaped and turned around (180 degrees).
-    campaign = load_campaign("small-uas")
-    enc = draw_encounter(campaign.model, 1, 894)
-    ctl = controller_for("angleshift", enc, campaign)
-    res = simulate_batch([enc.scenario], [ctl], [pilots_for(enc, campaign)])[0]
+    ctl, clearance = _fly_small_uas(894)
     assert not [d for d in ctl.decisions if d.event is Event.REPLAN]
-    clearance = res.separation_m - res.scenario.protected_radius_m[None, :]
     assert clearance.min() > 0.0
 
 
@@ -186,15 +192,11 @@ def test_a_track_a_plan_was_made_for_does_not_replan_it_every_second_for_the_qua
     # but outside its alert radius (an exact straight track's is the protected radius). The
     # plan made for it came out the same, every second for 20 s, and the vehicle ended 6.4 m
     # inside intruder1's radius.
-    campaign = load_campaign("small-uas")
-    enc = draw_encounter(campaign.model, 1, 11259)
-    ctl = controller_for("angleshift", enc, campaign)
-    res = simulate_batch([enc.scenario], [ctl], [pilots_for(enc, campaign)])[0]
+    ctl, clearance = _fly_small_uas(11259)
     again = [
         d for d in ctl.decisions if d.event is Event.REPLAN and "new threat intruder1" in d.reason
     ]
     assert len(again) <= 2
-    clearance = res.separation_m - res.scenario.protected_radius_m[None, :]
     assert clearance.min() > 0.0
 
 
@@ -203,10 +205,6 @@ def test_the_quarter_margin_alone_does_not_trade_a_plan_for_an_escape():
     # a second track inside the quarter margin of the course asked for a new plan; the new one
     # was an escape from the binding intruder (no turn fitted any more), and it flew the
     # vehicle 10.6 m inside that intruder's radius.
-    campaign = load_campaign("small-uas")
-    enc = draw_encounter(campaign.model, 1, 40689)
-    ctl = controller_for("angleshift", enc, campaign)
-    res = simulate_batch([enc.scenario], [ctl], [pilots_for(enc, campaign)])[0]
-    clearance = res.separation_m - res.scenario.protected_radius_m[None, :]
+    ctl, clearance = _fly_small_uas(40689)
     assert clearance.min() > 0.0
     assert any(d.event is Event.NO_BETTER_PLAN and "new threat" in d.reason for d in ctl.decisions)
