@@ -30,21 +30,10 @@ def _port() -> int:
 
 
 async def test_run_flies_the_mock_process_and_stops_cleanly_on_sigterm():
+    # The companion starts first, as it boots before the autopilot on a vehicle: the mock's
+    # traffic is on its way from the mock's first second (10 s of vehicle time to the alert
+    # at 10x), so a daemon that came up after the mock on a busy machine met it too late.
     port = _port()
-    mock = await asyncio.create_subprocess_exec(
-        sys.executable,
-        "-m",
-        "sitl_mock",
-        "--scenario",
-        str(ROOT / "companion/offline/scenarios/demo.yaml"),
-        "--connect",
-        f"udpin:127.0.0.1:{port}",
-        "--speedup",
-        "10",
-        "--duration",
-        "100",
-        stderr=asyncio.subprocess.DEVNULL,
-    )
     daemon = await asyncio.create_subprocess_exec(
         sys.executable,
         "-m",
@@ -58,25 +47,44 @@ async def test_run_flies_the_mock_process_and_stops_cleanly_on_sigterm():
         "json",
         stderr=asyncio.subprocess.PIPE,
     )
+    mock = None
     events: list[dict] = []
     try:
 
-        async def read_until_handed_back():
+        async def read_until(event: str, cause: str | None = None) -> None:
             while True:
                 line = await daemon.stderr.readline()
                 if not line:
                     return
                 rec = json.loads(line)
                 events.append(rec)
-                if rec.get("event") == "release" and rec.get("cause") == "handed_back":
+                if rec.get("event") == event and (cause is None or rec.get("cause") == cause):
                     return
 
-        await asyncio.wait_for(read_until_handed_back(), 60)
+        # Listening, warmed up, waiting for an autopilot: now the autopilot starts.
+        await asyncio.wait_for(read_until("waiting"), 120)
+        mock = await asyncio.create_subprocess_exec(
+            sys.executable,
+            "-m",
+            "sitl_mock",
+            "--scenario",
+            str(ROOT / "companion/offline/scenarios/demo.yaml"),
+            "--connect",
+            f"udpin:127.0.0.1:{port}",
+            "--speedup",
+            "10",
+            "--duration",
+            "100",
+            stderr=asyncio.subprocess.DEVNULL,
+        )
+        await asyncio.wait_for(read_until("release", "handed_back"), 60)
         daemon.send_signal(signal.SIGTERM)
         _, rest = await asyncio.wait_for(daemon.communicate(), 20)
         events += [json.loads(x) for x in rest.decode().splitlines() if x.strip()]
     finally:
         for p in (daemon, mock):
+            if p is None:
+                continue
             if p.returncode is None:
                 p.kill()
             await p.wait()
