@@ -63,6 +63,8 @@ class AvoidanceSettings:
     """A threat must be gone this long before it is released."""
     replan_velocity_tolerance_m_s: float = 1.5
     """An intruder changing its velocity by more is planned for again."""
+    lost_track_growth_m_s: float = 1.0
+    """A track lost while avoided is avoided on, its protected radius growing this fast, m/s."""
     tracks: TrackFilterSettings = EXACT
     """What the receiver assumes of the tracks' reports: their filter and the widening of
     their protected radii (``guidance.track_filter``; default: exact)."""

@@ -39,6 +39,8 @@ avoidance:
   alert_confirm_s: 0.5          # a threat must last this long before the vehicle is taken
   clear_hysteresis_s: 2.0       # a threat must be gone this long before it is released
   replan_velocity_tolerance_m_s: 1.5   # an intruder changing velocity by more is re-planned for
+  lost_track_growth_m_s: 1.0    # a track whose reports stop while avoided is avoided on,
+                                #   its protected radius growing this fast while unheard
   track_position_sigma_m: 0.0    # 1-sigma horizontal error of a track as your receiver reports it
                                 #   (ADS-B NACp 10: 4.1, NACp 9: 12.3, Remote ID's 30 m class: 12.3):
                                 #   each track is then a Kalman filter of its reports, and the plan

@@ -99,6 +99,8 @@ class Sim:
         self.vel = np.array([8.0, 0.0, 0.0])
         self.link = True
         """Whether the autopilot's messages reach the core (and the core's reach it)."""
+        self.unheard: set[int] = set()
+        """Intruders whose ADS-B reports stop (a drop-out): they fly on all the same."""
         self.stalled = False
         """The companion's loop is stalled: what arrives waits, nothing is ticked or sent."""
         self._waiting: list = []
@@ -224,7 +226,8 @@ class Sim:
             self.attitude()
         else:
             for icao, (pos, vel) in self.intruders.items():
-                self.send(adsb(icao, pos, vel), component=mav.MAV_COMP_ID_ADSB)
+                if icao not in self.unheard:
+                    self.send(adsb(icao, pos, vel), component=mav.MAV_COMP_ID_ADSB)
 
     def _move(self, dt: float) -> None:
         companion = self.mode == COMPANION_MODE[self.flavour]

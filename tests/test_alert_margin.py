@@ -14,10 +14,9 @@ from companion.core.avoider import AvoiderState, Event, State, step
 from companion.core.scene import Ownship, Scene, TrackSource, VehicleStatus
 from companion.core.settings import AvoiderConfig
 from companion.core.threats import alert_extra_m, alert_threats, find_threats
-from companion.evaluation.campaign import controller_for, load_campaign, pilots_for
+from companion.evaluation.campaign import controller_for, load_campaign
 from companion.evaluation.encounters import draw_encounter
 from guidance.limits import VehicleLimits
-from guidance.sim import simulate_batch
 from guidance.track_filter import (
     MANOEUVRE_BASELINE_S,
     MANOEUVRE_MEMORY_S,
@@ -27,6 +26,7 @@ from guidance.track_filter import (
     gauge_rows,
     new_gauges,
 )
+from tests.campaign_encounter import fly
 from tests.test_obstacles import fix, world
 from tests.test_track_filter import NOISY, _report
 
@@ -166,22 +166,12 @@ def test_the_course_flown_is_checked_with_the_same_margin():
     assert alert_threats(_scene(2.0, 18.0), CFG.alert_radius_extra_m, 30.0, course)
 
 
-def _fly_small_uas(index):
-    """Seed 1's small-uas encounter ``index`` flown by angleshift: its controller (with the
-    decisions) and the clearance to each intruder's protected radius over the flight, m."""
-    campaign = load_campaign("small-uas")
-    enc = draw_encounter(campaign.model, 1, index)
-    ctl = controller_for("angleshift", enc, campaign)
-    res = simulate_batch([enc.scenario], [ctl], [pilots_for(enc, campaign)])[0]
-    return ctl, res.separation_m - res.scenario.protected_radius_m[None, :]
-
-
 def test_a_second_straight_track_outside_the_protected_radius_sets_off_no_replans():
     # small-uas encounter 894: avoiding intruder3, the course passes intruder2 between its
     # protected radius and its radius plus half the margin. Checked with the whole half margin
     # while the alert gave it none, it asked for a re-plan every second, each one planning
     # the same turn, until the vehicle escaped and turned around (180 degrees).
-    ctl, clearance = _fly_small_uas(894)
+    ctl, clearance = fly(894)
     assert not [d for d in ctl.decisions if d.event is Event.REPLAN]
     assert clearance.min() > 0.0
 
@@ -192,7 +182,7 @@ def test_a_track_a_plan_was_made_for_does_not_replan_it_every_second_for_the_qua
     # but outside its alert radius (an exact straight track's is the protected radius). The
     # plan made for it came out the same, every second for 20 s, and the vehicle ended 6.4 m
     # inside intruder1's radius.
-    ctl, clearance = _fly_small_uas(11259)
+    ctl, clearance = fly(11259)
     again = [
         d for d in ctl.decisions if d.event is Event.REPLAN and "new threat intruder1" in d.reason
     ]
@@ -205,6 +195,6 @@ def test_the_quarter_margin_alone_does_not_trade_a_plan_for_an_escape():
     # a second track inside the quarter margin of the course asked for a new plan; the new one
     # was an escape from the binding intruder (no turn fitted any more), and it flew the
     # vehicle 10.6 m inside that intruder's radius.
-    ctl, clearance = _fly_small_uas(40689)
+    ctl, clearance = fly(40689)
     assert clearance.min() > 0.0
     assert any(d.event is Event.NO_BETTER_PLAN and "new threat" in d.reason for d in ctl.decisions)

@@ -275,7 +275,12 @@ def _rows():
             ours(0.3),
             replace(CFG, alert_confirm_s=0.5),
         ),
-        (State.RECOVERING, Event.NO_THREAT): lambda mp: (recovering(), ours(0.3, (FAR,)), CFG),
+        # (Nothing seen before: HEAD_ON vanishing here would be a track lost in a drop-out.)
+        (State.RECOVERING, Event.NO_THREAT): lambda mp: (
+            replace(recovering(), seen=None),
+            ours(0.3, (FAR,)),
+            CFG,
+        ),
         # SUSPENDED
         (State.SUSPENDED, Event.STALE): lambda mp: (suspended(), ours(0.5, own_t=-1.0), CFG),
         (State.SUSPENDED, Event.OVERRIDE): lambda mp: (
@@ -812,17 +817,19 @@ def test_the_follow_watch_can_be_turned_off():
         assert "off the command" not in d.reason
 
 
-def test_a_threat_whose_reports_stop_is_still_cleared_before_the_hand_back():
+def test_a_threat_whose_reports_stop_is_still_avoided_and_cleared_before_the_hand_back():
     # The head-on track times out (its reports stop: a drop-out) while avoided. Flown on from
-    # where it was last seen it would still cross the course back: no hand-back until it has
-    # passed it, though the scene holds no track at all. One that was flying away does not
-    # hold the hand-back.
+    # where it was last seen it is still the threat, avoided as one, and it would still cross
+    # the course back: no hand-back until it has passed it, though the scene holds no track
+    # at all. One that was flying away does not hold the hand-back.
     start = avoiding()
     d, st = step(ours(0.3, ()), start, CFG)
-    assert d.state is State.AVOIDING and d.event is Event.NO_THREAT, d.reason
+    assert d.state is State.AVOIDING and d.event is Event.THREAT_CONFIRMED, d.reason
+    assert d.threat is not None and d.threat.id == "X"
     assert [lost.id for lost in st.lost] == ["X"]
     d, st = step(ours(0.4, ()), st, CFG)
     assert d.state is State.AVOIDING and [lost.id for lost in st.lost] == ["X"]
+    assert d.velocity_cmd_m_s is not None  # still flying the plan against it
     # After the alert horizon it is forgotten, and the course back is taken.
     d, st = step(ours(0.3 + CFG.alert_horizon_s + 0.2, ()), st, CFG)
     assert d.state is State.RECOVERING, d.reason

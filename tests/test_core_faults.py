@@ -35,6 +35,36 @@ def stops(sim) -> list:
     return [d for d in sim.decisions if d.action.value == "stop"]
 
 
+# ----- a track's reports stop -----------------------------------------------------------------
+def test_a_threat_whose_reports_stop_past_the_track_timeout_is_avoided_on_until_it_has_passed():
+    # The head-on intruder's ADS-B stops 1 s into the avoidance, for 25 s (it flies on): the
+    # world drops its track after track_timeout_s, long before the closest approach. The
+    # companion keeps the vehicle, still avoiding that track where it was flown on to, and
+    # hands back only once the course back is clear of it; separation is kept on the truth.
+    sim = avoiding("px4")
+    icao = 0xA00001
+    radius = 15.0  # the ownship's 5 m and the intruder's 10 m
+    sim.run(1.0)
+    sim.unheard.add(icao)
+    least, dropped_t, handed_back_t = math.inf, None, None
+    while sim.t < 40.0:
+        sim.run(0.1)
+        least = min(least, float(np.linalg.norm(sim.intruders[icao][0] - sim.pos)))
+        if dropped_t is None and not sim.pipe.world.tracks:
+            dropped_t = sim.t
+        if handed_back_t is None and sim.mode == MISSION_MODE["px4"]:
+            handed_back_t = sim.t
+        if sim.t > 27.0:
+            sim.unheard.discard(icao)
+    assert least > radius, least
+    assert not stops(sim), [d.reason for d in stops(sim)]
+    assert dropped_t is not None and handed_back_t is not None
+    assert handed_back_t > dropped_t + 3.0, (dropped_t, handed_back_t)
+    unheard = [d for d in sim.decisions if dropped_t < d.t_s < handed_back_t - 1.0]
+    assert unheard and all(d.state.value == "avoiding" for d in unheard)
+    assert any(d.threat is not None and d.threat.id == "A00001" for d in unheard)
+
+
 # ----- a silent link -----------------------------------------------------------------------
 def test_a_link_gap_stops_at_once_then_the_late_failsafe_heartbeat_is_the_autopilots():
     sim = avoiding("px4")

@@ -18,6 +18,7 @@ from companion.evaluation.evaluate import run_local
 from guidance.frames import ned_to_geodetic
 from guidance.limits import VehicleLimits
 from guidance.track_filter import EXACT, TrackFilterSettings, widening_m
+from tests.campaign_encounter import fly
 from tests.test_obstacles import fix, world
 
 TRACKS = TrackFilterSettings(
@@ -70,3 +71,13 @@ def test_widening_by_the_sensors_uncertainty_keeps_more_encounters_clear():
         cols = run_local(campaign, 1, 120, workers=1, logics=logics)
         lost[name] = int((cols.logics["angleshift"]["min_clearance_m"] < 0.0).sum())
     assert lost["widened"] < lost["exact"], lost
+
+
+def test_a_track_lost_in_a_drop_out_is_still_avoided_when_the_plan_is_made_again():
+    # small-uas-all seed 5, encounter 889: escaping intruder1 (no turn fitted), its reports
+    # stopped for longer than the track timeout. Planned again without it (the world had
+    # dropped it), the escape from intruder2 flew toward where intruder1 had flown on to, and
+    # when its reports came back it was 2 s off: 6 m inside its protected radius.
+    ctl, clearance = fly(889, "small-uas-all", seed=5)
+    assert not any("intruder1 no longer heard" in d.reason for d in ctl.decisions)
+    assert clearance.min() > 0.0

@@ -96,7 +96,6 @@ from companion.core.threats import (
     still_closing,
     threatened,
 )
-from guidance.cone import closest_of_states
 
 __all__ = [
     "TABLE",
@@ -275,13 +274,17 @@ TABLE: dict[tuple[State, Event], tuple[State, Action]] = {
 @dataclass(frozen=True)
 class LostTrack:
     """A track last seen at ``t_s`` (vehicle s) at ``position_m`` (NED m) flying
-    ``velocity_m_s`` (NED m/s), with its protected radius then (m)."""
+    ``velocity_m_s`` (NED m/s), with its combined protected radius then (m), the uncertainty
+    that radius was widened by (m) and where it came from."""
 
     id: str
     t_s: float
     position_m: NDArray[np.float64]
     velocity_m_s: NDArray[np.float64]
     radius_m: float
+    uncertainty_m: float = 0.0
+    source: TrackSource = TrackSource.ADSB
+    number: int = 0
 
 
 @dataclass(frozen=True)
@@ -323,7 +326,8 @@ class AvoiderState:
     """Avoiding or recovering: the last tick's scene (which tracks it held, and where)."""
     lost: tuple[LostTrack, ...] = ()
     """Tracks that vanished from the scene (timed out) while the companion had the vehicle,
-    remembered for ``alert_horizon_s``: the hand-back must clear where they may be."""
+    remembered for ``alert_horizon_s``: every decision of the encounter keeps clear of where
+    they may be (``_held``)."""
 
 
 @dataclass(frozen=True)
@@ -428,10 +432,16 @@ class _Fired:
 
 
 class _Tick:
-    """What the rules of one tick share: the scene, the state, the config and the threats on
-    the current velocity (computed once)."""
+    """What the rules of one tick share: the scene (with the tracks lost while the companion
+    has the vehicle put back), the state, the config and the threats on the current velocity
+    (computed once)."""
 
-    def __init__(self, scene: Scene, st: AvoiderState, cfg: AvoiderConfig) -> None:
+    def __init__(self, seen: Scene, st: AvoiderState, cfg: AvoiderConfig) -> None:
+        self.seen = seen
+        """The scene as given (what the next tick's lost tracks are found against)."""
+        self.lost = _lost_tracks(seen, st, cfg)
+        """The tracks lost while the companion has had the vehicle, this tick's included."""
+        scene = _held(seen, self.lost, cfg.lost_track_growth_m_s) if self.lost else seen
         self.scene, self.st, self.cfg = scene, st, cfg
         self.threats: list[Threat] = []
         if scene.ownship is not None and scene.count:
@@ -449,8 +459,6 @@ class _Tick:
             # While avoiding, the binding track stays a threat until the hand-back decides.
             ids = tuple(dict.fromkeys((*ids, st.plan.track_id)))
         self.threat_ids = ids
-        self.lost: tuple[LostTrack, ...] | None = None
-        """The tracks lost while the companion has had the vehicle (``_lost_now``, once)."""
 
     @property
     def eligible(self) -> bool:
@@ -737,47 +745,34 @@ def _clear_to_resume(k: _Tick) -> _Fired | None:
             and scene.t_s - st.quiet_since_s >= cfg.clear_hysteresis_s - 1e-9
             and steady
         )
-        if not (done or quiet or plan is None or scene.index(plan.track_id) is None):
+        # The binding track gone from the reports: as done, if nothing (it, flown on from where
+        # it was last seen, included) is in the way of the course back.
+        gone = plan is not None and (
+            scene.index(plan.track_id) is None or any(t.id == plan.track_id for t in k.lost)
+        )
+        if not (done or quiet or plan is None or gone):
             return None
     elif not _resumable(k):  # suspended: the threat has passed while the companion was stopped
         return None
     resume = _resume_velocity(k)
+    # The scene holds the tracks lost in the encounter (``_held``): a track whose reports
+    # stopped (a drop-out), flown on from where it was last seen, also holds the hand-back.
     if conflicts(scene, resume, cfg.separation_margin_m, cfg.alert_horizon_s):
-        return None
-    if _lost_in_the_way(k, resume):
         return None
     return _Fired(Event.CLEAR_TO_RESUME, "clear of conflict: handing back")
 
 
-def _lost_in_the_way(k: _Tick, resume_m_s: NDArray[np.float64]) -> bool:
-    """Whether a track lost while the companion had the vehicle, flown on from where it was
-    last seen, would come within its protected radius plus the whole margin of the course to
-    resume within the alert horizon: its reports stopped (a drop-out), not the aircraft."""
-    lost, scene, cfg = _lost_now(k), k.scene, k.cfg
-    if not lost:
-        return False
-    own = scene.own
-    pos = np.array([t.position_m + t.velocity_m_s * (scene.t_s - t.t_s) for t in lost])
-    vel = np.array([t.velocity_m_s for t in lost])
-    ca, closing = closest_of_states(pos, vel, own.position_m, resume_m_s, cfg.alert_horizon_s)
-    reach = np.array([t.radius_m for t in lost]) + cfg.separation_margin_m
-    return bool(np.any((ca.distance_m < reach) & (closing > 0.0)))
-
-
-def _lost_now(k: _Tick) -> tuple[LostTrack, ...]:
+def _lost_tracks(seen: Scene, st: AvoiderState, cfg: AvoiderConfig) -> tuple[LostTrack, ...]:
     """The tracks lost while the companion has had the vehicle, this tick's included: one the
-    last scene held and this one does not, remembered for the alert horizon; one that comes
-    back is forgotten."""
-    if k.lost is not None:
-        return k.lost
-    st, scene, cfg = k.st, k.scene, k.cfg
+    last scene held and this one does not (an obstacle return excepted), remembered for the
+    alert horizon; one that comes back is forgotten."""
     prev = st.seen
-    if not st.lost and (prev is None or prev.ids == scene.ids):
-        k.lost = ()  # nothing lost, nothing remembered: most ticks
-        return k.lost
-    ids = set(scene.ids)
-    kept = tuple(t for t in st.lost if t.id not in ids and scene.t_s - t.t_s <= cfg.alert_horizon_s)
-    if prev is not None and prev.t_s < scene.t_s:
+    if not st.lost and (prev is None or prev.ids == seen.ids):
+        return ()  # nothing lost, nothing remembered: most ticks
+    ids = set(seen.ids)
+    kept = tuple(t for t in st.lost if t.id not in ids and seen.t_s - t.t_s <= cfg.alert_horizon_s)
+    if prev is not None and prev.t_s < seen.t_s:
+        sources, numbers = prev.track_sources, prev.track_numbers
         kept += tuple(
             LostTrack(
                 tid,
@@ -785,21 +780,42 @@ def _lost_now(k: _Tick) -> tuple[LostTrack, ...]:
                 prev.position_m[i].copy(),
                 prev.velocity_m_s[i].copy(),
                 float(prev.radius_m[i]),
+                0.0 if prev.uncertainty_m is None else float(prev.uncertainty_m[i]),
+                sources[i],
+                numbers[i],
             )
             for i, tid in enumerate(prev.ids)
-            if tid not in ids and prev.sources[i] is not TrackSource.OBSTACLE
+            if tid not in ids and sources[i] is not TrackSource.OBSTACLE
         )
-    k.lost = kept
     return kept
+
+
+def _held(seen: Scene, lost: tuple[LostTrack, ...], growth_m_s: float) -> Scene:
+    """``seen`` with the tracks ``lost`` put back: each flown on from where it was last seen at
+    the velocity it had, its protected radius (and uncertainty) grown by ``growth_m_s`` (m/s)
+    for every second since. A track whose reports stopped (a drop-out) has not stopped flying:
+    the plan, the escape and the hand-back keep clear of where it may be."""
+    age = np.array([seen.t_s - t.t_s for t in lost])
+    grown = growth_m_s * age
+    velocity = np.array([t.velocity_m_s for t in lost])
+    return seen.with_rows(
+        ids=[t.id for t in lost],
+        position_m=np.array([t.position_m for t in lost]) + velocity * age[:, None],
+        velocity_m_s=velocity,
+        radius_m=np.array([t.radius_m for t in lost]) + grown,
+        uncertainty_m=np.array([t.uncertainty_m for t in lost]) + grown,
+        sources=[t.source for t in lost],
+        numbers=[t.number for t in lost],
+    )
 
 
 def _remember_lost(k: _Tick, nxt: State) -> dict:
     """The ``seen`` and ``lost`` fields after this tick: kept while the companion has the
     vehicle (avoiding, recovering), cleared otherwise."""
     st = k.st
-    if nxt not in (State.AVOIDING, State.RECOVERING) or k.scene.ownship is None:
+    if nxt not in (State.AVOIDING, State.RECOVERING) or k.seen.ownship is None:
         return {"seen": None, "lost": ()} if st.seen is not None or st.lost else {}
-    return {"seen": k.scene, "lost": _lost_now(k)}
+    return {"seen": k.seen, "lost": k.lost}
 
 
 def _resume_blocked(k: _Tick) -> _Fired | None:

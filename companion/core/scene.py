@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from functools import cached_property
 
@@ -144,6 +144,18 @@ class Scene:
             raise ValueError("the scene has no ownship state")
         return self.ownship
 
+    @property
+    def track_sources(self) -> tuple[TrackSource, ...]:
+        """One source per track (a scene made without them holds ADS-B tracks)."""
+        if len(self.sources) == self.count:
+            return self.sources
+        return (TrackSource.ADSB,) * self.count
+
+    @property
+    def track_numbers(self) -> tuple[int, ...]:
+        """One number per track (0 where the scene was made without them)."""
+        return self.numbers if len(self.numbers) == self.count else (0,) * self.count
+
     def index(self, track_id: str) -> int | None:
         """The row of track ``track_id``, or None."""
         try:
@@ -180,6 +192,39 @@ class Scene:
     def closing_product(self) -> NDArray[np.float64]:
         """(K,) rel_pos . rel_vel on the current velocity: > 0 closing, < 0 opening, m^2/s."""
         return self._approach[1]
+
+    def with_rows(
+        self,
+        ids: Sequence[str],
+        position_m: NDArray[np.float64],
+        velocity_m_s: NDArray[np.float64],
+        radius_m: NDArray[np.float64],
+        uncertainty_m: NDArray[np.float64],
+        sources: Sequence[TrackSource],
+        numbers: Sequence[int],
+    ) -> Scene:
+        """This scene with more tracks after its own: ``ids`` at ``position_m`` (NED m, (J, 3))
+        flying ``velocity_m_s`` (NED m/s), combined protected radius ``radius_m`` (m, (J,)),
+        widened by ``uncertainty_m`` (m; kept only if the scene's tracks carry one), their
+        accelerations not measured (the whole alert margin)."""
+        accel = self.acceleration_m_s2
+        return replace(
+            self,
+            ids=self.ids + tuple(ids),
+            position_m=np.concatenate((self.position_m, position_m)),
+            velocity_m_s=np.concatenate((self.velocity_m_s, velocity_m_s)),
+            radius_m=np.concatenate((self.radius_m, radius_m)),
+            uncertainty_m=(
+                None
+                if self.uncertainty_m is None
+                else np.concatenate((self.uncertainty_m, uncertainty_m))
+            ),
+            acceleration_m_s2=(
+                None if accel is None else np.concatenate((accel, np.full(len(ids), np.inf)))
+            ),
+            sources=self.track_sources + tuple(sources),
+            numbers=self.track_numbers + tuple(numbers),
+        )
 
     @classmethod
     def of(

@@ -69,6 +69,10 @@ class AvoiderConfig:
     """Nor further than this above or below the altitudes of the avoidance: the height it was
     taken at and, when the mission is known, its next item's."""
     replan_min_interval_s: float = 1.0
+    lost_track_growth_m_s: float = 1.0
+    """A track lost from the scene (its reports stopped) while the companion has the vehicle
+    is still avoided, flown on from where it was last seen for ``alert_horizon_s``, its
+    protected radius grown by this much for every second unheard, m/s."""
     follow_tolerance_m_s: float = 2.0
     """While avoiding, the vehicle's velocity further than this from the command, beyond the
     lag its response explains (``max_normal_accel`` times ``velocity_time_constant_s``) ...

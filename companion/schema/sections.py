@@ -170,6 +170,16 @@ class AvoidanceSection:
         float,
         number(0.1, 100.0, "m/s", "An intruder changing velocity by more is planned for again."),
     ] = _CORE.replan_velocity_tolerance_m_s
+    lost_track_growth_m_s: Annotated[
+        float,
+        number(
+            0.0,
+            50.0,
+            "m/s",
+            "A track whose reports stop while it is avoided is avoided on, flown on from where "
+            "it was last seen, its protected radius growing this fast while unheard.",
+        ),
+    ] = _CORE.lost_track_growth_m_s
     track_position_sigma_m: Annotated[
         float,
         number(
