@@ -215,6 +215,9 @@ async def test_a_setpoint_beyond_the_load_factor_is_flown_at_the_limit():
 
 
 async def test_speedup_1_and_20_fly_the_same_trajectory():
+    # Compared from the moment OFFBOARD is in: the command's round trip takes wall time, which
+    # at 20x on a busy host is a varying stretch of vehicle time flown on the first setpoint;
+    # the setpoints after it are paced on vehicle time.
     tracks = []
     for speedup in (1.0, 20.0):
         async with MockAutopilot(scenario("px4", start="airborne"), speedup=speedup) as ap:
@@ -223,8 +226,9 @@ async def test_speedup_1_and_20_fly_the_same_trajectory():
             await stream(ap, c, (4.0, 0.0, 0.0), 0.3)
             assert await c.command(mav.MAV_CMD_DO_SET_MODE, 129, 6, 0) == 0
             await stream(ap, c, (4.0, 0.0, 0.0), 1.5)
+            start = ap.vehicle.pos.copy()
             await stream(ap, c, (0.0, -4.0, -1.0), 1.5)
-            tracks.append(ap.vehicle.pos.copy())
+            tracks.append(ap.vehicle.pos - start)
             c.close()
     np.testing.assert_allclose(tracks[0], tracks[1], atol=0.5)
 
