@@ -27,10 +27,13 @@ from guidance.frames import ned_to_geodetic
 from tests.relay import BOTH, TO_DAEMON, Relay
 from tests.test_daemon import ENCOUNTERS, body, mission_north
 
-SPEEDUP = 20.0
+SPEEDUP = 10.0
+"""Vehicle time per wall second. At 20x a 25 ms stall of a busy host was half a second of
+vehicle time, the state timeout: the daemon stopped on data it had not yet read, and one run
+in three of this file failed with a campaign beside it (none of three at 10x)."""
 HEAD_ON = [body("HEADON", [700, 1, -30], [-8, 0, 0])]
 """Closest approach 1 m at 44 s, taken over at about 14 s: a fault in the manoeuvre falls
-well after the daemon has learnt the simulator's speed (its first 4 vehicle seconds at 20x)."""
+well after the daemon has learnt the simulator's speed (its first few vehicle seconds)."""
 COMPANION = {"px4": "OFFBOARD", "ardupilot": "GUIDED"}
 MISSION = {"px4": "MISSION", "ardupilot": "AUTO"}
 KEY = bytes(range(32))
