@@ -29,8 +29,9 @@ from tests.test_daemon import ENCOUNTERS, body, mission_north
 
 SPEEDUP = 10.0
 """Vehicle time per wall second. At 20x a 25 ms stall of a busy host was half a second of
-vehicle time, the state timeout: the daemon stopped on data it had not yet read, and one run
-in three of this file failed with a campaign beside it (none of three at 10x)."""
+vehicle time, the state timeout: the daemon stopped on data it had not yet read (with a
+campaign beside it, two runs of this file in three failed at 20x; at 10x the tests flown at
+this speed passed every time, the event-loop stall test, at its own 5x, not always)."""
 HEAD_ON = [body("HEADON", [700, 1, -30], [-8, 0, 0])]
 """Closest approach 1 m at 44 s, taken over at about 14 s: a fault in the manoeuvre falls
 well after the daemon has learnt the simulator's speed (its first few vehicle seconds)."""

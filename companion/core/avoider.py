@@ -772,7 +772,7 @@ def _lost_tracks(seen: Scene, st: AvoiderState, cfg: AvoiderConfig) -> tuple[Los
     ids = set(seen.ids)
     kept = tuple(t for t in st.lost if t.id not in ids and seen.t_s - t.t_s <= cfg.alert_horizon_s)
     if prev is not None and prev.t_s < seen.t_s:
-        sources, numbers = prev.track_sources, prev.track_numbers
+        sources, numbers = prev.sources, prev.numbers
         kept += tuple(
             LostTrack(
                 tid,

@@ -144,18 +144,6 @@ class Scene:
             raise ValueError("the scene has no ownship state")
         return self.ownship
 
-    @property
-    def track_sources(self) -> tuple[TrackSource, ...]:
-        """One source per track (a scene made without them holds ADS-B tracks)."""
-        if len(self.sources) == self.count:
-            return self.sources
-        return (TrackSource.ADSB,) * self.count
-
-    @property
-    def track_numbers(self) -> tuple[int, ...]:
-        """One number per track (0 where the scene was made without them)."""
-        return self.numbers if len(self.numbers) == self.count else (0,) * self.count
-
     def index(self, track_id: str) -> int | None:
         """The row of track ``track_id``, or None."""
         try:
@@ -222,8 +210,8 @@ class Scene:
             acceleration_m_s2=(
                 None if accel is None else np.concatenate((accel, np.full(len(ids), np.inf)))
             ),
-            sources=self.track_sources + tuple(sources),
-            numbers=self.track_numbers + tuple(numbers),
+            sources=self.sources + tuple(sources),
+            numbers=self.numbers + tuple(numbers),
         )
 
     @classmethod
