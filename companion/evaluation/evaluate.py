@@ -15,7 +15,7 @@ import os
 import signal
 import sys
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from typing import Any, TextIO
@@ -101,7 +101,8 @@ def run_local(
         return merge(done)
     pool = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), initializer=_worker_init)
     try:
-        futures = [pool.submit(run_chunk, campaign, seed, job, logics) for job in jobs]
+        with _ctrl_c_held():
+            futures = [pool.submit(run_chunk, campaign, seed, job, logics) for job in jobs]
         for fut in as_completed(futures):
             chunk = fut.result()
             done.append(chunk)
@@ -115,10 +116,26 @@ def run_local(
     return merge(done)
 
 
+@contextlib.contextmanager
+def _ctrl_c_held() -> Iterator[None]:
+    """Hold SIGINT back while the pool forks its workers, and take it after: a KeyboardInterrupt
+    raised in the interpreter's own at-fork handlers is printed and dropped (CPython runs them
+    with their exceptions ignored), so a Ctrl-C in that moment was lost and the campaign ran
+    on."""
+    held = {signal.SIGINT}
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    try:
+        yield
+    finally:
+        if signal.SIGINT not in before:
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, held)  # a held Ctrl-C is raised now
+
+
 def _worker_init() -> None:
     """In each pool worker: Ctrl-C is the parent's to handle (the terminal sends it to the
     whole group), and the worker dies with its parent, however the parent ends."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # forked while it was held
     if sys.platform.startswith("linux"):
         import ctypes
 
