@@ -253,21 +253,47 @@ def test_warm_up_compiles_every_kernel_the_service_calls():
     assert out["again"] == 0
 
 
-def test_a_cold_cache_compiles_once_and_the_next_process_loads_it(tmp_path):
-    cold = _run(tmp_path)
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory) -> Path:
+    """A JIT cache built by a cold process (its counts kept beside it for the test)."""
+    path = tmp_path_factory.mktemp("numba-cache")
+    (path.parent / "cold.json").write_text(json.dumps(_run(path)))
+    return path
+
+
+PROBE = """
+import json
+from guidance import compiled  # importing it flushes a cache stamped by other sources
+print(json.dumps([len(k._cache._cache_file._load_index()) for k in compiled.KERNELS]))
+"""
+
+
+def _entries(cache: Path) -> list[int]:
+    """Per kernel, how many compiled versions its cache in ``cache`` holds, read by a process
+    that imports the kernels and compiles nothing."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache))
+    proc = subprocess.run(
+        [sys.executable, "-c", PROBE], cwd=ROOT, env=env, capture_output=True, text=True
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def test_a_cold_cache_compiles_once_and_the_next_process_loads_it(cache_dir):
+    cold = json.loads((cache_dir.parent / "cold.json").read_text())
     kernels = len(cold["before"])
     assert cold["first"] == [0, kernels]  # nothing loaded, every kernel compiled (and cached)
-    warm = _run(tmp_path)
+    warm = _run(cache_dir)
     assert warm["first"] == [kernels, 0]
 
 
-def test_a_cache_built_from_other_sources_is_flushed_not_loaded(tmp_path):
-    _run(tmp_path)  # a warm cache
-    stamps = list(tmp_path.rglob(compiled.STAMP_NAME))
+def test_a_cache_built_from_other_sources_is_flushed_not_loaded(cache_dir):
+    # (Flushed, a kernel's cache has no version left to load: the next call compiles it, as
+    # the cold process above did; checked without paying for that compile again.)
+    assert all(n >= 1 for n in _entries(cache_dir)), "the probe sees no cached kernel"
+    stamps = list(cache_dir.rglob(compiled.STAMP_NAME))
     assert stamps, "no stamp written beside the cache"
     for stamp in stamps:
         stamp.write_text("sources of another version")  # as after an upgrade
-    stale = _run(tmp_path)
-    kernels = len(stale["before"])
-    assert stale["first"] == [0, kernels]  # recompiled from these sources, none loaded
+    assert _entries(cache_dir) == [0] * len(compiled.KERNELS)  # flushed on import, none loaded
     assert all(s.read_text() == compiled.sources_stamp() for s in stamps)
