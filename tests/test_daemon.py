@@ -79,8 +79,15 @@ def check(result, expect_takeover=True):
         assert result.mission_resumed()
 
 
-@pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
-@pytest.mark.parametrize("encounter", sorted(ENCOUNTERS))
+LIVE = [(name, "px4") for name in sorted(ENCOUNTERS)] + [
+    (name, "ardupilot") for name in ("head_on", "three_at_once", "intruder_turns_mid_avoidance")
+]
+"""Flown live: every encounter for PX4, three for ArduPilot (GUIDED taken and AUTO resumed
+are the same in each). tests/test_core_encounters.py flies every straight one for both
+flavours through the core, where the host's speed does not matter."""
+
+
+@pytest.mark.parametrize(("encounter", "flavour"), LIVE)
 async def test_encounter_keeps_separation_and_hands_back(encounter, flavour):
     config = mission_north(ENCOUNTERS[encounter], flavour=flavour)
     result = await fly_live(
