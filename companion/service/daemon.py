@@ -185,8 +185,12 @@ class Daemon:
                 self.ready.set()
         if shed:
             self._shed(shed, began)
-        if self.clock.t_s is not None:
-            # What has come due by now goes out with what the messages caused.
+        if self.clock.t_s is not None and not self.link.more_waiting:
+            # What has come due by now goes out with what the messages caused. With a
+            # backlog still in the socket (a stalled loop catching up) the tick waits for the
+            # rest: judged now, the state read so far is old and the vehicle would be stopped
+            # and taken again once per read while fresher states wait unread. The ticker
+            # ticks however long a flood lasts.
             self._tick(self.vehicle_now(began))
         self._busy_s += time.monotonic() - began
 

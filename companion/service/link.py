@@ -106,6 +106,8 @@ class Link:
         self.on_batch = on_batch
         self.reconnect_max_s = reconnect_max_s
         self.max_reads = MAX_READS_PER_WAKEUP
+        self.more_waiting = False
+        """The last read stopped at ``max_reads`` datagrams: more may be waiting."""
         self.conn = None
         self.parser = SigningParser()
         self.transport = transport(url)
@@ -304,6 +306,9 @@ class Link:
                 self.foreign_datagrams += 1  # counted against the budget: a flood cannot hold us
                 continue
             self._parse(data, addr, batch)
+        # Whether the read budget ran out with more perhaps waiting: a reader judging how
+        # old its data is must not judge it before reading what has already arrived.
+        self.more_waiting = reads >= self.max_reads
         if not batch:
             return reads
         if self.on_batch is not None:
