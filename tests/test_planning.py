@@ -1,4 +1,5 @@
-"""Planning over a scene: the altitude guard and the course the hand-back aims at."""
+"""Planning over a scene: the altitude guard, the course the hand-back aims at, a held course
+checked as flown."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import pytest
 from companion.core.planning import guard_altitude, resume_velocity
 from companion.core.scene import Ownship, Scene, VehicleStatus
 from companion.core.settings import AvoiderConfig
+from tests.campaign_encounter import fly
 
 CFG = AvoiderConfig(min_altitude_agl_m=5.0, altitude_band_m=10.0)
 
@@ -135,3 +137,16 @@ def test_a_speed_change_is_planned_as_the_new_velocity_held_and_never_for_a_fixe
     fixed.run(1.0)
     assert fixed.pipe.adapter is not None and fixed.pipe.adapter.fixed_wing
     assert not fixed.pipe.config.avoider.allow_speed_change
+
+
+def test_a_held_course_is_checked_for_new_threats_as_the_altitude_guard_flies_it():
+    # small-uas seed 1, encounter 29719 of 100,000: slowed to 1.6 m/s on course for one
+    # intruder, the course held kept the take-over's 0.5 m/s descent, which the guard had
+    # ended at the band's floor. A second intruder, climbing from below, passed that
+    # descending course 2.5 m outside its alert radius and the level course flown 0.2 m inside
+    # its protected radius: never a new threat on the course, so never planned for.
+    ctl, clearance = fly(29719)
+    assert clearance.min() > 0.0, clearance.min()
+    assert any(
+        d.event.value == "replan" and "new threat intruder2" in d.reason for d in ctl.decisions
+    )

@@ -72,6 +72,7 @@ from companion.core.airframe_guard import Violation
 from companion.core.planning import (
     Plan,
     avoidance_command,
+    guard_altitude,
     held_on_tangent,
     held_through_manoeuvre,
     inside_rows,
@@ -638,6 +639,10 @@ def _replan(k: _Tick) -> _Fired | None:
         # the law's last fraction of a degree or the altitude guard's change of climb.
         holding = plan.hold_m_s is not None
         course = plan.hold_m_s if plan.hold_m_s is not None else plan.aim.own_velocity_after_m_s
+        # As the altitude guard lets it be flown: a descent held from the take-over ends at
+        # the band's floor, and a course checked with it passed a climbing intruder 2.5 m
+        # clear that the level course flown came within the protected radius of.
+        course = guard_altitude(course, scene, plan.start_height_m, cfg)
         on_course = alert_threats(
             scene, cfg.alert_radius_extra_m, cfg.alert_horizon_s, course, cfg.course_radius_extra_m
         )
