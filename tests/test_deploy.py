@@ -32,8 +32,10 @@ EXPOSURE_PINNED = 1.6
 KEY = bytes(range(32))
 
 
-@pytest.fixture
-def installed(tmp_path):
+@pytest.fixture(scope="module")
+def installed(tmp_path_factory):
+    """One install under a prefix (its JIT cache warmed from cold), read by the tests below."""
+    tmp_path = tmp_path_factory.mktemp("prefix")
     lines = install(tmp_path, None, use_current_venv=True)
     # Under a prefix it says how to carry the tree over, not what to run on this machine.
     assert lines[-2].startswith(f"installed under {tmp_path.resolve()}")

@@ -224,7 +224,9 @@ def test_evaluate_cli_on_a_local_dask_cluster(capsys):
     assert "Dask LocalCluster" in captured.err
 
 
-def test_unreachable_dask_scheduler_is_one_line(capsys):
+def test_unreachable_dask_scheduler_is_one_line(capsys, monkeypatch):
+    # Nothing listens on port 9: the client retries until its timeout, cut here from 10 s.
+    monkeypatch.setattr("companion.evaluation.evaluate.DASK_CONNECT_TIMEOUT_S", 1.0)
     args = ["evaluate", "--encounters", "2", "--dask", "tcp://127.0.0.1:9"]
     assert main(args) == 2
     err = capsys.readouterr().err
