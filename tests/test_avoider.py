@@ -303,7 +303,13 @@ def _rows():
             ours(0.5),
             CFG,
         ),
-        (State.SUSPENDED, Event.CLEAR_TO_RESUME): lambda mp: (suspended(), ours(0.5, ()), CFG),
+        # The threat has passed: flying away (one that merely vanished from the reports is
+        # remembered, flown on: test_a_threat_lost_while_the_companion_is_stopped_...).
+        (State.SUSPENDED, Event.CLEAR_TO_RESUME): lambda mp: (
+            suspended(),
+            ours(0.5, (AWAY,)),
+            CFG,
+        ),
         (State.SUSPENDED, Event.RESUME_PLAN): lambda mp: (
             suspended(),
             ours(0.5, own_v=(0.0, 8.0, 0.0)),  # flying clear of it, the course back is not
@@ -316,7 +322,7 @@ def _rows():
         ),
         (State.SUSPENDED, Event.FADING): lambda mp: (
             suspended(release_since_s=0.4, suspended_ours=False),
-            scene(0.5, (), mode="MISSION"),
+            scene(0.5, (AWAY,), mode="MISSION"),
             CFG,
         ),
         (State.SUSPENDED, Event.INELIGIBLE): lambda mp: (suspended(), ours(0.5, **disarmed), CFG),
@@ -331,7 +337,7 @@ def _rows():
         ),
         (State.SUSPENDED, Event.NO_THREAT): lambda mp: (
             suspended(threat_ids=(), suspended_ours=False),
-            scene(0.5, (FAR,), mode="MISSION"),
+            scene(0.5, (FAR, AWAY), mode="MISSION"),
             CFG,
         ),
         # YIELDED
@@ -556,7 +562,7 @@ def test_suspended_with_no_manoeuvre_to_take_up_the_encounter_is_kept_until_it_i
     d, s = step(ours(0.5, own_v=clear_of_it), s, CFG)
     assert (d.event, d.state) == (Event.RESUME_BLOCKED, State.SUSPENDED)
     assert s.restore_mode == "MISSION"  # not released: the hand-back is still to come
-    d, s = step(ours(0.6, (), own_v=clear_of_it), s, CFG)
+    d, s = step(ours(0.6, (AWAY,), own_v=clear_of_it), s, CFG)
     assert (d.event, d.action, d.restore_mode) == (
         Event.CLEAR_TO_RESUME,
         Action.HAND_BACK,
@@ -582,7 +588,7 @@ def test_a_refused_take_over_is_tried_again_after_the_retry_delay():
 
 
 def test_the_threat_passing_while_suspended_hands_the_vehicle_back():
-    d, _s = step(ours(0.5, ()), suspended(), CFG)
+    d, _s = step(ours(0.5, (AWAY,)), suspended(), CFG)
     assert (d.event, d.state, d.action) == (
         Event.CLEAR_TO_RESUME,
         State.RECOVERING,

@@ -65,6 +65,37 @@ def test_a_threat_whose_reports_stop_past_the_track_timeout_is_avoided_on_until_
     assert any(d.threat is not None and d.threat.id == "A00001" for d in unheard)
 
 
+def test_a_threat_lost_while_the_companion_is_stopped_is_still_avoided_when_it_resumes():
+    # The link fails 2 s into the avoidance (a stale stop, suspended) and, as it comes back
+    # 7 s later, the head-on intruder's ADS-B stays silent: the world has dropped its track
+    # (track_timeout_s) while the companion was stopped. It still flies: the companion, taking
+    # the vehicle again on fresh data, avoids it where it was flown on to, not the mission's
+    # course into it; separation kept on the truth.
+    sim = avoiding("px4")
+    icao = 0xA00001
+    sim.run(2.0)
+    sim.link = False
+    sim.unheard.add(icao)
+    sim.run(0.8)
+    assert sim.state == "suspended", sim.events()
+    sim.mode = HOLD_MODE["px4"]  # PX4's failsafe: Position, holding where it is
+    sim.run(6.2)
+    assert not sim.pipe.world.tracks  # dropped while the companion was stopped
+    sim.link = True
+    least, held = math.inf, []
+    while sim.t < 40.0:
+        sim.run(0.1)
+        least = min(least, float(np.linalg.norm(sim.intruders[icao][0] - sim.pos)))
+        if not sim.pipe.world.tracks and sim.state == "avoiding":
+            held.append(sim.t)
+        if sim.t > 30.0:
+            sim.unheard.discard(icao)
+    # Handed back at once, it flew its mission 6 m past the intruder.
+    assert held, sim.events()  # taken again for a track the world no longer has
+    assert least > 15.0, least
+    assert sim.mode == MISSION_MODE["px4"] and sim.events()[-1] == "handed_back"
+
+
 # ----- a silent link -----------------------------------------------------------------------
 def test_a_link_gap_stops_at_once_then_the_late_failsafe_heartbeat_is_the_autopilots():
     sim = avoiding("px4")

@@ -815,12 +815,20 @@ def _held(seen: Scene, lost: tuple[LostTrack, ...], growth_m_s: float) -> Scene:
 
 
 def _remember_lost(k: _Tick, nxt: State) -> dict:
-    """The ``seen`` and ``lost`` fields after this tick: kept while the companion has the
-    vehicle (avoiding, recovering), cleared otherwise."""
+    """The ``seen`` and ``lost`` fields after this tick: kept while the encounter goes on
+    (avoiding, recovering, and suspended: a stop is not its end), cleared otherwise. Without
+    an ownship (a stale stop) the memory stays as it was, to be compared with the next scene
+    that has one."""
     st = k.st
-    if nxt not in (State.AVOIDING, State.RECOVERING) or k.seen.ownship is None:
+    if nxt not in ENCOUNTER_STATES:
         return {"seen": None, "lost": ()} if st.seen is not None or st.lost else {}
+    if k.seen.ownship is None:
+        return {}
     return {"seen": k.seen, "lost": k.lost}
+
+
+ENCOUNTER_STATES = (State.AVOIDING, State.RECOVERING, State.SUSPENDED)
+"""The states in which a track lost from the reports is remembered (``_lost_tracks``)."""
 
 
 def _resume_blocked(k: _Tick) -> _Fired | None:
