@@ -127,6 +127,13 @@ def _gone(pids: list[int], within_s: float = 20.0) -> bool:
     return False
 
 
+def _sigint_default() -> None:
+    """In the child, before exec: SIGINT as a terminal's foreground job has it. A suite started
+    in the background of a script (``make test &``) has SIGINT ignored, which a child inherits
+    across exec; Python then installs no handler and the Ctrl-C is never seen."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _interrupt(argv: list[str], ready, tmp_path: Path) -> subprocess.CompletedProcess:
     """Run ``angleshift argv``, send SIGINT to it alone once ``ready(proc)`` holds."""
     proc = subprocess.Popen(
@@ -135,6 +142,7 @@ def _interrupt(argv: list[str], ready, tmp_path: Path) -> subprocess.CompletedPr
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=_sigint_default,
     )
     deadline = time.monotonic() + 120
     while not ready(proc) and proc.poll() is None and time.monotonic() < deadline:
