@@ -771,6 +771,9 @@ def test_a_late_threat_answered_by_a_plan_does_not_replan_it_every_interval():
         closest = min(closest, float(np.linalg.norm(moved[1].position_m - own_p)))
     assert 1 <= len(reasons) <= 2, reasons
     assert closest > 15.0  # the combined protected radius
+
+
+def test_an_airframe_limit_stops_the_commanding_and_falls_back_to_the_mode_taken_from():
     d, s = step(ours(0.3, airframe=STALLING), avoiding(), CFG)
     assert (d.event, d.action, d.state) == (Event.AIRFRAME_LIMIT, Action.FALL_BACK, State.YIELDED)
     assert d.restore_mode == "MISSION" and d.velocity_cmd_m_s is None
