@@ -127,23 +127,23 @@ def _gone(pids: list[int], within_s: float = 20.0) -> bool:
     return False
 
 
-def _sigint_default() -> None:
-    """In the child, before exec: SIGINT as a terminal's foreground job has it. A suite started
-    in the background of a script (``make test &``) has SIGINT ignored, which a child inherits
-    across exec; Python then installs no handler and the Ctrl-C is never seen."""
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
 def _interrupt(argv: list[str], ready, tmp_path: Path) -> subprocess.CompletedProcess:
     """Run ``angleshift argv``, send SIGINT to it alone once ``ready(proc)`` holds."""
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "companion.cli", *argv],
-        cwd=tmp_path,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        preexec_fn=_sigint_default,
-    )
+    # The child gets SIGINT as a terminal's foreground job has it. A suite started in the
+    # background of a script (``make test &``) has SIGINT ignored, which a child inherits
+    # across exec; Python then installs no handler and the Ctrl-C is never seen. A handled
+    # signal is reset to its default across exec.
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "companion.cli", *argv],
+            cwd=tmp_path,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+    finally:
+        signal.signal(signal.SIGINT, before)
     deadline = time.monotonic() + 120
     while not ready(proc) and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.1)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import subprocess
 import sys
 from dataclasses import replace
@@ -257,12 +258,13 @@ def test_warm_up_compiles_every_kernel_the_service_calls():
 def cache_dir(tmp_path_factory) -> Path:
     """A JIT cache built by a cold process (its counts kept beside it for the test)."""
     path = tmp_path_factory.mktemp("numba-cache")
-    (path.parent / "cold.json").write_text(json.dumps(_run(path)))
+    (path / "cold.json").write_text(json.dumps(_run(path)))
     return path
 
 
 PROBE = """
 import json
+# (numba's own index of a cache file, read through its private API: a numba upgrade may move it)
 from guidance import compiled  # importing it flushes a cache stamped by other sources
 print(json.dumps([len(k._cache._cache_file._load_index()) for k in compiled.KERNELS]))
 """
@@ -280,16 +282,17 @@ def _entries(cache: Path) -> list[int]:
 
 
 def test_a_cold_cache_compiles_once_and_the_next_process_loads_it(cache_dir):
-    cold = json.loads((cache_dir.parent / "cold.json").read_text())
+    cold = json.loads((cache_dir / "cold.json").read_text())
     kernels = len(cold["before"])
     assert cold["first"] == [0, kernels]  # nothing loaded, every kernel compiled (and cached)
     warm = _run(cache_dir)
     assert warm["first"] == [kernels, 0]
 
 
-def test_a_cache_built_from_other_sources_is_flushed_not_loaded(cache_dir):
+def test_a_cache_built_from_other_sources_is_flushed_not_loaded(cache_dir, tmp_path):
     # (Flushed, a kernel's cache has no version left to load: the next call compiles it, as
     # the cold process above did; checked without paying for that compile again.)
+    cache_dir = Path(shutil.copytree(cache_dir, tmp_path / "cache"))  # the shared one stays warm
     assert all(n >= 1 for n in _entries(cache_dir)), "the probe sees no cached kernel"
     stamps = list(cache_dir.rglob(compiled.STAMP_NAME))
     assert stamps, "no stamp written beside the cache"

@@ -2,7 +2,7 @@
 simulated clock (tests/corefaults.py): the same configuration the live daemon gets, ADS-B at
 2 Hz, separation asserted on the simulator's truth. Milliseconds of vehicle-time work each,
 where the live runs depend on the host keeping up; tests/test_daemon.py flies them live for
-PX4 and two of them for ArduPilot."""
+PX4 and three of them for ArduPilot."""
 
 from __future__ import annotations
 

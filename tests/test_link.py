@@ -247,6 +247,25 @@ async def test_reads_are_bounded_per_wakeup_and_handed_over_in_batches_in_order(
         peer.close()
 
 
+async def test_a_read_that_stops_at_its_budget_says_more_may_be_waiting():
+    seen: list[bool] = []
+
+    def batch(_msgs: list) -> None:
+        seen.append(link.more_waiting)  # as each batch is handed over
+
+    link = Link("udpin:127.0.0.1:0", 1, 191, None, on_batch=batch)
+    peer = udp_socket()
+    try:
+        async with running(link):
+            codec = codec_for(1)
+            for i in range(2 * MAX_READS_PER_WAKEUP + 3):  # queued: two full reads and a rest
+                peer.sendto(heartbeat(codec, custom_mode=i), address(link))
+            await until(lambda: link.received == 2 * MAX_READS_PER_WAKEUP + 3, "the heartbeats")
+            assert seen[0] is True and seen[-1] is False, seen
+    finally:
+        peer.close()
+
+
 async def test_without_on_batch_messages_go_one_by_one_and_recording_sees_them():
     got: list = []
     frames_in: list[bytes] = []

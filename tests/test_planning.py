@@ -146,7 +146,7 @@ def test_a_held_course_is_checked_for_new_threats_as_the_altitude_guard_flies_it
     # descending course 2.5 m outside its alert radius and the level course flown 0.2 m inside
     # its protected radius: never a new threat on the course, so never planned for.
     ctl, clearance = fly(29719)
-    assert clearance.min() > 0.0, clearance.min()
+    assert clearance.min() > 5.0, clearance.min()  # 10.7 m
     assert any(
         d.event.value == "replan" and "new threat intruder2" in d.reason for d in ctl.decisions
     )

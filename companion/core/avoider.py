@@ -433,15 +433,16 @@ class _Fired:
 
 
 class _Tick:
-    """What the rules of one tick share: the scene (with the tracks lost while the companion
-    has the vehicle put back), the state, the config and the threats on the current velocity
+    """What the rules of one tick share: the scene (with the tracks lost in the encounter put
+    back), the state, the config and the threats on the current velocity
     (computed once)."""
 
     def __init__(self, seen: Scene, st: AvoiderState, cfg: AvoiderConfig) -> None:
         self.seen = seen
         """The scene as given (what the next tick's lost tracks are found against)."""
         self.lost = _lost_tracks(seen, st, cfg)
-        """The tracks lost while the companion has had the vehicle, this tick's included."""
+        """The tracks lost in the encounter (the companion has had the vehicle), this tick's
+        included."""
         scene = _held(seen, self.lost, cfg.lost_track_growth_m_s) if self.lost else seen
         self.scene, self.st, self.cfg = scene, st, cfg
         self.threats: list[Threat] = []
@@ -768,15 +769,15 @@ def _clear_to_resume(k: _Tick) -> _Fired | None:
 
 
 def _lost_tracks(seen: Scene, st: AvoiderState, cfg: AvoiderConfig) -> tuple[LostTrack, ...]:
-    """The tracks lost while the companion has had the vehicle, this tick's included: one the
-    last scene held and this one does not (an obstacle return excepted), remembered for the
-    alert horizon; one that comes back is forgotten."""
+    """The tracks lost in the encounter (the companion has had the vehicle), this tick's
+    included: one the last scene held and this one does not (an obstacle return excepted),
+    remembered for the alert horizon; one that comes back is forgotten."""
     prev = st.seen
     if not st.lost and (prev is None or prev.ids == seen.ids):
         return ()  # nothing lost, nothing remembered: most ticks
     ids = set(seen.ids)
     kept = tuple(t for t in st.lost if t.id not in ids and seen.t_s - t.t_s <= cfg.alert_horizon_s)
-    if prev is not None and prev.t_s < seen.t_s:
+    if prev is not None and prev.t_s < seen.t_s <= prev.t_s + cfg.alert_horizon_s:
         sources, numbers = prev.sources, prev.numbers
         kept += tuple(
             LostTrack(
@@ -816,9 +817,9 @@ def _held(seen: Scene, lost: tuple[LostTrack, ...], growth_m_s: float) -> Scene:
 
 def _remember_lost(k: _Tick, nxt: State) -> dict:
     """The ``seen`` and ``lost`` fields after this tick: kept while the encounter goes on
-    (avoiding, recovering, and suspended: a stop is not its end), cleared otherwise. Without
-    an ownship (a stale stop) the memory stays as it was, to be compared with the next scene
-    that has one."""
+    (avoiding, recovering, and suspended: a stop is not its end), cleared otherwise. A scene
+    without an ownship leaves the memory as it was, to be compared with the next that has
+    one."""
     st = k.st
     if nxt not in ENCOUNTER_STATES:
         return {"seen": None, "lost": ()} if st.seen is not None or st.lost else {}

@@ -71,8 +71,9 @@ class AvoiderConfig:
     replan_min_interval_s: float = 1.0
     lost_track_growth_m_s: float = 1.0
     """A track lost from the scene (its reports stopped) while the companion has the vehicle
-    is still avoided, flown on from where it was last seen for ``alert_horizon_s``, its
-    protected radius grown by this much for every second unheard, m/s."""
+    (or is stopped in the encounter) is still avoided, flown on from where it was last seen
+    for ``alert_horizon_s``, its protected radius grown by this much for every second
+    unheard, m/s."""
     follow_tolerance_m_s: float = 2.0
     """While avoiding, the vehicle's velocity further than this from the command, beyond the
     lag its response explains (``max_normal_accel`` times ``velocity_time_constant_s``) ...

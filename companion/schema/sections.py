@@ -176,7 +176,7 @@ class AvoidanceSection:
             0.0,
             50.0,
             "m/s",
-            "A track whose reports stop while it is avoided is avoided on, flown on from where "
+            "A track whose reports stop in an encounter is avoided on, flown on from where "
             "it was last seen, its protected radius growing this fast while unheard.",
         ),
     ] = _CORE.lost_track_growth_m_s
