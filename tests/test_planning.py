@@ -150,3 +150,14 @@ def test_a_held_course_is_checked_for_new_threats_as_the_altitude_guard_flies_it
     assert any(
         d.event.value == "replan" and "new threat intruder2" in d.reason for d in ctl.decisions
     )
+
+
+def test_two_crossing_tracks_do_not_take_turns_asking_for_the_same_plan():
+    # small-uas seed 1, encounter 52827 of 100,000: speeding up on course for one intruder,
+    # two others crossing ahead each counted as new on the course check. Each re-plan (the
+    # same plan) answered only the newest, so the other asked again a second later: 21
+    # re-plans in 20 s, and the vehicle came 0.2 m inside a radius at the end.
+    ctl, clearance = fly(52827)
+    replans = [d for d in ctl.decisions if d.event.value == "replan"]
+    assert len(replans) <= 4, [d.reason for d in replans]
+    assert clearance.min() > 0.0, clearance.min()

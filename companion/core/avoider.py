@@ -673,7 +673,13 @@ def _replan(k: _Tick) -> _Fired | None:
         # seconds before the binding track's closest approach that flew the vehicle into it.
         return _Fired(Event.NO_BETTER_PLAN, f"{why}; {how}: keeping the plan")
     if new:
-        fresh = replace(fresh, answered_ids=tuple(t.id for t in new))
+        answered = tuple(t.id for t in new)
+        if fresh.track_id == plan.track_id:
+            # Made again against the same track, the plan answers what the one it replaces
+            # did too: answering only the newest, two crossing tracks took turns asking for
+            # the same plan every second for 20 s.
+            answered = tuple(dict.fromkeys((*plan.answered_ids, *answered)))
+        fresh = replace(fresh, answered_ids=answered)
     return _Fired(Event.REPLAN, f"{why}; {how}", k.best, plan=fresh)
 
 
