@@ -43,8 +43,10 @@ class Client:
     def raw(self, data: bytes) -> None:
         self.conn.write(data)
 
-    async def recv(self, name: str, timeout: float = 5.0, where=None):
-        """The next message called ``name`` (and matching ``where``), or TimeoutError."""
+    async def recv(self, name: str, timeout: float = 10.0, where=None):
+        """The next message called ``name`` (and matching ``where``), or TimeoutError. The
+        timeout (wall s) only bounds a test that has failed: on a loaded host an answer the
+        mock gives at once can take seconds to be read."""
         deadline = time.monotonic() + timeout
         while True:
             left = deadline - time.monotonic()
@@ -54,14 +56,14 @@ class Client:
             if m.get_type() == name and (where is None or where(m)):
                 return m
 
-    async def command(self, command: int, *params: float, timeout: float = 3.0) -> int:
+    async def command(self, command: int, *params: float, timeout: float = 10.0) -> int:
         p = list(params) + [0.0] * (7 - len(params))
         self.send(self.codec.command_long_encode(1, 1, command, 0, *p))
         ack = await self.recv("COMMAND_ACK", timeout, lambda m: m.command == command)
         return ack.result
 
     async def command_int(
-        self, command: int, *params: float, frame: int = 0, z: float = 0.0, timeout: float = 3.0
+        self, command: int, *params: float, frame: int = 0, z: float = 0.0, timeout: float = 10.0
     ) -> int:
         """A COMMAND_INT (params 1-4, x = y = 0, ``z``); its ACK's result."""
         p = list(params) + [0.0] * (4 - len(params))
