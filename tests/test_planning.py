@@ -10,12 +10,14 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from companion.core.planning import guard_altitude, resume_velocity
-from companion.core.scene import Ownship, Scene, VehicleStatus
+from companion.core.planning import guard_altitude, resume_velocity, speed_change_enters
+from companion.core.scene import Ownship, Scene, Track, VehicleStatus
 from companion.core.settings import AvoiderConfig
+from guidance.limits import VehicleLimits
 from tests.campaign_encounter import fly
 
 CFG = AvoiderConfig(min_altitude_agl_m=5.0, altitude_band_m=10.0)
+LIM_SPEED = VehicleLimits(max_load_factor_g=0.5, max_speed_m_s=15.0, max_tangential_accel_m_s2=3.0)
 
 
 def _scene(height_m, **vehicle) -> Scene:
@@ -161,3 +163,29 @@ def test_two_crossing_tracks_do_not_take_turns_asking_for_the_same_plan():
     replans = [d for d in ctl.decisions if d.event.value == "replan"]
     assert len(replans) <= 4, [d.reason for d in replans]
     assert clearance.min() > 0.0, clearance.min()
+
+
+def test_a_change_of_speed_is_checked_through_its_deceleration_not_as_if_instant():
+    # Slowing from 12 m/s to 0.5 at 3 m/s2 takes 3.8 s and 24 m; a track crossing 24 m ahead
+    # 4 s from now is met on the way, though the new velocity, flown at once, passes it 22 m
+    # clear.
+    cfg = AvoiderConfig(limits=LIM_SPEED, separation_margin_m=10.0)
+    crossing = Track("C", np.array([24.0, 40.0, 0.0]), np.array([0.0, -10.0, 0.0]), 10.0)
+    fast = Ownship(0.0, np.zeros(3), np.array([12.0, 0.0, 0.0]), height_m=50.0)
+    slow = Ownship(0.0, np.zeros(3), np.array([0.5, 0.0, 0.0]), height_m=50.0)
+    after = np.array([0.5, 0.0, 0.0])
+    hit = speed_change_enters(Scene.of(0.0, fast, VehicleStatus(), (crossing,), 5.0), after, cfg)
+    assert hit is not None and hit.startswith("enters C's radius"), hit
+    assert (
+        speed_change_enters(Scene.of(0.0, slow, VehicleStatus(), (crossing,), 5.0), after, cfg)
+        is None
+    )
+
+
+def test_the_speed_change_that_met_a_second_intruder_while_slowing_is_not_flown():
+    # small-uas seed 1, encounter 95185 of 100,000: a plan to slow from 12 m/s to 0.5 on
+    # course for one intruder, judged at the new velocity, met a second 2.8 s later, 2.8 m
+    # inside its protected radius, where no escape fitted.
+    ctl, clearance = fly(95185)
+    assert clearance.min() > 0.0, clearance.min()
+    assert not any("slow to 0.5 m/s" in d.reason for d in ctl.decisions)

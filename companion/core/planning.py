@@ -164,6 +164,40 @@ def _new_plan(scene: Scene, aim: AimPoint, reason: str, params, bounds, synth) -
     )
 
 
+SPEED_CHANGE_CHECK_STEP_S = 0.1
+"""The time step a change of speed is flown in by :func:`speed_change_enters`, s."""
+
+
+def speed_change_enters(
+    scene: Scene, velocity_after_m_s: NDArray[np.float64], cfg: AvoiderConfig
+) -> str | None:
+    """Whether changing to ``velocity_after_m_s`` (NED m/s) along the course, at the
+    tangential acceleration limit, brings the vehicle inside any track's protected radius plus
+    a quarter of the margin (``course_radius_extra_m``) within the alert horizon, the tracks
+    flying straight on; what it enters, or None."""
+    own = scene.own
+    v0, v1 = own.velocity_m_s, np.asarray(velocity_after_m_s, dtype=np.float64)
+    change = v1 - v0
+    size = float(np.sqrt(change @ change))
+    accel = cfg.limits.max_tangential_accel_m_s2
+    ramp_s = size / accel if accel > 0.0 else 0.0
+    t = np.arange(0.0, cfg.alert_horizon_s + 1e-9, SPEED_CHANGE_CHECK_STEP_S)
+    # Own displacement (T, 3): the velocity ramps linearly from v0 to v1, then holds v1.
+    r = np.minimum(t, ramp_s)
+    moved = v0[None, :] * r[:, None]
+    if ramp_s > 0.0:
+        moved = moved + 0.5 * (change / ramp_s)[None, :] * (r * r)[:, None]
+    moved = moved + v1[None, :] * (t - r)[:, None]
+    tracks = scene.rel_position_m[None, :, :] + scene.velocity_m_s[None, :, :] * t[:, None, None]
+    gap = np.sqrt(((tracks - moved[:, None, :]) ** 2).sum(axis=-1))  # (T, K)
+    limit = scene.radius_m + cfg.course_radius_extra_m
+    inside = gap < limit[None, :]
+    if not inside.any():
+        return None
+    step, k = np.unravel_index(int(np.argmax(inside)), inside.shape)
+    return f"enters {scene.ids[int(k)]}'s radius in {float(t[step]):.1f} s"
+
+
 def inside_rows(scene: Scene, cfg: AvoiderConfig) -> NDArray[np.bool_]:
     """Which tracks the vehicle is inside the alert radius of (K,): no tangent to their
     circle exists from here, and they are escaped from."""
@@ -194,23 +228,34 @@ def plan_avoidance(
         if cfg.logic is not Logic.ANGLESHIFT:
             # The compared logics know one threat at a time: the most urgent.
             threat = np.arange(len(threat)) == urgent
-    choice: AimChoice = choose_aim_point(
-        own.velocity_m_s,
-        rel,
-        vel,
-        radius,
-        threat,
-        cfg.limits,
-        margin_m=cfg.separation_margin_m,
-        horizon_s=cfg.alert_horizon_s,
-        allow_vertical=cfg.allow_vertical,
-        tie_side=cfg.tie_side,
-        sides=sides,
-        tie_band_rad=tie_band_rad(scene, urgent, cfg),
-        vertical_room_m=room,
-        altitude_guard_gain_per_s=ALTITUDE_GUARD_GAIN_PER_S,
-        speed_change=cfg.logic is Logic.ANGLESHIFT and cfg.allow_speed_change,
-    )
+
+    def choose(speed_change: bool) -> AimChoice:
+        return choose_aim_point(
+            own.velocity_m_s,
+            rel,
+            vel,
+            radius,
+            threat,
+            cfg.limits,
+            margin_m=cfg.separation_margin_m,
+            horizon_s=cfg.alert_horizon_s,
+            allow_vertical=cfg.allow_vertical,
+            tie_side=cfg.tie_side,
+            sides=sides,
+            tie_band_rad=tie_band_rad(scene, urgent, cfg),
+            vertical_room_m=room,
+            altitude_guard_gain_per_s=ALTITUDE_GUARD_GAIN_PER_S,
+            speed_change=speed_change,
+        )
+
+    choice: AimChoice = choose(cfg.logic is Logic.ANGLESHIFT and cfg.allow_speed_change)
+    if choice.aim is not None and choice.aim.speed_change:
+        hit = speed_change_enters(scene, choice.aim.own_velocity_after_m_s, cfg)
+        if hit is not None:
+            # The aim choice judges the new velocity as if it were flown at once; slowing
+            # from 12 m/s to 0.5 takes four seconds, and in small-uas encounter 95185 those
+            # brought a second intruder inside its radius. A turn instead.
+            choice = replace(choose(False), reason=f"{choice.reason}; speed change {hit}")
     fallback = ""
     if choice.aim is None and urgent >= 0:
         # The union of the cones leaves no tangent: clear the most urgent threat, checking the
