@@ -283,9 +283,9 @@ class LostTrack:
     position_m: NDArray[np.float64]
     velocity_m_s: NDArray[np.float64]
     radius_m: float
-    uncertainty_m: float = 0.0
-    source: TrackSource = TrackSource.ADSB
-    number: int = 0
+    uncertainty_m: float
+    source: TrackSource
+    number: int
 
 
 @dataclass(frozen=True)
@@ -434,8 +434,7 @@ class _Fired:
 
 class _Tick:
     """What the rules of one tick share: the scene (with the tracks lost in the encounter put
-    back), the state, the config and the threats on the current velocity
-    (computed once)."""
+    back), the state, the config and the threats on the current velocity (computed once)."""
 
     def __init__(self, seen: Scene, st: AvoiderState, cfg: AvoiderConfig) -> None:
         self.seen = seen
@@ -821,6 +820,10 @@ def _held(seen: Scene, lost: tuple[LostTrack, ...], growth_m_s: float) -> Scene:
     )
 
 
+ENCOUNTER_STATES = (State.AVOIDING, State.RECOVERING, State.SUSPENDED)
+"""The states in which a track lost from the reports is remembered (``_lost_tracks``)."""
+
+
 def _remember_lost(k: _Tick, nxt: State) -> dict:
     """The ``seen`` and ``lost`` fields after this tick: kept while the encounter goes on
     (avoiding, recovering, and suspended: a stop is not its end), cleared otherwise. A scene
@@ -832,10 +835,6 @@ def _remember_lost(k: _Tick, nxt: State) -> dict:
     if k.seen.ownship is None:
         return {}
     return {"seen": k.seen, "lost": k.lost}
-
-
-ENCOUNTER_STATES = (State.AVOIDING, State.RECOVERING, State.SUSPENDED)
-"""The states in which a track lost from the reports is remembered (``_lost_tracks``)."""
 
 
 def _resume_blocked(k: _Tick) -> _Fired | None:

@@ -189,10 +189,8 @@ class Daemon:
             # What has come due by now goes out with what the messages caused. With a
             # backlog still in the socket (a stalled loop catching up) the tick waits for the
             # rest: judged now, the state read so far is old and the vehicle would be stopped
-            # and taken again once per read while fresher states wait unread. The ticker
-            # ticks however long a flood lasts (after at most 64 more reads: a flood's
-            # reports beyond the traffic budget are shed unread, so that is milliseconds).
-            # Bounding the wait by wall time instead brought the stops back on a busy host.
+            # and taken again once per read while fresher states wait unread. In a flood the
+            # ticker still ticks (after at most 64 more reads, the excess shed unread).
             self._tick(self.vehicle_now(began))
         self._busy_s += time.monotonic() - began
 
