@@ -525,9 +525,22 @@ def test_a_restart_explains_the_mode_it_brought_and_nothing_after_it():
         "POSCTL",
     )
     assert "autopilot restarted" in d.reason
-    # A later change of mode, with no new restart, is a pilot's.
-    d, s = step(scene(0.7, (), mode="ALTCTL", companion_mode_s=0.3, rebooted_s=0.45), s, CFG)
+    # A later change of mode (POSCTL shown after the restart), with no new restart, is a
+    # pilot's.
+    later = {"companion_mode_s": 0.3, "rebooted_s": 0.45, "other_mode_s": 0.5}
+    d, s = step(scene(0.7, (), mode="ALTCTL", **later), s, CFG)
     assert (d.event, d.state) == (Event.OVERRIDE, State.YIELDED)
+    # Stopped on a lost heartbeat first, the restart not yet seen: the first mode the vehicle
+    # shows after it is still the restart's, however the stop came about.
+    d, s = step(ours(0.5, own_t=-1.0), avoiding(), CFG)
+    assert (d.event, d.state) == (Event.STALE, State.SUSPENDED)
+    restarted = {"companion_mode_s": 0.3, "other_mode_s": 0.3, "rebooted_s": 0.45}
+    d, s = step(scene(0.9, mode="POSCTL", **restarted), s, CFG)
+    assert (d.event, d.state, s.fallback_mode) == (
+        Event.AUTOPILOT_REBOOTED,
+        State.SUSPENDED,
+        "POSCTL",
+    )
     # A restart before the vehicle last showed OFFBOARD explains nothing now.
     d, _ = step(
         ours(0.5, mode="POSCTL", companion_mode=False, companion_mode_s=0.3, rebooted_s=0.2),

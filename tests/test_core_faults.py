@@ -243,6 +243,24 @@ def test_an_autopilot_restarting_without_a_boot_heartbeat_is_a_restart_not_a_pil
     assert sim.state == "avoiding" and sim.mode == "OFFBOARD"
 
 
+@pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
+@pytest.mark.parametrize("gap_s", [0.6, 1.2, 1.5, 2.5])
+def test_a_silent_restart_behind_a_link_gap_is_a_restart_whatever_stopped_the_companion_first(
+    flavour, gap_s
+):
+    # The link drops, and the autopilot restarts silently behind it: the companion stops on
+    # stale data (and, with the heartbeat unheard 3 s, stops again on that) before the restart
+    # is seen. The first mode shown after the restart is still the restart's: plan again.
+    sim = avoiding(flavour)
+    sim.link = False
+    sim.run(gap_s)
+    sim.link = True
+    sim.reboot(announce=False)
+    sim.run(6.0)
+    assert "override" not in sim.events() and "autopilot_rebooted" in sim.events()
+    assert sim.state == "avoiding" and sim.mode == COMPANION_MODE[flavour]
+
+
 # ----- forged time stamps -------------------------------------------------------------------
 def test_a_forged_attitude_an_hour_ahead_is_dropped_and_counted_and_nothing_goes_stale():
     sim = avoiding("px4")

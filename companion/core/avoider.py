@@ -13,14 +13,14 @@ The rules, in order:
    then applies) and SUSPEND: a stop is not the end of the encounter.
 2. OVERRIDE / AUTOPILOT_REBOOTED / AUTOPILOT_FAILSAFE: the vehicle left the companion's mode
    without the companion asking. It was the autopilot's doing when the autopilot restarted
-   since the vehicle last showed the companion's mode (a restarted autopilot comes up in its
-   own mode), or when it is one that leaves the mode by itself (PX4: OFFBOARD is left after
-   COM_OF_LOSS_T without setpoints) and the vehicle may have gone that long without the
-   companion's setpoints (none sent, or the link silent: ``companion.core.coverage``): then
-   suspend and plan again once the data is fresh. Otherwise (ArduPilot, whose GUIDED timeout
-   keeps the mode, or PX4 while the setpoints and the data flowed) a pilot or a GCS took the
-   vehicle: yield, and do not take it again for that encounter unless
-   ``retake_after_pilot_override``.
+   since the vehicle last showed the companion's mode or any other (a restarted autopilot
+   comes up in its own mode), or when it is one that leaves the mode by itself (PX4:
+   OFFBOARD is left after COM_OF_LOSS_T without setpoints) and the vehicle may have gone
+   that long without the companion's setpoints (none sent, or the link silent:
+   ``companion.core.coverage``): then suspend and plan again once the data is fresh.
+   Otherwise (ArduPilot, whose GUIDED timeout keeps the mode, or PX4 while the setpoints and
+   the data flowed) a pilot or a GCS took the vehicle: yield, and do not take it again for
+   that encounter unless ``retake_after_pilot_override``.
 3. TAKEOVER_FAILED: the vehicle has not shown the companion's mode ``takeover_timeout_s``
    after the take-over began (the autopilot refused it): stop, suspend, try again after
    ``takeover_retry_s`` while the threat lasts.
@@ -487,14 +487,15 @@ def _stale(k: _Tick) -> _Fired | None:
 
 
 def _restarted(k: _Tick) -> bool:
-    """Whether the autopilot restarted since the vehicle last showed the companion's mode (and,
-    suspended, since the suspension began: the restart that caused it explains nothing later)."""
-    st, v = k.st, k.scene.vehicle
+    """Whether a restart explains the vehicle's present mode: the autopilot restarted after
+    the vehicle last showed the companion's mode or any other mode (a restarted autopilot
+    comes up in a mode of its own; a mode shown after the restart's first was someone's
+    choice, however long the companion was stopped or the heartbeat unheard)."""
+    v = k.scene.vehicle
     if v.rebooted_s is None:
         return False
-    if v.companion_mode_s is not None and v.rebooted_s < v.companion_mode_s:
-        return False
-    return st.state is not State.SUSPENDED or v.rebooted_s > st.since_s
+    shown = [s for s in (v.companion_mode_s, v.other_mode_s) if s is not None]
+    return all(s < v.rebooted_s for s in shown)
 
 
 def _failsafe_or_pilot(k: _Tick, what: str) -> _Fired:

@@ -100,7 +100,8 @@ class VehicleClock:
         self._booting = False
         self.reboots = 0
         self.rebooted_s: float | None = None
-        """Continuous time at which the last reboot was seen."""
+        """Continuous time of the last restart's boot (its boot clock's zero), s: before the
+        restart was seen, and before any message the new autopilot sent."""
         self.outliers = 0
         self.jumps = 0
 
@@ -182,7 +183,7 @@ class VehicleClock:
         self._anchor = None
         self._extrapolate_from = None
         self._accept(boot_s, wall_s, offset=self.t_s + gap - boot_s)
-        self.rebooted_s = self.t_s
+        self.rebooted_s = self.offset_s
         return Verdict.REBOOT
 
     def _accept(self, boot_s: float, wall_s: float | None, offset: float) -> None:

@@ -102,8 +102,11 @@ class VehicleStatus:
     """The next navigation item's height above home, m, if the mission is known."""
     companion_mode_s: float | None = None
     """When a heartbeat last showed the companion's mode (None: never)."""
+    other_mode_s: float | None = None
+    """When a heartbeat last showed a mode other than the present one (None: never)."""
     rebooted_s: float | None = None
-    """When the autopilot last restarted (its boot clock went back), None: never seen to."""
+    """When the autopilot last restarted (the zero of its new boot clock, on the continuous
+    vehicle time), None: never seen to."""
 
 
 @dataclass(frozen=True)

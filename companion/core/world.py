@@ -161,6 +161,8 @@ class World:
         self.heartbeat_t_s: float | None = None
         self.companion_mode_t_s: float | None = None
         """When a heartbeat last showed the companion's own mode."""
+        self.other_mode_t_s: float | None = None
+        """When a heartbeat last showed a mode other than the present one."""
         self.landed = False
         self.tracks: dict[str, TrackEntry] = {}
         self._far: list[tuple[float, int, str]] = []
@@ -201,6 +203,8 @@ class World:
             self.airspeed_m_s = event.airspeed_m_s
             self.airspeed_t_s = t_s
         elif isinstance(event, Heartbeat):
+            if self.heartbeat is not None and event.mode != self.heartbeat.mode:
+                self.other_mode_t_s = self.heartbeat_t_s
             self.heartbeat = event
             self.heartbeat_t_s = t_s
             if self.companion_mode_of(event.mode):
@@ -412,6 +416,7 @@ class World:
             failsafe_gap_s=failsafe_gap_s,
             **(mission or {}),
             companion_mode_s=self.companion_mode_t_s,
+            other_mode_s=self.other_mode_t_s,
             rebooted_s=rebooted_s,
         )
         widening = widening_m(sigma_m, s.tracks)
