@@ -6,6 +6,7 @@ companion's mode, north at 8 m/s on its mission, not at all in a hold mode."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -101,6 +102,10 @@ class Sim:
         """Whether the autopilot's messages reach the core (and the core's reach it)."""
         self.unheard: set[int] = set()
         """Intruders whose ADS-B reports stop (a drop-out): they fly on all the same."""
+        self.quiet: set[str] = set()
+        """Streams whose messages stop reaching the core (the rest still do)."""
+        self.min_range_m = math.inf
+        """The closest any intruder has come to the ownship, m."""
         self.stalled = False
         """The companion's loop is stalled: what arrives waits, nothing is ticked or sent."""
         self._waiting: list = []
@@ -218,6 +223,8 @@ class Sim:
                 self._take(self.pipe.tick(self.pipe.clock.now(self.t)))
 
     def _stream(self, stream: str) -> None:
+        if stream in self.quiet:
+            return
         if stream == "heartbeat":
             self.heartbeat()
         elif stream == "position":
@@ -240,6 +247,7 @@ class Sim:
         self.pos = self.pos + self.vel * dt
         for icao, (pos, vel) in self.intruders.items():
             self.intruders[icao] = (pos + vel * dt, vel)
+            self.min_range_m = min(self.min_range_m, float(np.linalg.norm(pos - self.pos)))
 
     # ----- reading the outcome ---------------------------------------------------------------
     def events(self) -> list[str]:

@@ -261,6 +261,54 @@ def test_a_silent_restart_behind_a_link_gap_is_a_restart_whatever_stopped_the_co
     assert sim.state == "avoiding" and sim.mode == COMPANION_MODE[flavour]
 
 
+def far_head_on(flavour: str) -> Sim:
+    """An intruder 420 m ahead, closing at 16 m/s: a threat; with the ownship held still by
+    its autopilot, its closest approach is beyond the alert horizon."""
+    far = {0xA00001: (np.array([420.0, 1.0, -30.0]), np.array([-8.0, 0.0, 0.0]))}
+    sim = Sim(flavour, far)
+    sim.run(3.0)
+    assert sim.state == "avoiding" and sim.mode == COMPANION_MODE[flavour], sim.events()
+    return sim
+
+
+@pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
+def test_a_restart_whose_positions_come_late_is_a_restart_and_the_mission_is_resumed(flavour):
+    # The restart's BOOT heartbeat (hold mode) arrives, its positions only 0.8 s later (a busy
+    # host): the companion stops on stale data with the vehicle already in the hold mode. Who
+    # left the mode is asked once the data is fresh: the restart; the manoeuvre is taken up and
+    # the vehicle handed back to its mission, not left holding with the companion released.
+    sim = far_head_on(flavour)
+    n = len(sim.events())
+    sim.reboot()
+    sim.quiet = {"position"}
+    sim.run(0.8)
+    sim.quiet = set()
+    sim.run(40.0)
+    events = sim.events()[n:]
+    assert events[0] == "stale" and "autopilot_rebooted" in events, events
+    assert "override" not in events and "no_threat" not in events, events
+    assert any("autopilot restarted" in t for t in sim.texts())
+    assert events[-1] == "handed_back" and sim.mode == MISSION_MODE[flavour], events
+    assert sim.min_range_m > 15.0
+
+
+@pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
+def test_a_pilot_taking_the_vehicle_as_its_positions_stop_is_still_obeyed(flavour):
+    # The pilot's mode switch and a gap in the position stream come together: the stale stop
+    # is decided first, and the pilot's choice once the data is fresh: yielded, not taken again.
+    sim = far_head_on(flavour)
+    n = len(sim.decisions)
+    sim.quiet = {"position"}
+    sim.mode = HOLD_MODE[flavour]
+    sim.heartbeat()
+    sim.run(0.8)
+    sim.quiet = set()
+    sim.run(10.0)
+    assert sim.events()[-2:] == ["stale", "override"], sim.events()
+    assert sim.state == "yielded" and sim.mode == HOLD_MODE[flavour]
+    assert not [d for d in sim.decisions[n:] if d.action.value == "take_over"]
+
+
 # ----- forged time stamps -------------------------------------------------------------------
 def test_a_forged_attitude_an_hour_ahead_is_dropped_and_counted_and_nothing_goes_stale():
     sim = avoiding("px4")

@@ -1185,7 +1185,9 @@ def _transition(k: _Tick, fired: _Fired) -> tuple[Decision, AvoiderState]:
             # No hold-off after a stop on stale data, a failsafe or a restart: the next fresh
             # state may plan again (even if its time is before a stop decided on extrapolation).
             resume_after_s=t + delay if delay > 0 else -math.inf,
-            suspended_ours=vehicle.companion_mode,
+            # The vehicle may have left the companion's mode in the very tick it stopped (a
+            # restart's heartbeat before its positions): who did it is asked once data is fresh.
+            suspended_ours=vehicle.companion_mode or _mode_lost(k) is not None,
             last_command_m_s=None,
             intended_m_s=None,
         )
