@@ -487,10 +487,12 @@ def _stale(k: _Tick) -> _Fired | None:
 
 
 def _restarted(k: _Tick) -> bool:
-    """Whether a restart explains the vehicle's present mode: the autopilot restarted after
-    the vehicle last showed the companion's mode or any other mode (a restarted autopilot
-    comes up in a mode of its own; a mode shown after the restart's first was someone's
-    choice, however long the companion was stopped or the heartbeat unheard)."""
+    """Whether a restart explains the vehicle's present mode: the autopilot was seen to
+    restart after the vehicle last showed the companion's mode or any other mode (a restarted
+    autopilot comes up in a mode of its own; a mode shown after the restart's first was
+    someone's choice, however long the companion was stopped or the heartbeat unheard).
+    Heartbeats of the new autopilot read before its restart was seen (the positions that show
+    it take a few tenths of a second) keep its first mode, and so move neither time."""
     v = k.scene.vehicle
     if v.rebooted_s is None:
         return False

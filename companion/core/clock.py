@@ -100,8 +100,8 @@ class VehicleClock:
         self._booting = False
         self.reboots = 0
         self.rebooted_s: float | None = None
-        """Continuous time of the last restart's boot (its boot clock's zero), s: before the
-        restart was seen, and before any message the new autopilot sent."""
+        """Continuous time at which the last reboot was seen (its boot clock's zero is earlier,
+        but known only through the wall clock, which a loaded host makes jitter)."""
         self.outliers = 0
         self.jumps = 0
 
@@ -183,7 +183,7 @@ class VehicleClock:
         self._anchor = None
         self._extrapolate_from = None
         self._accept(boot_s, wall_s, offset=self.t_s + gap - boot_s)
-        self.rebooted_s = self.offset_s
+        self.rebooted_s = self.t_s
         return Verdict.REBOOT
 
     def _accept(self, boot_s: float, wall_s: float | None, offset: float) -> None:

@@ -105,8 +105,7 @@ class VehicleStatus:
     other_mode_s: float | None = None
     """When a heartbeat last showed a mode other than the present one (None: never)."""
     rebooted_s: float | None = None
-    """When the autopilot last restarted (the zero of its new boot clock, on the continuous
-    vehicle time), None: never seen to."""
+    """When the autopilot was last seen to restart (its boot clock went back), None: never."""
 
 
 @dataclass(frozen=True)
