@@ -32,6 +32,7 @@ from guidance.cone import (
     entry_time_rows,
 )
 from guidance.frames import norm_last, unit_vector, wrap_pi
+from guidance.kernel_args import kernel_array
 from guidance.limits import VehicleLimits, velocity_within_limits
 
 TIE_TOLERANCE_RAD = 1e-6
@@ -575,7 +576,7 @@ def _check_candidate(
     # Every row at once (no copies of the others), the binding track's own row left out.
     ca, closing = closest_of_states(p, vo, _ORIGIN, own_after)
     # Entered within the horizon, as the alert's test has it (threat_rows).
-    entry = entry_time_rows(ca.time_s, ca.distance_m, closing, np.ascontiguousarray(radius))
+    entry = entry_time_rows(ca.time_s, ca.distance_m, closing, kernel_array(radius))
     conflict = (ca.distance_m < radius) & (entry <= horizon_s)
     conflict[k] = False
     if conflict.any():

@@ -17,6 +17,7 @@ from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from guidance.frames import norm_last, wrap_pi
+from guidance.kernel_args import kernel_array
 
 COINCIDENT_RANGE_M = 1e-6
 """Below this range the line of sight has no direction."""
@@ -101,10 +102,10 @@ def closest_of_states(
     at ``own_position_m`` flying ``own_velocity_m_s`` (NED m, m/s), and each one's
     ``rel_pos . rel_vel`` (> 0: closing), m^2/s: one compiled pass from the absolute arrays."""
     t, d, pv = _closest_states(
-        np.ascontiguousarray(position_m, dtype=np.float64),
-        np.ascontiguousarray(velocity_m_s, dtype=np.float64),
-        np.ascontiguousarray(own_position_m, dtype=np.float64),
-        np.ascontiguousarray(own_velocity_m_s, dtype=np.float64),
+        kernel_array(position_m, dtype=np.float64),
+        kernel_array(velocity_m_s, dtype=np.float64),
+        kernel_array(own_position_m, dtype=np.float64),
+        kernel_array(own_velocity_m_s, dtype=np.float64),
         float(horizon_s),
     )
     return ClosestApproach(time_s=t, distance_m=d), pv
@@ -256,10 +257,10 @@ def closest_apart(
     compiled pass."""
     f64 = np.float64
     return _closest_apart(
-        np.ascontiguousarray(position_m, dtype=f64),
-        np.ascontiguousarray(velocity_m_s, dtype=f64),
-        np.ascontiguousarray(own_position_m, dtype=f64),
-        np.ascontiguousarray(own_velocity_m_s, dtype=f64),
+        kernel_array(position_m, dtype=f64),
+        kernel_array(velocity_m_s, dtype=f64),
+        kernel_array(own_position_m, dtype=f64),
+        kernel_array(own_velocity_m_s, dtype=f64),
         float(horizon_s),
     )
 
@@ -277,7 +278,7 @@ def closest_approach(
     p = np.asarray(rel_pos_m, dtype=float)
     v = np.asarray(rel_vel_m_s, dtype=float)
     if p.ndim == 2 and p.shape == v.shape:
-        t, d, _ = _closest_rows(np.ascontiguousarray(p), np.ascontiguousarray(v), float(horizon_s))
+        t, d, _ = _closest_rows(kernel_array(p), kernel_array(v), float(horizon_s))
         return ClosestApproach(time_s=t, distance_m=d)
     v2 = (v * v).sum(axis=-1)
     pv = (p * v).sum(axis=-1)
@@ -405,9 +406,9 @@ def collision_cone(
     ``theta_Ru = los + gamma``. Tangent points lie at ``sqrt(r^2 - R^2)`` along each tangent.
     The rows go through one compiled pass (``_cone_rows``).
     """
-    p = np.ascontiguousarray(np.atleast_2d(np.asarray(rel_pos_m, dtype=float)))
-    v = np.ascontiguousarray(np.atleast_2d(np.asarray(rel_vel_m_s, dtype=float)))
-    radius = np.ascontiguousarray(
+    p = kernel_array(np.atleast_2d(np.asarray(rel_pos_m, dtype=float)))
+    v = kernel_array(np.atleast_2d(np.asarray(rel_vel_m_s, dtype=float)))
+    radius = kernel_array(
         np.broadcast_to(np.asarray(radius_m, dtype=float), p.shape[:1]), dtype=float
     )
     out, geometry, in_cone = _cone_rows(p, v, radius)

@@ -230,6 +230,10 @@ limit_acceleration([1, 2, 3], np.zeros((2, 3)), lim)
 track_velocity(own_v, [0, 10, 0], 1, lim)
 shape_command(np.array(own_v), np.array(own_v), lim, 0)
 fly(paper_2d())
+# The service's core through an encounter, from the first report of a newcomer to the hand-back
+# (its arrays are views, broadcasts and slices: a read-only one is another signature).
+from tests.corefaults import head_on
+head_on().run(40.0)
 after = [len(k.signatures) for k in compiled.KERNELS]
 print(json.dumps({"first": [first.loaded, first.compiled], "again": compiled.warm_up().compiled,
                   "before": before, "after": after}))

@@ -25,6 +25,7 @@ from guidance.cone import (
     threat_rows,
     threatened_rows,
 )
+from guidance.kernel_args import kernel_array
 
 
 @dataclass(frozen=True)
@@ -143,16 +144,16 @@ def threatened(
     call."""
     f64 = np.float64
     return threatened_rows(
-        np.ascontiguousarray(position_m, dtype=f64).reshape(-1, 3),
-        np.ascontiguousarray(velocity_m_s, dtype=f64).reshape(-1, 3),
-        np.ascontiguousarray(first, dtype=np.int64),
-        np.ascontiguousarray(stop, dtype=np.int64),
-        np.ascontiguousarray(own_position_m, dtype=f64).reshape(-1, 3),
-        np.ascontiguousarray(own_velocity_m_s, dtype=f64).reshape(-1, 3),
-        np.ascontiguousarray(radius_m, dtype=f64),
-        np.ascontiguousarray(acceleration_m_s2, dtype=f64),
-        np.ascontiguousarray(extra_m, dtype=f64),
-        np.ascontiguousarray(horizon_s, dtype=f64),
+        kernel_array(position_m, dtype=f64).reshape(-1, 3),
+        kernel_array(velocity_m_s, dtype=f64).reshape(-1, 3),
+        kernel_array(first, dtype=np.int64),
+        kernel_array(stop, dtype=np.int64),
+        kernel_array(own_position_m, dtype=f64).reshape(-1, 3),
+        kernel_array(own_velocity_m_s, dtype=f64).reshape(-1, 3),
+        kernel_array(radius_m, dtype=f64),
+        kernel_array(acceleration_m_s2, dtype=f64),
+        kernel_array(extra_m, dtype=f64),
+        kernel_array(horizon_s, dtype=f64),
         False,
     )
 
