@@ -36,6 +36,8 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from guidance.kernel_args import kernel_array
+
 VERTICAL_POSITION_FACTOR = 2.0
 """The vertical position error against the horizontal one (ADS-B: geometric altitude's
 vertical bound is about twice the horizontal one at the same category)."""
@@ -340,9 +342,25 @@ def position_sigma_m(
         return out
     variance = np.array([filters[i].variance for i in rows], dtype=np.float64).reshape(-1, 3, 3)
     floor = np.array([filters[i].floor_m for i in rows], dtype=np.float64)
-    age = np.ascontiguousarray(np.asarray(age_s, dtype=np.float64)[rows])
-    out[rows] = _horizontal_sigma_rows(variance, age, floor, float(s.acceleration_sigma_m_s2**2))
+    age = np.asarray(age_s, dtype=np.float64)[rows]
+    out[rows] = position_sigma_rows_m(variance, floor, age, s)
     return out
+
+
+def position_sigma_rows_m(
+    variance: NDArray[np.float64],
+    floor_m: NDArray[np.float64],
+    age_s: NDArray[np.float64],
+    s: TrackFilterSettings,
+) -> NDArray[np.float64]:
+    """``position_sigma_m`` of filtered tracks given as arrays: their ``variance`` rows
+    (K, 3, 3), ``floor_m`` (K,) and ages (K,) s."""
+    return _horizontal_sigma_rows(
+        kernel_array(variance, dtype=np.float64),
+        kernel_array(age_s, dtype=np.float64),
+        kernel_array(floor_m, dtype=np.float64),
+        float(s.acceleration_sigma_m_s2**2),
+    )
 
 
 def widening_m(sigma_m: NDArray[np.float64], s: TrackFilterSettings) -> NDArray[np.float64]:

@@ -26,7 +26,6 @@ import math
 from collections import OrderedDict, deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from itertools import chain, repeat
 
 import numpy as np
 from numpy.typing import NDArray
@@ -43,13 +42,14 @@ from companion.core.ingest import (
 from companion.core.obstacles import ObstacleMap
 from companion.core.scene import Ownship, Scene, TrackSource, VehicleStatus
 from companion.core.sources import ObstacleFrame, ObstaclePoint, ObstacleScan
+from companion.core.track_rows import TrackRows
 from guidance.frames import geodetic_to_ned
 from guidance.track_filter import (
     EXACT,
     ReportAccuracy,
     TrackFilter,
     TrackFilterSettings,
-    position_sigma_m,
+    position_sigma_rows_m,
     reported_velocity,
     widening_m,
 )
@@ -165,6 +165,8 @@ class World:
         """When a heartbeat last showed a mode other than the present one."""
         self.landed = False
         self.tracks: dict[str, TrackEntry] = {}
+        self._rows = TrackRows()
+        """The tracks' estimates as arrays, in the table's order (what a scene reads)."""
         self._far: list[tuple[float, int, str]] = []
         """Max-heap (by range at the last report) of (-range, version, id); stale entries are
         skipped when popped."""
@@ -301,6 +303,7 @@ class World:
             ev.callsign,
             self._version,
         )
+        self._rows.put(ev.id, estimate, ev.source, ev.number)
         heapq.heappush(self._far, (-rng, self._version, ev.id))
         self._remember(ev.id)
         if len(self.tracks) > s.max_tracks:
@@ -342,14 +345,15 @@ class World:
             self.seen_ids.popitem(last=False)
 
     def _drop(self, track_id: str) -> None:
-        self.tracks.pop(track_id, None)  # its heap entries go stale and are skipped
+        if self.tracks.pop(track_id, None) is not None:  # its heap entries go stale
+            self._rows.remove(track_id)
 
     def _evict(self) -> None:
         while len(self.tracks) > self.settings.max_tracks and self._far:
             _, version, tid = heapq.heappop(self._far)
             entry = self.tracks.get(tid)
             if entry is not None and entry.version == version:
-                del self.tracks[tid]
+                self._drop(tid)
                 self.evicted += 1
 
     def _rebuild_heap(self) -> None:
@@ -371,21 +375,29 @@ class World:
     ) -> Scene:
         """The world predicted to vehicle time ``t_s``; tracks too old are dropped first."""
         s = self.settings
-        for tid in [k for k, tr in self.tracks.items() if t_s - tr.t_s > s.track_timeout_s]:
-            del self.tracks[tid]
-        entries = list(self.tracks.values())
+        rows = self._rows
+        for tid in rows.older_than(t_s, s.track_timeout_s):
+            self._drop(tid)
+        track_pos, track_vel, track_t = rows.rows()
         obstacles = self.obstacles.current(t_s)
-        k = len(entries)
+        k = rows.n
         pos = np.empty((k + len(obstacles), 3))
         vel = np.zeros((k + len(obstacles), 3))
         sigma_m = np.zeros(k)
+        exact = rows.exact[:k]
         if k:
             # Each track predicted from its estimate to t_s, all rows at once.
-            vel[:k] = [e.velocity_m_s for e in entries]
-            age_s = np.fromiter((t_s - e.t_s for e in entries), float, k)
-            pos[:k] = [e.position_m for e in entries]
-            pos[:k] += vel[:k] * np.maximum(age_s, 0.0)[:, None]
-            sigma_m = position_sigma_m([e.estimate for e in entries], age_s, s.tracks)
+            vel[:k] = track_vel
+            age_s = t_s - track_t
+            pos[:k] = track_pos + track_vel * np.maximum(age_s, 0.0)[:, None]
+            filtered = ~exact
+            if filtered.any():
+                sigma_m[filtered] = position_sigma_rows_m(
+                    rows.variance[:k][filtered],
+                    rows.floor_m[:k][filtered],
+                    age_s[filtered],
+                    s.tracks,
+                )
         if obstacles:
             pos[k:] = [o.position_m for o in obstacles]  # static: zero velocity
         hb = self.heartbeat
@@ -424,7 +436,7 @@ class World:
             t_s=t_s,
             ownship=own,
             vehicle=status,
-            ids=tuple(e.id for e in entries) + tuple(o.id for o in obstacles),
+            ids=tuple(rows.ids) + tuple(o.id for o in obstacles),
             position_m=pos,
             velocity_m_s=vel,
             radius_m=np.concatenate(
@@ -434,21 +446,14 @@ class World:
                 ]
             ),
             uncertainty_m=(
-                None
-                if all(e.estimate.exact for e in entries)
-                else np.concatenate([widening, np.zeros(len(obstacles))])
+                None if exact.all() else np.concatenate([widening, np.zeros(len(obstacles))])
             ),
             # An obstacle is a range sensor's reading, not a report: the whole alert margin.
-            acceleration_m_s2=np.fromiter(
-                chain(
-                    (e.estimate.acceleration_m_s2 for e in entries),
-                    repeat(math.inf, len(obstacles)),
-                ),
-                float,
-                k + len(obstacles),
+            acceleration_m_s2=np.concatenate(
+                [rows.acceleration_m_s2[:k], np.full(len(obstacles), math.inf)]
             ),
-            sources=tuple(e.source for e in entries) + (TrackSource.OBSTACLE,) * len(obstacles),
-            numbers=tuple(e.number for e in entries) + tuple(o.number for o in obstacles),
+            sources=tuple(rows.sources) + (TrackSource.OBSTACLE,) * len(obstacles),
+            numbers=tuple(rows.numbers) + tuple(o.number for o in obstacles),
             origin=self.origin,
         )
 
