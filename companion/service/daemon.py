@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import logging
 import math
 import os
@@ -321,6 +322,11 @@ class Daemon:
         # The compiled guidance is loaded (or compiled, on a cold cache) now, before READY,
         # never inside the first take-over.
         log_event(log, "compiled", what=str(warm_up()))
+        # What the start-up made (modules, the compiled kernels, the dialect's classes: most
+        # of the heap) lives as long as the process: frozen out of the collector's reach, a
+        # full collection no longer walks it in the middle of a take-over (tens of ms).
+        gc.collect()
+        gc.freeze()
         with contextlib.suppress(_Shutdown):
             try:
                 async with asyncio.TaskGroup() as tg:
