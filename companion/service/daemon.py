@@ -324,7 +324,7 @@ class Daemon:
         log_event(log, "compiled", what=str(warm_up()))
         # What the start-up made (modules, the compiled kernels, the dialect's classes: most
         # of the heap) lives as long as the process: frozen out of the collector's reach, a
-        # full collection no longer walks it in the middle of a take-over (tens of ms).
+        # full collection no longer walks it in the middle of a take-over (126-135 ms here).
         gc.collect()
         gc.freeze()
         with contextlib.suppress(_Shutdown):
