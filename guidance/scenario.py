@@ -63,6 +63,9 @@ class AvoidanceSettings:
     """A threat must be gone this long before it is released."""
     replan_velocity_tolerance_m_s: float = 1.5
     """An intruder changing its velocity by more is planned for again."""
+    turn_continues_s: float = 5.0
+    """A plan is kept through a turning intruder's manoeuvre only if it clears it turning on
+    this long, s."""
     lost_track_growth_m_s: float = 1.0
     """A track lost while avoided is avoided on, its protected radius growing this fast, m/s."""
     tracks: TrackFilterSettings = EXACT

@@ -39,6 +39,8 @@ avoidance:
   alert_confirm_s: 0.5          # a threat must last this long before the vehicle is taken
   clear_hysteresis_s: 2.0       # a threat must be gone this long before it is released
   replan_velocity_tolerance_m_s: 1.5   # an intruder changing velocity by more is re-planned for
+  turn_continues_s: 5.0         # a plan is kept through an intruder's turn only if it
+                                #   clears it turning on this long
   lost_track_growth_m_s: 1.0    # a track whose reports stop while avoided is avoided on,
                                 #   its protected radius growing this fast while unheard
   track_position_sigma_m: 0.0    # 1-sigma horizontal error of a track as your receiver reports it

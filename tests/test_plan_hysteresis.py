@@ -7,12 +7,14 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
 from companion.core.avoider import Action, AvoiderConfig, AvoiderState, Event, State, step
 from companion.core.planning import avoidance_command
 from companion.core.scene import Ownship, Scene, Track, VehicleStatus
 from guidance.limits import VehicleLimits
 from guidance.track_filter import TrackFilterSettings
+from tests.campaign_encounter import fly
 from tests.test_avoider import CFG as EXACT_CFG
 from tests.test_avoider import HEAD_ON, STOPPED, avoiding, ours
 
@@ -181,3 +183,56 @@ def test_an_uncertainty_growing_while_the_track_goes_unheard_does_not_replan_the
             own_v = d.velocity_cmd_m_s
         own_p = own_p + own_v * DT
     assert st.state is State.AVOIDING and not replans
+
+
+def _turned(east_m, deg):
+    """HEAD_ON 150 m ahead and ``east_m`` east of the course, its heading turned ``deg``
+    (positive clockwise, seen from above) in the 1.5 s since the plan took its velocity."""
+    a = np.radians(deg)
+    return replace(
+        HEAD_ON,
+        position_m=np.array([150.0, east_m, 0.0]),
+        velocity_m_s=np.array([-8.0 * np.cos(a), 8.0 * np.sin(a), 0.0]),
+    )
+
+
+def _first_replan(track, turn_continues_s):
+    cfg = replace(EXACT_CFG, turn_continues_s=turn_continues_s)
+    d, _ = step(ours(1.5, (track,)), avoiding(cfg), cfg)
+    assert d.action is Action.REPLAN, d.reason
+    return d
+
+
+def test_a_plan_is_held_or_kept_through_a_turn_only_if_it_clears_the_turn_going_on():
+    # 60 m east, turned 12 deg toward the course: on its straight path it passes clear of the
+    # course flown by the whole margin, so that course was held; turning on at 8 deg/s it
+    # crosses it, so it is not.
+    toward = _turned(60.0, -12.0)
+    assert "holding the course" in _first_replan(toward, 0.0).reason
+    d = _first_replan(toward, 5.0)
+    assert "holding the course" not in d.reason and d.plan.hold_m_s is None
+    # 40 m east, turned 20 deg toward it: the plan flown on against its new velocity clears
+    # its straight path, so it was kept; turning on it does not, so it is planned again.
+    sharper = _turned(40.0, -20.0)
+    assert "kept" in _first_replan(sharper, 0.0).reason
+    d = _first_replan(sharper, 5.0)
+    assert "kept" not in d.reason and "re-planning" in d.reason
+    # Turning away (as an intruder that avoids too): the course is still held.
+    assert "holding the course" in _first_replan(_turned(-40.0, -12.0), 5.0).reason
+
+
+@pytest.mark.parametrize(
+    ("seed", "index"),
+    [
+        # A noisy intruder turning toward the ownship at 11 deg/s: the course was held as
+        # clear of its straight path with 1.6 s of the turn to come, the conflict seen again
+        # 2.3 s before the closest approach, slowed down into: 2.96 m inside.
+        (1, 318),
+        # A 92 deg turn at 9.5 deg/s: the plan kept and re-anchored at each step of it, the
+        # last time 1.2 s before a closest approach 6.8 m off: 4.54 m inside.
+        (2, 993),
+    ],
+)
+def test_the_turning_intruders_encounters_once_lost_keep_separation(seed, index):
+    _, clearance = fly(index, "small-uas-all", seed=seed)
+    assert clearance.min() >= 0.0

@@ -562,13 +562,52 @@ def tangent_clears(scene: Scene, plan: Plan, row: int) -> bool:
     return miss >= radius
 
 
+TURN_STEP_S = 0.2
+"""The time step of a turning track's predicted path, s."""
+TURN_MIN_SPEED_M_S = 0.5
+"""Below this horizontal speed (then or now) a track's heading says nothing of a turn."""
+
+
+def turn_continued_enters(
+    scene: Scene, plan: Plan, row: int, course_m_s: NDArray[np.float64], cfg: AvoiderConfig
+) -> bool:
+    """Whether the binding track ``row``, turning on at the rate it has turned since the plan
+    last took its velocity (for ``turn_continues_s``, then straight), comes within its
+    protected radius plus the separation margin of the ownship flying ``course_m_s`` (NED
+    m/s) within the alert horizon. A course that clears the track's straight path alone was
+    held while the track, turning toward it, had seconds of its turn still to fly: the course
+    came into conflict 2.3 s before the closest approach, too late for any turn (seed 1's 318
+    of ``small-uas-all``, 2.96 m inside the protected radius, where the unequipped pair kept
+    12.6 m clear). The rate is the heading change over the time since the plan took the
+    velocity (horizontal; its speed and climb as now)."""
+    v0 = plan.track_velocity_m_s
+    v1 = scene.velocity_m_s[row]
+    dt = scene.t_s - max(plan.anchored_s, plan.start_s)
+    s0, s1 = math.hypot(v0[0], v0[1]), math.hypot(v1[0], v1[1])
+    if dt <= 0.0 or min(s0, s1) < TURN_MIN_SPEED_M_S:
+        return False
+    turned = math.atan2(v0[0] * v1[1] - v0[1] * v1[0], v0[0] * v1[0] + v0[1] * v1[1])
+    rate = turned / dt
+    t = np.arange(1, int(cfg.alert_horizon_s / TURN_STEP_S) + 1) * TURN_STEP_S
+    heading = math.atan2(v1[1], v1[0]) + rate * np.minimum(t, cfg.turn_continues_s)
+    vel = np.stack([s1 * np.cos(heading), s1 * np.sin(heading), np.full(len(t), v1[2])], axis=1)
+    track = scene.position_m[row] + np.cumsum(vel * TURN_STEP_S, axis=0)
+    own = scene.own.position_m + t[:, None] * np.asarray(course_m_s, dtype=float)
+    gap = np.linalg.norm(track - own, axis=1)
+    now = float(np.linalg.norm(scene.position_m[row] - scene.own.position_m))
+    # Entered, as the straight test counts it: closer than now (a track already inside the
+    # margin and leaving is no conflict).
+    return bool(((gap < scene.radius_m[row] + cfg.separation_margin_m) & (gap < now)).any())
+
+
 def held_through_manoeuvre(
     scene: Scene, plan: Plan, row: int, flown_m_s: NDArray[np.float64], cfg: AvoiderConfig
 ) -> Plan | None:
     """The plan turned into holding the course flown now (``flown_m_s``, NED m/s), if the
     binding track ``row``'s manoeuvre left that course clear of it: within the limits, and no
     track in conflict with it (protected radius plus the whole separation
-    margin, the hand-back's test, within the alert horizon). An intruder that avoids too turns
+    margin, the hand-back's test, within the alert horizon), the binding track turning on
+    included (``turn_continued_enters``). An intruder that avoids too turns
     away; eq 13 adds each of its turns to the ownship's command (``v_rel + v_obs``), and the two
     would turn after each other. None: the law flies on (``kept_through_manoeuvre``)."""
     if plan.escape:
@@ -577,6 +616,8 @@ def held_through_manoeuvre(
     if not bool(velocity_within_limits(course, cfg.limits)):
         return None
     if conflicts(scene, course, cfg.separation_margin_m, cfg.alert_horizon_s):
+        return None
+    if turn_continued_enters(scene, plan, row, course, cfg):
         return None
     return replace(
         plan,
@@ -595,8 +636,11 @@ def kept_through_manoeuvre(
     tangent is the same relative to the track and the ownship's velocity once on it moves by
     the track's (horizontal) change. Kept when that velocity is within the limits and brings no
     other track into conflict (an intruder avoiding too turns away: planning again each time it
-    does would have the two chase each other's turns); held against its planned path, the plan
-    is anchored on where the track is now. None: plan again."""
+    does would have the two chase each other's turns), and clears the track turning on
+    (``turn_continued_enters``): kept through each step of a long turn as though it were the
+    last, a plan was re-anchored 1.2 s before a closest approach 6.8 m off (seed 2's 993 of
+    ``small-uas-all``, a 92 deg turn). Held against its planned path, the plan is anchored on
+    where the track is now. None: plan again."""
     if plan.escape or plan.aim.basis.plane is not Plane.HORIZONTAL:
         return None
     # A horizontal turn: the track's vertical speed (often the noisiest) moves nothing.
@@ -605,6 +649,8 @@ def kept_through_manoeuvre(
         return None
     others = find_threats(scene, cfg.alert_radius_extra_m, cfg.alert_horizon_s, after)
     if any(t.id != plan.track_id for t in others):
+        return None
+    if turn_continued_enters(scene, plan, row, after, cfg):
         return None
     if held_on_tangent(plan, row) and not still_clears(scene, row, after, cfg.alert_horizon_s):
         # On the tangent the course is what is flown: one that no longer clears the track's

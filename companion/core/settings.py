@@ -43,6 +43,11 @@ class AvoiderConfig:
     alert_confirm_s: float = 0.5
     clear_hysteresis_s: float = 2.0
     replan_velocity_tolerance_m_s: float = 1.5
+    turn_continues_s: float = 5.0
+    """A plan is kept, or the course flown held, through the binding track's manoeuvre only if
+    it also clears the track turning on at the rate it has turned since the plan took its
+    velocity, for this long (``companion.core.planning.turn_continued_enters``); 0: the
+    track's straight path only."""
     tracks: TrackFilterSettings = EXACT
     """What the receiver assumes of the tracks' reports (``guidance.track_filter``): the
     simulator's receiver filters with it, and widens each protected radius by it."""

@@ -170,6 +170,16 @@ class AvoidanceSection:
         float,
         number(0.1, 100.0, "m/s", "An intruder changing velocity by more is planned for again."),
     ] = _CORE.replan_velocity_tolerance_m_s
+    turn_continues_s: Annotated[
+        float,
+        number(
+            0.0,
+            60.0,
+            "s",
+            "A plan is kept through an intruder's turn only if it also clears the intruder "
+            "turning on this long at the rate it has turned (0: its straight path only).",
+        ),
+    ] = _CORE.turn_continues_s
     lost_track_growth_m_s: Annotated[
         float,
         number(
