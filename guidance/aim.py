@@ -417,12 +417,40 @@ ESCAPE_LOOK_S = np.array([0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0])
 """Times ahead (s) at which an escape heading's separations are judged: the near field."""
 
 
+def escape_accel_m_s2(limits: VehicleLimits) -> float:
+    """The acceleration an escape is judged to change velocity at, m/s^2: the lesser of the
+    normal and tangential limits (a reversal is a turn and a braking at once); inf if
+    neither is bounded."""
+    return float(min(limits.max_normal_accel_m_s2, limits.max_tangential_accel_m_s2))
+
+
+def escape_offsets_m(
+    own_velocity_m_s: NDArray[np.float64],
+    courses_m_s: NDArray[np.float64],
+    times_s: NDArray[np.float64],
+    accel_m_s2: float,
+) -> NDArray[np.float64]:
+    """(J, T, 3) where the vehicle is at each of ``times_s`` (s) after going over from
+    ``own_velocity_m_s`` to each course of ``courses_m_s`` ((J, 3), NED m/s) at
+    ``accel_m_s2`` (m/s^2) along the change, then flying it: NED m from here."""
+    change = courses_m_s - own_velocity_m_s  # (J, 3)
+    if not math.isfinite(accel_m_s2) or accel_m_s2 <= 0.0:
+        return courses_m_s[:, None, :] * times_s[None, :, None]
+    ramp = np.sqrt(np.einsum("ij,ij->i", change, change)) / accel_m_s2  # (J,) s
+    t = times_s[None, :]
+    r = np.maximum(ramp[:, None], 1e-12)
+    # The change's share flown by t: t^2 / 2T while it ramps, t - T/2 after.
+    done = np.where(t < r, t * t / (2.0 * r), t - 0.5 * ramp[:, None])
+    return own_velocity_m_s * times_s[None, :, None] + change[:, None, :] * done[:, :, None]
+
+
 def escape_velocity(
     rel_pos_m: ArrayLike,
     obs_vel_m_s: ArrayLike,
     radius_m: ArrayLike,
     nearest: int,
     limits: VehicleLimits,
+    own_velocity_m_s: ArrayLike | None = None,
 ) -> NDArray[np.float64]:
     """Inside (or at the edge of) a protected circle: no tangent exists, escape.
 
@@ -433,7 +461,10 @@ def escape_velocity(
     much deeper the course takes it than it is now (its clearance less today's): its depth
     now is the same on every heading and would otherwise outweigh a track outside that one
     heading runs into and another clears. ``rel_pos_m`` (K, 3) are the tracks seen from the
-    ownship, NED m; ``obs_vel_m_s`` (K, 3) NED m/s; ``radius_m`` (K,) m. Returns NED m/s.
+    ownship, NED m; ``obs_vel_m_s`` (K, 3) NED m/s; ``radius_m`` (K,) m. Given
+    ``own_velocity_m_s`` (NED m/s), each course is judged as the vehicle flies into it: its
+    velocity going over from this one at the acceleration the limits give
+    (:func:`escape_offsets_m`), not as if it were flown at once. Returns NED m/s.
     """
     p = np.asarray(rel_pos_m, dtype=float).reshape(-1, 3)
     vo = np.asarray(obs_vel_m_s, dtype=float).reshape(-1, 3)
@@ -449,7 +480,9 @@ def escape_velocity(
     # score: one whose least possible score over the look-ahead exceeds another's greatest
     # never does, and leaving it out changes no score (among 200 tracks this was 115,000
     # distances a call).
-    rel_speed = speed + np.linalg.norm(vo, axis=-1)
+    own_v = None if own_velocity_m_s is None else np.asarray(own_velocity_m_s, dtype=float)
+    fastest = speed if own_v is None else max(speed, float(np.linalg.norm(own_v)))
+    rel_speed = fastest + np.linalg.norm(vo, axis=-1)
     reach = rel_speed * float(ESCAPE_LOOK_S.max())
     base = rng - radius + depth
     may = base - reach <= float((base + reach).min())
@@ -458,9 +491,13 @@ def escape_velocity(
     angles = np.arange(ESCAPE_HEADINGS) * (2.0 * np.pi / ESCAPE_HEADINGS)
     cand = np.zeros((ESCAPE_HEADINGS, 3))
     cand[:, 0], cand[:, 1] = np.cos(angles) * speed, np.sin(angles) * speed
-    # Separation from track k at time tau on heading j: p_k - (v_j - vo_k) tau.
-    rel_v = cand[:, None, :] - vo[None, :, :]
-    sep = p[None, None, :, :] - rel_v[:, None, :, :] * ESCAPE_LOOK_S[None, :, None, None]
+    if own_v is None:
+        # Separation from track k at time tau on heading j: p_k - (v_j - vo_k) tau.
+        own_m = cand[:, None, :] * ESCAPE_LOOK_S[None, :, None]
+    else:
+        own_m = escape_offsets_m(own_v, cand, ESCAPE_LOOK_S, escape_accel_m_s2(limits))
+    sep = p[None, None, :, :] + vo[None, None, :, :] * ESCAPE_LOOK_S[None, :, None, None]
+    sep = sep - own_m[:, :, None, :]
     clearance = norm_last(sep) - radius[None, None, :] + depth[None, None, :]
     worst = clearance.min(axis=(1, 2))
     # Clearances within a centimetre are a tie: then the heading nearest "away" wins.

@@ -149,6 +149,54 @@ def test_an_escape_among_many_tracks_is_the_one_every_track_would_choose(seed):
     np.testing.assert_allclose(got, want, atol=1e-12)
 
 
+def test_an_escape_course_is_judged_as_the_vehicle_flies_into_it():
+    # Where the vehicle is while its velocity goes over to a course at a constant rate (the
+    # escape's model of the shaped command), against a fine integration of the same.
+    from guidance.aim import escape_offsets_m
+
+    own = np.array([12.0, 0.0, 0.5])
+    courses = np.array([[-12.0, 0.0, 0.0], [0.0, 12.0, 0.0], [12.0, 0.0, 0.5]])
+    times = np.array([0.5, 2.0, 4.0, 9.0])
+    got = escape_offsets_m(own, courses, times, 3.0)
+    dt = 1e-3
+    for j, course in enumerate(courses):
+        v, x, t, want = own.copy(), np.zeros(3), 0.0, []
+        for stop in times:
+            while t < stop - 1e-9:
+                step = course - v
+                n = float(np.linalg.norm(step))
+                dv = step if n <= 3.0 * dt else step / n * 3.0 * dt
+                x += (v + 0.5 * dv) * dt
+                v += dv
+                t += dt
+            want.append(x.copy())
+        np.testing.assert_allclose(got[j], want, atol=2e-2)
+    # Unbounded, the course is flown at once.
+    np.testing.assert_allclose(
+        escape_offsets_m(own, courses, times, math.inf), courses[:, None] * times[None, :, None]
+    )
+
+
+def test_an_escape_at_full_speed_toward_a_track_turns_aside_rather_than_brake_through_it():
+    # 40 m short of a track's 15 m circle at 12 m/s: turning round at once would be best, but
+    # braking from 12 m/s at 3 m/s^2 takes 24 m. Judged as flown, a turn aside keeps more.
+    from guidance.aim import ESCAPE_LOOK_S, escape_accel_m_s2, escape_offsets_m, escape_velocity
+
+    lim = VehicleLimits(max_load_factor_g=0.5, max_speed_m_s=12.0, max_tangential_accel_m_s2=3.0)
+    p, vo, radius = np.array([[40.0, 0.0, 0.0]]), np.zeros((1, 3)), np.array([15.0])
+    own = np.array([12.0, 0.0, 0.0])
+    at_once = escape_velocity(p, vo, radius, 0, lim)
+    np.testing.assert_allclose(at_once, [-12.0, 0.0, 0.0], atol=1e-9)
+    flown = escape_velocity(p, vo, radius, 0, lim, own)
+    assert abs(math.degrees(math.atan2(flown[1], flown[0]))) < 150.0
+
+    def kept(course):
+        o = escape_offsets_m(own, course[None], ESCAPE_LOOK_S, escape_accel_m_s2(lim))[0]
+        return float((np.linalg.norm(p[0] - o, axis=-1) - radius[0]).min())
+
+    assert kept(flown) > kept(at_once) + 0.5
+
+
 def test_an_escape_from_one_track_does_not_fly_into_another():
     # Inside track 0's circle (widened, as an unheard track's is, to 80 m at 60 m): fleeing
     # straight away from it runs into track 1, converging from that side 6 s out. Track 0's

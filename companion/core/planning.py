@@ -368,7 +368,12 @@ def tie_band_rad(scene: Scene, row: int, cfg: AvoiderConfig) -> float:
 def escape_command(scene: Scene, row: int, cfg: AvoiderConfig) -> NDArray[np.float64]:
     """The escape velocity from here: away from track ``row`` without flying into another."""
     return escape_velocity(
-        scene.rel_position_m, scene.velocity_m_s, scene.radius_m, row, cfg.limits
+        scene.rel_position_m,
+        scene.velocity_m_s,
+        scene.radius_m,
+        row,
+        cfg.limits,
+        scene.own.velocity_m_s,
     )
 
 
