@@ -33,6 +33,7 @@ from guidance.cone import (
 )
 from guidance.frames import norm_last, unit_vector, wrap_pi
 from guidance.kernel_args import kernel_array
+from guidance.kinematics import turning_offsets_m
 from guidance.limits import VehicleLimits, velocity_within_limits
 
 TIE_TOLERANCE_RAD = 1e-6
@@ -451,6 +452,8 @@ def escape_velocity(
     nearest: int,
     limits: VehicleLimits,
     own_velocity_m_s: ArrayLike | None = None,
+    turn_rate_rad_s: ArrayLike | None = None,
+    turn_for_s: float = 0.0,
 ) -> NDArray[np.float64]:
     """Inside (or at the edge of) a protected circle: no tangent exists, escape.
 
@@ -464,7 +467,9 @@ def escape_velocity(
     ownship, NED m; ``obs_vel_m_s`` (K, 3) NED m/s; ``radius_m`` (K,) m. Given
     ``own_velocity_m_s`` (NED m/s), each course is judged as the vehicle flies into it: its
     velocity going over from this one at the acceleration the limits give
-    (:func:`escape_offsets_m`), not as if it were flown at once. Returns NED m/s.
+    (:func:`escape_offsets_m`), not as if it were flown at once. Given ``turn_rate_rad_s``
+    ((K,) rad/s, as measured), each track is judged turning on at its rate for ``turn_for_s``
+    (s), then straight (``guidance.kinematics.turning_offsets_m``). Returns NED m/s.
     """
     p = np.asarray(rel_pos_m, dtype=float).reshape(-1, 3)
     vo = np.asarray(obs_vel_m_s, dtype=float).reshape(-1, 3)
@@ -486,18 +491,24 @@ def escape_velocity(
     reach = rel_speed * float(ESCAPE_LOOK_S.max())
     base = rng - radius + depth
     may = base - reach <= float((base + reach).min())
+    turn = None if turn_rate_rad_s is None else np.asarray(turn_rate_rad_s, dtype=float)
     if not may.all():
         p, vo, radius, depth = p[may], vo[may], radius[may], depth[may]
+        turn = None if turn is None else turn[may]
     angles = np.arange(ESCAPE_HEADINGS) * (2.0 * np.pi / ESCAPE_HEADINGS)
     cand = np.zeros((ESCAPE_HEADINGS, 3))
     cand[:, 0], cand[:, 1] = np.cos(angles) * speed, np.sin(angles) * speed
     if own_v is None:
-        # Separation from track k at time tau on heading j: p_k - (v_j - vo_k) tau.
         own_m = cand[:, None, :] * ESCAPE_LOOK_S[None, :, None]
     else:
         own_m = escape_offsets_m(own_v, cand, ESCAPE_LOOK_S, escape_accel_m_s2(limits))
-    sep = p[None, None, :, :] + vo[None, None, :, :] * ESCAPE_LOOK_S[None, :, None, None]
-    sep = sep - own_m[:, :, None, :]
+    if turn is None or not turn.any():
+        track_m = vo[:, None, :] * ESCAPE_LOOK_S[None, :, None]
+    else:
+        # A turning track on its arc (its length no more than straight: the prune holds).
+        track_m = turning_offsets_m(vo, turn, ESCAPE_LOOK_S, turn_for_s)
+    # Separation from track k at time tau on course j: where the track is less the vehicle.
+    sep = p[None, None, :, :] + track_m.transpose(1, 0, 2)[None] - own_m[:, :, None, :]
     clearance = norm_last(sep) - radius[None, None, :] + depth[None, None, :]
     worst = clearance.min(axis=(1, 2))
     # Clearances within a centimetre are a tie: then the heading nearest "away" wins.

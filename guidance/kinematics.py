@@ -1,4 +1,5 @@
-"""Relative kinematics (eq 2-5, 21-22) and the ownship velocity solution (eq 26-28)."""
+"""Relative kinematics (eq 2-5, 21-22), the ownship velocity solution (eq 26-28), and the path
+of a track turning at a measured rate."""
 
 from __future__ import annotations
 
@@ -81,3 +82,36 @@ def normal_acceleration_m_s2(accel_m_s2: ArrayLike, vel_m_s: ArrayLike) -> NDArr
 def normal_load_factor_g(accel_m_s2: ArrayLike, vel_m_s: ArrayLike) -> NDArray[np.float64]:
     """The paper's "normal overload": acceleration normal to the velocity in g, gravity excluded."""
     return normal_acceleration_m_s2(accel_m_s2, vel_m_s) / G_M_S2
+
+
+TURN_MIN_SPEED_M_S = 0.5
+"""Below this horizontal speed a track's heading says nothing of a turn."""
+
+
+def turning_offsets_m(
+    velocity_m_s: ArrayLike,
+    turn_rate_rad_s: ArrayLike,
+    times_s: ArrayLike,
+    turn_for_s: float,
+) -> NDArray[np.float64]:
+    """(K, T, 3) where each of K tracks is at each of ``times_s`` (s) from now, NED m from
+    where it is: its horizontal velocity (``velocity_m_s``, (K, 3) NED m/s) turning at
+    ``turn_rate_rad_s`` ((K,) rad/s, > 0 clockwise seen from above: heading increasing) for
+    ``turn_for_s`` (s), then straight; its speed and climb rate as now. A turn at a constant
+    rate is an arc of radius speed / rate, flown in closed form."""
+    v = np.asarray(velocity_m_s, dtype=float).reshape(-1, 3)
+    w = np.asarray(turn_rate_rad_s, dtype=float).reshape(-1)[:, None]
+    t = np.asarray(times_s, dtype=float).reshape(-1)[None, :]
+    speed = np.hypot(v[:, 0], v[:, 1])[:, None]
+    h0 = np.arctan2(v[:, 1], v[:, 0])[:, None]
+    tau = np.minimum(t, max(float(turn_for_s), 0.0))
+    turning = np.abs(w) > 1e-9
+    w_safe = np.where(turning, w, 1.0)
+    h = h0 + w * tau
+    # The arc: integral of speed * (cos h, sin h) over the turn; straight where no rate.
+    north = np.where(turning, speed / w_safe * (np.sin(h) - np.sin(h0)), speed * np.cos(h0) * tau)
+    east = np.where(turning, speed / w_safe * (np.cos(h0) - np.cos(h)), speed * np.sin(h0) * tau)
+    after = t - tau
+    north = north + speed * np.cos(h) * after
+    east = east + speed * np.sin(h) * after
+    return np.stack([north, east, v[:, 2:3] * t], axis=-1)

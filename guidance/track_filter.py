@@ -37,6 +37,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from guidance.kernel_args import kernel_array
+from guidance.kinematics import TURN_MIN_SPEED_M_S
 
 VERTICAL_POSITION_FACTOR = 2.0
 """The vertical position error against the horizontal one (ADS-B: geometric altitude's
@@ -131,6 +132,12 @@ class TrackFilter:
             self._start(velocity_m_s is None, accuracy)
         else:
             gauge_rows(self.gauge, ONE_ROW, t_s, self.velocity_m_s[None])
+
+    @property
+    def turn_rate_rad_s(self) -> float:
+        """The turn rate last measured on an exact track, rad/s (> 0 clockwise seen from
+        above; 0: flying straight, not yet measured, or a filtered track)."""
+        return float(self.gauge[0, 5]) if self.exact else 0.0
 
     @property
     def acceleration_m_s2(self) -> float:
@@ -257,8 +264,9 @@ ONE_ROW = np.zeros(1, dtype=np.int64)
 
 def new_gauges(k: int) -> NDArray[np.float64]:
     """K manoeuvre gauges, none yet read: rows of (reference time s, reference north and east
-    velocity m/s, the acceleration held m/s^2, when it was measured s)."""
-    g = np.zeros((k, 5))
+    velocity m/s, the acceleration held m/s^2, when it was measured s, the turn rate last
+    measured rad/s)."""
+    g = np.zeros((k, 6))
     g[:, 0] = np.nan
     return g
 
@@ -271,17 +279,22 @@ def gauge_rows(
     gauges ``rows`` (M) of ``gauge`` (``new_gauges``), in place: once the velocity is
     ``MANOEUVRE_BASELINE_S`` or more from its reference, the horizontal acceleration between
     them is measured (0 below ``STRAIGHT_BELOW_M_S2``) and the velocity is the new reference.
-    The gauge holds the largest acceleration measured within ``MANOEUVRE_MEMORY_S``. A first
-    reading, or one dated before the reference (a clock gone back), starts afresh."""
+    The gauge holds the largest acceleration measured within ``MANOEUVRE_MEMORY_S``, and the
+    turn rate of the last measurement (the heading's change over it, > 0 clockwise seen from
+    above; 0 flying straight or slower than ``TURN_MIN_SPEED_M_S``). A first reading, or one
+    dated before the reference (a clock gone back), starts afresh."""
     for j in range(rows.shape[0]):
         g = gauge[rows[j]]
         vn, ve = velocity_m_s[j, 0], velocity_m_s[j, 1]
         dt = t_s - g[0]
         if not dt >= 0.0:  # first reading (NaN reference) or the clock went back
-            g[0], g[1], g[2], g[3], g[4] = t_s, vn, ve, 0.0, t_s
+            g[0], g[1], g[2], g[3], g[4], g[5] = t_s, vn, ve, 0.0, t_s, 0.0
         elif dt >= MANOEUVRE_BASELINE_S:
             a = math.sqrt((vn - g[1]) ** 2 + (ve - g[2]) ** 2) / dt
             a = a if a >= STRAIGHT_BELOW_M_S2 else 0.0
+            slow = min(math.hypot(vn, ve), math.hypot(g[1], g[2])) < TURN_MIN_SPEED_M_S
+            turned = math.atan2(g[1] * ve - g[2] * vn, g[1] * vn + g[2] * ve)
+            g[5] = 0.0 if a == 0.0 or slow else turned / dt
             g[0], g[1], g[2] = t_s, vn, ve
             if a >= g[3] or t_s - g[4] > MANOEUVRE_MEMORY_S:
                 g[3], g[4] = a, t_s

@@ -197,6 +197,38 @@ def test_an_escape_at_full_speed_toward_a_track_turns_aside_rather_than_brake_th
     assert kept(flown) > kept(at_once) + 0.5
 
 
+def test_a_turning_track_is_predicted_on_its_arc_and_an_escape_keeps_clear_of_where_it_turns():
+    from guidance.aim import ESCAPE_LOOK_S, escape_velocity
+    from guidance.kinematics import turning_offsets_m
+
+    # The arc against a fine integration of the heading turning for 3 s, then straight.
+    v, w, t = np.array([[8.0, 6.0, -0.5]]), np.array([-0.3]), np.linspace(0.0, 8.0, 8001)
+    got = turning_offsets_m(v, w, t, 3.0)[0]
+    heading = math.atan2(6.0, 8.0) - 0.3 * np.minimum(t, 3.0)
+    vel = np.stack([10 * np.cos(heading), 10 * np.sin(heading), np.full(t.size, -0.5)], axis=1)
+    want = np.concatenate([np.zeros((1, 3)), np.cumsum((vel[1:] + vel[:-1]) / 2 * 1e-3, 0)])
+    np.testing.assert_allclose(got, want, atol=1e-5)
+    np.testing.assert_allclose(turning_offsets_m(v, [0.0], t, 3.0)[0], v * t[:, None])
+    # A track 25 m north and 10 m west flying east at 10 m/s, turning right (toward the south)
+    # at 20 deg/s. Seen straight it passes north and the escape runs south-east, into where it
+    # turns to (2 m inside); seen on its arc, the escape runs south-south-west and keeps clear.
+    lim = VehicleLimits(max_load_factor_g=0.5, max_speed_m_s=8.0, max_tangential_accel_m_s2=3.0)
+    p, vo, radius = np.array([[25.0, -10.0, 0.0]]), np.array([[0.0, 10.0, 0.0]]), np.array([15.0])
+    own, rate = np.zeros(3), np.array([math.radians(20.0)])
+    straight = escape_velocity(p, vo, radius, 0, lim, own)
+    turning = escape_velocity(p, vo, radius, 0, lim, own, rate, 5.0)
+    assert not np.allclose(straight, turning)
+
+    def kept(course):
+        from guidance.aim import escape_accel_m_s2, escape_offsets_m
+
+        mine = escape_offsets_m(own, course[None], ESCAPE_LOOK_S, escape_accel_m_s2(lim))[0]
+        track = p[0] + turning_offsets_m(vo, rate, ESCAPE_LOOK_S, 5.0)[0]
+        return float((np.linalg.norm(track - mine, axis=-1) - radius[0]).min())
+
+    assert kept(straight) < 0.0 < kept(turning)
+
+
 def test_an_escape_from_one_track_does_not_fly_into_another():
     # Inside track 0's circle (widened, as an unheard track's is, to 80 m at 60 m): fleeing
     # straight away from it runs into track 1, converging from that side 6 s out. Track 0's

@@ -62,6 +62,26 @@ def test_the_gauge_reads_a_turn_and_not_a_straight_line():
     assert _gauge([(5.0 + 0.1 * i, 0.0) for i in range(40)]) == pytest.approx(1.0)
 
 
+def test_the_gauge_reads_a_turn_rate_with_its_sense_and_forgets_it_once_straight():
+    # Heading increasing (north toward east: clockwise seen from above) is a positive rate.
+    def rate_after(velocities):
+        g = new_gauges(1)
+        rows = np.zeros(1, dtype=np.int64)
+        for i, (vn, ve) in enumerate(velocities):
+            gauge_rows(g, rows, i * 0.1, np.array([[vn, ve, 0.0]]))
+        return float(g[0, 5])
+
+    w = math.radians(12.0)
+    right = [(10 * math.cos(w * 0.1 * i), 10 * math.sin(w * 0.1 * i)) for i in range(40)]
+    left = [(vn, -ve) for vn, ve in right]
+    assert rate_after(right) == pytest.approx(w, rel=0.02)
+    assert rate_after(left) == pytest.approx(-w, rel=0.02)
+    # Straight again after the turn: the next measurement says so.
+    assert rate_after(right + [right[-1]] * 25) == 0.0
+    # Speeding up on a line is no turn.
+    assert rate_after([(5.0 + 0.1 * i, 0.0) for i in range(40)]) == 0.0
+
+
 def test_the_gauge_remembers_a_manoeuvre_for_a_while():
     turn = [(10.0, 0.0)] * 5 + [(10.0 - 1.0 * 0.1 * i, 0.0) for i in range(20)]
     held = _gauge(turn + [(8.0, 0.0)] * 50)  # slowing at 1 m/s^2, then 5 s straight
@@ -118,7 +138,7 @@ def test_the_avoider_takes_the_vehicle_as_the_margin_says(acceleration, alerts):
     assert (d.event is not Event.NO_THREAT) is alerts
 
 
-def test_the_world_measures_an_exact_tracks_manoeuvre_and_not_a_filtered_ones():
+def test_the_world_measures_an_exact_tracks_manoeuvre_and_turn_and_not_a_filtered_ones():
     w = world(ownship_radius_m=5.0, intruder_radius_m=10.0)
     w.update(fix(0.0), 0.0)
     rate = math.radians(10.0)
@@ -129,10 +149,13 @@ def test_the_world_measures_an_exact_tracks_manoeuvre_and_not_a_filtered_ones():
     sc = w.scene(3.0)
     assert sc.acceleration_m_s2 is not None
     assert sc.acceleration_m_s2[0] == pytest.approx(10 * rate, rel=0.05)
+    assert sc.turn_rate_rad_s is not None  # its heading increasing: clockwise, > 0
+    assert sc.turn_rate_rad_s[0] == pytest.approx(rate, rel=0.05)
     noisy = world(ownship_radius_m=5.0, intruder_radius_m=10.0, tracks=NOISY)
     noisy.update(fix(0.0), 0.0)
     noisy.update(_report(500.0, vel=(-10.0, 0.0, 0.0)), 0.0)
     assert noisy.scene(0.0).acceleration_m_s2.tolist() == [math.inf]
+    assert noisy.scene(0.0).turn_rate_rad_s.tolist() == [0.0]
     straight = TrackFilter(TrackFilterSettings(), 0.0, np.zeros(3), np.array([5.0, 0.0, 0.0]))
     for i in range(1, 30):
         straight.update(0.1 * i, np.array([0.5 * i, 0.0, 0.0]), np.array([5.0, 0.0, 0.0]))

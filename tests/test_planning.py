@@ -81,13 +81,14 @@ def test_when_no_turn_onto_a_tangent_fits_the_limits_the_plan_is_the_escape():
     assert why.startswith("escaping X: no turn onto a tangent fits (infeasible:")
 
 
-@pytest.mark.parametrize("index", [1561, 1893, 2409, 2928, 4067, 4871])
+@pytest.mark.parametrize("index", [1561, 1893, 2409, 2751, 2928, 4067, 4871])
 def test_the_late_threats_of_turning_intruders_once_lost_are_escaped_as_flown(index):
     # small-uas-manoeuvring, seed 1: an intruder turning toward the ownship becomes a threat
     # 3-5 s before its closest approach, no turn onto a tangent fits, and the vehicle escapes.
     # Judged as if flown at once, the escape's heading was a reversal the vehicle could not
     # fly in time (1893: 2.79 m inside, 2928 and 4067 induced); judged through the vehicle's
-    # velocity going over to it, each keeps clear.
+    # velocity going over to it, each keeps clear but 2751, whose intruder turned on through
+    # 175 deg: judged against the track turning on as measured, it keeps clear too.
     _, clearance = fly(index, "small-uas-manoeuvring")
     assert clearance.min() >= 0.0
 

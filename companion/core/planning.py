@@ -27,6 +27,7 @@ from guidance.aim import (
 from guidance.cone import closest_approach, closest_of_states
 from guidance.engagement import law_state_one
 from guidance.frames import heading_change_rad, norm_last
+from guidance.kinematics import TURN_MIN_SPEED_M_S, turning_offsets_m
 from guidance.law import (
     PAPER_NAV_GAIN,
     LawParameters,
@@ -366,7 +367,9 @@ def tie_band_rad(scene: Scene, row: int, cfg: AvoiderConfig) -> float:
 
 
 def escape_command(scene: Scene, row: int, cfg: AvoiderConfig) -> NDArray[np.float64]:
-    """The escape velocity from here: away from track ``row`` without flying into another."""
+    """The escape velocity from here: away from track ``row`` without flying into another, each
+    course judged as the vehicle flies into it and each track turning on as measured (for
+    ``turn_continues_s``)."""
     return escape_velocity(
         scene.rel_position_m,
         scene.velocity_m_s,
@@ -374,6 +377,8 @@ def escape_command(scene: Scene, row: int, cfg: AvoiderConfig) -> NDArray[np.flo
         row,
         cfg.limits,
         scene.own.velocity_m_s,
+        scene.turn_rate_rad_s,
+        cfg.turn_continues_s,
     )
 
 
@@ -569,8 +574,6 @@ def tangent_clears(scene: Scene, plan: Plan, row: int) -> bool:
 
 TURN_STEP_S = 0.2
 """The time step of a turning track's predicted path, s."""
-TURN_MIN_SPEED_M_S = 0.5
-"""Below this horizontal speed (then or now) a track's heading says nothing of a turn."""
 
 
 def turn_continued_enters(
@@ -594,9 +597,7 @@ def turn_continued_enters(
     turned = math.atan2(v0[0] * v1[1] - v0[1] * v1[0], v0[0] * v1[0] + v0[1] * v1[1])
     rate = turned / dt
     t = np.arange(1, int(cfg.alert_horizon_s / TURN_STEP_S) + 1) * TURN_STEP_S
-    heading = math.atan2(v1[1], v1[0]) + rate * np.minimum(t, cfg.turn_continues_s)
-    vel = np.stack([s1 * np.cos(heading), s1 * np.sin(heading), np.full(len(t), v1[2])], axis=1)
-    track = scene.position_m[row] + np.cumsum(vel * TURN_STEP_S, axis=0)
+    track = scene.position_m[row] + turning_offsets_m(v1, rate, t, cfg.turn_continues_s)[0]
     own = scene.own.position_m + t[:, None] * np.asarray(course_m_s, dtype=float)
     gap = np.linalg.norm(track - own, axis=1)
     now = float(np.linalg.norm(scene.position_m[row] - scene.own.position_m))

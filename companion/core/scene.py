@@ -128,6 +128,11 @@ class Scene:
     inf: not measured, its uncertainty stands for it): its alert margin grows with it
     (``companion.core.threats.alert_extra_m``). None: nothing measured, every track has the
     whole alert margin."""
+    turn_rate_rad_s: NDArray[np.float64] | None = None
+    """(K,) each track's turn rate as last measured, rad/s (> 0 clockwise seen from above; 0:
+    flying straight or not measured, as a filtered track's is not): an escape judges its
+    courses against the track turning on (``guidance.aim.escape_velocity``). None: every track
+    straight."""
     sources: tuple[TrackSource, ...] = ()
     numbers: tuple[int, ...] = ()
     origin: tuple[float, float, float] | None = None
@@ -196,8 +201,9 @@ class Scene:
         """This scene with more tracks after its own: ``ids`` at ``position_m`` (NED m, (J, 3))
         flying ``velocity_m_s`` (NED m/s), combined protected radius ``radius_m`` (m, (J,)),
         widened by ``uncertainty_m`` (m; kept only if the scene's tracks carry one), their
-        accelerations not measured (the whole alert margin)."""
+        accelerations not measured (the whole alert margin), flying straight."""
         accel = self.acceleration_m_s2
+        turn = self.turn_rate_rad_s
         return replace(
             self,
             ids=self.ids + tuple(ids),
@@ -212,6 +218,7 @@ class Scene:
             acceleration_m_s2=(
                 None if accel is None else np.concatenate((accel, np.full(len(ids), np.inf)))
             ),
+            turn_rate_rad_s=None if turn is None else np.concatenate((turn, np.zeros(len(ids)))),
             sources=self.sources + tuple(sources),
             numbers=self.numbers + tuple(numbers),
         )

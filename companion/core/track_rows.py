@@ -24,6 +24,7 @@ _ROW_ARRAYS = (
     "velocity_m_s",
     "t_s",
     "acceleration_m_s2",
+    "turn_rate_rad_s",
     "exact",
     "variance",
     "floor_m",
@@ -31,8 +32,9 @@ _ROW_ARRAYS = (
 
 
 class TrackRows:
-    """Rows of (position NED m, velocity NED m/s, date s, acceleration m/s^2, exact, variance,
-    floor m, source, number), one per held track, in the order the tracks were first held."""
+    """Rows of (position NED m, velocity NED m/s, date s, acceleration m/s^2, turn rate rad/s,
+    exact, variance, floor m, source, number), one per held track, in the order the tracks were
+    first held."""
 
     def __init__(self, capacity: int = 64) -> None:
         self.n = 0
@@ -47,6 +49,7 @@ class TrackRows:
         self.velocity_m_s = np.zeros((capacity, 3))
         self.t_s = np.zeros(capacity)
         self.acceleration_m_s2 = np.zeros(capacity)
+        self.turn_rate_rad_s = np.zeros(capacity)
         self.exact = np.ones(capacity, dtype=bool)
         self.variance = np.zeros((capacity, 3, 3))
         """Filtered tracks' covariance rows (P_pp, P_pv, P_vv) per axis."""
@@ -80,6 +83,7 @@ class TrackRows:
         self.velocity_m_s[i] = estimate.velocity_m_s
         self.t_s[i] = estimate.t_s
         self.acceleration_m_s2[i] = estimate.acceleration_m_s2
+        self.turn_rate_rad_s[i] = estimate.turn_rate_rad_s
         self.exact[i] = estimate.exact
         if not estimate.exact:
             self.variance[i] = np.reshape(estimate.variance, (3, 3))

@@ -452,6 +452,7 @@ class World:
             acceleration_m_s2=np.concatenate(
                 [rows.acceleration_m_s2[:k], np.full(len(obstacles), math.inf)]
             ),
+            turn_rate_rad_s=np.concatenate([rows.turn_rate_rad_s[:k], np.zeros(len(obstacles))]),
             sources=tuple(rows.sources) + (TrackSource.OBSTACLE,) * len(obstacles),
             numbers=tuple(rows.numbers) + tuple(o.number for o in obstacles),
             origin=self.origin,

@@ -86,8 +86,10 @@ class SimAutopilot:
             uncertainty = widening_m(sigma_m, cfg.tracks)
             radius = radius + uncertainty
             acceleration = np.full(len(ids), np.inf)
+            turn_rate = None
         else:
             acceleration = self.observe(t_s, obs_vel, rows)
+            turn_rate = self.gauge[self._all_rows if rows is None else rows, 5]
         # The simulator replaces (never mutates) its arrays between steps: no copies needed.
         scene = Scene(
             t_s=t_s,
@@ -106,6 +108,7 @@ class SimAutopilot:
             radius_m=radius,
             uncertainty_m=uncertainty,
             acceleration_m_s2=acceleration,
+            turn_rate_rad_s=turn_rate,
             sources=sources,
             numbers=numbers,
         )
