@@ -33,7 +33,7 @@ from guidance.cone import (
 )
 from guidance.frames import norm_last, unit_vector, wrap_pi
 from guidance.kernel_args import kernel_array
-from guidance.kinematics import turning_offsets_m
+from guidance.kinematics import ramped_offsets_m, turning_offsets_m
 from guidance.limits import VehicleLimits, velocity_within_limits
 
 TIE_TOLERANCE_RAD = 1e-6
@@ -425,26 +425,6 @@ def escape_accel_m_s2(limits: VehicleLimits) -> float:
     return float(min(limits.max_normal_accel_m_s2, limits.max_tangential_accel_m_s2))
 
 
-def escape_offsets_m(
-    own_velocity_m_s: NDArray[np.float64],
-    courses_m_s: NDArray[np.float64],
-    times_s: NDArray[np.float64],
-    accel_m_s2: float,
-) -> NDArray[np.float64]:
-    """(J, T, 3) where the vehicle is at each of ``times_s`` (s) after going over from
-    ``own_velocity_m_s`` to each course of ``courses_m_s`` ((J, 3), NED m/s) at
-    ``accel_m_s2`` (m/s^2) along the change, then flying it: NED m from here."""
-    change = courses_m_s - own_velocity_m_s  # (J, 3)
-    if not math.isfinite(accel_m_s2) or accel_m_s2 <= 0.0:
-        return courses_m_s[:, None, :] * times_s[None, :, None]
-    ramp = np.sqrt(np.einsum("ij,ij->i", change, change)) / accel_m_s2  # (J,) s
-    t = times_s[None, :]
-    r = np.maximum(ramp[:, None], 1e-12)
-    # The change's share flown by t: t^2 / 2T while it ramps, t - T/2 after.
-    done = np.where(t < r, t * t / (2.0 * r), t - 0.5 * ramp[:, None])
-    return own_velocity_m_s * times_s[None, :, None] + change[:, None, :] * done[:, :, None]
-
-
 def escape_velocity(
     rel_pos_m: ArrayLike,
     obs_vel_m_s: ArrayLike,
@@ -467,9 +447,10 @@ def escape_velocity(
     ownship, NED m; ``obs_vel_m_s`` (K, 3) NED m/s; ``radius_m`` (K,) m. Given
     ``own_velocity_m_s`` (NED m/s), each course is judged as the vehicle flies into it: its
     velocity going over from this one at the acceleration the limits give
-    (:func:`escape_offsets_m`), not as if it were flown at once. Given ``turn_rate_rad_s``
-    ((K,) rad/s, as measured), each track is judged turning on at its rate for ``turn_for_s``
-    (s), then straight (``guidance.kinematics.turning_offsets_m``). Returns NED m/s.
+    (``guidance.kinematics.ramped_offsets_m``), not as if it were flown at once. Given
+    ``turn_rate_rad_s`` ((K,) rad/s, as measured), each track is judged turning on at its rate
+    for ``turn_for_s`` (s), then straight (``guidance.kinematics.turning_offsets_m``). Returns
+    NED m/s.
     """
     p = np.asarray(rel_pos_m, dtype=float).reshape(-1, 3)
     vo = np.asarray(obs_vel_m_s, dtype=float).reshape(-1, 3)
@@ -501,7 +482,7 @@ def escape_velocity(
     if own_v is None:
         own_m = cand[:, None, :] * ESCAPE_LOOK_S[None, :, None]
     else:
-        own_m = escape_offsets_m(own_v, cand, ESCAPE_LOOK_S, escape_accel_m_s2(limits))
+        own_m = ramped_offsets_m(own_v, cand, ESCAPE_LOOK_S, escape_accel_m_s2(limits))
     if turn is None or not turn.any():
         track_m = vo[:, None, :] * ESCAPE_LOOK_S[None, :, None]
     else:

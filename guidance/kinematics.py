@@ -1,7 +1,9 @@
-"""Relative kinematics (eq 2-5, 21-22), the ownship velocity solution (eq 26-28), and the path
-of a track turning at a measured rate."""
+"""Relative kinematics (eq 2-5, 21-22), the ownship velocity solution (eq 26-28), the path
+of a track turning at a measured rate and of a vehicle changing velocity at a bounded rate."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -115,3 +117,24 @@ def turning_offsets_m(
     north = north + speed * np.cos(h) * after
     east = east + speed * np.sin(h) * after
     return np.stack([north, east, v[:, 2:3] * t], axis=-1)
+
+
+def ramped_offsets_m(
+    own_velocity_m_s: NDArray[np.float64],
+    courses_m_s: NDArray[np.float64],
+    times_s: NDArray[np.float64],
+    accel_m_s2: float,
+) -> NDArray[np.float64]:
+    """(J, T, 3) where the vehicle is at each of ``times_s`` (s) after going over from
+    ``own_velocity_m_s`` to each course of ``courses_m_s`` ((J, 3), NED m/s) at
+    ``accel_m_s2`` (m/s^2) along the change, then flying it: NED m from here (inf or 0: each
+    course flown at once)."""
+    change = courses_m_s - own_velocity_m_s  # (J, 3)
+    if not math.isfinite(accel_m_s2) or accel_m_s2 <= 0.0:
+        return courses_m_s[:, None, :] * times_s[None, :, None]
+    ramp = np.sqrt(np.einsum("ij,ij->i", change, change)) / accel_m_s2  # (J,) s
+    t = times_s[None, :]
+    r = np.maximum(ramp[:, None], 1e-12)
+    # The change's share flown by t: t^2 / 2T while it ramps, t - T/2 after.
+    done = np.where(t < r, t * t / (2.0 * r), t - 0.5 * ramp[:, None])
+    return own_velocity_m_s * times_s[None, :, None] + change[:, None, :] * done[:, :, None]

@@ -152,12 +152,12 @@ def test_an_escape_among_many_tracks_is_the_one_every_track_would_choose(seed):
 def test_an_escape_course_is_judged_as_the_vehicle_flies_into_it():
     # Where the vehicle is while its velocity goes over to a course at a constant rate (the
     # escape's model of the shaped command), against a fine integration of the same.
-    from guidance.aim import escape_offsets_m
+    from guidance.kinematics import ramped_offsets_m
 
     own = np.array([12.0, 0.0, 0.5])
     courses = np.array([[-12.0, 0.0, 0.0], [0.0, 12.0, 0.0], [12.0, 0.0, 0.5]])
     times = np.array([0.5, 2.0, 4.0, 9.0])
-    got = escape_offsets_m(own, courses, times, 3.0)
+    got = ramped_offsets_m(own, courses, times, 3.0)
     dt = 1e-3
     for j, course in enumerate(courses):
         v, x, t, want = own.copy(), np.zeros(3), 0.0, []
@@ -173,14 +173,15 @@ def test_an_escape_course_is_judged_as_the_vehicle_flies_into_it():
         np.testing.assert_allclose(got[j], want, atol=2e-2)
     # Unbounded, the course is flown at once.
     np.testing.assert_allclose(
-        escape_offsets_m(own, courses, times, math.inf), courses[:, None] * times[None, :, None]
+        ramped_offsets_m(own, courses, times, math.inf), courses[:, None] * times[None, :, None]
     )
 
 
 def test_an_escape_at_full_speed_toward_a_track_turns_aside_rather_than_brake_through_it():
     # 40 m short of a track's 15 m circle at 12 m/s: turning round at once would be best, but
     # braking from 12 m/s at 3 m/s^2 takes 24 m. Judged as flown, a turn aside keeps more.
-    from guidance.aim import ESCAPE_LOOK_S, escape_accel_m_s2, escape_offsets_m, escape_velocity
+    from guidance.aim import ESCAPE_LOOK_S, escape_accel_m_s2, escape_velocity
+    from guidance.kinematics import ramped_offsets_m
 
     lim = VehicleLimits(max_load_factor_g=0.5, max_speed_m_s=12.0, max_tangential_accel_m_s2=3.0)
     p, vo, radius = np.array([[40.0, 0.0, 0.0]]), np.zeros((1, 3)), np.array([15.0])
@@ -191,7 +192,7 @@ def test_an_escape_at_full_speed_toward_a_track_turns_aside_rather_than_brake_th
     assert abs(math.degrees(math.atan2(flown[1], flown[0]))) < 150.0
 
     def kept(course):
-        o = escape_offsets_m(own, course[None], ESCAPE_LOOK_S, escape_accel_m_s2(lim))[0]
+        o = ramped_offsets_m(own, course[None], ESCAPE_LOOK_S, escape_accel_m_s2(lim))[0]
         return float((np.linalg.norm(p[0] - o, axis=-1) - radius[0]).min())
 
     assert kept(flown) > kept(at_once) + 0.5
@@ -220,9 +221,10 @@ def test_a_turning_track_is_predicted_on_its_arc_and_an_escape_keeps_clear_of_wh
     assert not np.allclose(straight, turning)
 
     def kept(course):
-        from guidance.aim import escape_accel_m_s2, escape_offsets_m
+        from guidance.aim import escape_accel_m_s2
+        from guidance.kinematics import ramped_offsets_m
 
-        mine = escape_offsets_m(own, course[None], ESCAPE_LOOK_S, escape_accel_m_s2(lim))[0]
+        mine = ramped_offsets_m(own, course[None], ESCAPE_LOOK_S, escape_accel_m_s2(lim))[0]
         track = p[0] + turning_offsets_m(vo, rate, ESCAPE_LOOK_S, 5.0)[0]
         return float((np.linalg.norm(track - mine, axis=-1) - radius[0]).min())
 

@@ -194,6 +194,22 @@ def test_a_change_of_speed_is_checked_through_its_deceleration_not_as_if_instant
     )
 
 
+def test_a_change_of_speed_is_checked_against_a_track_turning_on_as_measured():
+    # Slowing from 8 m/s to 3 on course: a track 40 m ahead and 20 m to the left, flying east
+    # at 8 m/s, passes clear on its straight path; turning right at 15 deg/s, it comes onto
+    # the course. Out of an escape from such a turn, a plan slowed on course into it.
+    cfg = AvoiderConfig(limits=LIM_SPEED, separation_margin_m=10.0, alert_horizon_s=20.0)
+    own = Ownship(0.0, np.zeros(3), np.array([8.0, 0.0, 0.0]), height_m=50.0)
+    track = Track("T", np.array([40.0, -20.0, 0.0]), np.array([0.0, 8.0, 0.0]), 10.0)
+    scene = Scene.of(0.0, own, VehicleStatus(), (track,), 5.0)
+    after = np.array([3.0, 0.0, 0.0])
+    assert speed_change_enters(scene, after, cfg) is None
+    turning = replace(scene, turn_rate_rad_s=np.array([math.radians(15.0)]))
+    hit = speed_change_enters(turning, after, cfg)
+    assert hit is not None and hit.startswith("enters T's radius"), hit
+    assert speed_change_enters(turning, after, replace(cfg, turn_continues_s=0.0)) is None
+
+
 def test_the_speed_change_that_met_a_second_intruder_while_slowing_is_not_flown():
     # small-uas seed 1, encounter 95185 of 100,000: a plan to slow from 12 m/s to 0.5 on
     # course for one intruder, judged at the new velocity, met a second 2.8 s later, 2.8 m

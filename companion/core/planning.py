@@ -27,7 +27,7 @@ from guidance.aim import (
 from guidance.cone import closest_approach, closest_of_states
 from guidance.engagement import law_state_one
 from guidance.frames import heading_change_rad, norm_last
-from guidance.kinematics import TURN_MIN_SPEED_M_S, turning_offsets_m
+from guidance.kinematics import TURN_MIN_SPEED_M_S, ramped_offsets_m, turning_offsets_m
 from guidance.law import (
     PAPER_NAV_GAIN,
     LawParameters,
@@ -175,22 +175,21 @@ def speed_change_enters(
     """Whether changing to ``velocity_after_m_s`` (NED m/s) along the course, at the
     tangential acceleration limit, brings the vehicle inside any track's protected radius plus
     a quarter of the margin (``course_radius_extra_m``) within the alert horizon, the tracks
-    flying straight on; what it enters, or None."""
+    flying on (an exact one measured turning turns on for ``turn_continues_s``: slowing on its
+    course out of an escape from an intruder turning toward it, a vehicle met it 1 s later);
+    what it enters, or None."""
     own = scene.own
-    v0, v1 = own.velocity_m_s, np.asarray(velocity_after_m_s, dtype=np.float64)
-    change = v1 - v0
-    size = float(np.sqrt(change @ change))
-    accel = cfg.limits.max_tangential_accel_m_s2
-    ramp_s = size / accel if accel > 0.0 else 0.0
+    v1 = np.asarray(velocity_after_m_s, dtype=np.float64)
     t = np.arange(0.0, cfg.alert_horizon_s + 1e-9, SPEED_CHANGE_CHECK_STEP_S)
-    # Own displacement (T, 3): the velocity ramps linearly from v0 to v1, then holds v1.
-    r = np.minimum(t, ramp_s)
-    moved = v0[None, :] * r[:, None]
-    if ramp_s > 0.0:
-        moved = moved + 0.5 * (change / ramp_s)[None, :] * (r * r)[:, None]
-    moved = moved + v1[None, :] * (t - r)[:, None]
-    tracks = scene.rel_position_m[None, :, :] + scene.velocity_m_s[None, :, :] * t[:, None, None]
-    gap = np.sqrt(((tracks - moved[:, None, :]) ** 2).sum(axis=-1))  # (T, K)
+    # The velocity ramps from the present one to v1 at the tangential limit, then holds v1.
+    moved = ramped_offsets_m(own.velocity_m_s, v1[None], t, cfg.limits.max_tangential_accel_m_s2)
+    turn = scene.turn_rate_rad_s
+    if turn is None or not turn.any():
+        ahead = scene.velocity_m_s[:, None, :] * t[None, :, None]
+    else:
+        ahead = turning_offsets_m(scene.velocity_m_s, turn, t, cfg.turn_continues_s)
+    tracks = scene.rel_position_m[None, :, :] + ahead.transpose(1, 0, 2)
+    gap = np.sqrt(((tracks - moved[0][:, None, :]) ** 2).sum(axis=-1))  # (T, K)
     limit = scene.radius_m + cfg.course_radius_extra_m
     inside = gap < limit[None, :]
     if not inside.any():
