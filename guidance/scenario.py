@@ -59,6 +59,8 @@ class AvoidanceSettings:
     """Conflicts further ahead in time than this are not yet threats."""
     alert_confirm_s: float = 0.5
     """A threat must last this long before the vehicle is taken."""
+    alert_confirm_cpa_fraction: float = 0.1
+    """... or this fraction of its time to closest approach, if that is shorter."""
     clear_hysteresis_s: float = 2.0
     """A threat must be gone this long before it is released."""
     replan_velocity_tolerance_m_s: float = 1.5

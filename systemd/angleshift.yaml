@@ -37,6 +37,7 @@ avoidance:
   separation_margin_m: 10.0     # added to the protected radius for the tangent flown
   alert_horizon_s: 30.0         # closest approaches further ahead are not yet threats
   alert_confirm_s: 0.5          # a threat must last this long before the vehicle is taken
+  alert_confirm_cpa_fraction: 0.1   # ... or this share of its time to closest approach
   clear_hysteresis_s: 2.0       # a threat must be gone this long before it is released
   replan_velocity_tolerance_m_s: 1.5   # an intruder changing velocity by more is re-planned for
   turn_continues_s: 5.0         # a plan is kept through an intruder's turn only if it

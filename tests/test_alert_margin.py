@@ -221,3 +221,12 @@ def test_the_quarter_margin_alone_does_not_trade_a_plan_for_an_escape():
     ctl, clearance = fly(40689)
     assert clearance.min() > 0.0
     assert any(d.event is Event.NO_BETTER_PLAN and "new threat" in d.reason for d in ctl.decisions)
+
+
+@pytest.mark.parametrize("index", [3724, 8233, 9731])
+def test_late_threats_confirmed_after_a_share_of_the_time_left_keep_separation(index):
+    # small-uas-manoeuvring, seed 1: an intruder's turn makes it a threat 1-3 s before its
+    # closest approach; waiting the whole alert_confirm_s (0.5 s) took the time the escape
+    # needed (3724: 1.1 m inside). Confirmed after a tenth of the time left, each keeps clear.
+    _, clearance = fly(index, "small-uas-manoeuvring")
+    assert clearance.min() >= 0.0

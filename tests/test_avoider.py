@@ -433,6 +433,28 @@ def test_alert_then_take_over_after_the_confirmation_time():
     assert "avoiding X" in d3.reason
 
 
+def test_a_threat_close_in_time_is_confirmed_after_a_share_of_the_time_left():
+    # 2.5 s from its closest approach: half a second would be a fifth of the time there is. The
+    # threat is confirmed after alert_confirm_cpa_fraction of the time left instead.
+    near = replace(HEAD_ON, position_m=np.array([40.0, 1.0, 0.0]))
+    cfg = replace(CFG, alert_confirm_s=0.5, alert_confirm_cpa_fraction=0.1)
+    d, s = step(scene(0.0, (near,)), AvoiderState(), cfg)
+    assert d.state is State.ALERT and d.threat.cpa_time_s == pytest.approx(2.5, abs=0.01)
+    d, s = step(scene(0.1, (near,)), s, cfg)
+    assert d.state is State.ALERT
+    d, s = step(scene(0.3, (near,)), s, cfg)
+    assert (d.state, d.action) == (State.AVOIDING, Action.TAKE_OVER)
+    # A fraction of 1 waits the whole half second here; a threat far off always does.
+    whole = replace(cfg, alert_confirm_cpa_fraction=1.0)
+    state = AvoiderState()
+    for t in (0.0, 0.1, 0.3):
+        d, state = step(scene(t, (near,)), state, whole)
+        assert d.state is State.ALERT
+    d, s = step(scene(0.0), AvoiderState(), cfg)
+    d, s = step(scene(0.3), s, cfg)
+    assert d.state is State.ALERT  # HEAD_ON: 18 s away
+
+
 @pytest.mark.parametrize(
     ("vehicle", "why"),
     [({"armed": False}, "disarmed"), ({"landed": True}, "landed"), ({"mode": "LAND"}, "mode LAND")],

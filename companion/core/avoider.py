@@ -43,7 +43,8 @@ The rules, in order:
    the mode it was taken from once the way is clear.
 9. INELIGIBLE / NO_FLYABLE_PLAN / THREAT_CONFIRMED / THREAT / FADING / NO_THREAT: a track's
    closest approach falls inside its alert radius within the alert horizon (a threat), for
-   ``alert_confirm_s`` (confirmed); a confirmed threat is acted on only when the vehicle is
+   ``alert_confirm_s`` or ``alert_confirm_cpa_fraction`` of the time to its closest approach,
+   whichever is shorter (confirmed); a confirmed threat is acted on only when the vehicle is
    eligible (armed, airborne, not in an excluded mode) and a plan is flyable. A threat ends
    only when its closest approach is outside the wider release radius for
    ``clear_hysteresis_s`` (FADING meanwhile).
@@ -91,6 +92,7 @@ from companion.core.threats import (
     Threat,
     alert_extra_m,
     alert_threats,
+    confirm_after_s,
     conflicts,
     find_threats,
     most_urgent,
@@ -857,8 +859,12 @@ def _threat_text(best: Threat) -> str:
 
 
 def _confirmed(k: _Tick) -> bool:
+    if k.best is None:
+        return False
     since = k.st.threat_since_s if k.st.threat_since_s is not None else k.scene.t_s
-    return k.best is not None and k.scene.t_s - since >= k.cfg.alert_confirm_s - 1e-9
+    cfg = k.cfg
+    wait = confirm_after_s(cfg.alert_confirm_s, cfg.alert_confirm_cpa_fraction, k.best.cpa_time_s)
+    return k.scene.t_s - since >= wait - 1e-9
 
 
 def _threat_while_avoiding(k: _Tick) -> _Fired:

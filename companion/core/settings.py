@@ -41,6 +41,9 @@ class AvoiderConfig:
     separation_margin_m: float = 10.0
     alert_horizon_s: float = 30.0
     alert_confirm_s: float = 0.5
+    alert_confirm_cpa_fraction: float = 0.1
+    """A threat is confirmed after ``alert_confirm_s``, or after this fraction of its time to
+    closest approach if that is shorter (``companion.core.threats.confirm_after_s``)."""
     clear_hysteresis_s: float = 2.0
     replan_velocity_tolerance_m_s: float = 1.5
     turn_continues_s: float = 5.0

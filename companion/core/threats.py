@@ -158,6 +158,15 @@ def threatened(
     )
 
 
+def confirm_after_s(confirm_s: float, cpa_fraction: float, cpa_time_s: float) -> float:
+    """How long a threat whose closest approach is ``cpa_time_s`` (s) away must last before
+    it is confirmed, s: ``confirm_s``, or ``cpa_fraction`` of the time left if that is
+    shorter. The wait guards against a threat that flickers; alerted 1.1 s before its closest
+    approach, half a second was half the time an escape had (``small-uas-manoeuvring`` seed
+    1's 3724: 1.1 m inside; confirmed after a tenth of the time left, it keeps clear)."""
+    return min(confirm_s, cpa_fraction * max(cpa_time_s, 0.0))
+
+
 def most_urgent(threats: list[Threat]) -> Threat | None:
     """The threat whose closest approach comes first."""
     return min(threats, key=lambda t: t.cpa_time_s) if threats else None

@@ -5,7 +5,8 @@ threat is first confirmed, keeps the separation against the intruders as they re
 (their manoeuvres included). The alert is the service's own rule on the truth: a closing
 intruder whose closest approach on the straight courses falls inside its alert radius
 (protected radius plus half the margin, ``guidance.aim.ALERT_MARGIN_FRACTION``) within the
-alert horizon, held for ``alert_confirm_s``. Until then the ownship flies its mission.
+alert horizon, held for ``alert_confirm_s`` (or the fraction ``alert_confirm_cpa_fraction`` of
+the time to its closest approach, if shorter). Until then the ownship flies its mission.
 
 The manoeuvres searched, by brute force: every combination of a constant turn (none, or a
 third, two thirds or all of the load-factor limit, either way), a climb (none, the climb limit,
@@ -25,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from companion.core.threats import confirm_after_s
 from guidance.aim import ALERT_MARGIN_FRACTION
 from guidance.cone import closest_of_states
 from guidance.frames import G_M_S2
@@ -51,6 +53,14 @@ def first_alert_s(
 ) -> float:
     """The first step time (s) at which a track is a threat to the ownship on its mission (the
     service's alert rule on the truth, (T, K, 3) positions and velocities), inf if never."""
+    return first_alert(scenario, obs_pos_m, obs_vel_m_s)[0]
+
+
+def first_alert(
+    scenario: Scenario, obs_pos_m: NDArray[np.float64], obs_vel_m_s: NDArray[np.float64]
+) -> tuple[float, float]:
+    """:func:`first_alert_s` and the time from it to the first threat's closest approach, s
+    (inf, inf if never)."""
     own, av = scenario.ownship, scenario.avoidance
     t = np.arange(obs_pos_m.shape[0]) * scenario.step_s
     radius = scenario.protected_radius_m + ALERT_MARGIN_FRACTION * av.separation_margin_m
@@ -59,9 +69,10 @@ def first_alert_s(
         ca, closing = closest_of_states(
             obs_pos_m[i], obs_vel_m_s[i], own_p, own.velocity_m_s, av.alert_horizon_s
         )
-        if bool(((ca.distance_m < radius) & (closing >= 0.0)).any()):
-            return float(ti)
-    return math.inf
+        alerting = (ca.distance_m < radius) & (closing >= 0.0)
+        if bool(alerting.any()):
+            return float(ti), float(ca.time_s[alerting].min())
+    return math.inf, math.inf
 
 
 def _candidates(scenario: Scenario, v0: NDArray[np.float64]):
@@ -88,10 +99,11 @@ def feasibility(
     radius = scenario.protected_radius_m  # (K,)
     mission = own.position_m + own.velocity_m_s * t[:, None]
     gap = np.linalg.norm(obs_pos_m - mission[:, None, :], axis=-1) - radius[None, :]
-    alert = first_alert_s(scenario, obs_pos_m, obs_vel_m_s)
+    alert, cpa_s = first_alert(scenario, obs_pos_m, obs_vel_m_s)
     if not math.isfinite(alert):
         return Feasibility(bool(gap.min() >= 0.0), math.inf, float(gap.min()))
-    start_s = alert + scenario.avoidance.alert_confirm_s
+    av = scenario.avoidance
+    start_s = alert + confirm_after_s(av.alert_confirm_s, av.alert_confirm_cpa_fraction, cpa_s)
     i0 = min(math.ceil(start_s / dt - 1e-9), steps - 1)
     before = float(gap[: i0 + 1].min())
     if before < 0.0:

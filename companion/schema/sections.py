@@ -162,6 +162,16 @@ class AvoidanceSection:
         float,
         number(0.0, 60.0, "s", "A threat must last this long before the vehicle is taken."),
     ] = _CORE.alert_confirm_s
+    alert_confirm_cpa_fraction: Annotated[
+        float,
+        number(
+            0.0,
+            1.0,
+            "",
+            "... or this fraction of its time to closest approach, if that is shorter (a "
+            "threat 2 s away is confirmed after 0.2 s at 0.1).",
+        ),
+    ] = _CORE.alert_confirm_cpa_fraction
     clear_hysteresis_s: Annotated[
         float,
         number(0.0, 60.0, "s", "A threat must be gone this long before it is released."),
