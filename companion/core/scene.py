@@ -130,9 +130,9 @@ class Scene:
     whole alert margin."""
     turn_rate_rad_s: NDArray[np.float64] | None = None
     """(K,) each track's turn rate as last measured, rad/s (> 0 clockwise seen from above; 0:
-    flying straight or not measured, as a filtered track's is not): an escape judges its
-    courses against the track turning on (``guidance.aim.escape_velocity``). None: every track
-    straight."""
+    flying straight or not measured, as a filtered track's is not): an escape and a change of
+    speed are judged against the track turning on (``guidance.aim.escape_velocity``,
+    ``companion.core.planning.speed_change_enters``). None: every track straight."""
     sources: tuple[TrackSource, ...] = ()
     numbers: tuple[int, ...] = ()
     origin: tuple[float, float, float] | None = None
