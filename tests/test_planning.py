@@ -93,6 +93,20 @@ def test_the_late_threats_of_turning_intruders_once_lost_are_escaped_as_flown(in
     assert clearance.min() >= 0.0
 
 
+@pytest.mark.parametrize("index", [27737, 34221, 78250])
+def test_a_plan_is_not_kept_against_a_track_that_threatens_on_the_velocity_flown(index):
+    # small-uas-manoeuvring, seed 1, each an induced loss once: a second intruder, turning,
+    # threatens 1-5 s ahead on the velocity flown and on the plan's course by the quarter
+    # margin, not by the alert's own test on that course. Taken for the margin alone, the
+    # re-plan's escape was refused ("keeping the plan") and the vehicle flew on into it
+    # (27737: 0.78 m inside, 34221: 1.05 m, 78250 refused five times). A threat on the velocity
+    # flown is not the margin alone: the escape is flown and each keeps clear.
+    ctl, clearance = fly(index, "small-uas-manoeuvring")
+    assert clearance.min() >= 0.0
+    kept = [d for d in ctl.decisions if "keeping the plan" in d.reason and "escaping" in d.reason]
+    assert not kept, kept[0].reason
+
+
 def test_when_no_turn_fits_but_the_closest_approach_is_far_the_least_bad_turn_is_flown():
     # 300 m head-on: the closest approach is 19 s away, beyond the escape's look-ahead. An
     # escape there turned vehicles round; the least-bad turn is flown (shaped within the

@@ -659,7 +659,12 @@ def _replan(k: _Tick) -> _Fired | None:
             # A track this plan was made for asks again only on the alert's own test: the
             # plan made again for the quarter margin alone came out the same, every second.
             new = [t for t in new if t.id not in plan.answered_ids or t.id in alerting]
-            margin_only = bool(new) and not any(t.id in alerting for t in new)
+            # Nor is it the margin alone when the track is a threat on the velocity flown now
+            # (the vehicle is not on that course yet): kept to for the quarter margin, a track
+            # alerting 1.2 s ahead was passed 0.8 m inside (small-uas-manoeuvring seed 1's
+            # 27737).
+            flown = {t.id for t in k.threats}
+            margin_only = bool(new) and not any(t.id in alerting or t.id in flown for t in new)
         if not new and not holding:
             new = _threats_before_b(k)
         if new:
