@@ -434,6 +434,7 @@ def escape_velocity(
     own_velocity_m_s: ArrayLike | None = None,
     turn_rate_rad_s: ArrayLike | None = None,
     turn_for_s: float = 0.0,
+    outside_margin_m: float = 0.0,
 ) -> NDArray[np.float64]:
     """Inside (or at the edge of) a protected circle: no tangent exists, escape.
 
@@ -449,8 +450,10 @@ def escape_velocity(
     velocity going over from this one at the acceleration the limits give
     (``guidance.kinematics.ramped_offsets_m``), not as if it were flown at once. Given
     ``turn_rate_rad_s`` ((K,) rad/s, as measured), each track is judged turning on at its rate
-    for ``turn_for_s`` (s), then straight (``guidance.kinematics.turning_offsets_m``). Returns
-    NED m/s.
+    for ``turn_for_s`` (s), then straight (``guidance.kinematics.turning_offsets_m``). A track
+    the vehicle is not inside counts by its clearance less ``outside_margin_m`` (m): the
+    score of a track it is inside begins at 0 on every heading, and without a margin another
+    track mattered only once a heading all but ran into it. Returns NED m/s.
     """
     p = np.asarray(rel_pos_m, dtype=float).reshape(-1, 3)
     vo = np.asarray(obs_vel_m_s, dtype=float).reshape(-1, 3)
@@ -462,6 +465,8 @@ def escape_velocity(
     rng = np.linalg.norm(p, axis=-1)
     # A track's score is its clearance, raised by its depth now when it is inside (> 0).
     depth = np.maximum(radius - rng, 0.0)
+    # A track outside is kept the margin further off (its depth is 0).
+    radius = np.where(depth > 0.0, radius, radius + outside_margin_m)
     # Only the tracks that may be the lowest scored on some heading can set a heading's
     # score: one whose least possible score over the look-ahead exceeds another's greatest
     # never does, and leaving it out changes no score (among 200 tracks this was 115,000

@@ -253,6 +253,34 @@ def test_an_escape_from_one_track_does_not_fly_into_another():
     assert np.linalg.norm(sep_away[:, 1], axis=-1).min() < radius[1]
 
 
+def test_an_escape_keeps_another_track_a_margin_off_not_only_outside_its_circle():
+    # Hovering inside track 0's circle: every heading's first look gains about the same on it
+    # (the vehicle is only starting to move), so track 0's score is small on all of them.
+    # Straight away passes track 1 1.5 m outside its circle; without a margin that is no
+    # worse than track 0's score and the escape took it (small-uas-noisy seed 3's 62: a
+    # widened circle's escape passed a second intruder's radius, and the truth 3 cm inside).
+    # Kept the margin off, the escape turns a few degrees and passes track 1 clear of it.
+    from guidance.aim import escape_accel_m_s2, escape_velocity
+    from guidance.kinematics import ramped_offsets_m
+
+    lim = VehicleLimits(max_load_factor_g=0.5, max_speed_m_s=12.0)
+    p = np.array([[10.0, 0.0, 0.0], [-60.0, 16.5, 0.0]])
+    vo = np.zeros((2, 3))
+    radius = np.array([15.0, 15.0])
+    own = np.zeros(3)
+    times = np.linspace(0.1, 8.0, 80)
+
+    def flown(v):
+        at = ramped_offsets_m(own, v[None], times, escape_accel_m_s2(lim))[0]
+        return np.linalg.norm(p[None] - at[:, None], axis=-1) - radius  # (T, 2) clearance
+
+    bare = flown(escape_velocity(p, vo, radius, 0, lim, own))
+    kept = flown(escape_velocity(p, vo, radius, 0, lim, own, outside_margin_m=2.5))
+    assert bare[:, 1].min() < 2.5
+    assert kept[:, 1].min() >= 2.5
+    assert kept[-1, 0] > 70.0  # still out of track 0's circle, and far
+
+
 def test_a_track_inside_the_margin_but_outside_the_protected_circle_still_has_a_tangent():
     # 18 m off (radius 15, margin 10): the tangent of 25 m does not exist; one of the circle
     # halfway to the track's range (16.5 m) does, and its closest approach clears that circle.

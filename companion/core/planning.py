@@ -378,6 +378,7 @@ def escape_command(scene: Scene, row: int, cfg: AvoiderConfig) -> NDArray[np.flo
         scene.own.velocity_m_s,
         scene.turn_rate_rad_s,
         cfg.turn_continues_s,
+        cfg.course_radius_extra_m,
     )
 
 
