@@ -33,7 +33,7 @@ from guidance.cone import (
 )
 from guidance.frames import norm_last, unit_vector, wrap_pi
 from guidance.kernel_args import kernel_array
-from guidance.kinematics import ramped_offsets_m, turning_offsets_m
+from guidance.kinematics import ramped_offsets_m, track_offsets_m
 from guidance.limits import VehicleLimits, velocity_within_limits
 
 TIE_TOLERANCE_RAD = 1e-6
@@ -488,11 +488,8 @@ def escape_velocity(
         own_m = cand[:, None, :] * ESCAPE_LOOK_S[None, :, None]
     else:
         own_m = ramped_offsets_m(own_v, cand, ESCAPE_LOOK_S, escape_accel_m_s2(limits))
-    if turn is None or not turn.any():
-        track_m = vo[:, None, :] * ESCAPE_LOOK_S[None, :, None]
-    else:
-        # A turning track on its arc (its length no more than straight: the prune holds).
-        track_m = turning_offsets_m(vo, turn, ESCAPE_LOOK_S, turn_for_s)
+    # A turning track on its arc (its length no more than straight: the prune holds).
+    track_m = track_offsets_m(vo, turn, ESCAPE_LOOK_S, turn_for_s)
     # Separation from track k at time tau on course j: where the track is less the vehicle.
     sep = p[None, None, :, :] + track_m.transpose(1, 0, 2)[None] - own_m[:, :, None, :]
     clearance = norm_last(sep) - radius[None, None, :] + depth[None, None, :]

@@ -119,6 +119,20 @@ def turning_offsets_m(
     return np.stack([north, east, v[:, 2:3] * t], axis=-1)
 
 
+def track_offsets_m(
+    velocity_m_s: NDArray[np.float64],
+    turn_rate_rad_s: NDArray[np.float64] | None,
+    times_s: NDArray[np.float64],
+    turn_for_s: float,
+) -> NDArray[np.float64]:
+    """(K, T, 3) where each of K tracks is at each of ``times_s`` (s) from now, NED m from
+    where it is: straight on at ``velocity_m_s`` ((K, 3) NED m/s), or, when any has a measured
+    ``turn_rate_rad_s`` ((K,) rad/s), each on its arc (:func:`turning_offsets_m`)."""
+    if turn_rate_rad_s is None or not turn_rate_rad_s.any():
+        return velocity_m_s[:, None, :] * times_s[None, :, None]
+    return turning_offsets_m(velocity_m_s, turn_rate_rad_s, times_s, turn_for_s)
+
+
 def ramped_offsets_m(
     own_velocity_m_s: NDArray[np.float64],
     courses_m_s: NDArray[np.float64],

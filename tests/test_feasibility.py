@@ -9,7 +9,7 @@ import numpy as np
 
 from companion.evaluation.campaign import campaign_from_dict
 from companion.evaluation.evaluate import run_local, summarise
-from companion.evaluation.feasibility import feasibility, first_alert_s
+from companion.evaluation.feasibility import feasibility, first_alert
 from guidance.limits import VehicleLimits
 from guidance.scenario import AvoidanceSettings, Body, Scenario
 
@@ -42,7 +42,7 @@ def test_a_head_on_seen_at_the_horizon_can_be_kept_clear():
     verdict = feasibility(sc, *_paths(sc))
     # Closing at 18 m/s from 400 m: alerted at the 20 s horizon, 2 s in, and turned clear.
     assert verdict.feasible and verdict.best_clearance_m >= 0.0
-    assert verdict.start_s == first_alert_s(sc, *_paths(sc)) + 0.5
+    assert verdict.start_s == first_alert(sc, *_paths(sc))[0] + 0.5
     assert 1.5 < verdict.start_s < 3.5
 
 

@@ -27,7 +27,12 @@ from guidance.aim import (
 from guidance.cone import closest_approach, closest_of_states
 from guidance.engagement import law_state_one
 from guidance.frames import heading_change_rad, norm_last
-from guidance.kinematics import TURN_MIN_SPEED_M_S, ramped_offsets_m, turning_offsets_m
+from guidance.kinematics import (
+    TURN_MIN_SPEED_M_S,
+    ramped_offsets_m,
+    track_offsets_m,
+    turning_offsets_m,
+)
 from guidance.law import (
     PAPER_NAV_GAIN,
     LawParameters,
@@ -183,11 +188,7 @@ def speed_change_enters(
     t = np.arange(0.0, cfg.alert_horizon_s + 1e-9, SPEED_CHANGE_CHECK_STEP_S)
     # The velocity ramps from the present one to v1 at the tangential limit, then holds v1.
     moved = ramped_offsets_m(own.velocity_m_s, v1[None], t, cfg.limits.max_tangential_accel_m_s2)
-    turn = scene.turn_rate_rad_s
-    if turn is None or not turn.any():
-        ahead = scene.velocity_m_s[:, None, :] * t[None, :, None]
-    else:
-        ahead = turning_offsets_m(scene.velocity_m_s, turn, t, cfg.turn_continues_s)
+    ahead = track_offsets_m(scene.velocity_m_s, scene.turn_rate_rad_s, t, cfg.turn_continues_s)
     tracks = scene.rel_position_m[None, :, :] + ahead.transpose(1, 0, 2)
     gap = np.sqrt(((tracks - moved[0][:, None, :]) ** 2).sum(axis=-1))  # (T, K)
     limit = scene.radius_m + cfg.course_radius_extra_m

@@ -48,19 +48,12 @@ class Feasibility:
     never alerted)."""
 
 
-def first_alert_s(
-    scenario: Scenario, obs_pos_m: NDArray[np.float64], obs_vel_m_s: NDArray[np.float64]
-) -> float:
-    """The first step time (s) at which a track is a threat to the ownship on its mission (the
-    service's alert rule on the truth, (T, K, 3) positions and velocities), inf if never."""
-    return first_alert(scenario, obs_pos_m, obs_vel_m_s)[0]
-
-
 def first_alert(
     scenario: Scenario, obs_pos_m: NDArray[np.float64], obs_vel_m_s: NDArray[np.float64]
 ) -> tuple[float, float]:
-    """:func:`first_alert_s` and the time from it to the first threat's closest approach, s
-    (inf, inf if never)."""
+    """The first step time (s) at which a track is a threat to the ownship on its mission (the
+    service's alert rule on the truth, (T, K, 3) positions and velocities), and the time from
+    it to that threat's closest approach, s (inf, inf if never)."""
     own, av = scenario.ownship, scenario.avoidance
     t = np.arange(obs_pos_m.shape[0]) * scenario.step_s
     radius = scenario.protected_radius_m + ALERT_MARGIN_FRACTION * av.separation_margin_m
