@@ -31,7 +31,13 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from guidance.track_filter import EXACT, TrackFilter, TrackFilterSettings, position_sigma_m
+from guidance.track_filter import (
+    EXACT,
+    TrackFilter,
+    TrackFilterSettings,
+    position_sigma_m,
+    widening_m,
+)
 
 EPU_TO_SIGMA = 2.448
 """A 2D Gaussian error's 95 % radius, in standard deviations per axis."""
@@ -105,13 +111,13 @@ PRESETS: dict[str, SensorModel] = {
 
 class Held(NamedTuple):
     """The tracks a receiver holds at one time: their rows among the K, their positions and
-    velocities predicted to that time (NED m, m/s), and each one's horizontal position
-    standard deviation then, m (``guidance.track_filter.position_sigma_m``)."""
+    velocities predicted to that time (NED m, m/s), and what the receiver adds to each one's
+    protected radius then, m (``guidance.track_filter.widening_m``; 0 for an exact track)."""
 
     rows: NDArray[np.int64]
     position_m: NDArray[np.float64]
     velocity_m_s: NDArray[np.float64]
-    sigma_m: NDArray[np.float64]
+    widening_m: NDArray[np.float64]
 
 
 @dataclass
@@ -231,5 +237,7 @@ class TrackSensor:
         ages = np.array([t_s - f.t_s for _, f in kept])
         vel = np.array([f.velocity_m_s for _, f in kept])
         pos = np.array([f.position_m for _, f in kept]) + vel * ages[:, None]
-        sigma = position_sigma_m([f for _, f in kept], ages, self.receiver)
-        return Held(np.array([k for k, _ in kept], dtype=np.int64), pos, vel, sigma)
+        filters = [f for _, f in kept]
+        sigma = position_sigma_m(filters, ages, self.receiver)
+        widening = np.where([f.exact for f in filters], 0.0, widening_m(sigma, ages, self.receiver))
+        return Held(np.array([k for k, _ in kept], dtype=np.int64), pos, vel, widening)

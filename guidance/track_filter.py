@@ -10,6 +10,14 @@ velocity (``velocity_sigma_m_s``, half that vertically). The report is dated by 
 age rounds away up to half a second: 0.29 s standard deviation), which along the track's
 velocity is a position error too, added to the measurement's.
 
+While a track goes unheard it is dead-reckoned from its estimate at its velocity, and its
+protected radius is widened by ``sigmas`` standard deviations of the estimate's own error carried
+ahead (``position_sigma_m``) plus the most an intruder can have strayed from that straight line
+meanwhile: ``acceleration_max_m_s2`` held the whole time, 1/2 a t^2 (``widening_m``). That is a
+bound, not a spread. Two standard deviations of the filter's white acceleration (3 m/s^2) held
+over a 4.5 s gap would widen by 61 m, as if the intruder turned at 6 m/s^2 throughout; half a g
+(a small multirotor's limit) widens by 51 m, and no intruder within it can be further off.
+
 A report that states its own accuracy (Remote ID, UTM: ``ReportAccuracy``) is taken at its word;
 the settings' sigmas are for those that do not (ADS-B's ADSB_VEHICLE carries none). A report
 dated before the one the filter holds is out of date: it is not fused. A track is never held as
@@ -66,6 +74,9 @@ class TrackFilterSettings:
     sigmas: float = 2.0
     """A track's protected radius is widened by this many standard deviations of its
     position (``widening_m``)."""
+    acceleration_max_m_s2: float = 5.0
+    """The most an intruder accelerates (about half a g): while it goes unheard its protected
+    radius grows by 1/2 this times the time since its estimate, squared (``widening_m``)."""
 
     @property
     def exact(self) -> bool:
@@ -309,7 +320,8 @@ def predicted_variance(
     dt = np.asarray(dt_s, dtype=float)[..., None] if np.ndim(dt_s) else float(dt_s)
     q = s.acceleration_sigma_m_s2**2
     a, b, c = variance[..., 0], variance[..., 1], variance[..., 2]
-    # Powers as products: the compiled _horizontal_sigma_rows computes the same, bit for bit.
+    # Powers as products: the compiled _horizontal_sigma_rows computes the same (with no
+    # acceleration), bit for bit.
     dt2 = dt * dt
     return np.stack(
         [
@@ -326,10 +338,10 @@ def _horizontal_sigma_rows(
     variance: NDArray[np.float64],
     age_s: NDArray[np.float64],
     floor_m: NDArray[np.float64],
-    q: float,
 ) -> NDArray[np.float64]:
-    # predicted_variance's position term on the two horizontal axes of each (3, 3) row, then
-    # position_sigma_m's larger of the two, floored: one pass instead of a dozen array calls.
+    # predicted_variance's position term with no acceleration over the age, on the two
+    # horizontal axes of each (3, 3) row, then position_sigma_m's larger of the two, floored:
+    # one pass instead of a dozen array calls.
     k = variance.shape[0]
     out = np.empty(k)
     for i in range(k):
@@ -338,7 +350,7 @@ def _horizontal_sigma_rows(
         h = 0.0
         for axis in range(2):
             a, b, c = variance[i, axis, 0], variance[i, axis, 1], variance[i, axis, 2]
-            h = max(h, a + 2 * dt * b + dt2 * c + q * dt2 * dt2 / 4)
+            h = max(h, a + 2 * dt * b + dt2 * c)
         out[i] = math.sqrt(max(h, floor_m[i] * floor_m[i]))
     return out
 
@@ -346,9 +358,9 @@ def _horizontal_sigma_rows(
 def position_sigma_m(
     filters: Sequence[TrackFilter], age_s: NDArray[np.float64], s: TrackFilterSettings
 ) -> NDArray[np.float64]:
-    """Each track's horizontal position standard deviation, m (K,): its covariance predicted
-    ``age_s`` (K,) past its estimate, never below its last report's (``floor_m``, module
-    docstring). Zero for exact tracks."""
+    """Each track's horizontal position standard deviation, m (K,): its estimate's error carried
+    ``age_s`` (K,) s ahead at its velocity (its manoeuvre meanwhile is ``widening_m``'s bound),
+    never below its last report's (``floor_m``, module docstring). Zero for exact tracks."""
     out = np.zeros(len(filters))
     rows = [i for i, f in enumerate(filters) if not f.exact]
     if not rows:
@@ -356,7 +368,7 @@ def position_sigma_m(
     variance = np.array([filters[i].variance for i in rows], dtype=np.float64).reshape(-1, 3, 3)
     floor = np.array([filters[i].floor_m for i in rows], dtype=np.float64)
     age = np.asarray(age_s, dtype=np.float64)[rows]
-    out[rows] = position_sigma_rows_m(variance, floor, age, s)
+    out[rows] = position_sigma_rows_m(variance, floor, age)
     return out
 
 
@@ -364,7 +376,6 @@ def position_sigma_rows_m(
     variance: NDArray[np.float64],
     floor_m: NDArray[np.float64],
     age_s: NDArray[np.float64],
-    s: TrackFilterSettings,
 ) -> NDArray[np.float64]:
     """``position_sigma_m`` of filtered tracks given as arrays: their ``variance`` rows
     (K, 3, 3), ``floor_m`` (K,) and ages (K,) s."""
@@ -372,11 +383,14 @@ def position_sigma_rows_m(
         kernel_array(variance, dtype=np.float64),
         kernel_array(age_s, dtype=np.float64),
         kernel_array(floor_m, dtype=np.float64),
-        float(s.acceleration_sigma_m_s2**2),
     )
 
 
-def widening_m(sigma_m: NDArray[np.float64], s: TrackFilterSettings) -> NDArray[np.float64]:
-    """What to add to each track's protected radius, m: ``sigmas`` of its position's
-    standard deviation ``sigma_m`` (K,)."""
-    return s.sigmas * np.asarray(sigma_m, dtype=float)
+def widening_m(
+    sigma_m: NDArray[np.float64], age_s: NDArray[np.float64], s: TrackFilterSettings
+) -> NDArray[np.float64]:
+    """What to add to each filtered track's protected radius, m (K,): ``sigmas`` of its
+    position's standard deviation ``sigma_m`` (K,), plus 1/2 ``acceleration_max_m_s2`` times
+    its age ``age_s`` (K,) s squared: the most it can have strayed from its dead reckoning."""
+    age = np.maximum(np.asarray(age_s, dtype=float), 0.0)
+    return s.sigmas * np.asarray(sigma_m, dtype=float) + 0.5 * s.acceleration_max_m_s2 * age * age

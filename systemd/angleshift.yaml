@@ -51,6 +51,8 @@ avoidance:
                                 #   0 with the velocity's: tracks taken as exact
   track_velocity_sigma_m_s: 0.0  # 1-sigma velocity error (NACv 3: 0.4)
   track_acceleration_sigma_m_s2: 3.0  # the filter's allowance for an intruder's manoeuvres
+  track_acceleration_max_m_s2: 5.0    # the most an intruder accelerates: an unheard filtered
+                                      #   track's radius grows by half this times its age squared
   track_time_sigma_s: 0.29      # 1-sigma error of a report's date (ADS-B's whole-second age)
   uncertainty_sigmas: 2.0       # each track's protected radius is widened by this many sigmas
   allow_vertical: false         # also consider climbing or descending over/under

@@ -4,6 +4,7 @@ honest uncertainty; and the same filter in the service's world and the campaign'
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -73,9 +74,26 @@ def test_the_uncertainty_grows_while_a_track_is_not_reported():
     sigma = position_sigma_m([f] * 3, np.array([0.0, 2.0, 5.0]), NOISY)
     assert sigma[0] == pytest.approx(4.0)  # one report's accuracy
     assert sigma[0] < sigma[1] < sigma[2]
-    # Its velocity's error (0.5 m/s) and a manoeuvre (3 m/s^2 held) over 5 s.
-    assert sigma[2] == pytest.approx(math.sqrt(16 + 25 * 0.25 + 3.0**2 * 5**4 / 4), rel=1e-9)
-    assert widening_m(sigma, NOISY).tolist() == pytest.approx((2 * sigma).tolist())
+    # Its velocity's error (0.5 m/s) carried over 5 s.
+    assert sigma[2] == pytest.approx(math.sqrt(16 + 25 * 0.25), rel=1e-9)
+    # Widened by 2 sigma and by the most an intruder at 5 m/s^2 strays in that time.
+    age = np.array([0.0, 2.0, 5.0])
+    want = 2 * sigma + 0.5 * 5.0 * age**2
+    assert widening_m(sigma, age, NOISY).tolist() == pytest.approx(want.tolist())
+
+
+def test_an_unheard_track_is_widened_by_a_bound_not_by_white_noise_held_the_whole_gap():
+    # 4.5 s unheard: the white acceleration's two sigma (3 m/s^2) held over the gap would be
+    # 61 m; an intruder at half a g can be 51 m off its dead reckoning, no more.
+    f = TrackFilter(NOISY, 0.0, np.zeros(3), np.array([10.0, 0.0, 0.0]))
+    age = np.array([4.5])
+    widening = float(widening_m(position_sigma_m([f], age, NOISY), age, NOISY)[0])
+    carried = 2 * math.sqrt(16 + 4.5**2 * 0.25)
+    assert widening == pytest.approx(carried + 0.5 * 5.0 * 4.5**2)
+    assert 55.0 < widening < 2 * math.sqrt(16 + 4.5**2 * 0.25 + 9 * 4.5**4 / 4)
+    # The bound is a setting: an intruder that cannot manoeuvre widens by the error alone.
+    still = replace(NOISY, acceleration_max_m_s2=0.0)
+    assert float(widening_m(np.array([4.0]), age, still)[0]) == pytest.approx(8.0)
 
 
 def test_a_turning_track_is_followed():
@@ -154,9 +172,9 @@ def test_the_campaigns_receiver_filters_with_the_same_code():
                     jumps[name].append(float(np.linalg.norm(held.position_m[0] - last[name])))
                 last[name] = held.position_m[0]
                 if name == "filtered":
-                    assert held.sigma_m[0] >= 4.1
+                    assert held.widening_m[0] >= 2 * 4.1  # two sigma of one report
                 else:
-                    assert held.sigma_m[0] == 0.0
+                    assert held.widening_m[0] == 0.0
     # What the avoider sees moves more steadily: smaller jumps from report to report.
     assert np.percentile(jumps["filtered"], 99) < 0.8 * np.percentile(jumps["raw"], 99)
 
@@ -203,7 +221,9 @@ def test_the_compiled_sigma_is_the_predicted_covariance_bit_for_bit():
     age = rng.uniform(-0.5, 8.0, len(filters))
     got = position_sigma_m(filters, age, settings)
     variance = np.array([f.variance for f in filters])
-    ahead = predicted_variance(variance, np.maximum(age, 0.0), settings)
+    # No acceleration over the age: the manoeuvre meanwhile is widening_m's bound.
+    still = replace(settings, acceleration_sigma_m_s2=0.0)
+    ahead = predicted_variance(variance, np.maximum(age, 0.0), still)
     floor = np.array([f.floor_m for f in filters])
     want = np.sqrt(np.maximum(np.maximum(ahead[:, 0, 0], ahead[:, 1, 0]), floor**2))
     assert np.array_equal(got, want)

@@ -36,8 +36,9 @@ def reference(world: World, t_s: float) -> dict:
     age = np.array([t_s - e.t_s for e in entries])
     pos = np.array([e.position_m for e in entries]) + vel * np.maximum(age, 0.0)[:, None]
     sigma = position_sigma_m([e.estimate for e in entries], age, s.tracks)
-    widening = widening_m(sigma, s.tracks)
-    exact = all(e.estimate.exact for e in entries)
+    exact_rows = [e.estimate.exact for e in entries]
+    widening = np.where(exact_rows, 0.0, widening_m(sigma, age, s.tracks))
+    exact = all(exact_rows)
     return {
         "ids": tuple(e.id for e in entries),
         "position_m": pos,

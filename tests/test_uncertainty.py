@@ -22,7 +22,11 @@ from tests.campaign_encounter import fly
 from tests.test_obstacles import fix, world
 
 TRACKS = TrackFilterSettings(
-    position_sigma_m=4.0, velocity_sigma_m_s=1.0, acceleration_sigma_m_s2=0.5, time_sigma_s=0.0
+    position_sigma_m=4.0,
+    velocity_sigma_m_s=1.0,
+    acceleration_sigma_m_s2=0.5,
+    acceleration_max_m_s2=0.5,
+    time_sigma_s=0.0,
 )
 
 
@@ -36,9 +40,10 @@ def test_the_world_widens_each_track_by_its_reports_age_and_not_the_obstacles():
         10.0,
     )
     sc = w.scene(10.0)
-    # 2 sigma of: the report's 4 m, its velocity's 1 m/s for 3 s, a 0.5 m/s^2 manoeuvre.
-    sigma = math.sqrt(16.0 + 9.0 + 0.25 * 3.0**4 / 4)
-    assert sc.radius_m[0] == pytest.approx(15.0 + 2.0 * sigma)
+    # 2 sigma of the report's 4 m and its velocity's 1 m/s for 3 s, and the most a 0.5 m/s^2
+    # manoeuvre strays in 3 s.
+    sigma = math.sqrt(16.0 + 9.0)
+    assert sc.radius_m[0] == pytest.approx(15.0 + 2.0 * sigma + 0.5 * 0.5 * 3.0**2)
 
 
 def _scene(radius_m: float) -> Scene:
@@ -55,7 +60,7 @@ def test_a_track_that_may_be_closer_than_reported_is_a_threat():
     decision, _ = step(exact, AvoiderState(), cfg)
     assert decision.threat is None
     # The same track known to 4 m: its radius widened by 8 m, the pass at 20 m is a threat.
-    wide = replace(_scene(15.0), radius_m=exact.radius_m + widening_m([4.0], TRACKS))
+    wide = replace(_scene(15.0), radius_m=exact.radius_m + widening_m([4.0], [0.0], TRACKS))
     decision, _ = step(wide, AvoiderState(), cfg)
     assert decision.threat is not None and decision.threat.id == "A1"
 

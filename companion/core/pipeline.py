@@ -466,7 +466,7 @@ class Pipeline:
         ca = closest_approach(rel_p, rel_v, cfg.alert_horizon_s)
         radius = w.ownship_radius_m + w.intruder_radius_m + cfg.release_radius_extra_m
         sigma = position_sigma_m([entry.estimate], np.zeros(1), w.tracks)
-        radius += float(widening_m(sigma, w.tracks)[0])
+        radius += float(widening_m(sigma, np.zeros(1), w.tracks)[0])
         return bool((ca.distance_m < radius).any())
 
     def scene(self, t_s: float):

@@ -383,7 +383,7 @@ class World:
         k = rows.n
         pos = np.empty((k + len(obstacles), 3))
         vel = np.zeros((k + len(obstacles), 3))
-        sigma_m = np.zeros(k)
+        widening = np.zeros(k)
         exact = rows.exact[:k]
         if k:
             # Each track predicted from its estimate to t_s, all rows at once.
@@ -392,12 +392,10 @@ class World:
             pos[:k] = track_pos + track_vel * np.maximum(age_s, 0.0)[:, None]
             filtered = ~exact
             if filtered.any():
-                sigma_m[filtered] = position_sigma_rows_m(
-                    rows.variance[:k][filtered],
-                    rows.floor_m[:k][filtered],
-                    age_s[filtered],
-                    s.tracks,
+                sigma_m = position_sigma_rows_m(
+                    rows.variance[:k][filtered], rows.floor_m[:k][filtered], age_s[filtered]
                 )
+                widening[filtered] = widening_m(sigma_m, age_s[filtered], s.tracks)
         if obstacles:
             pos[k:] = [o.position_m for o in obstacles]  # static: zero velocity
         hb = self.heartbeat
@@ -431,7 +429,6 @@ class World:
             other_mode_s=self.other_mode_t_s,
             rebooted_s=rebooted_s,
         )
-        widening = widening_m(sigma_m, s.tracks)
         return Scene(
             t_s=t_s,
             ownship=own,

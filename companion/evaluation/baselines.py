@@ -32,7 +32,7 @@ class Unequipped:
     mission_velocity_m_s: NDArray[np.float64]
 
     def __call__(
-        self, t_s, own_pos, own_vel, obs_pos, obs_vel, rows=None, sigma_m=None
+        self, t_s, own_pos, own_vel, obs_pos, obs_vel, rows=None, widening_m=None
     ) -> ControlOutput:
         return ControlOutput(self.mission_velocity_m_s, "mission")
 
@@ -92,10 +92,10 @@ class PerpendicularEscape:
         )
 
     def __call__(
-        self, t_s, own_pos, own_vel, obs_pos, obs_vel, rows=None, sigma_m=None
+        self, t_s, own_pos, own_vel, obs_pos, obs_vel, rows=None, widening_m=None
     ) -> ControlOutput:
         """One step; ``rows`` are the intruders the arrays hold (None: all of them); the
-        escape takes the tracks as reported (``sigma_m`` unused)."""
+        escape takes the tracks as reported (``widening_m`` unused)."""
         held = list(range(len(obs_pos))) if rows is None else [int(r) for r in rows]
         threat = self.most_serious_threat(own_pos, own_vel, obs_pos, obs_vel)
         if threat is not None:

@@ -16,7 +16,7 @@ from companion.schema import mapping
 from guidance.limits import shape_command
 from guidance.scenario import Scenario
 from guidance.sim import ControlOutput, SimResult, simulate
-from guidance.track_filter import gauge_rows, new_gauges, widening_m
+from guidance.track_filter import gauge_rows, new_gauges
 
 MISSION_MODE = "MISSION"
 COMPANION_MODE = "OFFBOARD"
@@ -67,11 +67,11 @@ class SimAutopilot:
         return self.gauge[idx, 3]
 
     def __call__(
-        self, t_s, own_pos, own_vel, obs_pos, obs_vel, rows=None, sigma_m=None
+        self, t_s, own_pos, own_vel, obs_pos, obs_vel, rows=None, widening_m=None
     ) -> ControlOutput:
         """One decision; ``rows`` are the intruders ``obs_pos``/``obs_vel`` hold (None: all),
-        their positions uncertain by ``sigma_m`` (one standard deviation, m), as a receiver
-        holds them (``companion.evaluation.sensed``)."""
+        each one's protected radius widened by ``widening_m`` (m) for its uncertainty, as a
+        receiver holds them (``companion.evaluation.sensed``)."""
         cfg = self.config
         ids, radius, sources, numbers = self._ids, self._radius, self._sources, self._numbers
         if rows is not None and len(rows) != len(ids):
@@ -80,10 +80,10 @@ class SimAutopilot:
             sources = (TrackSource.SIMULATED,) * len(ids)
             numbers = tuple(numbers[i] for i in rows)
         uncertainty = None
-        if sigma_m is not None and not cfg.tracks.exact:
+        if widening_m is not None and not cfg.tracks.exact:
             # Widened by each track's uncertainty, as the service's world widens it; that
             # uncertainty stands for the manoeuvre too (the whole alert margin: no gauge read).
-            uncertainty = widening_m(sigma_m, cfg.tracks)
+            uncertainty = np.asarray(widening_m, dtype=float)
             radius = radius + uncertainty
             acceleration = np.full(len(ids), np.inf)
             turn_rate = None

@@ -97,5 +97,5 @@ class Sensed:
             held.position_m,
             held.velocity_m_s,
             rows=held.rows,
-            sigma_m=held.sigma_m,
+            widening_m=held.widening_m,
         )

@@ -31,6 +31,7 @@ def track_filter_settings(section: AvoidanceSection) -> TrackFilterSettings:
         position_sigma_m=section.track_position_sigma_m,
         velocity_sigma_m_s=section.track_velocity_sigma_m_s,
         acceleration_sigma_m_s2=section.track_acceleration_sigma_m_s2,
+        acceleration_max_m_s2=section.track_acceleration_max_m_s2,
         time_sigma_s=section.track_time_sigma_s,
         sigmas=section.uncertainty_sigmas,
     )

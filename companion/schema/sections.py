@@ -230,6 +230,17 @@ class AvoidanceSection:
             "unknown acceleration (larger follows a turn sooner, smooths the reports less).",
         ),
     ] = _CORE.tracks.acceleration_sigma_m_s2
+    track_acceleration_max_m_s2: Annotated[
+        float,
+        number(
+            0.0,
+            50.0,
+            "m/s^2",
+            "The most an intruder accelerates (5: about half a g, a small multirotor's limit): "
+            "while a filtered track goes unheard, its protected radius grows by half this "
+            "times the time since its estimate, squared.",
+        ),
+    ] = _CORE.tracks.acceleration_max_m_s2
     track_time_sigma_s: Annotated[
         float,
         number(
