@@ -35,7 +35,7 @@ from guidance.track_filter import (
     EXACT,
     TrackFilter,
     TrackFilterSettings,
-    position_sigma_m,
+    position_sigma_rows_m,
     widening_m,
 )
 
@@ -151,6 +151,9 @@ class TrackSensor:
         self._error_t = np.full(count, -math.inf)
         self._pending: list[tuple[float, int, _Report]] = []
         self._held: list[TrackFilter | None] = [None] * count
+        self._stacked: _Stacked | None = None
+        """The held filters as arrays, remade only when a report is fused (1 Hz a track, where
+        the holding is asked for at every step)."""
         self._perfect = model.perfect  # asked every step; the model is frozen
         self.reports = 0
         """Reports made (lost ones included)."""
@@ -215,6 +218,7 @@ class TrackSensor:
             self._pending.sort(key=lambda item: item[0])
             while self._pending and self._pending[0][0] <= t_s + 1e-9:
                 _, k, report = self._pending.pop(0)
+                self._stacked = None
                 held = self._held[k]
                 if held is None or t_s - held.t_s > m.track_timeout_s:
                     self._held[k] = TrackFilter(
@@ -225,19 +229,62 @@ class TrackSensor:
 
     def _holding(self, t_s: float) -> Held:
         """The tracks held at ``t_s``, predicted to it."""
-        kept = [
-            (k, f)
-            for k, f in enumerate(self._held)
-            if f is not None and t_s - f.t_s <= self.model.track_timeout_s
-        ]
-        if not kept:
-            return Held(
-                np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)
+        st = self._stacked
+        if st is None:
+            st = self._stacked = _Stacked.of(self._held)
+        kept = t_s - st.t_s <= self.model.track_timeout_s
+        if not kept.all():
+            st = st.only(kept)
+        ages = t_s - st.t_s
+        pos = st.position_m + st.velocity_m_s * ages[:, None]
+        widening = np.zeros(len(ages))
+        filtered = ~st.exact
+        if filtered.any():
+            sigma = position_sigma_rows_m(
+                st.variance[filtered], st.floor_m[filtered], ages[filtered]
             )
-        ages = np.array([t_s - f.t_s for _, f in kept])
-        vel = np.array([f.velocity_m_s for _, f in kept])
-        pos = np.array([f.position_m for _, f in kept]) + vel * ages[:, None]
-        filters = [f for _, f in kept]
-        sigma = position_sigma_m(filters, ages, self.receiver)
-        widening = np.where([f.exact for f in filters], 0.0, widening_m(sigma, ages, self.receiver))
-        return Held(np.array([k for k, _ in kept], dtype=np.int64), pos, vel, widening)
+            widening[filtered] = widening_m(sigma, ages[filtered], self.receiver)
+        return Held(st.rows, pos, st.velocity_m_s, widening)
+
+
+class _Stacked(NamedTuple):
+    """The filters a sensor holds, as arrays: their rows among the K, estimate times (s),
+    positions and velocities (NED m, m/s), covariance rows, floors (m) and exactness."""
+
+    rows: NDArray[np.int64]
+    t_s: NDArray[np.float64]
+    position_m: NDArray[np.float64]
+    velocity_m_s: NDArray[np.float64]
+    variance: NDArray[np.float64]
+    floor_m: NDArray[np.float64]
+    exact: NDArray[np.bool_]
+
+    @classmethod
+    def of(cls, held: list[TrackFilter | None]) -> _Stacked:
+        """The filters of ``held`` that exist (None: no report yet)."""
+        pairs = [(k, f) for k, f in enumerate(held) if f is not None]
+        fs = [f for _, f in pairs]
+        out = cls(
+            np.array([k for k, _ in pairs], dtype=np.int64),
+            np.array([f.t_s for f in fs], dtype=float),
+            np.array([f.position_m for f in fs], dtype=float).reshape(-1, 3),
+            np.array([f.velocity_m_s for f in fs], dtype=float).reshape(-1, 3),
+            np.array([f.variance for f in fs], dtype=float).reshape(-1, 3, 3),
+            np.array([f.floor_m for f in fs], dtype=float),
+            np.array([f.exact for f in fs], dtype=bool),
+        )
+        for a in out:
+            a.setflags(write=False)  # handed out at every step until the next report
+        return out
+
+    def only(self, keep: NDArray[np.bool_]) -> _Stacked:
+        """The rows ``keep`` (K,) selects."""
+        return _Stacked(
+            self.rows[keep],
+            self.t_s[keep],
+            self.position_m[keep],
+            self.velocity_m_s[keep],
+            self.variance[keep],
+            self.floor_m[keep],
+            self.exact[keep],
+        )
