@@ -153,7 +153,7 @@ class TrackSensor:
         self._held: list[TrackFilter | None] = [None] * count
         self._stacked: _Stacked | None = None
         """The held filters as arrays, remade only when a report is fused (1 Hz a track, where
-        the holding is asked for at every step)."""
+        the holding is asked for at every step); never handed out itself."""
         self._perfect = model.perfect  # asked every step; the model is frozen
         self.reports = 0
         """Reports made (lost ones included)."""
@@ -244,7 +244,9 @@ class TrackSensor:
                 st.variance[filtered], st.floor_m[filtered], ages[filtered]
             )
             widening[filtered] = widening_m(sigma, ages[filtered], self.receiver)
-        return Held(st.rows, pos, st.velocity_m_s, widening)
+        # Copies: the stack is kept until the next report, and a kernel given a read-only
+        # array compiles again for it (guidance.kernel_args).
+        return Held(st.rows.copy(), pos, st.velocity_m_s.copy(), widening)
 
 
 class _Stacked(NamedTuple):
@@ -273,8 +275,6 @@ class _Stacked(NamedTuple):
             np.array([f.floor_m for f in fs], dtype=float),
             np.array([f.exact for f in fs], dtype=bool),
         )
-        for a in out:
-            a.setflags(write=False)  # handed out at every step until the next report
         return out
 
     def only(self, keep: NDArray[np.bool_]) -> _Stacked:

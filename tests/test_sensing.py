@@ -17,6 +17,7 @@ from companion.evaluation.sensed import Sensed
 from companion.schema.campaign import CampaignError
 from guidance.sensing import EPU_TO_SIGMA, PERFECT, PRESETS, SensorModel, TrackSensor
 from guidance.sim import simulate, simulate_batch
+from guidance.track_filter import TrackFilterSettings, position_sigma_m, widening_m
 
 
 def _fly_sensor(model: SensorModel, seconds: float, dt: float = 0.1, seed: int = 3):
@@ -221,3 +222,43 @@ def test_a_shared_sensor_refuses_a_different_truth_at_the_same_time():
     ctrl.sensor.observe(1.0, pos, vel)
     with pytest.raises(ValueError, match="no intruder is equipped"):
         ctrl.sensor.observe(1.0, pos + 1.0, vel)
+
+
+def test_the_tracks_held_are_those_of_the_filters_at_every_step():
+    # The held tracks are stacked once a report (guidance.sensing._Stacked); at every step
+    # they must be what the filters themselves give: across fused reports, drop-outs long
+    # enough to drop a track, a track started again, and tracks with and without a filter.
+    model = replace(PRESETS["nacp-10"], dropout_probability=0.3, dropout_burst_s=4.0)
+    receiver = TrackFilterSettings(position_sigma_m=4.1, velocity_sigma_m_s=0.4)
+    sensor = TrackSensor(model, 3, np.random.default_rng(11), receiver)
+    p0 = np.array([[0.0, 0.0, 0.0], [300.0, 50.0, -5.0], [-200.0, 400.0, 10.0]])
+    v = np.array([[10.0, 0.0, 0.0], [-8.0, 2.0, 0.0], [0.0, -12.0, 0.5]])
+    dropped = restarted = 0
+    was_held = [False] * 3
+    for i in range(1200):
+        t = i * 0.1
+        held = sensor.observe(t, p0 + v * t, v)
+        kept = [
+            (k, f)
+            for k, f in enumerate(sensor._held)
+            if f is not None and t - f.t_s <= model.track_timeout_s
+        ]
+        assert held.rows.tolist() == [k for k, _ in kept]
+        if kept:
+            ages = np.array([t - f.t_s for _, f in kept])
+            filters = [f for _, f in kept]
+            vel = np.array([f.velocity_m_s for f in filters])
+            pos = np.array([f.position_m for f in filters]) + vel * ages[:, None]
+            want = widening_m(position_sigma_m(filters, ages, receiver), ages, receiver)
+            assert np.array_equal(held.position_m, pos)
+            assert np.array_equal(held.velocity_m_s, vel)
+            assert np.array_equal(held.widening_m, want)
+        now = [k in held.rows for k in range(3)]
+        dropped += sum(w and not n for w, n in zip(was_held, now, strict=True))
+        restarted += sum(n and not w for w, n in zip(was_held, now, strict=True)) if i else 0
+        was_held = now
+    assert dropped >= 2 and restarted >= 2  # the case the stack must follow happened
+    # What is handed out is the caller's: writing to it changes nothing held.
+    held.velocity_m_s[:] = 0.0
+    again = sensor.observe(t, p0 + v * t, v)
+    assert not np.array_equal(again.velocity_m_s, held.velocity_m_s)
