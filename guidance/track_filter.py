@@ -14,9 +14,13 @@ While a track goes unheard it is dead-reckoned from its estimate at its velocity
 protected radius is widened by ``sigmas`` standard deviations of the estimate's own error carried
 ahead (``position_sigma_m``) plus the most an intruder can have strayed from that straight line
 meanwhile: ``acceleration_max_m_s2`` held the whole time, 1/2 a t^2 (``widening_m``). That is a
-bound, not a spread. Two standard deviations of the filter's white acceleration (3 m/s^2) held
-over a 4.5 s gap would widen by 61 m, as if the intruder turned at 6 m/s^2 throughout; half a g
-(a small multirotor's limit) widens by 51 m, and no intruder within it can be further off.
+bound, not a spread, and the two add: an error within its two sigma and a manoeuvre within
+its bound are within their sum. Two sigma of one covariance with the filter's white
+acceleration (3 m/s^2) held over the gap grows as an intruder turning at 6 m/s^2 throughout;
+with half a g (a small multirotor's limit) no intruder within it can be further off. For
+NACp 10 (4.1 m, 0.4 m/s) the widening is then 10.7 m 1 s into a gap (8.2 m before), 30.7 m
+at 3 s (27.3), 58.8 m at 4.5 s (60.9) and 168 m at 8 s (192): more in the first seconds, less
+in a long drop-out.
 
 A report that states its own accuracy (Remote ID, UTM: ``ReportAccuracy``) is taken at its word;
 the settings' sigmas are for those that do not (ADS-B's ADSB_VEHICLE carries none). A report
@@ -391,6 +395,8 @@ def widening_m(
 ) -> NDArray[np.float64]:
     """What to add to each filtered track's protected radius, m (K,): ``sigmas`` of its
     position's standard deviation ``sigma_m`` (K,), plus 1/2 ``acceleration_max_m_s2`` times
-    its age ``age_s`` (K,) s squared: the most it can have strayed from its dead reckoning."""
+    its age ``age_s`` (K,) s squared: the most it can have strayed from its dead reckoning.
+    Filtered tracks only: an exact track is not widened at all, and its age would widen it
+    here (callers pass the filtered rows)."""
     age = np.maximum(np.asarray(age_s, dtype=float), 0.0)
     return s.sigmas * np.asarray(sigma_m, dtype=float) + 0.5 * s.acceleration_max_m_s2 * age * age

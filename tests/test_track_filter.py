@@ -83,8 +83,9 @@ def test_the_uncertainty_grows_while_a_track_is_not_reported():
 
 
 def test_an_unheard_track_is_widened_by_a_bound_not_by_white_noise_held_the_whole_gap():
-    # 4.5 s unheard: the white acceleration's two sigma (3 m/s^2) held over the gap would be
-    # 61 m; an intruder at half a g can be 51 m off its dead reckoning, no more.
+    # 4.5 s unheard: two sigma with the white acceleration (3 m/s^2) held over the gap would
+    # be 61 m; the estimate's own two sigma plus the 51 m an intruder at half a g can stray
+    # from its dead reckoning are 60 m.
     f = TrackFilter(NOISY, 0.0, np.zeros(3), np.array([10.0, 0.0, 0.0]))
     age = np.array([4.5])
     widening = float(widening_m(position_sigma_m([f], age, NOISY), age, NOISY)[0])
