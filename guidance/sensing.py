@@ -35,8 +35,7 @@ from guidance.track_filter import (
     EXACT,
     TrackFilter,
     TrackFilterSettings,
-    position_sigma_rows_m,
-    widening_m,
+    widening_rows_m,
 )
 
 EPU_TO_SIGMA = 2.448
@@ -240,10 +239,9 @@ class TrackSensor:
         widening = np.zeros(len(ages))
         filtered = ~st.exact
         if filtered.any():
-            sigma = position_sigma_rows_m(
-                st.variance[filtered], st.floor_m[filtered], ages[filtered]
+            widening[filtered] = widening_rows_m(
+                st.variance[filtered], st.floor_m[filtered], ages[filtered], self.receiver
             )
-            widening[filtered] = widening_m(sigma, ages[filtered], self.receiver)
         # Copies: the stack is kept until the next report, and a kernel given a read-only
         # array compiles again for it (guidance.kernel_args).
         return Held(st.rows.copy(), pos, st.velocity_m_s.copy(), widening)
@@ -266,7 +264,7 @@ class _Stacked(NamedTuple):
         """The filters of ``held`` that exist (None: no report yet)."""
         pairs = [(k, f) for k, f in enumerate(held) if f is not None]
         fs = [f for _, f in pairs]
-        out = cls(
+        return cls(
             np.array([k for k, _ in pairs], dtype=np.int64),
             np.array([f.t_s for f in fs], dtype=float),
             np.array([f.position_m for f in fs], dtype=float).reshape(-1, 3),
@@ -275,7 +273,6 @@ class _Stacked(NamedTuple):
             np.array([f.floor_m for f in fs], dtype=float),
             np.array([f.exact for f in fs], dtype=bool),
         )
-        return out
 
     def only(self, keep: NDArray[np.bool_]) -> _Stacked:
         """The rows ``keep`` (K,) selects."""

@@ -400,3 +400,14 @@ def widening_m(
     here (callers pass the filtered rows)."""
     age = np.maximum(np.asarray(age_s, dtype=float), 0.0)
     return s.sigmas * np.asarray(sigma_m, dtype=float) + 0.5 * s.acceleration_max_m_s2 * age * age
+
+
+def widening_rows_m(
+    variance: NDArray[np.float64],
+    floor_m: NDArray[np.float64],
+    age_s: NDArray[np.float64],
+    s: TrackFilterSettings,
+) -> NDArray[np.float64]:
+    """``widening_m`` of filtered tracks given as arrays (``position_sigma_rows_m``'s), m (K,):
+    what the service's world and the campaign's sensor add to each one's protected radius."""
+    return widening_m(position_sigma_rows_m(variance, floor_m, age_s), age_s, s)

@@ -49,9 +49,8 @@ from guidance.track_filter import (
     ReportAccuracy,
     TrackFilter,
     TrackFilterSettings,
-    position_sigma_rows_m,
     reported_velocity,
-    widening_m,
+    widening_rows_m,
 )
 
 
@@ -392,10 +391,12 @@ class World:
             pos[:k] = track_pos + track_vel * np.maximum(age_s, 0.0)[:, None]
             filtered = ~exact
             if filtered.any():
-                sigma_m = position_sigma_rows_m(
-                    rows.variance[:k][filtered], rows.floor_m[:k][filtered], age_s[filtered]
+                widening[filtered] = widening_rows_m(
+                    rows.variance[:k][filtered],
+                    rows.floor_m[:k][filtered],
+                    age_s[filtered],
+                    s.tracks,
                 )
-                widening[filtered] = widening_m(sigma_m, age_s[filtered], s.tracks)
         if obstacles:
             pos[k:] = [o.position_m for o in obstacles]  # static: zero velocity
         hb = self.heartbeat
