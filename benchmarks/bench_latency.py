@@ -116,6 +116,9 @@ async def trial(n_background: int, tmp: Path) -> tuple[float, float, float, floa
     )
     daemon = Daemon(cfg)
     marks: dict[str, float] = {}
+    # Woken by the daemon's own callbacks, not by polling: the benchmark's process time is the
+    # daemon's, and a poll every few milliseconds would be counted in it.
+    heard, sent = asyncio.Event(), asyncio.Event()
     on_batch, send = daemon.link.on_batch, daemon.link.send
     assert on_batch is not None
 
@@ -127,12 +130,14 @@ async def trial(n_background: int, tmp: Path) -> tuple[float, float, float, floa
                 reports[0] += 1
                 if msg.ICAO_address == 0xA00001:
                     marks.setdefault("adsb", time.monotonic())
+                    heard.set()
         on_batch(msgs)
 
     def watch_out(msg):
         ok = send(msg)
         if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
             marks.setdefault("setpoint", time.monotonic())
+            sent.set()
         return ok
 
     daemon.link.on_batch = watch_in
@@ -144,12 +149,10 @@ async def trial(n_background: int, tmp: Path) -> tuple[float, float, float, floa
         await asyncio.sleep(1.0)
         LONGEST[0] = 0.0
         cpu0, wall0, heard0 = time.process_time(), time.monotonic(), reports[0]
-        while "adsb" not in marks:
-            await asyncio.sleep(0.01)
+        await asyncio.wait_for(heard.wait(), 60)
         cpu = (time.process_time() - cpu0) / (time.monotonic() - wall0)
         rate = (reports[0] - heard0) / (time.monotonic() - wall0)
-        while "setpoint" not in marks:
-            await asyncio.sleep(0.001)
+        await asyncio.wait_for(sent.wait(), 30)
         longest = LONGEST[0]
     finally:
         stop.set()
