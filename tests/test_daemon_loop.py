@@ -4,6 +4,9 @@ link, and the time a read may spend on traffic bounded."""
 
 from __future__ import annotations
 
+import asyncio
+import itertools
+
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -87,3 +90,33 @@ def test_a_read_spends_half_a_setpoint_period_on_traffic_and_never_sheds_a_threa
     assert 10 <= handled <= 16 and d.world.tracks["A00001"].reports == 2
     assert d.pipeline.shed == 150 - handled
     assert d.clock.t_s == pytest.approx(0.1)  # the ownship went first
+
+
+async def test_the_ticker_catches_up_on_a_backlog_one_read_budget_a_callback():
+    # Five full read budgets are waiting (a burst of traffic, or a loop that was held up),
+    # then a short read. Every one is read before the tick judges the link, and the loop runs
+    # its other callbacks between them: in one go they held it for tens of milliseconds.
+    d = Daemon(CompanionConfig(connection=ConnectionConfig(url="udpout:127.0.0.1:9")))
+    d._feed([heartbeat()])
+    d._feed([position(0.0)])
+    loop = asyncio.get_running_loop()
+    turns, reads, ticked_after = [0], [], []
+    backlog = [d.link.max_reads] * 5 + [3]
+
+    def spin() -> None:
+        turns[0] += 1
+        loop.call_soon(spin)
+
+    def poll() -> int:
+        reads.append(turns[0])
+        return backlog.pop(0) if backlog else 0
+
+    d.link.poll = poll  # type: ignore[method-assign]
+    d._tick = lambda t_s: ticked_after.append(len(reads))  # type: ignore[method-assign]
+    loop.call_soon(spin)
+    task = asyncio.create_task(d._ticker())
+    while not ticked_after:
+        await asyncio.sleep(0)
+    task.cancel()
+    assert ticked_after[0] == 6  # the tick came after the short read, not before
+    assert len(reads) == 6 and all(b > a for a, b in itertools.pairwise(reads))

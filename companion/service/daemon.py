@@ -244,10 +244,12 @@ class Daemon:
             wait = self.clock.wall_seconds(self._tick_period_vehicle_s())
             await asyncio.sleep(min(max(wait, 0.001), 0.1))
             # Everything that has arrived counts before the link is judged silent (our own work
-            # may have kept the loop from reading for a while).
+            # may have kept the loop from reading for a while). One read budget a callback:
+            # drained in one go, a burst of traffic held the loop for tens of milliseconds.
             for _ in range(64):
                 if self.link.poll() < self.link.max_reads:
                     break
+                await asyncio.sleep(0)
             if self.clock.t_s is None:
                 continue
             began = time.monotonic()
