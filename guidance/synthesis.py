@@ -77,6 +77,9 @@ class Prediction:
     """When B is reached, s from the law's start (NaN if not within the window)."""
     within_limits: NDArray[np.bool_]
     """No velocity command outside the speed and climb limits."""
+    outranked: NDArray[np.bool_]
+    """Flown only until a feasible candidate before it was sure to rank above it (see
+    ``predict``'s ``infeasible_above_g``): its figures are of the flight so far."""
 
 
 @dataclass(frozen=True)
@@ -93,6 +96,8 @@ class Synthesis:
     predicted_time_to_aim_s: float
     candidates: int
     feasible_candidates: int
+    """Candidates flown whole and found feasible: when some are, one flown after the best so
+    far stops once it is sure to rank below it (it is not counted, feasible or not)."""
     reason: str
     flyable: bool = False
     """The chosen candidate reaches B within the load-factor cap. When infeasible only for
@@ -148,8 +153,10 @@ def predict(
     :func:`_fly_candidates` (compiled).
 
     With ``infeasible_above_g``, a candidate is no longer flown once it is known infeasible
-    (its peak above that load factor, or its clearance below zero): its figures are then those
-    of the flight so far, enough to exclude it, not to rank it.
+    (its peak above that load factor, or its clearance below zero), nor once a feasible
+    candidate flown before it is sure to rank above it (``outranked``: it asks more than that
+    one's peak, or leaves the velocity limits that one keeps); its figures are then those of
+    the flight so far, enough to exclude it, not to rank it.
     """
     n, b1 = np.broadcast_arrays(
         np.atleast_1d(np.asarray(nav_gain, dtype=float)),
@@ -172,7 +179,7 @@ def predict(
         # compiled and warmed up for.
         return np.array(x, dtype=np.float64, order="C")
 
-    peak, clearance, reach_t, ok_limits = _fly_candidates(
+    peak, clearance, reach_t, ok_limits, outranked = _fly_candidates(
         aim_geometry(aim),
         float(b0_rad),
         c_array(n),
@@ -189,7 +196,7 @@ def predict(
         float(window / steps),
         np.inf if infeasible_above_g is None else float(infeasible_above_g),
     )
-    return Prediction(n.copy(), b1.copy(), peak, clearance, reach_t, ok_limits)
+    return Prediction(n.copy(), b1.copy(), peak, clearance, reach_t, ok_limits, outranked)
 
 
 @njit(cache=True)
@@ -254,15 +261,26 @@ def _fly_candidates(
     steps: int,
     dt_s: float,
     infeasible_above_g: float,
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+) -> tuple[
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.bool_],
+    NDArray[np.bool_],
+]:
     """The prediction of :func:`predict` for C candidates against the K near tracks
     (positions and velocities (3, K), column k binding): per candidate (peak load factor g, min
-    clearance m, time B is reached s or NaN, no velocity command outside the limits).
+    clearance m, time B is reached s or NaN, no velocity command outside the limits,
+    outranked).
 
     Each candidate is flown alone for ``steps`` steps of ``dt_s``: eq 13 (law_state_1), the
     vehicle model (track_velocity_1) and, at every step, the law's own turn and the clearance
     to every track. A finite ``infeasible_above_g`` ends a candidate's flight once its peak is
-    above it (or NaN) or its clearance below zero.
+    above it (or NaN) or its clearance below zero, or once it is outranked: a feasible
+    candidate before it ranks first among those so far (within the velocity limits before
+    outside them, then the lower peak; the earlier on a tie, as ``synthesize`` ranks), and
+    this one's peak is already above that one's, or it has left the limits that one kept.
+    Both only get worse, so it could never be chosen.
     """
     prune = infeasible_above_g < np.inf
     c = nav_gain.shape[0]
@@ -270,6 +288,10 @@ def _fly_candidates(
     clearance = np.full(c, np.inf)
     reach_t = np.full(c, np.nan)
     ok_limits = np.ones(c, dtype=np.bool_)
+    outranked = np.zeros(c, dtype=np.bool_)
+    best_found = False
+    best_out = False  # the best so far left the velocity limits
+    best_peak = np.inf
     ovk = (obs_vel_m_s[0, k], obs_vel_m_s[1, k], obs_vel_m_s[2, k])
     dist = np.empty(radius_m.shape[0])
     for j in range(c):
@@ -324,9 +346,21 @@ def _fly_candidates(
             # The peak only grows and the clearance only shrinks: once over, always over.
             if prune and not (pk <= infeasible_above_g and clear >= 0.0):
                 break
+            # Likewise once it ranks below the best so far (a NaN peak is infeasible above).
+            out = not ok_limits[j]
+            if best_found and ((out and not best_out) or (out == best_out and pk > best_peak)):
+                outranked[j] = True
+                break
         peak[j] = pk
         clearance[j] = clear
-    return peak, clearance, reach_t, ok_limits
+        if prune and not outranked[j]:
+            feasible = not math.isnan(reach_t[j]) and pk <= infeasible_above_g and clear >= 0.0
+            out = not ok_limits[j]
+            if feasible and (
+                not best_found or (best_out and not out) or (out == best_out and pk < best_peak)
+            ):
+                best_found, best_out, best_peak = True, out, pk
+    return peak, clearance, reach_t, ok_limits, outranked
 
 
 def _any_feasible(pred: Prediction, load_cap_g: float) -> bool:
@@ -335,6 +369,7 @@ def _any_feasible(pred: Prediction, load_cap_g: float) -> bool:
             ~np.isnan(pred.time_to_aim_s)
             & (pred.peak_load_factor_g <= load_cap_g)
             & (pred.min_clearance_m >= 0.0)
+            & ~pred.outranked
         ).any()
     )
 
@@ -368,8 +403,9 @@ def synthesize(
     b1_all = np.tile(b1_grid, gains.size)
     args = (aim, b0, n_all, b1_all, own_pos_m, own_vel_m_s, obs_pos_m, obs_vel_m_s, radius_m)
     load_cap = config.load_factor_headroom * limits.max_load_factor_g
-    # A candidate known infeasible is not flown on (the choice is among the feasible ones,
-    # and their figures are whole): the same choice, in a fraction of the time.
+    # A candidate known infeasible, or sure to rank below a feasible one flown before it, is
+    # not flown on (the choice is among the feasible ones, and the best's figures are whole):
+    # the same choice, in a fraction of the time.
     pred = predict(*args, limits, config, infeasible_above_g=load_cap)
     if not _any_feasible(pred, load_cap):
         # Nothing feasible: the least-bad choice below ranks every candidate's whole flight.
@@ -379,7 +415,8 @@ def synthesize(
     clear = pred.min_clearance_m >= 0.0
     # A command outside the speed or climb limits is flown clamped, as the prediction flies
     # it (the vehicle model clamps it): still feasible, but one flown exactly is preferred.
-    feasible = reached & fits_load & clear
+    # An outranked candidate was not flown whole: it may be feasible, never the choice.
+    feasible = reached & fits_load & clear & ~pred.outranked
     count = int(feasible.sum())
     if count:
         rows = np.flatnonzero(feasible)
@@ -388,7 +425,8 @@ def synthesize(
         reason = (
             f"N={n_all[idx]:g} b1={b1_all[idx]:.4g}/s: lowest predicted peak "
             f"{pred.peak_load_factor_g[idx]:.2f} g (limit {limits.max_load_factor_g:g} g) of "
-            f"{count} feasible of {n_all.size} candidates; clearance "
+            f"{n_all.size} candidates ({count} flown whole and feasible, the rest infeasible "
+            f"or outranked); clearance "
             f"{pred.min_clearance_m[idx]:.1f} m; B reached at {pred.time_to_aim_s[idx]:.1f} s"
         )
     else:

@@ -149,10 +149,12 @@ def test_compiled_prediction_matches_the_plain_reference(seed):
 
 
 @pytest.mark.parametrize("seed", range(12))
-def test_a_candidate_cut_short_is_one_the_full_flight_finds_infeasible(seed):
-    # The synthesis stops flying a candidate once it is known infeasible. That leaves its
-    # choice unchanged only if the cut flights are exactly the infeasible ones and every
-    # feasible one keeps its whole figures: checked against the full flight.
+def test_a_candidate_cut_short_is_infeasible_or_outranked_and_the_choice_is_the_same(seed):
+    # The synthesis stops flying a candidate once it is known infeasible, or once a feasible
+    # one flown before it is sure to rank above it. That leaves its choice unchanged only if
+    # the candidates cut as infeasible are exactly the infeasible ones, every one flown whole
+    # keeps its whole figures, and every one outranked ranks below the choice in its full
+    # flight: checked against the full flight.
     rng = np.random.default_rng(300 + seed)
     aim, lim, own_p, own_v, obs_p, obs_v, radius = _random_engagement(rng, seed % 4 == 0)
     cfg = SynthesisConfig(time_constant_s=float(rng.choice([0.0, 0.3])))
@@ -167,10 +169,23 @@ def test_a_candidate_cut_short_is_one_the_full_flight_finds_infeasible(seed):
     def feasible(p):
         return ~np.isnan(p.time_to_aim_s) & (p.peak_load_factor_g <= cap) & (p.min_clearance_m >= 0)
 
-    np.testing.assert_array_equal(feasible(cut), feasible(full))
-    ok = feasible(full)
+    assert not full.outranked.any()
+    whole = ~cut.outranked
+    np.testing.assert_array_equal(feasible(cut)[whole], feasible(full)[whole])
+    ok = feasible(full) & whole
     for name in ("peak_load_factor_g", "min_clearance_m", "time_to_aim_s", "within_limits"):
         np.testing.assert_array_equal(getattr(cut, name)[ok], getattr(full, name)[ok])
+
+    def key(p, j):  # synthesize's rank: within the limits first, then the lower peak
+        return (not p.within_limits[j], p.peak_load_factor_g[j], j)
+
+    choices = [
+        min(np.flatnonzero(f), key=lambda j, p=p: key(p, j), default=None)
+        for p, f in ((full, feasible(full)), (cut, feasible(cut) & whole))
+    ]
+    assert choices[0] == choices[1]
+    for j in np.flatnonzero(cut.outranked):
+        assert choices[0] is not None and key(full, j) > key(full, choices[0])
 
 
 def test_law_state_matches_the_reference_and_keeps_numpy_shapes():
