@@ -30,8 +30,9 @@ from guidance.cone import (
     closest_of_states,
     collision_cone,
     entry_time_rows,
+    least_clearance_rows,
 )
-from guidance.frames import norm_last, unit_vector, wrap_pi
+from guidance.frames import unit_vector, wrap_pi
 from guidance.kernel_args import kernel_array
 from guidance.kinematics import ramped_offsets_m, track_offsets_m
 from guidance.limits import VehicleLimits, velocity_within_limits
@@ -490,10 +491,15 @@ def escape_velocity(
         own_m = ramped_offsets_m(own_v, cand, ESCAPE_LOOK_S, escape_accel_m_s2(limits))
     # A turning track on its arc (its length no more than straight: the prune holds).
     track_m = track_offsets_m(vo, turn, ESCAPE_LOOK_S, turn_for_s)
-    # Separation from track k at time tau on course j: where the track is less the vehicle.
-    sep = p[None, None, :, :] + track_m.transpose(1, 0, 2)[None] - own_m[:, :, None, :]
-    clearance = norm_last(sep) - radius[None, None, :] + depth[None, None, :]
-    worst = clearance.min(axis=(1, 2))
+    # Separation from track k at time tau on course j (where the track is less the vehicle),
+    # less its radius, plus its depth: the least over every time and track, per course.
+    worst = least_clearance_rows(
+        kernel_array(p),
+        kernel_array(track_m),
+        kernel_array(own_m),
+        kernel_array(radius),
+        kernel_array(depth),
+    )
     # Clearances within a centimetre are a tie: then the heading nearest "away" wins.
     score = np.round(worst, 2) + 1e-4 * (cand @ away) / speed
     return cand[int(np.argmax(score))]

@@ -112,6 +112,35 @@ def closest_of_states(
 
 
 @njit(cache=True)
+def least_clearance_rows(
+    position_m: NDArray[np.float64],
+    track_offsets_m: NDArray[np.float64],
+    own_offsets_m: NDArray[np.float64],
+    radius_m: NDArray[np.float64],
+    depth_m: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """For each of J courses, the least over T times and K tracks of the separation less the
+    track's radius plus its depth: ``|position_m[k] + track_offsets_m[k, t] -
+    own_offsets_m[j, t]| - radius_m[k] + depth_m[k]`` (m). Tracks seen from the ownship (K, 3)
+    NED m, where they go (K, T, 3) and where the vehicle goes on each course (J, T, 3), NED m
+    from now; (J,) m, NaN if any term is. One pass, no (J, T, K, 3) temporary."""
+    courses, times, k = own_offsets_m.shape[0], own_offsets_m.shape[1], position_m.shape[0]
+    out = np.empty(courses)
+    for j in range(courses):
+        least = np.inf
+        for t in range(times):
+            for m in range(k):
+                dx = (position_m[m, 0] + track_offsets_m[m, t, 0]) - own_offsets_m[j, t, 0]
+                dy = (position_m[m, 1] + track_offsets_m[m, t, 1]) - own_offsets_m[j, t, 1]
+                dz = (position_m[m, 2] + track_offsets_m[m, t, 2]) - own_offsets_m[j, t, 2]
+                c = math.sqrt(dx * dx + dy * dy + dz * dz) - radius_m[m] + depth_m[m]
+                if c < least or c != c:  # a NaN stays, as numpy's min keeps it
+                    least = c
+        out[j] = least
+    return out
+
+
+@njit(cache=True)
 def entry_time_s(t_s: float, distance_m: float, closing: float, radius_m: float) -> float:
     """When a straight course first comes inside ``radius_m`` (m), s (0: inside now), from its
     closest approach (``distance_m`` m in ``t_s`` s, ``closing`` = rel_pos . rel_vel m^2/s);

@@ -4,7 +4,14 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from guidance.cone import Geometry, closest_approach, collision_cone, entry_time_s, threat_rows
+from guidance.cone import (
+    Geometry,
+    closest_approach,
+    collision_cone,
+    entry_time_s,
+    least_clearance_rows,
+    threat_rows,
+)
 from tests.reference_model import collision_cone_row as reference_cone
 
 R = 10.0
@@ -159,3 +166,20 @@ def test_a_slow_overtaker_is_a_threat_once_it_enters_within_the_horizon():
     assert entry_time_s(40.0, 5.0, float(closing[0]), 15.0) == 40.0 - math.sqrt(200.0) / 0.5
     # One that would only enter after the horizon is not one yet.
     assert not threat_rows(ca.time_s, ca.distance_m, closing, radius, none, 10.0, False).size
+
+
+def test_least_clearance_per_course_is_the_broadcast_formula_nan_included():
+    # An escape's score of each heading (guidance.aim.escape_velocity): the least, over every
+    # time and track, of the separation less the radius plus the depth.
+    rng = np.random.default_rng(7)
+    for trial in range(200):
+        j, t, k = (int(x) for x in rng.integers(1, 12, 3))
+        pos = rng.uniform(-80, 80, (k, 3))
+        track = rng.uniform(-40, 40, (k, t, 3))
+        own = rng.uniform(-40, 40, (j, t, 3))
+        radius, depth = rng.uniform(5, 30, k), np.maximum(rng.uniform(-10, 10, k), 0.0)
+        if trial % 10 == 0:
+            track[rng.integers(k), rng.integers(t), 0] = np.nan
+        sep = pos[None, None, :, :] + track.transpose(1, 0, 2)[None] - own[:, :, None, :]
+        want = (np.sqrt((sep * sep).sum(axis=-1)) - radius + depth).min(axis=(1, 2))
+        np.testing.assert_array_equal(least_clearance_rows(pos, track, own, radius, depth), want)
