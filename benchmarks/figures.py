@@ -86,12 +86,13 @@ _NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?")
 
 def previous_figures(table: Path = TABLE) -> dict[str, float]:
     """The previous release's figure of each target, from the table in ``docs/performance.md``:
-    the row whose first cell is the name, its third cell (the first number in it; none:
+    the first row whose first cell is the name (the targets' table comes first; later
+    sections' tables may name a figure too), its third cell (the first number in it; none:
     unknown)."""
     out: dict[str, float] = {}
     for line in table.read_text(encoding="utf-8").splitlines():
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
-        if len(cells) >= 3 and cells[0] in TARGETS:
+        if len(cells) >= 3 and cells[0] in TARGETS and cells[0] not in out:
             found = _NUMBER.search(cells[2])
             if found:
                 out[cells[0]] = float(found.group())
