@@ -130,6 +130,16 @@ def test_a_stop_ends_the_stream_at_once_and_the_next_starts_afresh():
     assert _setpoints(s.tick(0.2)) == [] and s.sent is None
 
 
+def test_a_take_over_sends_its_first_setpoint_before_saying_so():
+    # What the take-over says goes to the GCS after the setpoint: the setpoint is what the
+    # vehicle is waiting for, and a long text is several messages.
+    s = _session()
+    take = _decision(0.0, Action.TAKE_OVER, State.AVOIDING, [8.0, 0.0, 0.0])
+    out = s.decided(take, _scene(0))
+    kinds = [m.get_type() for m in out]
+    assert kinds[0] == "SET_POSITION_TARGET_LOCAL_NED" and "STATUSTEXT" in kinds, kinds
+
+
 def test_a_long_status_text_is_sent_as_mavlink_2_chunks_of_one_id():
     text = "angleshift: " + "x" * 120
     chunks = statustext_chunks(mav.MAV_SEVERITY_INFO, text, 7)

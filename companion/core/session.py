@@ -200,6 +200,7 @@ class Session:
         """What to send on decision ``d`` (taken on ``scene``)."""
         t = d.t_s
         out: list = []
+        said: list = []  # a take-over's text goes after its first setpoint: that is the urgent one
         self._scene = scene
         self._avoiding = d.state is State.AVOIDING
         self._threat_ids = tuple(
@@ -220,7 +221,7 @@ class Session:
                 self._next_setpoint_s = None  # a new stream: its first setpoint goes at once
             self.streaming = True
             word = "resuming" if d.previous is State.SUSPENDED else "avoiding"
-            out += self._status(t, "plan", mav.MAV_SEVERITY_WARNING, self._plan_text(d, word))
+            said = self._status(t, "plan", mav.MAV_SEVERITY_WARNING, self._plan_text(d, word))
             self._said_plan = self._plan_key(d)
         elif a is Action.REPLAN and self._plan_changed(d):
             out += self._status(t, "plan", mav.MAV_SEVERITY_WARNING, self._plan_text(d, "replan"))
@@ -267,7 +268,7 @@ class Session:
             self.streaming = False
             self.setpoint = None
             self.sent = None
-        return out
+        return out + said
 
     def _stop(self) -> None:
         self.streaming = False
