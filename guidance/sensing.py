@@ -231,16 +231,15 @@ class TrackSensor:
         st = self._stacked
         if st is None:
             st = self._stacked = _Stacked.of(self._held)
-        kept = t_s - st.t_s <= self.model.track_timeout_s
-        if not kept.all():
-            st = st.only(kept)
+        # The oldest estimate decides whether any is dropped (t_s - t is monotone in t).
+        if t_s - st.oldest_s > self.model.track_timeout_s:
+            st = st.only(t_s - st.t_s <= self.model.track_timeout_s)
         ages = t_s - st.t_s
         pos = st.position_m + st.velocity_m_s * ages[:, None]
         widening = np.zeros(len(ages))
-        filtered = ~st.exact
-        if filtered.any():
-            widening[filtered] = widening_rows_m(
-                st.variance[filtered], st.floor_m[filtered], ages[filtered], self.receiver
+        if st.filtered_variance.shape[0]:
+            widening[st.filtered] = widening_rows_m(
+                st.filtered_variance, st.filtered_floor_m, ages[st.filtered], self.receiver
             )
         # Copies: the stack is kept until the next report, and a kernel given a read-only
         # array compiles again for it (guidance.kernel_args).
@@ -249,7 +248,9 @@ class TrackSensor:
 
 class _Stacked(NamedTuple):
     """The filters a sensor holds, as arrays: their rows among the K, estimate times (s),
-    positions and velocities (NED m, m/s), covariance rows, floors (m) and exactness."""
+    positions and velocities (NED m, m/s), covariance rows, floors (m) and exactness; and,
+    worked out once a stack rather than at every step, the oldest time (s), the filtered rows'
+    mask, covariance rows and floors."""
 
     rows: NDArray[np.int64]
     t_s: NDArray[np.float64]
@@ -258,13 +259,44 @@ class _Stacked(NamedTuple):
     variance: NDArray[np.float64]
     floor_m: NDArray[np.float64]
     exact: NDArray[np.bool_]
+    oldest_s: float
+    filtered: NDArray[np.bool_]
+    filtered_variance: NDArray[np.float64]
+    filtered_floor_m: NDArray[np.float64]
+
+    @classmethod
+    def stack(
+        cls,
+        rows: NDArray[np.int64],
+        t_s: NDArray[np.float64],
+        position_m: NDArray[np.float64],
+        velocity_m_s: NDArray[np.float64],
+        variance: NDArray[np.float64],
+        floor_m: NDArray[np.float64],
+        exact: NDArray[np.bool_],
+    ) -> _Stacked:
+        """The stack of these arrays, with what it derives from them."""
+        filtered = ~exact
+        return cls(
+            rows,
+            t_s,
+            position_m,
+            velocity_m_s,
+            variance,
+            floor_m,
+            exact,
+            float(t_s.min()) if t_s.size else math.inf,
+            filtered,
+            variance[filtered],
+            floor_m[filtered],
+        )
 
     @classmethod
     def of(cls, held: list[TrackFilter | None]) -> _Stacked:
         """The filters of ``held`` that exist (None: no report yet)."""
         pairs = [(k, f) for k, f in enumerate(held) if f is not None]
         fs = [f for _, f in pairs]
-        return cls(
+        return cls.stack(
             np.array([k for k, _ in pairs], dtype=np.int64),
             np.array([f.t_s for f in fs], dtype=float),
             np.array([f.position_m for f in fs], dtype=float).reshape(-1, 3),
@@ -276,7 +308,7 @@ class _Stacked(NamedTuple):
 
     def only(self, keep: NDArray[np.bool_]) -> _Stacked:
         """The rows ``keep`` (K,) selects."""
-        return _Stacked(
+        return _Stacked.stack(
             self.rows[keep],
             self.t_s[keep],
             self.position_m[keep],
