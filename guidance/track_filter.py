@@ -48,6 +48,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from guidance.cone import closest_of_states
 from guidance.kernel_args import kernel_array
 from guidance.kinematics import TURN_MIN_SPEED_M_S
 
@@ -81,6 +82,9 @@ class TrackFilterSettings:
     acceleration_max_m_s2: float = 5.0
     """The most an intruder accelerates (about half a g): while it goes unheard its protected
     radius grows by 1/2 this times the time since its estimate, squared (``widening_m``)."""
+    approach_horizon_s: float = 30.0
+    """How far ahead a track's velocity error is carried to its closest approach (the alert
+    horizon: ``approach_widening_m``), s."""
 
     @property
     def exact(self) -> bool:
@@ -400,6 +404,26 @@ def widening_m(
     here (callers pass the filtered rows)."""
     age = np.maximum(np.asarray(age_s, dtype=float), 0.0)
     return s.sigmas * np.asarray(sigma_m, dtype=float) + 0.5 * s.acceleration_max_m_s2 * age * age
+
+
+def approach_widening_m(
+    position_m: NDArray[np.float64],
+    velocity_m_s: NDArray[np.float64],
+    own_position_m: NDArray[np.float64],
+    own_velocity_m_s: NDArray[np.float64],
+    s: TrackFilterSettings,
+) -> NDArray[np.float64]:
+    """What each filtered track's protected radius also grows by for the error of its velocity
+    until its closest approach: ``sigmas`` of a report's velocity error (``velocity_sigma_m_s``)
+    times the time to that approach on the ownship's present velocity (at most
+    ``approach_horizon_s``), m (K,). Tracks (K, 3) and ownship NED m, m/s. The errors of one
+    transmitter drift together, so a filter's velocity, like its position (``floor_m``), is
+    held no better than one report's: at 0.4 m/s, 8 m for an approach 10 s off. ``widening_m``
+    is the position's error now; this is what its velocity's adds by then."""
+    ca, _ = closest_of_states(
+        position_m, velocity_m_s, own_position_m, own_velocity_m_s, s.approach_horizon_s
+    )
+    return s.sigmas * s.velocity_sigma_m_s * ca.time_s
 
 
 def widening_rows_m(

@@ -38,6 +38,16 @@ def reference(world: World, t_s: float) -> dict:
     sigma = position_sigma_m([e.estimate for e in entries], age, s.tracks)
     exact_rows = [e.estimate.exact for e in entries]
     widening = np.where(exact_rows, 0.0, widening_m(sigma, age, s.tracks))
+    own = world.ownship
+    if own is not None:
+        # Plus the velocity's error until each one's closest approach on the ownship's
+        # velocity (at most the horizon), written out here.
+        rel, rel_v = pos - own.position_m, vel - own.velocity_m_s
+        speed2 = (rel_v * rel_v).sum(axis=1)
+        t_cpa = np.where(speed2 > 1e-12, -(rel * rel_v).sum(axis=1) / np.maximum(speed2, 1e-12), 0)
+        t_cpa = np.clip(t_cpa, 0.0, s.tracks.approach_horizon_s)
+        growth = s.tracks.sigmas * s.tracks.velocity_sigma_m_s * t_cpa
+        widening = widening + np.where(exact_rows, 0.0, growth)
     exact = all(exact_rows)
     return {
         "ids": tuple(e.id for e in entries),

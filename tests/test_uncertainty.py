@@ -17,7 +17,7 @@ from companion.evaluation.campaign import load_campaign
 from companion.evaluation.evaluate import run_local
 from guidance.frames import ned_to_geodetic
 from guidance.limits import VehicleLimits
-from guidance.track_filter import EXACT, TrackFilterSettings, widening_m
+from guidance.track_filter import EXACT, TrackFilterSettings, approach_widening_m, widening_m
 from tests.campaign_encounter import fly
 from tests.test_obstacles import fix, world
 
@@ -44,6 +44,27 @@ def test_the_world_widens_each_track_by_its_reports_age_and_not_the_obstacles():
     # manoeuvre strays in 3 s.
     sigma = math.sqrt(16.0 + 9.0)
     assert sc.radius_m[0] == pytest.approx(15.0 + 2.0 * sigma + 0.5 * 0.5 * 3.0**2)
+
+
+def test_a_filtered_track_grows_by_its_velocitys_error_until_its_closest_approach():
+    # 2 sigma of a report's 1 m/s for the time until each closest approach on the ownship's
+    # velocity: head-on 300 m off at 20 m/s closing, 15 s; far off, the horizon's 30 s; one
+    # opening, none.
+    own_p, own_v = np.zeros(3), np.array([10.0, 0.0, 0.0])
+    pos = np.array([[300.0, 0.0, 0.0], [3000.0, 5.0, 0.0], [-50.0, 0.0, 0.0]])
+    vel = np.array([[-10.0, 0.0, 0.0], [-10.0, 0.0, 0.0], [-5.0, 0.0, 0.0]])
+    grown = approach_widening_m(pos, vel, own_p, own_v, TRACKS)
+    np.testing.assert_allclose(grown, [2.0 * 1.0 * 15.0, 2.0 * 1.0 * 30.0, 0.0])
+
+
+@pytest.mark.parametrize("index", [69571, 89398])
+def test_a_velocity_error_that_drifts_with_the_position_is_covered_until_the_approach(index):
+    # small-uas-noisy seed 1: the estimate 15-16 m off for ten seconds and its velocity 1 m/s
+    # off (the sensor's errors drift together), the course held cleared it by 30-40 m while it
+    # passed 10.7 m from the truth; widened by the position's error alone, the re-plan came
+    # 1 s before the closest approach (69571: 2.1 m inside; 89398: 3.0 m).
+    _, clearance = fly(index, "small-uas-noisy")
+    assert clearance.min() > 0.0
 
 
 def _scene(radius_m: float) -> Scene:

@@ -49,6 +49,7 @@ from guidance.track_filter import (
     ReportAccuracy,
     TrackFilter,
     TrackFilterSettings,
+    approach_widening_m,
     reported_velocity,
     widening_rows_m,
 )
@@ -397,6 +398,15 @@ class World:
                     age_s[filtered],
                     s.tracks,
                 )
+                if self.ownship is not None:
+                    # And for its velocity's error until its closest approach.
+                    widening[filtered] += approach_widening_m(
+                        pos[:k][filtered],
+                        track_vel[filtered],
+                        self.ownship.position_m,
+                        self.ownship.velocity_m_s,
+                        s.tracks,
+                    )
         if obstacles:
             pos[k:] = [o.position_m for o in obstacles]  # static: zero velocity
         hb = self.heartbeat

@@ -16,7 +16,7 @@ from companion.schema import mapping
 from guidance.limits import shape_command
 from guidance.scenario import Scenario
 from guidance.sim import ControlOutput, SimResult, simulate
-from guidance.track_filter import gauge_rows, new_gauges
+from guidance.track_filter import approach_widening_m, gauge_rows, new_gauges
 
 MISSION_MODE = "MISSION"
 COMPANION_MODE = "OFFBOARD"
@@ -81,9 +81,12 @@ class SimAutopilot:
             numbers = tuple(numbers[i] for i in rows)
         uncertainty = None
         if widening_m is not None and not cfg.tracks.exact:
-            # Widened by each track's uncertainty, as the service's world widens it; that
-            # uncertainty stands for the manoeuvre too (the whole alert margin: no gauge read).
-            uncertainty = np.asarray(widening_m, dtype=float)
+            # Widened by each track's uncertainty, as the service's world widens it (its
+            # velocity's error until the closest approach too); that uncertainty stands for
+            # the manoeuvre too (the whole alert margin: no gauge read).
+            uncertainty = np.asarray(widening_m, dtype=float) + approach_widening_m(
+                obs_pos, obs_vel, own_pos, own_vel, cfg.tracks
+            )
             radius = radius + uncertainty
             acceleration = np.full(len(ids), np.inf)
             turn_rate = None

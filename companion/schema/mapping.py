@@ -34,6 +34,7 @@ def track_filter_settings(section: AvoidanceSection) -> TrackFilterSettings:
         acceleration_max_m_s2=section.track_acceleration_max_m_s2,
         time_sigma_s=section.track_time_sigma_s,
         sigmas=section.uncertainty_sigmas,
+        approach_horizon_s=section.alert_horizon_s,
     )
 
 
