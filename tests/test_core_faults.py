@@ -7,6 +7,7 @@ The same faults are flown end to end through a fault-injecting relay in tests/te
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from companion.core.clock import VehicleClock
 from companion.core.coverage import SetpointCoverage
 from companion.core.session import STATUSTEXT_CHUNK, statustext_chunks
+from companion.service.config import CompanionConfig, core_config
 from tests.corefaults import (
     COMPANION_MODE,
     HOLD_MODE,
@@ -403,6 +405,24 @@ def test_a_burst_of_harmless_new_tracks_waits_for_the_next_position_a_new_threat
     sim.send(adsb(0xA00001, threat, [-8.0, 0.0, 0.0]), component=mav.MAV_COMP_ID_ADSB)
     assert len(sim.decisions) == before + 1
     assert sim.decisions[-1].threat_id == "A00001"
+
+
+def test_a_noisy_newcomer_is_judged_with_its_velocitys_error_until_the_approach():
+    # Tracks filtered at NACp 10's 4.1 m and 0.4 m/s. A newcomer head-on 300 m ahead, passing
+    # 45 m to the side: outside its release radius widened by its position's error, inside
+    # it once its velocity's error until the approach (about 19 s off: 15 m) is counted too,
+    # as the scene counts it. So it is decided on as it arrives, not at the next position.
+    base = CompanionConfig()
+    noisy = replace(
+        base,
+        avoidance=replace(base.avoidance, track_position_sigma_m=4.1, track_velocity_sigma_m_s=0.4),
+    )
+    sim = Sim("px4", {}, config=core_config(noisy))
+    sim.run(2.0)
+    before = len(sim.decisions)
+    track = sim.pos + np.array([300.0, 45.0, 0.0])
+    sim.send(adsb(0xA00001, track, [-8.0, 0.0, 0.0]), component=mav.MAV_COMP_ID_ADSB)
+    assert len(sim.decisions) == before + 1
 
 
 def test_harmless_newcomers_during_an_encounter_wait_too_and_the_encounter_goes_on():

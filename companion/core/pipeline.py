@@ -53,7 +53,7 @@ from companion.core.sources import (
 )
 from companion.core.world import OwnTransponder, World, WorldSettings
 from guidance.cone import closest_approach
-from guidance.track_filter import position_sigma_m, widening_m
+from guidance.track_filter import approach_widening_m, position_sigma_m, widening_m
 
 log = logging.getLogger("angleshift.pipeline")
 
@@ -467,6 +467,16 @@ class Pipeline:
         radius = w.ownship_radius_m + w.intruder_radius_m + cfg.release_radius_extra_m
         sigma = position_sigma_m([entry.estimate], np.zeros(1), w.tracks)
         radius += float(widening_m(sigma, np.zeros(1), w.tracks)[0])
+        if not entry.estimate.exact:  # as the scene widens it (World.scene)
+            radius += float(
+                approach_widening_m(
+                    entry.position_m[None],
+                    entry.velocity_m_s[None],
+                    own.position_m,
+                    own.velocity_m_s,
+                    w.tracks,
+                )[0]
+            )
         return bool((ca.distance_m < radius).any())
 
     def scene(self, t_s: float):
