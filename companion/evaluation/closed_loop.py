@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,6 +30,18 @@ def avoider_config(scenario: Scenario) -> AvoiderConfig:
     # dead-beat vehicle responds within one step.
     tau = max(scenario.velocity_time_constant_s, scenario.step_s)
     return mapping.avoider_config(scenario.avoidance, scenario.limits, velocity_time_constant_s=tau)
+
+
+class HeldTracks(NamedTuple):
+    """The intruders one avoider's scene holds (``SimAutopilot.held``): the Scene's fields."""
+
+    ids: tuple[str, ...]
+    radius_m: NDArray[np.float64]
+    uncertainty_m: NDArray[np.float64] | None
+    acceleration_m_s2: NDArray[np.float64]
+    turn_rate_rad_s: NDArray[np.float64] | None
+    sources: tuple[TrackSource, ...]
+    numbers: tuple[int, ...]
 
 
 @dataclass
@@ -72,27 +85,7 @@ class SimAutopilot:
         """One decision; ``rows`` are the intruders ``obs_pos``/``obs_vel`` hold (None: all),
         each one's protected radius widened by ``widening_m`` (m) for its uncertainty, as a
         receiver holds them (``companion.evaluation.sensed``)."""
-        cfg = self.config
-        ids, radius, sources, numbers = self._ids, self._radius, self._sources, self._numbers
-        if rows is not None and len(rows) != len(ids):
-            ids = tuple(ids[i] for i in rows)
-            radius = radius[rows]
-            sources = (TrackSource.SIMULATED,) * len(ids)
-            numbers = tuple(numbers[i] for i in rows)
-        uncertainty = None
-        if widening_m is not None and not cfg.tracks.exact:
-            # Widened by each track's uncertainty, as the service's world widens it (its
-            # velocity's error until the closest approach too); that uncertainty stands for
-            # the manoeuvre too (the whole alert margin: no gauge read).
-            uncertainty = np.asarray(widening_m, dtype=float) + approach_widening_m(
-                obs_pos, obs_vel, own_pos, own_vel, cfg.tracks
-            )
-            radius = radius + uncertainty
-            acceleration = np.full(len(ids), np.inf)
-            turn_rate = None
-        else:
-            acceleration = self.observe(t_s, obs_vel, rows)
-            turn_rate = self.gauge[self._all_rows if rows is None else rows, 5]
+        held = self.held(t_s, own_pos, own_vel, obs_pos, obs_vel, rows, widening_m)
         # The simulator replaces (never mutates) its arrays between steps: no copies needed.
         scene = Scene(
             t_s=t_s,
@@ -105,18 +98,52 @@ class SimAutopilot:
                 companion_mode=self.mode == COMPANION_MODE,
                 setpoint_gap_s=0.0,
             ),
-            ids=ids,
+            ids=held.ids,
             position_m=obs_pos,
             velocity_m_s=obs_vel,
-            radius_m=radius,
-            uncertainty_m=uncertainty,
-            acceleration_m_s2=acceleration,
-            turn_rate_rad_s=turn_rate,
-            sources=sources,
-            numbers=numbers,
+            radius_m=held.radius_m,
+            uncertainty_m=held.uncertainty_m,
+            acceleration_m_s2=held.acceleration_m_s2,
+            turn_rate_rad_s=held.turn_rate_rad_s,
+            sources=held.sources,
+            numbers=held.numbers,
         )
         decision, self.state = step(scene, self.state, self.config)
         return self._fly(decision)
+
+    def held(
+        self, t_s, own_pos, own_vel, obs_pos, obs_vel, rows=None, widening_m=None
+    ) -> HeldTracks:
+        """The intruders ``rows`` (None: all) as the avoider's scene holds them at ``t_s``:
+        their protected radii, widened by ``widening_m`` (m) and by their velocity's error until
+        the closest approach when the tracks are uncertain, else their manoeuvres measured (the
+        gauges read: reading the same step twice changes nothing)."""
+        cfg = self.config
+        ids, radius, sources, numbers = self._ids, self._radius, self._sources, self._numbers
+        if rows is not None and len(rows) != len(ids):
+            ids = tuple(ids[i] for i in rows)
+            radius = radius[rows]
+            sources = (TrackSource.SIMULATED,) * len(ids)
+            numbers = tuple(numbers[i] for i in rows)
+        if widening_m is not None and not cfg.tracks.exact:
+            # Widened by each track's uncertainty, as the service's world widens it (its
+            # velocity's error until the closest approach too); that uncertainty stands for
+            # the manoeuvre too (the whole alert margin: no gauge read).
+            uncertainty = np.asarray(widening_m, dtype=float) + approach_widening_m(
+                obs_pos, obs_vel, own_pos, own_vel, cfg.tracks
+            )
+            return HeldTracks(
+                ids,
+                radius + uncertainty,
+                uncertainty,
+                np.full(len(ids), np.inf),
+                None,
+                sources,
+                numbers,
+            )
+        acceleration = self.observe(t_s, obs_vel, rows)
+        turn_rate = self.gauge[self._all_rows if rows is None else rows, 5]
+        return HeldTracks(ids, radius, None, acceleration, turn_rate, sources, numbers)
 
     @classmethod
     def batch(cls, controllers: Mapping[int, SimAutopilot], spans: Mapping[int, slice]) -> Watching:

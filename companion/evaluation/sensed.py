@@ -10,11 +10,14 @@ that every logic of an encounter sees the same reports while the ownship flies d
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
+from companion.core.avoider import quiet, watch
+from companion.evaluation.closed_loop import HeldTracks, SimAutopilot
 from guidance.sensing import Held, SensorModel, TrackSensor
 from guidance.sim import ControlOutput
 from guidance.track_filter import EXACT, TrackFilterSettings
@@ -89,7 +92,12 @@ class Sensed:
         obs_pos: NDArray[np.float64],
         obs_vel: NDArray[np.float64],
     ) -> ControlOutput:
-        held = self.sensor.observe(t_s, obs_pos, obs_vel)
+        return self.fly(t_s, own_pos, own_vel, self.sensor.observe(t_s, obs_pos, obs_vel))
+
+    def fly(
+        self, t_s: float, own_pos: NDArray[np.float64], own_vel: NDArray[np.float64], held: Held
+    ) -> ControlOutput:
+        """The controller's step on the tracks ``held`` at ``t_s`` (this step's sensing)."""
         return self.inner(  # type: ignore[operator]
             t_s,
             own_pos,
@@ -99,3 +107,79 @@ class Sensed:
             rows=held.rows,
             widening_m=held.widening_m,
         )
+
+    @classmethod
+    def batch(cls, controllers: Mapping[int, Sensed], spans: Mapping[int, slice]) -> SensedWatching:
+        """The sensed controllers of one simulated batch (by encounter) decided together
+        (``guidance.sim.simulate_batch``): their avoiders' watching ticks in one call."""
+        return SensedWatching(controllers, spans)
+
+
+class SensedWatching:
+    """Sensed controllers flown side by side in ``guidance.sim.simulate_batch``: each reads its
+    sensor at every step, as alone; the avoiders among them whose tick can only be a quiet
+    watch are decided for all of them in one call (``companion.core.avoider.watch``, on the
+    tracks each one holds), the others one by one, as each alone would be."""
+
+    def __init__(self, controllers: Mapping[int, Sensed], spans: Mapping[int, slice]) -> None:
+        self.controllers = dict(controllers)
+        self.spans = dict(spans)
+
+    def __call__(
+        self,
+        t_s: float,
+        encounters: Sequence[int],
+        own_pos: NDArray[np.float64],
+        own_vel: NDArray[np.float64],
+        obs_pos: NDArray[np.float64],
+        obs_vel: NDArray[np.float64],
+    ) -> list[ControlOutput]:
+        """One step of ``encounters`` (the batch's indices) from the batch's arrays: ownships
+        (N, 3) and every intruder (R, 3), NED m and m/s."""
+        out: list[ControlOutput | None] = [None] * len(encounters)
+        waiting: list[tuple[int, int, Held, SimAutopilot, HeldTracks]] = []
+        for j, e in enumerate(encounters):
+            ctl, sl = self.controllers[e], self.spans[e]
+            held = ctl.sensor.observe(t_s, obs_pos[sl], obs_vel[sl])
+            inner = ctl.inner
+            if isinstance(inner, SimAutopilot) and quiet(inner.state):
+                tracks = inner.held(
+                    t_s,
+                    own_pos[e],
+                    own_vel[e],
+                    held.position_m,
+                    held.velocity_m_s,
+                    held.rows,
+                    held.widening_m,
+                )
+                waiting.append((j, e, held, inner, tracks))
+            else:
+                out[j] = ctl.fly(t_s, own_pos[e].copy(), own_vel[e].copy(), held)
+        if waiting:
+            sizes = [len(h.rows) for _, _, h, _, _ in waiting]
+            stop = np.cumsum(sizes, dtype=np.int64)
+            rows = np.array([e for _, e, _, _, _ in waiting], dtype=np.int64)
+            # The simulator's ownship state is always this step's: fresh by construction.
+            found = watch(
+                t_s,
+                [inner.state for _, _, _, inner, _ in waiting],
+                [inner.config for _, _, _, inner, _ in waiting],
+                own_pos[rows],
+                own_vel[rows],
+                np.concatenate([h.position_m.reshape(-1, 3) for _, _, h, _, _ in waiting]),
+                np.concatenate([h.velocity_m_s.reshape(-1, 3) for _, _, h, _, _ in waiting]),
+                np.concatenate([t.radius_m for _, _, _, _, t in waiting]),
+                np.concatenate([t.acceleration_m_s2 for _, _, _, _, t in waiting]),
+                stop - np.asarray(sizes, dtype=np.int64),
+                stop,
+                [inner.mode for _, _, _, inner, _ in waiting],
+            )
+            for (j, e, held, inner, _), d in zip(waiting, found, strict=True):
+                if d is None:
+                    ctl = self.controllers[e]
+                    out[j] = ctl.fly(t_s, own_pos[e].copy(), own_vel[e].copy(), held)
+                else:
+                    out[j] = inner._fly(d)
+        done = [o for o in out if o is not None]
+        assert len(done) == len(out)  # every encounter decided, in order
+        return done
