@@ -48,6 +48,10 @@ KERNELS = (
     cone.threatened_rows,
     cone.alert_extra_rows,
     cone._closest_apart,
+    cone.least_clearance_rows,
+    cone.course_threat_rows,
+    cone.held_threat_rows,
+    cone.tangent_miss_m,
     engagement.law_state_1,
     engagement._law_state_rows,
     synthesis._fly_candidates,
@@ -159,6 +163,15 @@ def warm_up() -> WarmUp:
     )
     cone.alert_extra_rows(radius, radius, 5.0)
     cone.closest_apart(rel, obs_v, np.zeros(3), own_v, 30.0)
+    # The avoiding tick's threats on a course, with hysteresis, and the way to B; an escape.
+    cone.course_threat_rows(
+        rel, obs_v, np.zeros(3), own_v, radius, radius, radius, True, 1.0, 30.0, False
+    )
+    cone.held_threat_rows(
+        ca.time_s, ca.distance_m, closing, radius, radius, True, 5.0, one, 10.0, 30.0, False
+    )
+    cone.tangent_miss_m(np.zeros(3), rel[0], rel[0], obs_v[0], rel[0], own_v)
+    cone.least_clearance_rows(rel, np.zeros((1, 2, 3)), np.zeros((3, 2, 3)), radius, radius)
     noisy = track_filter.TrackFilterSettings(position_sigma_m=5.0, velocity_sigma_m_s=1.0)
     held = track_filter.TrackFilter(noisy, 0.0, rel[0], obs_v[0])
     # An exact track's manoeuvre gauge (the service's world reads one per report).

@@ -255,6 +255,87 @@ def threatened_rows(
 
 
 @njit(cache=True)
+def course_threat_rows(
+    pos: NDArray[np.float64],
+    vel: NDArray[np.float64],
+    own_pos: NDArray[np.float64],
+    own_vel: NDArray[np.float64],
+    radius_m: NDArray[np.float64],
+    extra_m: NDArray[np.float64],
+    acceleration_m_s2: NDArray[np.float64],
+    measured: bool,
+    floor_m: float,
+    horizon_s: float,
+    strictly_closing: bool,
+) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
+    """The threats of K tracks (NED m, m/s, (K, 3)) on an ownship at ``own_pos`` flying
+    ``own_vel`` (NED m, m/s) in one pass: their rows (:func:`threat_rows`) and every track's
+    closest approach time (s) and distance (m). Each track's margin is ``extra_m`` (m, K or 1
+    for all) or, when ``measured``, its :func:`alert_extra_rows` margin at
+    ``acceleration_m_s2`` (m/s^2, K) at most ``extra_m[0]``; at least ``floor_m`` (m) when that
+    is positive."""
+    # _closest_states' own expression, then the margins and the test as the separate calls
+    # make them: the same answers bit for bit, with one call from Python.
+    t, d, pv = _closest_rows(pos - own_pos, own_vel - vel, np.inf)
+    extra = alert_extra_rows(t, acceleration_m_s2, extra_m[0]) if measured else extra_m
+    if floor_m > 0.0:
+        extra = extra.copy()
+        for i in range(extra.shape[0]):
+            # np.maximum's rule: a NaN margin stays NaN.
+            if not extra[i] >= floor_m and extra[i] == extra[i]:
+                extra[i] = floor_m
+    return threat_rows(t, d, pv, radius_m, extra, horizon_s, strictly_closing), t, d
+
+
+@njit(cache=True)
+def held_threat_rows(
+    t_s: NDArray[np.float64],
+    distance_m: NDArray[np.float64],
+    closing: NDArray[np.float64],
+    radius_m: NDArray[np.float64],
+    acceleration_m_s2: NDArray[np.float64],
+    measured: bool,
+    cap_m: float,
+    held_rows: NDArray[np.int64],
+    release_extra_m: float,
+    horizon_s: float,
+    strictly_closing: bool,
+) -> NDArray[np.int64]:
+    """The threats among K closest approaches (s, m, m^2/s, K each) with hysteresis: each
+    track's margin is its :func:`alert_extra_rows` margin at ``acceleration_m_s2`` (m/s^2, K)
+    when ``measured``, else ``cap_m`` (m); the tracks ``held_rows`` (already threats) have
+    ``release_extra_m`` (m) instead. Rows in order (:func:`threat_rows`)."""
+    k = t_s.shape[0]
+    extra = alert_extra_rows(t_s, acceleration_m_s2, cap_m) if measured else np.full(k, cap_m)
+    for r in held_rows:
+        extra[r] = release_extra_m
+    return threat_rows(t_s, distance_m, closing, radius_m, extra, horizon_s, strictly_closing)
+
+
+@njit(cache=True)
+def tangent_miss_m(
+    own_pos: NDArray[np.float64],
+    track_pos: NDArray[np.float64],
+    expected: NDArray[np.float64],
+    velocity: NDArray[np.float64],
+    aim_offset: NDArray[np.float64],
+    after: NDArray[np.float64],
+) -> float:
+    """How close a track now at ``track_pos`` comes to the way a plan flies, m, in the frame of
+    the track as planned (at ``expected`` flying ``velocity``; NED m, m/s): from the ownship
+    at ``own_pos`` to B (``aim_offset`` from the planned track) over unit time, then along the
+    tangent at the relative velocity ``after`` - ``velocity`` (eq 4-5). Each piece is a
+    straight course's closest approach to the track (:func:`closest_approach`)."""
+    here = own_pos - expected
+    drift = track_pos - expected
+    u = after - velocity
+    _, to_b, _ = _closest_rows((here - drift).reshape(1, 3), (here - aim_offset).reshape(1, 3), 1.0)
+    _, beyond, _ = _closest_rows((aim_offset - drift).reshape(1, 3), (-u).reshape(1, 3), np.inf)
+    # min()'s rule: the first unless the second is less.
+    return beyond[0] if beyond[0] < to_b[0] else to_b[0]
+
+
+@njit(cache=True)
 def _closest_apart(
     pos: NDArray[np.float64],
     vel: NDArray[np.float64],

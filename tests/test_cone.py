@@ -6,10 +6,15 @@ from hypothesis import strategies as st
 
 from guidance.cone import (
     Geometry,
+    alert_extra_rows,
     closest_approach,
+    closest_of_states,
     collision_cone,
+    course_threat_rows,
     entry_time_s,
+    held_threat_rows,
     least_clearance_rows,
+    tangent_miss_m,
     threat_rows,
 )
 from tests.reference_model import collision_cone_row as reference_cone
@@ -183,3 +188,67 @@ def test_least_clearance_per_course_is_the_broadcast_formula_nan_included():
         sep = pos[None, None, :, :] + track.transpose(1, 0, 2)[None] - own[:, :, None, :]
         want = (np.sqrt((sep * sep).sum(axis=-1)) - radius + depth).min(axis=(1, 2))
         np.testing.assert_array_equal(least_clearance_rows(pos, track, own, radius, depth), want)
+
+
+def test_the_fused_threat_tests_are_the_separate_calls_bit_for_bit():
+    # The avoiding tick's threats on a course, with hysteresis, and the way to B, each one
+    # compiled call: the same rows and figures as the closest approach, the margins, the floor
+    # and the test made one by one (a NaN margin included).
+    rng = np.random.default_rng(11)
+    for trial in range(300):
+        k = int(rng.integers(1, 9))
+        pos, vel = rng.uniform(-300, 300, (k, 3)), rng.uniform(-15, 15, (k, 3))
+        own, own_v = rng.uniform(-20, 20, 3), rng.uniform(-15, 15, 3)
+        radius = rng.uniform(5, 40, k)
+        accel = np.where(rng.random(k) < 0.3, np.inf, rng.uniform(0, 2, k))
+        if trial % 25 == 0:
+            accel[0] = np.nan
+        cap, floor, horizon = rng.uniform(0, 10), float(rng.choice([0.0, 2.0, 8.0])), 30.0
+        ca, pv = closest_of_states(pos, vel, own, own_v)
+        for measured in (False, True):
+            extra = alert_extra_rows(ca.time_s, accel, cap) if measured else np.array([cap])
+            if floor > 0.0:
+                extra = np.maximum(extra, floor)
+            for strictly in (False, True):
+                want = threat_rows(ca.time_s, ca.distance_m, pv, radius, extra, horizon, strictly)
+                rows, t, d = course_threat_rows(
+                    pos,
+                    vel,
+                    own,
+                    own_v,
+                    radius,
+                    np.array([cap]),
+                    accel,
+                    measured,
+                    floor,
+                    horizon,
+                    strictly,
+                )
+                assert rows.tolist() == want.tolist()
+                np.testing.assert_array_equal(t, ca.time_s)
+                np.testing.assert_array_equal(d, ca.distance_m)
+            held = rng.choice(k, int(rng.integers(0, k + 1)), replace=False).astype(np.int64)
+            margin = alert_extra_rows(ca.time_s, accel, cap) if measured else np.full(k, cap)
+            margin[held] = 12.0
+            want = threat_rows(ca.time_s, ca.distance_m, pv, radius, margin, horizon, False)
+            got = held_threat_rows(
+                ca.time_s,
+                ca.distance_m,
+                pv,
+                radius,
+                accel,
+                measured,
+                cap,
+                held,
+                12.0,
+                horizon,
+                False,
+            )
+            assert got.tolist() == want.tolist()
+        expected, velocity = rng.uniform(-200, 200, 3), rng.uniform(-15, 15, 3)
+        aim, after = rng.uniform(-100, 100, 3), rng.uniform(-15, 15, 3)
+        here, drift = own - expected, pos[0] - expected
+        to_b = closest_approach((here - drift)[None], (here - aim)[None], 1.0)
+        beyond = closest_approach((aim - drift)[None], -(after - velocity)[None])
+        want_miss = min(float(to_b.distance_m[0]), float(beyond.distance_m[0]))
+        assert tangent_miss_m(own, pos[0], expected, velocity, aim, after) == want_miss

@@ -90,11 +90,10 @@ from companion.core.scene import Scene, TrackSource, VehicleStatus
 from companion.core.settings import AvoiderConfig, Logic
 from companion.core.threats import (
     Threat,
-    alert_extra_m,
     alert_threats,
     confirm_after_s,
     conflicts,
-    find_threats,
+    held_threats,
     most_urgent,
     still_closing,
     threatened,
@@ -449,13 +448,13 @@ class _Tick:
         self.threats: list[Threat] = []
         if scene.ownship is not None and scene.count:
             # Hysteresis: a track already a threat is released only outside the release radius.
-            extra = alert_extra_m(scene, cfg.alert_radius_extra_m)
-            if st.threat_ids:
-                if isinstance(extra, float):
-                    extra = np.full(scene.count, extra)  # (a per-track margin is a new array)
-                rows = [scene.index(i) for i in st.threat_ids]
-                extra[[r for r in rows if r is not None]] = cfg.release_radius_extra_m
-            self.threats = find_threats(scene, extra, cfg.alert_horizon_s)
+            self.threats = held_threats(
+                scene,
+                cfg.alert_radius_extra_m,
+                st.threat_ids,
+                cfg.release_radius_extra_m,
+                cfg.alert_horizon_s,
+            )
         self.best = most_urgent(self.threats)
         ids = tuple(t.id for t in self.threats)
         if st.state is State.AVOIDING and st.plan is not None:

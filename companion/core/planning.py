@@ -24,9 +24,10 @@ from guidance.aim import (
     escape_velocity,
     horizontal_edge_velocity,
 )
-from guidance.cone import closest_approach, closest_of_states
+from guidance.cone import closest_of_states, tangent_miss_m
 from guidance.engagement import law_state_one
 from guidance.frames import heading_change_rad, norm_last
+from guidance.kernel_args import kernel_array
 from guidance.kinematics import (
     TURN_MIN_SPEED_M_S,
     ramped_offsets_m,
@@ -558,15 +559,16 @@ def tangent_clears(scene: Scene, plan: Plan, row: int) -> bool:
     nothing the plan knew, and chasing it turned vehicles round from a circle swelling by 20 m
     a second; what the reports say when they come back does move the estimate."""
     expected, velocity = planned_track(scene, plan, row)
-    here = scene.own.position_m - expected
-    aim = plan.aim.aim_offset_m
-    drift = scene.position_m[row] - expected
-    u = plan.aim.own_velocity_after_m_s - velocity
     # Each piece as a straight course's closest approach to the estimate: the segment run
-    # over unit "time" from here to B, the tangent from B on.
-    to_b = closest_approach((here - drift)[None], (here - aim)[None], 1.0)
-    beyond = closest_approach((aim - drift)[None], -u[None])
-    miss = min(float(to_b.distance_m[0]), float(beyond.distance_m[0]))
+    # over unit "time" from here to B, the tangent from B on (one compiled call).
+    miss = tangent_miss_m(
+        kernel_array(scene.own.position_m),
+        kernel_array(scene.position_m[row]),
+        kernel_array(expected),
+        kernel_array(velocity),
+        kernel_array(plan.aim.aim_offset_m),
+        kernel_array(plan.aim.own_velocity_after_m_s),
+    )
     radius = float(scene.radius_m[row])
     if scene.uncertainty_m is not None:
         radius -= max(float(scene.uncertainty_m[row]) - plan.track_uncertainty_m, 0.0)

@@ -22,6 +22,8 @@ from guidance.cone import (
     ClosestApproach,
     alert_extra_rows,
     closest_of_states,
+    course_threat_rows,
+    held_threat_rows,
     threat_rows,
     threatened_rows,
 )
@@ -79,9 +81,12 @@ def alert_threats(
     at least ``floor_m``, m), within ``horizon_s`` (s)."""
     if scene.count == 0 or scene.ownship is None:
         return []
+    measured = scene.acceleration_m_s2 is not None
+    if own_velocity_m_s is not None:
+        return _course_threats(scene, own_velocity_m_s, cap_m, measured, floor_m, horizon_s, False)
     # One closest approach on that velocity serves the margins and the test.
     ca, product = _approach(scene, own_velocity_m_s)
-    extra = cap_m if scene.acceleration_m_s2 is None else _extra_rows(scene, ca, cap_m)
+    extra = _extra_rows(scene, ca, cap_m) if measured else cap_m
     if floor_m > 0.0:
         extra = np.maximum(extra, floor_m)
     return _threats_of(scene, ca, product, extra, horizon_s, False)
@@ -103,8 +108,75 @@ def find_threats(
     """
     if scene.count == 0 or scene.ownship is None:
         return []
+    if own_velocity_m_s is not None:
+        return _course_threats(
+            scene, own_velocity_m_s, extra_m, False, 0.0, horizon_s, strictly_closing
+        )
     ca, product = _approach(scene, own_velocity_m_s)
     return _threats_of(scene, ca, product, extra_m, horizon_s, strictly_closing)
+
+
+def held_threats(
+    scene: Scene, cap_m: float, held_ids: tuple[str, ...], release_extra_m: float, horizon_s: float
+) -> list[Threat]:
+    """The threats on the current velocity with hysteresis, in track order: each track inside
+    its alert radius (:func:`alert_extra_m`, at most ``cap_m``) within ``horizon_s`` (s),
+    except the tracks ``held_ids`` (already threats), which are released only outside their
+    protected radius plus ``release_extra_m`` (m). One compiled call."""
+    if scene.count == 0 or scene.ownship is None:
+        return []
+    ca, product = scene.closest, scene.closing_product
+    rows = [scene.index(i) for i in held_ids]
+    held = np.array([r for r in rows if r is not None], dtype=np.int64)
+    accel = scene.acceleration_m_s2
+    radius = kernel_array(scene.radius_m)
+    found = held_threat_rows(
+        ca.time_s,
+        ca.distance_m,
+        product,
+        radius,
+        radius if accel is None else kernel_array(accel),
+        accel is not None,
+        float(cap_m),
+        held,
+        float(release_extra_m),
+        float(horizon_s),
+        False,
+    )
+    ids = scene.ids
+    return [Threat(ids[i], int(i), float(ca.distance_m[i]), float(ca.time_s[i])) for i in found]
+
+
+def _course_threats(
+    scene: Scene,
+    own_velocity_m_s: ArrayLike,
+    extra_m: ArrayLike,
+    measured: bool,
+    floor_m: float,
+    horizon_s: float,
+    strictly_closing: bool,
+) -> list[Threat]:
+    """The threats on ``own_velocity_m_s`` in one compiled call (``course_threat_rows``):
+    margin ``extra_m`` (scalar or (K,)) or, ``measured``, the alert margin at most ``extra_m``;
+    at least ``floor_m``."""
+    f64 = np.float64
+    radius = kernel_array(scene.radius_m, dtype=f64)
+    accel = scene.acceleration_m_s2
+    rows, t, d = course_threat_rows(
+        kernel_array(scene.position_m, dtype=f64),
+        kernel_array(scene.velocity_m_s, dtype=f64),
+        kernel_array(scene.own.position_m, dtype=f64),
+        kernel_array(own_velocity_m_s, dtype=f64),
+        radius,
+        kernel_array(extra_m, dtype=f64).reshape(-1),
+        radius if accel is None or not measured else kernel_array(accel, dtype=f64),
+        measured,
+        float(floor_m),
+        float(horizon_s),
+        strictly_closing,
+    )
+    ids = scene.ids
+    return [Threat(ids[i], int(i), float(d[i]), float(t[i])) for i in rows]
 
 
 def _threats_of(
