@@ -13,7 +13,7 @@ import pytest
 from companion.evaluation.campaign import campaign_from_dict, controller_for, load_campaign
 from companion.evaluation.encounters import draw_encounter
 from companion.evaluation.evaluate import rounded, run_local, summarise
-from companion.evaluation.sensed import Sensed
+from companion.evaluation.sensed import Sensed, SharedSensor
 from companion.schema.campaign import CampaignError
 from guidance.sensing import EPU_TO_SIGMA, PERFECT, PRESETS, SensorModel, TrackSensor
 from guidance.sim import simulate, simulate_batch
@@ -262,3 +262,20 @@ def test_the_tracks_held_are_those_of_the_filters_at_every_step():
     held.velocity_m_s[:] = 0.0
     again = sensor.observe(t, p0 + v * t, v)
     assert not np.array_equal(again.velocity_m_s, held.velocity_m_s)
+
+
+def test_a_shared_sensor_reports_once_a_step_and_refuses_another_truth():
+    # Every logic of an encounter reads one sensor: the first ask of a step makes the reports,
+    # a later one with the same truth gets them (-0.0 is 0.0), and one with another truth is
+    # a caller's error (an equipped intruder flies differently in each logic's run).
+    sensor = SharedSensor(TrackSensor(PRESETS["nacp-10"], 2, np.random.default_rng(1)))
+    p = np.array([[100.0, 0.0, -50.0], [0.0, 200.0, -50.0]])
+    v = np.array([[-5.0, 0.0, 0.0], [0.0, -5.0, 0.0]])
+    first = sensor.observe(0.0, p, v)
+    assert sensor.observe(0.0, p.copy(), v.copy()) is first
+    signed = p.copy()
+    signed[0, 1] = -0.0
+    assert sensor.observe(0.0, signed, v) is first
+    with pytest.raises(ValueError, match="differ from the first ask"):
+        sensor.observe(0.0, p + 1.0, v)
+    assert sensor.observe(0.1, p + 0.1 * v, v) is not first

@@ -44,6 +44,7 @@ class SharedSensor:
         self._t: float | None = None
         self._truth: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
         self._held: Held | None = None
+        self._bytes: tuple[bytes, bytes] = (b"", b"")
 
     def observe(
         self, t_s: float, position_m: NDArray[np.float64], velocity_m_s: NDArray[np.float64]
@@ -52,7 +53,10 @@ class SharedSensor:
         if self._held is None or self._truth is None or t_s != self._t:
             self._held = self.sensor.observe(t_s, position_m, velocity_m_s)
             self._t, self._truth = t_s, (position_m.copy(), velocity_m_s.copy())
-        elif not (
+            self._bytes = (self._truth[0].tobytes(), self._truth[1].tobytes())
+        elif (position_m.tobytes(), velocity_m_s.tobytes()) != self._bytes and not (
+            # The same bytes are the same truth (every logic's run computes the intruders'
+            # paths alike); anything else is judged by value, as numpy compares.
             np.array_equal(position_m, self._truth[0])
             and np.array_equal(velocity_m_s, self._truth[1])
         ):
