@@ -57,6 +57,7 @@ KERNELS = (
     synthesis._fly_candidates,
     track_filter._horizontal_sigma_rows,
     track_filter.gauge_rows,
+    track_filter.predicted_rows,
 )
 """Every compiled function called from Python (the scalar ones are compiled into these)."""
 
@@ -177,6 +178,10 @@ def warm_up() -> WarmUp:
     # An exact track's manoeuvre gauge (the service's world reads one per report).
     track_filter.TrackFilter(track_filter.TrackFilterSettings(), 0.0, rel[0], obs_v[0])
     track_filter.position_sigma_m([held], np.ones(1), noisy)
+    # The campaign's sensor: its held estimates predicted to a step.
+    track_filter.predicted_rows(
+        rel, obs_v, np.zeros(1), 1.0, np.ones(1, dtype=bool), np.eye(3)[None], np.ones(1), 2.0, 1.0
+    )
     hits, misses = _counts()
     return WarmUp(
         seconds=time.perf_counter() - t0,

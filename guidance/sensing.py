@@ -35,7 +35,7 @@ from guidance.track_filter import (
     EXACT,
     TrackFilter,
     TrackFilterSettings,
-    widening_rows_m,
+    predicted_rows,
 )
 
 EPU_TO_SIGMA = 2.448
@@ -234,13 +234,18 @@ class TrackSensor:
         # The oldest estimate decides whether any is dropped (t_s - t is monotone in t).
         if t_s - st.oldest_s > self.model.track_timeout_s:
             st = st.only(t_s - st.t_s <= self.model.track_timeout_s)
-        ages = t_s - st.t_s
-        pos = st.position_m + st.velocity_m_s * ages[:, None]
-        widening = np.zeros(len(ages))
-        if st.filtered_variance.shape[0]:
-            widening[st.filtered] = widening_rows_m(
-                st.filtered_variance, st.filtered_floor_m, ages[st.filtered], self.receiver
-            )
+        r = self.receiver
+        pos, widening = predicted_rows(
+            st.position_m,
+            st.velocity_m_s,
+            st.t_s,
+            float(t_s),
+            st.filtered,
+            st.filtered_variance,
+            st.filtered_floor_m,
+            float(r.sigmas),
+            float(r.acceleration_max_m_s2),
+        )
         # Copies: the stack is kept until the next report, and a kernel given a read-only
         # array compiles again for it (guidance.kernel_args).
         return Held(st.rows.copy(), pos, st.velocity_m_s.copy(), widening)

@@ -363,6 +363,42 @@ def _horizontal_sigma_rows(
     return out
 
 
+@njit(cache=True)
+def predicted_rows(
+    position_m: NDArray[np.float64],
+    velocity_m_s: NDArray[np.float64],
+    t_s: NDArray[np.float64],
+    now_s: float,
+    filtered: NDArray[np.bool_],
+    variance: NDArray[np.float64],
+    floor_m: NDArray[np.float64],
+    sigmas: float,
+    acceleration_max_m_s2: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """K held estimates (NED m, m/s, dated ``t_s`` s) dead-reckoned to ``now_s``: their
+    positions (K, 3) NED m and what each one's protected radius is widened by, m (K,):
+    :func:`widening_rows_m` of the ``filtered`` rows (their ``variance`` rows and ``floor_m``,
+    in order), 0 for the exact ones. One pass, the same arithmetic in the same order."""
+    k = t_s.shape[0]
+    ages = np.empty(k)
+    for i in range(k):
+        ages[i] = now_s - t_s[i]
+    pos = np.empty((k, 3))
+    for i in range(k):
+        for j in range(3):
+            pos[i, j] = position_m[i, j] + velocity_m_s[i, j] * ages[i]
+    widening = np.zeros(k)
+    sigma = _horizontal_sigma_rows(variance, ages[filtered], floor_m)
+    n = 0
+    for i in range(k):
+        if filtered[i]:
+            age = max(ages[i], 0.0)
+            # widening_m's expression, left to right as numpy evaluates it.
+            widening[i] = sigmas * sigma[n] + 0.5 * acceleration_max_m_s2 * age * age
+            n += 1
+    return pos, widening
+
+
 def position_sigma_m(
     filters: Sequence[TrackFilter], age_s: NDArray[np.float64], s: TrackFilterSettings
 ) -> NDArray[np.float64]:

@@ -18,8 +18,10 @@ from guidance.track_filter import (
     TrackFilter,
     TrackFilterSettings,
     position_sigma_m,
+    predicted_rows,
     predicted_variance,
     widening_m,
+    widening_rows_m,
 )
 from tests.test_obstacles import ORIGIN, fix, world
 
@@ -228,3 +230,31 @@ def test_the_compiled_sigma_is_the_predicted_covariance_bit_for_bit():
     floor = np.array([f.floor_m for f in filters])
     want = np.sqrt(np.maximum(np.maximum(ahead[:, 0, 0], ahead[:, 1, 0]), floor**2))
     assert np.array_equal(got, want)
+
+
+def test_held_estimates_are_predicted_and_widened_in_one_pass_as_the_array_calls_do():
+    # The campaign's sensor predicts every held estimate to each step (guidance.sensing): one
+    # compiled pass, the same figures bit for bit as the numpy expression and widening_rows_m.
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        k = int(rng.integers(0, 7))
+        pos, vel = rng.uniform(-500, 500, (k, 3)), rng.uniform(-20, 20, (k, 3))
+        dated = rng.uniform(0.0, 10.0, k)
+        now = float(rng.uniform(0.0, 12.0))
+        filtered = rng.random(k) < 0.7
+        m = int(filtered.sum())
+        root = rng.normal(0.0, 3.0, (m, 3, 3))
+        variance = np.abs(root) + 1.0
+        floor = rng.uniform(0.5, 5.0, m)
+        got_pos, got_widening = predicted_rows(
+            pos, vel, dated, now, filtered, variance, floor, 2.0, 1.5
+        )
+        ages = now - dated
+        np.testing.assert_array_equal(got_pos, pos + vel * ages[:, None])
+        want = np.zeros(k)
+        if m:
+            s = TrackFilterSettings(
+                position_sigma_m=4.0, velocity_sigma_m_s=0.5, sigmas=2.0, acceleration_max_m_s2=1.5
+            )
+            want[filtered] = widening_rows_m(variance, floor, ages[filtered], s)
+        np.testing.assert_array_equal(got_widening, want)
