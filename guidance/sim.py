@@ -162,7 +162,7 @@ def simulate_batch(
         for e, by_index in enumerate(pilots or [{}] * n)
         for k, ctl in sorted(by_index.items())
     ]
-    piloted_rows = np.array([row for _, row, _ in piloted], dtype=int)
+    piloting = _Pilots(piloted, span, n) if piloted else None
 
     pos_h = np.empty((last + 1, n, 3))
     vel_h = np.empty((last + 1, n, 3))
@@ -224,10 +224,10 @@ def simulate_batch(
             obs_v = obs_v.copy()
             for j in manoeuvring:
                 obs_v[j] = intruder_velocity(bodies[j], obs_v[j], t, dt)
-        if piloted:
+        if piloting is not None:
             obs_v = obs_v.copy()
-            obs_v[piloted_rows] = _piloted_velocities(
-                piloted, span, i, steps, t, pos_h[i], vel_h[i], obs_ph[i], obs_vh[i], dt, lim, tau
+            obs_v[piloting.rows] = piloting.velocities(
+                i, steps, t, pos_h[i], vel_h[i], obs_ph[i], obs_vh[i], dt, lim, tau
             )
         obs_p = obs_p + obs_v * dt
 
@@ -277,37 +277,70 @@ def _batched(
     return groups
 
 
-def _piloted_velocities(
-    piloted: list[tuple[int, int, Controller]],
-    span: list[slice],
-    i: int,
-    steps: list[int],
-    t_s: float,
-    own_p: NDArray,
-    own_v: NDArray,
-    obs_p: NDArray,
-    obs_v: NDArray,
-    dt_s: float,
-    lim: ModelLimits,
-    tau_s: float,
-) -> NDArray[np.float64]:
-    """The piloted intruders' velocities after this step: each one's controller asked from
-    where it is, with the ownship and the other intruders as its traffic."""
-    cmds = np.empty((len(piloted), 3))
-    for n, (e, row, ctl) in enumerate(piloted):
-        if i > steps[e]:
-            cmds[n] = obs_v[row]  # its encounter is over: coast
-            continue
-        sl = span[e]
-        others = [r for r in range(sl.start, sl.stop) if r != row]
-        traffic_p = np.vstack([own_p[e][None, :], obs_p[others]])
-        traffic_v = np.vstack([own_v[e][None, :], obs_v[others]])
-        cmds[n] = ctl(
-            t_s, obs_p[row].copy(), obs_v[row].copy(), traffic_p, traffic_v
-        ).velocity_cmd_m_s
-    rows = [row for _, row, _ in piloted]
-    velocity, _, _, _ = track_velocity_rows(obs_v[rows], cmds, dt_s, lim, tau_s)
-    return velocity
+class _Pilots:
+    """The piloted intruders of a batch: each one's controller asked at every step from where
+    it is, with its encounter's ownship then the other intruders (in order) as its traffic;
+    the controllers whose class decides a batch together (``_batched``) asked together."""
+
+    def __init__(
+        self, piloted: list[tuple[int, int, Controller]], span: list[slice], ownships: int
+    ) -> None:
+        self.piloted = piloted
+        self.rows = np.array([row for _, row, _ in piloted], dtype=np.int64)
+        # Each pilot's traffic as rows of one array gathered from the ownships' (first) and the
+        # intruders' states: pilot n's rows are spans[n], its encounter's ownship first.
+        gather: list[int] = []
+        spans: list[slice] = []
+        for e, row, _ in piloted:
+            start = len(gather)
+            gather.append(e)
+            gather.extend(ownships + r for r in range(span[e].start, span[e].stop) if r != row)
+            spans.append(slice(start, len(gather)))
+        self.gather = np.array(gather, dtype=np.int64)
+        self.spans = spans
+        controllers = [ctl for _, _, ctl in piloted]
+        self.controllers = controllers
+        self.groups = _batched(controllers, spans)
+        grouped = {n for members, _ in self.groups for n in members}
+        self.alone = [n for n in range(len(piloted)) if n not in grouped]
+
+    def velocities(
+        self,
+        i: int,
+        steps: list[int],
+        t_s: float,
+        own_p: NDArray,
+        own_v: NDArray,
+        obs_p: NDArray,
+        obs_v: NDArray,
+        dt_s: float,
+        lim: ModelLimits,
+        tau_s: float,
+    ) -> NDArray[np.float64]:
+        """The piloted intruders' velocities after step ``i`` (at ``t_s``) of the batch's
+        ownships (N, 3) and intruders (R, 3), NED m and m/s; a pilot whose encounter is over
+        coasts."""
+        cmds = obs_v[self.rows].copy()
+        live = {n for n, (e, _, _) in enumerate(self.piloted) if i <= steps[e]}
+        if live:
+            traffic_p = np.concatenate([own_p, obs_p])[self.gather]
+            traffic_v = np.concatenate([own_v, obs_v])[self.gather]
+            pilot_p, pilot_v = obs_p[self.rows], obs_v[self.rows]
+            for members, decide in self.groups:
+                asked = [n for n in members if n in live]
+                if asked:
+                    outs = decide(t_s, asked, pilot_p, pilot_v, traffic_p, traffic_v)
+                    for n, out in zip(asked, outs, strict=True):
+                        cmds[n] = out.velocity_cmd_m_s
+            for n in self.alone:
+                if n in live:
+                    sl = self.spans[n]
+                    out = self.controllers[n](
+                        t_s, pilot_p[n].copy(), pilot_v[n].copy(), traffic_p[sl], traffic_v[sl]
+                    )
+                    cmds[n] = out.velocity_cmd_m_s
+        velocity, _, _, _ = track_velocity_rows(obs_v[self.rows], cmds, dt_s, lim, tau_s)
+        return velocity
 
 
 def _last_zero(values: NDArray) -> NDArray[np.float64]:
