@@ -20,7 +20,7 @@ from companion.core.avoider import (
     watch,
 )
 from companion.core.scene import Ownship, Scene, TrackSource, VehicleStatus
-from companion.evaluation.campaign import controller_for, load_campaign
+from companion.evaluation.campaign import controller_for, load_campaign, pilots_for
 from companion.evaluation.encounters import draw_encounter
 from guidance.sim import simulate_batch
 from tests.test_avoider import CFG
@@ -170,3 +170,52 @@ def test_the_simulators_batch_flies_every_avoider_as_alone():
             d.event is Event.NO_THREAT and d.state is State.CLEAR for d in ca.decisions
         )
     assert quiet_ticks > 1000
+
+
+def _plain(ctl):
+    """``ctl`` behind a plain function: the simulator cannot group it into a batch."""
+    return lambda *a: ctl(*a)
+
+
+def test_the_sensed_batch_and_the_equipped_intruders_fly_as_alone():
+    # Noisy tracks, manoeuvres and equipped intruders: each sensed avoider's quiet watches are
+    # decided in one call a step (Sensed.batch), and so are the equipped intruders' own, from
+    # a traffic array gathered for them all; flown alone, every run is the same bit for bit.
+    campaign = load_campaign("small-uas-all")
+    encounters = [draw_encounter(campaign.model, 1, i) for i in range(8)]
+    runs = [(lg, e) for e in encounters for lg in ("paper", "angleshift")]
+    scenarios = [e.scenario for _, e in runs]
+
+    def fly(grouped: bool):
+        shared: dict = {}
+        ctls = [controller_for(lg, e, campaign, shared) for lg, e in runs]
+        pilots = [pilots_for(e, campaign) for _, e in runs]
+        if not grouped:
+            return (
+                simulate_batch(
+                    scenarios,
+                    [_plain(c) for c in ctls],
+                    [{k: _plain(c) for k, c in p.items()} for p in pilots],
+                ),
+                ctls,
+                pilots,
+            )
+        return simulate_batch(scenarios, ctls, pilots), ctls, pilots
+
+    together, batched, batched_pilots = fly(True)
+    apart, alone, alone_pilots = fly(False)
+    quiet_ticks = 0
+    for a, b, ca, cb in zip(together, apart, batched, alone, strict=True):
+        assert np.array_equal(a.own_pos_m, b.own_pos_m)
+        assert np.array_equal(a.obs_pos_m, b.obs_pos_m)  # the equipped intruders' paths too
+        assert np.array_equal(a.cmd_vel_m_s, b.cmd_vel_m_s)
+        assert same(ca.inner.decisions, cb.inner.decisions)
+        quiet_ticks += sum(
+            d.event is Event.NO_THREAT and d.state is State.CLEAR for d in ca.inner.decisions
+        )
+    pilot_ticks = 0
+    for pa, pb in zip(batched_pilots, alone_pilots, strict=True):
+        for k in pa:
+            assert same(pa[k].inner.decisions, pb[k].inner.decisions)
+            pilot_ticks += len(pa[k].inner.decisions)
+    assert quiet_ticks > 1000 and pilot_ticks > 500
