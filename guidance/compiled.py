@@ -29,6 +29,7 @@ from guidance.limits import (
     VehicleLimits,
     limit_acceleration,
     limit_velocity,
+    model_limits,
     shape_command,
     track_velocity,
 )
@@ -53,6 +54,8 @@ KERNELS = (
     cone.held_threat_rows,
     cone.tangent_miss_m,
     engagement.law_state_1,
+    engagement.law_command_1,
+    vehicle_model.guard_vertical_1,
     engagement._law_state_rows,
     synthesis._fly_candidates,
     track_filter._horizontal_sigma_rows,
@@ -147,6 +150,27 @@ def warm_up() -> WarmUp:
         )
     law_state(aim, 3.0, 0.1, 0.5, 1.0, np.zeros(3), rel[0], obs_v[0])
     law_state(aim, np.array([3.0]), 0.1, 0.5, 1.0, np.zeros(3), rel[0], obs_v[0])
+    # The avoider's law tick, fused (companion.core.planning.avoidance_command), and the guard.
+    engagement.law_command_1(
+        engagement.aim_geometry(aim),
+        3.0,
+        0.1,
+        0.5,
+        1.0,
+        (0.0, 0.0, 0.0),
+        (200.0, 2.0, 0.0),
+        (-8.0, 0.0, 0.0),
+        (10.0, 0.0, 0.0),
+        True,
+        50.0,
+        20.0,
+        80.0,
+        0.5,
+        model_limits(lim),
+        True,
+        0.3,
+    )
+    vehicle_model.guard_vertical_1(1.0, 50.0, 20.0, 80.0, 0.5)
     limit_velocity(own_v, lim)
     limit_velocity(own_v[None, :], lim)
     limit_acceleration(np.array([0.0, 1.0, 0.0]), own_v, lim)

@@ -15,7 +15,16 @@ from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from guidance.aim import AimPoint
-from guidance.vehicle_model import Vec3, dot3, row, set_row
+from guidance.vehicle_model import (
+    ModelLimits,
+    Vec3,
+    dot3,
+    guard_vertical_1,
+    limit_velocity_1,
+    row,
+    set_row,
+    shape_command_1,
+)
 
 REACHED_FRACTION = 1e-4
 """B counts as reached when the ownship is this fraction of r_Bu0 short of it (or past it):
@@ -204,6 +213,45 @@ def law_state_one(
         reached=np.bool_(reached),
         own_velocity_cmd_m_s=np.array(cmd),
     )
+
+
+@njit(cache=True)
+def law_command_1(
+    g: AimGeometry,
+    nav_gain: float,
+    b0_rad: float,
+    b1_per_s: float,
+    t_s: float,
+    own_pos_m: Vec3,
+    obs_pos_m: Vec3,
+    obs_vel_m_s: Vec3,
+    own_vel_m_s: Vec3,
+    guarded: bool,
+    height_m: float,
+    low_m: float,
+    high_m: float,
+    guard_gain_per_s: float,
+    lim: ModelLimits,
+    shaped: bool,
+    time_constant_s: float,
+) -> tuple[float, float, float, bool, Vec3, Vec3]:
+    """One tick of the law as the avoider flies it: eq 13's command (:func:`law_state_1`), its
+    vertical part held in the altitude band when ``guarded`` (:func:`guard_vertical_1`), then
+    limited (``intended``, :func:`limit_velocity_1`) and, when ``shaped``, shaped about the
+    vehicle's velocity ``own_vel_m_s`` (:func:`shape_command_1`). Returns theta (rad), psi
+    (rad), the range to B (m), whether B is reached, the intended and the sent command (NED
+    m/s). A non-finite command raises ValueError."""
+    theta, psi, rng, reached, raw = law_state_1(
+        g, nav_gain, b0_rad, b1_per_s, t_s, own_pos_m, obs_pos_m, obs_vel_m_s
+    )
+    if guarded:
+        vz = guard_vertical_1(raw[2], height_m, low_m, high_m, guard_gain_per_s)
+        # The command itself when the guard keeps its vertical part (a -0.0 stays).
+        if vz != raw[2]:
+            raw = (raw[0], raw[1], vz)
+    intended = limit_velocity_1(raw, lim)
+    sent = shape_command_1(raw, own_vel_m_s, lim, time_constant_s) if shaped else intended
+    return theta, psi, rng, reached, intended, sent
 
 
 def law_state(

@@ -134,6 +134,21 @@ def normal_acceleration_1(a: Vec3, v: Vec3) -> float:
 
 
 @njit(cache=True)
+def guard_vertical_1(
+    vz_m_s: float, height_m: float, low_m: float, high_m: float, gain_per_s: float
+) -> float:
+    """A vertical speed command (NED m/s, > 0 descends) held inside the heights ``low_m`` ..
+    ``high_m`` above home of a vehicle at ``height_m`` (m): a descent of at most ``gain_per_s``
+    times the height above ``low_m``, a climb of at most that times the room below ``high_m``
+    (a bound is met exponentially, never crossed; below ``low_m`` a climb is forced)."""
+    # max() then min(), as Python's builtins choose: the first unless the other is beyond it.
+    climb = -gain_per_s * (high_m - height_m)
+    v = climb if climb > vz_m_s else vz_m_s
+    descent = gain_per_s * (height_m - low_m)
+    return descent if descent < v else v
+
+
+@njit(cache=True)
 def shape_command_1(raw: Vec3, v: Vec3, lim: ModelLimits, time_constant_s: float) -> Vec3:
     """Clamp one velocity command (NED m/s) so that a vehicle at ``v`` tracking it with a
     first-order response of ``time_constant_s`` never pulls more than the load factor, and so

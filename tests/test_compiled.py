@@ -17,9 +17,16 @@ import pytest
 
 from guidance import compiled
 from guidance.aim import Plane, choose_aim_point
-from guidance.engagement import law_state
+from guidance.engagement import aim_geometry, law_command_1, law_state, law_state_one
 from guidance.kinematics import normal_acceleration_m_s2
-from guidance.limits import VehicleLimits, limit_acceleration, limit_velocity, track_velocity
+from guidance.limits import (
+    VehicleLimits,
+    limit_acceleration,
+    limit_velocity,
+    model_limits,
+    shape_command,
+    track_velocity,
+)
 from guidance.synthesis import SynthesisConfig, predict
 from guidance.vehicle_model import normal_acceleration_1
 from tests import reference_model as ref
@@ -207,6 +214,55 @@ def test_law_state_matches_the_reference_and_keeps_numpy_shapes():
     assert batch.psi_cmd_rad.shape == (4, 3) and batch.own_velocity_cmd_m_s.shape == (4, 3, 3)
     one = ref.law(aim, 4.0, 0.2, 0.4, 1.5, owns[2, 0], obs_p[0], obs_v[0])
     assert batch.psi_cmd_rad[2, 2] == pytest.approx(one[1], abs=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_fused_law_tick_is_the_calls_one_by_one(seed):
+    # The avoider's law tick in one compiled call (companion.core.planning.avoidance_command):
+    # eq 13, the altitude guard, the limits and the shaping, bit for bit as the calls make them.
+    rng = np.random.default_rng(300 + seed)
+    aim, lim, own_p, own_v, obs_p, obs_v, _ = _random_engagement(rng, seed % 3 == 0)
+    for _ in range(40):
+        t = float(rng.uniform(0.0, 20.0))
+        gain, b0, b1 = float(rng.uniform(2, 5)), float(rng.uniform(-0.3, 0.3)), 0.5
+        pos = own_p + rng.normal(0.0, 20.0, 3)
+        height = float(rng.uniform(5.0, 120.0))
+        low, high = float(rng.uniform(0.0, 40.0)), float(rng.uniform(60.0, 130.0))
+        tau, guarded, shaped = float(rng.choice([0.0, 0.3])), bool(rng.random() < 0.8), True
+        ls = law_state_one(aim, gain, b0, b1, t, pos, obs_p[0], obs_v[0])
+        raw = ls.own_velocity_cmd_m_s
+        if guarded:
+            vz = min(max(float(raw[2]), -0.5 * (high - height)), 0.5 * (height - low))
+            raw = raw if vz == raw[2] else np.array([raw[0], raw[1], vz])
+        want_intended = limit_velocity(raw, lim)
+        want_sent = shape_command(raw, own_v, lim, tau)
+        theta, psi, rng_m, reached, intended, sent = law_command_1(
+            aim_geometry(aim),
+            gain,
+            b0,
+            b1,
+            t,
+            tuple(pos),
+            tuple(obs_p[0]),
+            tuple(obs_v[0]),
+            tuple(own_v),
+            guarded,
+            height,
+            low,
+            high,
+            0.5,
+            model_limits(lim),
+            shaped,
+            tau,
+        )
+        assert (theta, psi, rng_m, reached) == (
+            ls.theta_rad,
+            ls.psi_cmd_rad,
+            ls.range_to_aim_m,
+            bool(ls.reached),
+        )
+        assert np.array_equal(np.array(intended), want_intended)
+        assert np.array_equal(np.array(sent), want_sent)
 
 
 def test_a_nan_track_never_passes_for_a_prediction():

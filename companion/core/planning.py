@@ -25,7 +25,7 @@ from guidance.aim import (
     horizontal_edge_velocity,
 )
 from guidance.cone import closest_of_states, tangent_miss_m
-from guidance.engagement import law_state_one
+from guidance.engagement import aim_geometry, law_command_1, law_state_one
 from guidance.frames import heading_change_rad, norm_last
 from guidance.kernel_args import kernel_array
 from guidance.kinematics import (
@@ -42,8 +42,14 @@ from guidance.law import (
     paper_parameters,
     plain_pn_parameters,
 )
-from guidance.limits import limit_velocity, shape_command, velocity_within_limits
+from guidance.limits import (
+    limit_velocity,
+    model_limits,
+    shape_command,
+    velocity_within_limits,
+)
 from guidance.synthesis import Synthesis, synthesize
+from guidance.vehicle_model import guard_vertical_1
 
 SPEED_CHANGE_REACHED_M_S = 0.05
 """A change of speed has put the relative velocity on its tangent once the vehicle's velocity
@@ -454,10 +460,11 @@ def guard_altitude(
     if h is None or band is None:
         return cmd_m_s
     low, high = band
-    k = ALTITUDE_GUARD_GAIN_PER_S
     # NED: a positive vertical speed descends. Descend at most k (h - low), climb at most
     # k (high - h): below the floor that forces a climb, above the band a descent.
-    vz = min(max(float(cmd_m_s[2]), -k * (high - h)), k * (h - low))
+    vz = guard_vertical_1(
+        float(cmd_m_s[2]), float(h), float(low), float(high), ALTITUDE_GUARD_GAIN_PER_S
+    )
     if vz == cmd_m_s[2]:
         return cmd_m_s
     out = np.array(cmd_m_s, dtype=float)
@@ -708,6 +715,11 @@ def avoidance_command(
         phase = "tangent" if plan.reached_s is not None else "law"
     else:
         track_p, track_v = planned_track(scene, plan, row)
+        if cfg.logic is not Logic.GREEDY_VO:
+            fused = _law_command(scene, plan, track_p, track_v, cfg)
+            if fused is not None:
+                return fused
+        # (Greedy VO's edge, or a non-finite command: said with its value below.)
         ls = law_state_one(
             plan.aim,
             plan.params.nav_gain,
@@ -734,6 +746,57 @@ def avoidance_command(
     else:
         cmd = intended
     return Command(cmd, phase, plan, *angles, intended_m_s=intended)
+
+
+def _law_command(
+    scene: Scene,
+    plan: Plan,
+    track_p: NDArray[np.float64],
+    track_v: NDArray[np.float64],
+    cfg: AvoiderConfig,
+) -> Command | None:
+    """The law's tick of ``avoidance_command`` in one compiled call (``law_command_1``: eq 13,
+    the altitude guard, the limits and the shaping, as the calls one by one make them); None
+    when the command is not finite (the calls one by one then say so)."""
+    own = scene.own
+    band = altitude_band_m(scene, plan.start_height_m, cfg)
+    low, high = band if band is not None else (0.0, 0.0)
+    params = plan.params
+    try:
+        theta, psi, _, reached, intended, sent = law_command_1(
+            aim_geometry(plan.aim),
+            float(params.nav_gain),
+            float(params.b0_rad),
+            float(params.b1_per_s),
+            float(scene.t_s - plan.start_s),
+            _vec3(own.position_m),
+            _vec3(track_p),
+            _vec3(track_v),
+            _vec3(own.velocity_m_s),
+            band is not None,
+            float(own.height_m) if own.height_m is not None else 0.0,
+            float(low),
+            float(high),
+            ALTITUDE_GUARD_GAIN_PER_S,
+            model_limits(cfg.limits),
+            cfg.shapes_commands,
+            float(cfg.velocity_time_constant_s),
+        )
+    except ValueError:
+        return None
+    if reached and plan.reached_s is None:
+        plan = replace(plan, reached_s=scene.t_s)
+    phase = "tangent" if plan.reached_s is not None else "law"
+    angles: tuple[float | None, float | None] = (
+        (float(theta), float(psi)) if phase == "law" else (None, None)
+    )
+    want = np.array(intended)
+    cmd = np.array(sent) if cfg.shapes_commands else want
+    return Command(cmd, phase, plan, *angles, intended_m_s=want)
+
+
+def _vec3(v: NDArray[np.float64]) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
 
 
 def recovery_command(
