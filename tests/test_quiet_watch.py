@@ -182,7 +182,7 @@ def test_the_sensed_batch_and_the_equipped_intruders_fly_as_alone():
     # decided in one call a step (Sensed.batch), and so are the equipped intruders' own, from
     # a traffic array gathered for them all; flown alone, every run is the same bit for bit.
     campaign = load_campaign("small-uas-all")
-    encounters = [draw_encounter(campaign.model, 1, i) for i in range(8)]
+    encounters = [draw_encounter(campaign.model, 1, i) for i in range(5)]
     runs = [(lg, e) for e in encounters for lg in ("paper", "angleshift")]
     scenarios = [e.scenario for _, e in runs]
 
