@@ -4,7 +4,7 @@ call) is exactly the tick the rules decide, and the simulator's batch flies as e
 from __future__ import annotations
 
 import math
-from dataclasses import fields, is_dataclass
+from dataclasses import fields, is_dataclass, replace
 
 import numpy as np
 import pytest
@@ -23,6 +23,7 @@ from companion.core.scene import Ownship, Scene, TrackSource, VehicleStatus
 from companion.evaluation.campaign import controller_for, load_campaign, pilots_for
 from companion.evaluation.encounters import draw_encounter
 from guidance.sim import simulate_batch
+from guidance.track_filter import EXACT
 from tests.test_avoider import CFG
 
 QUIET = AvoiderState(quiet_since_s=0.0)
@@ -177,12 +178,22 @@ def _plain(ctl):
     return lambda *a: ctl(*a)
 
 
-def test_the_sensed_batch_and_the_equipped_intruders_fly_as_alone():
+@pytest.mark.parametrize("exact", [False, True])
+def test_the_sensed_batch_and_the_equipped_intruders_fly_as_alone(exact):
     # Noisy tracks, manoeuvres and equipped intruders: each sensed avoider's quiet watches are
     # decided in one call a step (Sensed.batch), and so are the equipped intruders' own, from
     # a traffic array gathered for them all; flown alone, every run is the same bit for bit.
+    # A receiver that takes the reports as exact reads its manoeuvre gauges in both paths.
     campaign = load_campaign("small-uas-all")
     encounters = [draw_encounter(campaign.model, 1, i) for i in range(5)]
+    if exact:
+        encounters = [
+            replace(
+                e,
+                scenario=replace(e.scenario, avoidance=replace(e.scenario.avoidance, tracks=EXACT)),
+            )
+            for e in encounters
+        ]
     runs = [(lg, e) for e in encounters for lg in ("paper", "angleshift")]
     scenarios = [e.scenario for _, e in runs]
 
