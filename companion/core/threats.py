@@ -24,7 +24,6 @@ from guidance.cone import (
     closest_of_states,
     course_threat_rows,
     held_threat_rows,
-    threat_rows,
     threatened_rows,
 )
 from guidance.kernel_args import kernel_array
@@ -82,14 +81,8 @@ def alert_threats(
     if scene.count == 0 or scene.ownship is None:
         return []
     measured = scene.acceleration_m_s2 is not None
-    if own_velocity_m_s is not None:
-        return _course_threats(scene, own_velocity_m_s, cap_m, measured, floor_m, horizon_s, False)
-    # One closest approach on that velocity serves the margins and the test.
-    ca, product = _approach(scene, own_velocity_m_s)
-    extra = _extra_rows(scene, ca, cap_m) if measured else cap_m
-    if floor_m > 0.0:
-        extra = np.maximum(extra, floor_m)
-    return _threats_of(scene, ca, product, extra, horizon_s, False)
+    velocity = scene.own.velocity_m_s if own_velocity_m_s is None else own_velocity_m_s
+    return _course_threats(scene, velocity, cap_m, measured, floor_m, horizon_s, False)
 
 
 def find_threats(
@@ -108,12 +101,8 @@ def find_threats(
     """
     if scene.count == 0 or scene.ownship is None:
         return []
-    if own_velocity_m_s is not None:
-        return _course_threats(
-            scene, own_velocity_m_s, extra_m, False, 0.0, horizon_s, strictly_closing
-        )
-    ca, product = _approach(scene, own_velocity_m_s)
-    return _threats_of(scene, ca, product, extra_m, horizon_s, strictly_closing)
+    velocity = scene.own.velocity_m_s if own_velocity_m_s is None else own_velocity_m_s
+    return _course_threats(scene, velocity, extra_m, False, 0.0, horizon_s, strictly_closing)
 
 
 def held_threats(
@@ -177,23 +166,6 @@ def _course_threats(
     )
     ids = scene.ids
     return [Threat(ids[i], int(i), float(d[i]), float(t[i])) for i in rows]
-
-
-def _threats_of(
-    scene: Scene,
-    ca: ClosestApproach,
-    product: NDArray[np.float64],
-    extra_m: ArrayLike,
-    horizon_s: float,
-    strictly_closing: bool,
-) -> list[Threat]:
-    extra = np.asarray(extra_m, dtype=np.float64).reshape(-1)
-    rows = threat_rows(
-        ca.time_s, ca.distance_m, product, scene.radius_m, extra, float(horizon_s), strictly_closing
-    )
-    return [
-        Threat(scene.ids[i], int(i), float(ca.distance_m[i]), float(ca.time_s[i])) for i in rows
-    ]
 
 
 def threatened(
