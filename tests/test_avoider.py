@@ -925,3 +925,27 @@ def test_a_plan_is_made_anew_for_an_exact_track_its_course_passes_at_the_bare_ra
         assert not alert_threats(sc, CFG.alert_radius_extra_m, CFG.alert_horizon_s, course)
         d, _ = step(sc, s, CFG)
         assert (d.event is Event.REPLAN and "new threat Z" in d.reason) is replans, d.reason
+
+
+def test_a_threat_close_to_its_closest_approach_is_planned_for_inside_the_interval():
+    # A track first heard 2 s ahead on the velocity flown, half a second after the plan was
+    # made: waiting out replan_min_interval_s for it passed a late-reported intruder 1.6 m
+    # inside (a small-uas-noisy loss). It is planned for at once, and once.
+    s = avoiding()
+    flown = s.intended_m_s
+    right = np.array([-flown[1], flown[0], 0.0]) / np.linalg.norm(flown)
+    late = Track("Z", flown * 2.0 + 3.0 * right, np.zeros(3), 10.0)
+    sc = ours(0.5, (HEAD_ON, late))
+    d, s2 = step(sc, s, CFG)
+    assert d.event is Event.REPLAN and "new threat Z" in d.reason
+    assert "Z" in s2.heard_ids
+    d, _ = step(ours(0.6, (HEAD_ON, late)), s2, CFG)
+    assert d.event is not Event.REPLAN  # planned with it: the interval again
+    # Off, or with its closest approach further than urgent_replan_s: it waits the interval.
+    d, _ = step(sc, s, replace(CFG, urgent_replan_s=0.0))
+    assert d.event is not Event.REPLAN
+    d, _ = step(sc, s, replace(CFG, urgent_replan_s=1.5))
+    assert d.event is not Event.REPLAN
+    # Nor does a track heard when the plan was made (it was planned with, threat or not).
+    d, _ = step(sc, replace(s, heard_ids=frozenset({"X", "Z"})), CFG)
+    assert d.event is not Event.REPLAN

@@ -317,6 +317,10 @@ class AvoiderState:
     """Yielded to the autopilot's safe mode on an airframe limit: off the vehicle for the
     encounter, whatever ``retake_after_pilot_override`` says."""
     last_plan_s: float = -math.inf
+    heard_ids: frozenset[str] = frozenset()
+    """The tracks the scene held when the plan in force was made (or last tried again): a
+    threat first heard since may be planned for inside the re-plan interval
+    (``urgent_replan_s``)."""
     resume_after_s: float = -math.inf
     """Suspended: no new take-over before this vehicle time."""
     suspended_ours: bool = False
@@ -578,7 +582,9 @@ def _still_yielded(k: _Tick) -> _Fired | None:
 def _replan(k: _Tick) -> _Fired | None:
     st, scene, cfg = k.st, k.scene, k.cfg
     plan = st.plan
-    if plan is None or scene.t_s - st.last_plan_s < cfg.replan_min_interval_s:
+    if plan is None:
+        return None
+    if scene.t_s - st.last_plan_s < cfg.replan_min_interval_s and not _urgent(k):
         return None
     row = scene.index(plan.track_id)
     why = "no feasible turn yet: planning again" if plan.provisional else None
@@ -689,6 +695,14 @@ def _replan(k: _Tick) -> _Fired | None:
             answered = tuple(dict.fromkeys((*plan.answered_ids, *answered)))
         fresh = replace(fresh, answered_ids=answered)
     return _Fired(Event.REPLAN, f"{why}; {how}", k.best, plan=fresh)
+
+
+def _urgent(k: _Tick) -> bool:
+    """Whether a threat on the velocity flown, first heard since the plan in force was made
+    (or last tried again), has its closest approach nearer than ``urgent_replan_s``: it is
+    planned for now, inside the re-plan interval (once: it is heard when that is done)."""
+    near, heard = k.cfg.urgent_replan_s, k.st.heard_ids
+    return any(t.cpa_time_s < near and t.id not in heard for t in k.threats)
 
 
 def _threats_before_b(k: _Tick) -> list[Threat]:
@@ -1172,6 +1186,7 @@ def _transition(k: _Tick, fired: _Fired) -> tuple[Decision, AvoiderState]:
         changes.update(
             plan=fired.plan,
             last_plan_s=t,
+            heard_ids=frozenset(scene.ids),
             companion_mode_seen=vehicle.companion_mode,
             restore_mode=st.restore_mode or vehicle.mode or None,
             resume_velocity_m_s=(
@@ -1183,9 +1198,12 @@ def _transition(k: _Tick, fired: _Fired) -> tuple[Decision, AvoiderState]:
             airframe_fallback=False,
         )
     elif action is Action.REPLAN:
-        changes.update(plan=fired.plan, last_plan_s=t, off_command_since_s=None)
+        changes.update(
+            plan=fired.plan, last_plan_s=t, heard_ids=frozenset(scene.ids), off_command_since_s=None
+        )
     elif fired.event is Event.NO_BETTER_PLAN:
-        changes["last_plan_s"] = t  # try again after the interval, not every tick
+        # Try again after the interval, not every tick (an urgent threat included: tried now).
+        changes.update(last_plan_s=t, heard_ids=frozenset(scene.ids))
     if nxt in (State.AVOIDING, State.RECOVERING) and vehicle.companion_mode:
         changes.setdefault("companion_mode_seen", True)
     if nxt is State.SUSPENDED and st.state is not State.SUSPENDED:

@@ -190,6 +190,17 @@ class AvoidanceSection:
             "turning on this long at the rate it has turned (0: its straight path only).",
         ),
     ] = _CORE.turn_continues_s
+    urgent_replan_s: Annotated[
+        float,
+        number(
+            0.0,
+            30.0,
+            "s",
+            "A threat first heard since the plan in force was made, nearer its closest "
+            "approach than this, is planned for at once, not after the one-second re-plan "
+            "interval (0: it waits the interval).",
+        ),
+    ] = _CORE.urgent_replan_s
     lost_track_growth_m_s: Annotated[
         float,
         number(
