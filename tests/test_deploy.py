@@ -33,10 +33,16 @@ KEY = bytes(range(32))
 
 
 @pytest.fixture(scope="module")
-def installed(tmp_path_factory):
-    """One install under a prefix (its JIT cache warmed from cold), read by the tests below."""
+def installed(tmp_path_factory, cold_jit_cache):
+    """One install under a prefix, read by the tests below. Its JIT cache starts as a copy of
+    one a cold process built (the cold compile and its cache are the compiled tests' to check):
+    the install's warm-up then loads it."""
     tmp_path = tmp_path_factory.mktemp("prefix")
+    shutil.copytree(cold_jit_cache, tmp_path / "var/cache/angleshift")
     lines = install(tmp_path, None, use_current_venv=True)
+    assert any(
+        line.startswith("compiled the guidance kernels") and "0 compiled" in line for line in lines
+    ), lines
     # Under a prefix it says how to carry the tree over, not what to run on this machine.
     assert lines[-2].startswith(f"installed under {tmp_path.resolve()}")
     assert not any("sudo systemctl" in line for line in lines)

@@ -13,8 +13,7 @@ import pytest
 from companion.core.avoider import AvoiderConfig, AvoiderState, step
 from companion.core.ingest import TrafficReport
 from companion.core.scene import Ownship, Scene, Track, TrackSource, VehicleStatus
-from companion.evaluation.campaign import load_campaign
-from companion.evaluation.evaluate import run_local
+from companion.evaluation.campaign import load_campaign, run_chunk
 from guidance.frames import ned_to_geodetic
 from guidance.limits import VehicleLimits
 from guidance.track_filter import EXACT, TrackFilterSettings, approach_widening_m, widening_m
@@ -86,17 +85,23 @@ def test_a_track_that_may_be_closer_than_reported_is_a_threat():
     assert decision.threat is not None and decision.threat.id == "A1"
 
 
+WIDENING_KEEPS = [22, 55, 95, 101]
+"""The encounters of seed 1's first 120 of ``small-uas-noisy`` that angleshift loses when it
+takes the same noisy reports as exact (2.1, 0.9, 1.8 and 5.0 m inside): every one of the 120
+is kept with the tracks filtered and widened."""
+
+
 def test_widening_by_the_sensors_uncertainty_keeps_more_encounters_clear():
     noisy = load_campaign("small-uas-noisy")
     assert not noisy.model.avoidance.tracks.exact
     exact_avoidance = replace(noisy.model.avoidance, tracks=EXACT)
     exact = replace(noisy, model=replace(noisy.model, avoidance=exact_avoidance))
-    logics = ("angleshift",)
-    lost = {}
+    clearance = {}
     for name, campaign in (("exact", exact), ("widened", noisy)):
-        cols = run_local(campaign, 1, 120, workers=1, logics=logics)
-        lost[name] = int((cols.logics["angleshift"]["min_clearance_m"] < 0.0).sum())
-    assert lost["widened"] < lost["exact"], lost
+        cols = run_chunk(campaign, 1, WIDENING_KEEPS, ("angleshift",))
+        clearance[name] = cols["logics"]["angleshift"]["min_clearance_m"]
+    assert np.all(clearance["exact"] < 0.0), clearance  # the same reports, taken as exact
+    assert np.all(clearance["widened"] > 0.0), clearance
 
 
 def test_a_track_lost_in_a_drop_out_is_still_avoided_when_the_plan_is_made_again():
