@@ -119,9 +119,13 @@ async def test_intruder_dropping_out_and_coming_back_is_predicted_through_the_ga
     assert set(result.daemon.world.seen_ids) == {"A00001"}
 
 
-@pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
-@pytest.mark.parametrize("geometry", ["head_on", "crossing"])
-async def test_fixed_wing_avoids_by_turning_within_its_bank_limit(flavour, geometry):
+@pytest.mark.parametrize(
+    ("geometry", "flavour"),
+    # One flavour a geometry (tests/test_fixed_wing.py flies each geometry for both, at another
+    # airframe's limits): this one is the slower aircraft at its 30-degree bank.
+    [("head_on", "px4"), ("crossing", "ardupilot")],
+)
+async def test_fixed_wing_avoids_by_turning_within_its_bank_limit(geometry, flavour):
     intruder = (
         body("FW", [900, 3, -60], [-18, 0, 0], radius=15)
         if geometry == "head_on"
