@@ -112,3 +112,16 @@ def test_a_track_lost_in_a_drop_out_is_still_avoided_when_the_plan_is_made_again
     ctl, clearance = fly(889, "small-uas-all", seed=5)
     assert not any("intruder1 no longer heard" in d.reason for d in ctl.decisions)
     assert clearance.min() > 0.0
+
+
+def test_a_track_first_heard_near_its_closest_approach_is_planned_for_at_once():
+    # small-uas-noisy seed 1, encounter 9088: the third intruder's reports were lost for 11.8 s
+    # from its first, and it was first held 2.5 s before its closest approach, while the plan
+    # against the second was 0.6 s old. Waiting out replan_min_interval_s for it, the escape
+    # passed 1.6 m inside its protected radius.
+    ctl, clearance = fly(9088, "small-uas-noisy")
+    plans = [d for d in ctl.decisions if d.action.value in ("take_over", "replan")]
+    late = next(i for i, d in enumerate(plans) if "new threat intruder3" in d.reason)
+    waited_s = plans[late].t_s - plans[late - 1].t_s
+    assert waited_s < AvoiderConfig().replan_min_interval_s - 0.05  # a tick is 0.1 s
+    assert clearance.min() > 0.0
