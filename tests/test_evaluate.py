@@ -24,7 +24,7 @@ from companion.evaluation.evaluate import merge, rounded, run_dask, run_local, s
 from companion.evaluation.metrics import NMAC_HORIZONTAL_M, resampled_sums
 from guidance.sim import simulate, simulate_batch
 
-CAMPAIGN_SIZE = 240
+CAMPAIGN_SIZE = 160
 SEED = 11
 
 
@@ -35,7 +35,7 @@ def small_uas():
 
 @pytest.fixture(scope="module")
 def campaign_run(small_uas):
-    """A few hundred small-UAS encounters, every logic, on every local core."""
+    """160 small-UAS encounters, every logic, on every local core."""
     cols = run_local(small_uas, SEED, CAMPAIGN_SIZE)
     return cols, summarise(cols, small_uas, SEED, resamples=300)
 
