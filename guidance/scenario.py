@@ -70,7 +70,7 @@ class AvoidanceSettings:
     this long, s."""
     urgent_replan_s: float = 3.0
     """A threat first heard since the plan was made, nearer its closest approach than this,
-    is planned for at once, not after the re-plan interval, s (0: never)."""
+    may be planned for before the re-plan interval is out, s (0: never)."""
     lost_track_growth_m_s: float = 1.0
     """A track lost while avoided is avoided on, its protected radius growing this fast, m/s."""
     tracks: TrackFilterSettings = EXACT

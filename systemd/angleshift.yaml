@@ -43,7 +43,8 @@ avoidance:
   turn_continues_s: 5.0         # a plan is kept through an intruder's turn only if it
                                 #   clears it turning on this long
   urgent_replan_s: 3.0          # a threat first heard since the plan, nearer its closest
-                                #   approach than this, is planned for at once (0: waits 1 s)
+                                #   approach than this, may be planned for before the 1 s
+                                #   re-plan interval is out (0: it waits the interval)
   lost_track_growth_m_s: 1.0    # a track whose reports stop while avoided is avoided on,
                                 #   its protected radius growing this fast while unheard
   track_position_sigma_m: 0.0    # 1-sigma horizontal error of a track as your receiver reports it

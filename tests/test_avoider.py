@@ -26,7 +26,7 @@ from companion.core.avoider import (
     inject,
     step,
 )
-from companion.core.scene import Ownship, Scene, Track, VehicleStatus
+from companion.core.scene import Ownship, Scene, Track, TrackSource, VehicleStatus
 from companion.core.threats import alert_threats, conflicts
 from guidance.cone import closest_of_states
 from guidance.frames import G_M_S2
@@ -949,3 +949,22 @@ def test_a_threat_close_to_its_closest_approach_is_planned_for_inside_the_interv
     # Nor does a track heard when the plan was made (it was planned with, threat or not).
     d, _ = step(sc, replace(s, heard_ids=frozenset({"X", "Z"})), CFG)
     assert d.event is not Event.REPLAN
+
+
+@pytest.mark.parametrize("source", [TrackSource.ADSB, TrackSource.OBSTACLE])
+def test_ids_new_every_tick_do_not_re_plan_every_tick(source):
+    # A proximity sensor's ids are sectors (the same wall has a new one as the vehicle turns),
+    # and a forged or churning transmitter can give one aircraft a new id every report: the
+    # re-plan interval gives way at most once an interval, and never for an obstacle.
+    s = avoiding()
+    flown = s.intended_m_s
+    right = np.array([-flown[1], flown[0], 0.0]) / np.linalg.norm(flown)
+    replans = 0
+    for i in range(20):
+        t = 0.2 + 0.1 * i
+        churned = Track(f"Z{i}", flown * 2.8 + 3.0 * right, np.zeros(3), 10.0, source=source)
+        d, s = step(ours(t, (HEAD_ON, churned)), s, CFG)
+        replans += d.event is Event.REPLAN
+    # Two seconds: a re-plan each interval, and (aircraft only) one each interval gives way to.
+    assert replans <= (4 if source is TrackSource.ADSB else 2), replans
+    assert replans >= 1

@@ -122,6 +122,7 @@ def test_a_track_first_heard_near_its_closest_approach_is_planned_for_at_once():
     ctl, clearance = fly(9088, "small-uas-noisy")
     plans = [d for d in ctl.decisions if d.action.value in ("take_over", "replan")]
     late = next(i for i, d in enumerate(plans) if "new threat intruder3" in d.reason)
+    assert late > 0  # a plan before it, against the other intruders
     waited_s = plans[late].t_s - plans[late - 1].t_s
     assert waited_s < AvoiderConfig().replan_min_interval_s - 0.05  # a tick is 0.1 s
     assert clearance.min() > 0.0

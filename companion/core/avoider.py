@@ -318,9 +318,12 @@ class AvoiderState:
     encounter, whatever ``retake_after_pilot_override`` says."""
     last_plan_s: float = -math.inf
     heard_ids: frozenset[str] = frozenset()
-    """The tracks the scene held when the plan in force was made (or last tried again): a
-    threat first heard since may be planned for inside the re-plan interval
+    """The tracks the scene held when the plan in force was made, taken up again or last tried
+    again: a threat first heard since may be planned for inside the re-plan interval
     (``urgent_replan_s``)."""
+    urgent_s: float = -math.inf
+    """When the re-plan interval last gave way to such a threat, vehicle s (it does so at most
+    once an interval)."""
     resume_after_s: float = -math.inf
     """Suspended: no new take-over before this vehicle time."""
     suspended_ours: bool = False
@@ -698,11 +701,22 @@ def _replan(k: _Tick) -> _Fired | None:
 
 
 def _urgent(k: _Tick) -> bool:
-    """Whether a threat on the velocity flown, first heard since the plan in force was made
-    (or last tried again), has its closest approach nearer than ``urgent_replan_s``: it is
-    planned for now, inside the re-plan interval (once: it is heard when that is done)."""
-    near, heard = k.cfg.urgent_replan_s, k.st.heard_ids
-    return any(t.cpa_time_s < near and t.id not in heard for t in k.threats)
+    """Whether the re-plan interval gives way this tick (``_replan`` then judges as after it):
+    a threat on the current velocity (the alert's test, its release hysteresis included) from
+    a track first heard since the plan in force was made or last tried again, its closest
+    approach nearer than ``urgent_replan_s``. At most once an interval (``urgent_s``), and
+    never for a proximity sensor's return: its id is a sector, new whenever the vehicle turns
+    past the same wall, and a new id every tick would otherwise re-plan every tick."""
+    st, cfg = k.st, k.cfg
+    if k.scene.t_s - st.urgent_s < cfg.replan_min_interval_s:
+        return False
+    sources = k.scene.sources
+    return any(
+        t.cpa_time_s < cfg.urgent_replan_s
+        and t.id not in st.heard_ids
+        and not (sources and sources[t.index] is TrackSource.OBSTACLE)
+        for t in k.threats
+    )
 
 
 def _threats_before_b(k: _Tick) -> list[Threat]:
@@ -1197,13 +1211,14 @@ def _transition(k: _Tick, fired: _Fired) -> tuple[Decision, AvoiderState]:
             resume_after_s=-math.inf,
             airframe_fallback=False,
         )
-    elif action is Action.REPLAN:
-        changes.update(
-            plan=fired.plan, last_plan_s=t, heard_ids=frozenset(scene.ids), off_command_since_s=None
-        )
-    elif fired.event is Event.NO_BETTER_PLAN:
-        # Try again after the interval, not every tick (an urgent threat included: tried now).
+    elif action is Action.REPLAN or fired.event is Event.NO_BETTER_PLAN:
+        # A no better plan is tried again after the interval, not every tick: the tracks heard
+        # now were tried with, an urgent threat included.
         changes.update(last_plan_s=t, heard_ids=frozenset(scene.ids))
+        if t - st.last_plan_s < cfg.replan_min_interval_s:
+            changes["urgent_s"] = t  # the interval gave way (``_urgent``)
+        if action is Action.REPLAN:
+            changes.update(plan=fired.plan, off_command_since_s=None)
     if nxt in (State.AVOIDING, State.RECOVERING) and vehicle.companion_mode:
         changes.setdefault("companion_mode_seen", True)
     if nxt is State.SUSPENDED and st.state is not State.SUSPENDED:

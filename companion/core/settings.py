@@ -78,11 +78,11 @@ class AvoiderConfig:
     taken at and, when the mission is known, its next item's."""
     replan_min_interval_s: float = 1.0
     urgent_replan_s: float = 3.0
-    """A threat on the velocity flown first heard since the plan in force was made (or last
-    tried again), its closest approach nearer than this, is planned for at once, not after
-    ``replan_min_interval_s``: a track first reported 2.5 s before its closest approach was
-    passed 1.6 m inside while its re-plan waited 0.4 s for the interval. 0: every re-plan
-    waits the interval."""
+    """A threat on the velocity flown from a track first heard since the plan in force was made
+    (or last tried again), its closest approach nearer than this, may be planned for before
+    ``replan_min_interval_s`` is out, once an interval (``avoider._urgent``): a track first
+    reported 2.5 s before its closest approach was passed 1.6 m inside while its re-plan
+    waited 0.4 s for the interval. 0: every re-plan waits the interval."""
     lost_track_growth_m_s: float = 1.0
     """A track lost from the scene (its reports stopped) while the companion has the vehicle
     (or is stopped in the encounter) is still avoided, flown on from where it was last seen

@@ -196,9 +196,9 @@ class AvoidanceSection:
             0.0,
             30.0,
             "s",
-            "A threat first heard since the plan in force was made, nearer its closest "
-            "approach than this, is planned for at once, not after the one-second re-plan "
-            "interval (0: it waits the interval).",
+            "A threat on the velocity flown first heard since the plan in force was made, "
+            "nearer its closest approach than this, may be planned for before the one-second "
+            "re-plan interval is out, once an interval (0: it waits the interval).",
         ),
     ] = _CORE.urgent_replan_s
     lost_track_growth_m_s: Annotated[
