@@ -43,7 +43,6 @@ KERNELS = (
     vehicle_model.shape_command_1,
     cone._closest_rows,
     cone._cone_rows,
-    cone.threat_rows,
     cone.entry_time_rows,
     cone._closest_states,
     cone.threatened_rows,
@@ -178,7 +177,6 @@ def warm_up() -> WarmUp:
     shape_command(own_v, own_v, lim, 0.3)
     ca, closing = cone.closest_of_states(rel, obs_v, np.zeros(3), own_v)
     cone.closest_approach(rel, obs_v)  # a newcomer's test (companion.core.pipeline)
-    cone.threat_rows(ca.time_s, ca.distance_m, closing, radius, radius, 30.0, False)
     cone.entry_time_rows(ca.time_s, ca.distance_m, closing, radius)
     # The quiet watch (companion.core.threats.threatened) and the baselines' split approach.
     one = np.zeros(1, dtype=np.int64)
