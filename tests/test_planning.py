@@ -10,7 +10,12 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from companion.core.planning import guard_altitude, resume_velocity, speed_change_enters
+from companion.core.planning import (
+    guard_altitude,
+    resume_velocity,
+    speed_change_enters,
+    turn_enters_turning,
+)
 from companion.core.scene import Ownship, Scene, Track, VehicleStatus
 from companion.core.settings import AvoiderConfig
 from guidance.limits import VehicleLimits
@@ -222,6 +227,40 @@ def test_a_change_of_speed_is_checked_against_a_track_turning_on_as_measured():
     hit = speed_change_enters(turning, after, cfg)
     assert hit is not None and hit.startswith("enters T's radius"), hit
     assert speed_change_enters(turning, after, replace(cfg, turn_continues_s=0.0)) is None
+
+
+def test_a_turn_out_of_an_escape_is_checked_against_the_tracks_turning_now():
+    # The course after B of a turn to the right (8 m/s due south-east) against a track 40 m
+    # ahead and 30 m to the right flying west: straight, it passes behind; turning left at
+    # 15 deg/s it comes round onto that course. Only a track measured turning counts (the
+    # aim choice already cleared the straight ones), and not once its turn is taken to stop.
+    cfg = AvoiderConfig(limits=LIM_SPEED, separation_margin_m=10.0, alert_horizon_s=20.0)
+    own = Ownship(0.0, np.zeros(3), np.array([8.0, 0.0, 0.0]), height_m=50.0)
+    track = Track("T", np.array([40.0, 30.0, 0.0]), np.array([0.0, -8.0, 0.0]), 10.0)
+    scene = Scene.of(0.0, own, VehicleStatus(), (track,), 5.0)
+    after = np.array([8.0, 8.0, 0.0]) / math.sqrt(2.0)
+    assert turn_enters_turning(scene, after, cfg) is None
+    turning = replace(scene, turn_rate_rad_s=np.array([math.radians(-15.0)]))
+    hit = turn_enters_turning(turning, after, cfg)
+    assert hit is not None and hit.startswith("enters T's radius"), hit
+    assert turn_enters_turning(turning, after, replace(cfg, turn_continues_s=0.0)) is None
+    # A straight track on that course is not this check's to judge.
+    across = Track("S", np.array([30.0, 30.0, 0.0]), np.zeros(3), 10.0)
+    both = Scene.of(0.0, own, VehicleStatus(), (track, across), 5.0)
+    both = replace(both, turn_rate_rad_s=np.array([0.0, 0.0]))
+    assert turn_enters_turning(both, after, cfg) is None
+
+
+def test_an_escape_is_not_traded_for_a_turn_into_an_intruder_turning_now():
+    # small-uas-manoeuvring, seed 1, 10627 (an induced loss, 3.37 m inside): escaping the
+    # second intruder as it turned toward the vehicle at 14 deg/s, the re-plan traded the
+    # escape for a turn onto the first intruder's tangent that the aim choice, judging every
+    # track straight, thought cleared the second; it came round into that course. Checked
+    # against the turn going on, the turn is refused and the escape flown on.
+    ctl, clearance = fly(10627, "small-uas-manoeuvring")
+    assert clearance.min() >= 0.0
+    refused = [d for d in ctl.decisions if d.reason.endswith(": escaping on")]
+    assert refused and "enters intruder2's radius" in refused[0].reason, refused
 
 
 def test_the_speed_change_that_met_a_second_intruder_while_slowing_is_not_flown():

@@ -85,6 +85,7 @@ from companion.core.planning import (
     resume_velocity,
     still_clears,
     tangent_clears,
+    turn_enters_turning,
 )
 from companion.core.scene import Scene, TrackSource, VehicleStatus
 from companion.core.settings import AvoiderConfig, Logic
@@ -689,6 +690,13 @@ def _replan(k: _Tick) -> _Fired | None:
         # alert's test), a plan is not traded for an escape or a turn that does not fit: four
         # seconds before the binding track's closest approach that flew the vehicle into it.
         return _Fired(Event.NO_BETTER_PLAN, f"{why}; {how}: keeping the plan")
+    if plan.escape and plan.provisional and not fresh.escape:
+        # An escape (each heading judged against the tracks turning on as measured) is not
+        # traded for a turn the aim choice judged with every track straight, if its course
+        # runs into a track turning now.
+        hit = turn_enters_turning(scene, fresh.aim.own_velocity_after_m_s, cfg)
+        if hit is not None:
+            return _Fired(Event.NO_BETTER_PLAN, f"{why}; {how}, but it {hit}: escaping on")
     if new:
         answered = tuple(t.id for t in new)
         if fresh.track_id == plan.track_id:

@@ -21,6 +21,7 @@ from guidance.aim import (
     AimPoint,
     Plane,
     choose_aim_point,
+    escape_accel_m_s2,
     escape_velocity,
     horizontal_edge_velocity,
 )
@@ -190,16 +191,52 @@ def speed_change_enters(
     flying on (an exact one measured turning turns on for ``turn_continues_s``: slowing on its
     course out of an escape from an intruder turning toward it, a vehicle met it 1 s later);
     what it enters, or None."""
+    return _course_enters(
+        scene, velocity_after_m_s, cfg.limits.max_tangential_accel_m_s2, cfg, None
+    )
+
+
+def turn_enters_turning(
+    scene: Scene, velocity_after_m_s: NDArray[np.float64], cfg: AvoiderConfig
+) -> str | None:
+    """Whether going over to ``velocity_after_m_s`` (NED m/s, a plan's course after B) at the
+    acceleration an escape flies with brings the vehicle inside the protected radius plus
+    ``course_radius_extra_m`` of a track measured turning, within the alert horizon, the track
+    turning on for ``turn_continues_s``; what it enters, or None. The aim choice judges every
+    track straight: an escape from an intruder turning toward the vehicle, traded for a turn
+    onto another's tangent, met the turning one 5 s later (``small-uas-manoeuvring`` seed 1's
+    10627)."""
+    turn = scene.turn_rate_rad_s
+    if turn is None or not turn.any():
+        return None
+    return _course_enters(
+        scene, velocity_after_m_s, escape_accel_m_s2(cfg.limits), cfg, turn != 0.0
+    )
+
+
+def _course_enters(
+    scene: Scene,
+    velocity_after_m_s: NDArray[np.float64],
+    accel_m_s2: float,
+    cfg: AvoiderConfig,
+    rows: NDArray[np.bool_] | None,
+) -> str | None:
+    """The first track (of ``rows``, default all) whose protected radius plus
+    ``course_radius_extra_m`` the vehicle enters within the alert horizon as its velocity
+    ramps from the present one to ``velocity_after_m_s`` at ``accel_m_s2`` (m/s^2), the tracks
+    flying on as measured (turning for ``turn_continues_s``): what it enters, or None."""
     own = scene.own
     v1 = np.asarray(velocity_after_m_s, dtype=np.float64)
     t = np.arange(0.0, cfg.alert_horizon_s + 1e-9, SPEED_CHANGE_CHECK_STEP_S)
-    # The velocity ramps from the present one to v1 at the tangential limit, then holds v1.
-    moved = ramped_offsets_m(own.velocity_m_s, v1[None], t, cfg.limits.max_tangential_accel_m_s2)
+    # The velocity ramps from the present one to v1 at the limit, then holds v1.
+    moved = ramped_offsets_m(own.velocity_m_s, v1[None], t, accel_m_s2)
     ahead = track_offsets_m(scene.velocity_m_s, scene.turn_rate_rad_s, t, cfg.turn_continues_s)
     tracks = scene.rel_position_m[None, :, :] + ahead.transpose(1, 0, 2)
     gap = np.sqrt(((tracks - moved[0][:, None, :]) ** 2).sum(axis=-1))  # (T, K)
     limit = scene.radius_m + cfg.course_radius_extra_m
     inside = gap < limit[None, :]
+    if rows is not None:
+        inside &= rows[None, :]
     if not inside.any():
         return None
     step, k = np.unravel_index(int(np.argmax(inside)), inside.shape)
