@@ -230,10 +230,10 @@ def test_a_change_of_speed_is_checked_against_a_track_turning_on_as_measured():
 
 
 def test_a_turn_out_of_an_escape_is_checked_against_the_tracks_turning_now():
-    # The course after B of a turn to the right (8 m/s due south-east) against a track 40 m
-    # ahead and 30 m to the right flying west: straight, it passes behind; turning left at
-    # 15 deg/s it comes round onto that course. Only a track measured turning counts (the
-    # aim choice already cleared the straight ones), and not once its turn is taken to stop.
+    # The course after B of a turn to the left (8 m/s north-east) against a track 40 m ahead
+    # and 30 m to the right flying west: straight, it passes behind; turning left at 15 deg/s
+    # it comes round onto that course. Only a track measured turning counts (the aim choice
+    # already cleared the straight ones), and not once its turn is taken to stop.
     cfg = AvoiderConfig(limits=LIM_SPEED, separation_margin_m=10.0, alert_horizon_s=20.0)
     own = Ownship(0.0, np.zeros(3), np.array([8.0, 0.0, 0.0]), height_m=50.0)
     track = Track("T", np.array([40.0, 30.0, 0.0]), np.array([0.0, -8.0, 0.0]), 10.0)
@@ -244,11 +244,15 @@ def test_a_turn_out_of_an_escape_is_checked_against_the_tracks_turning_now():
     hit = turn_enters_turning(turning, after, cfg)
     assert hit is not None and hit.startswith("enters T's radius"), hit
     assert turn_enters_turning(turning, after, replace(cfg, turn_continues_s=0.0)) is None
-    # A straight track on that course is not this check's to judge.
-    across = Track("S", np.array([30.0, 30.0, 0.0]), np.zeros(3), 10.0)
-    both = Scene.of(0.0, own, VehicleStatus(), (track, across), 5.0)
-    both = replace(both, turn_rate_rad_s=np.array([0.0, 0.0]))
-    assert turn_enters_turning(both, after, cfg) is None
+    # A straight track on that course, entered first, is not this check's to judge: the
+    # turning one is what it names.
+    ahead = Track("S", np.array([20.0, 20.0, 0.0]), np.zeros(3), 10.0)
+    both = Scene.of(0.0, own, VehicleStatus(), (ahead, track), 5.0)
+    both = replace(both, turn_rate_rad_s=np.array([0.0, math.radians(-15.0)]))
+    hit = turn_enters_turning(both, after, cfg)
+    assert hit is not None and hit.startswith("enters T's radius"), hit
+    straight = replace(both, turn_rate_rad_s=np.zeros(2))
+    assert turn_enters_turning(straight, after, cfg) is None
 
 
 def test_an_escape_is_not_traded_for_a_turn_into_an_intruder_turning_now():
@@ -256,7 +260,8 @@ def test_an_escape_is_not_traded_for_a_turn_into_an_intruder_turning_now():
     # second intruder as it turned toward the vehicle at 14 deg/s, the re-plan traded the
     # escape for a turn onto the first intruder's tangent that the aim choice, judging every
     # track straight, thought cleared the second; it came round into that course. Checked
-    # against the turn going on, the turn is refused and the escape flown on.
+    # against the turn going on (the escape's own course clearing it), the turn is refused
+    # and the escape flown on.
     ctl, clearance = fly(10627, "small-uas-manoeuvring")
     assert clearance.min() >= 0.0
     refused = [d for d in ctl.decisions if d.reason.endswith(": escaping on")]

@@ -73,6 +73,7 @@ from companion.core.airframe_guard import Violation
 from companion.core.planning import (
     Plan,
     avoidance_command,
+    escape_command,
     guard_altitude,
     held_on_tangent,
     held_through_manoeuvre,
@@ -690,12 +691,16 @@ def _replan(k: _Tick) -> _Fired | None:
         # alert's test), a plan is not traded for an escape or a turn that does not fit: four
         # seconds before the binding track's closest approach that flew the vehicle into it.
         return _Fired(Event.NO_BETTER_PLAN, f"{why}; {how}: keeping the plan")
-    if plan.escape and plan.provisional and not fresh.escape:
+    if plan.escape and plan.provisional and not fresh.escape and row is not None:
         # An escape (each heading judged against the tracks turning on as measured) is not
-        # traded for a turn the aim choice judged with every track straight, if its course
-        # runs into a track turning now.
+        # traded for a turn the aim choice judged with every track straight, if the turn's
+        # course runs into a track turning now and the escape's, checked the same way, does
+        # not. (With its track gone the escape would hold its last heading blind.)
         hit = turn_enters_turning(scene, fresh.aim.own_velocity_after_m_s, cfg)
-        if hit is not None:
+        if (
+            hit is not None
+            and turn_enters_turning(scene, escape_command(scene, row, cfg), cfg) is None
+        ):
             return _Fired(Event.NO_BETTER_PLAN, f"{why}; {how}, but it {hit}: escaping on")
     if new:
         answered = tuple(t.id for t in new)

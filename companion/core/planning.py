@@ -204,8 +204,8 @@ def turn_enters_turning(
     ``course_radius_extra_m`` of a track measured turning, within the alert horizon, the track
     turning on for ``turn_continues_s``; what it enters, or None. The aim choice judges every
     track straight: an escape from an intruder turning toward the vehicle, traded for a turn
-    onto another's tangent, met the turning one 5 s later (``small-uas-manoeuvring`` seed 1's
-    10627)."""
+    onto another's tangent, came within the turning one's radius about 4 s later
+    (``small-uas-manoeuvring`` seed 1's 10627)."""
     turn = scene.turn_rate_rad_s
     if turn is None or not turn.any():
         return None
