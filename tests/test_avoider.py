@@ -968,3 +968,42 @@ def test_ids_new_every_tick_do_not_re_plan_every_tick(source):
     # Two seconds: a re-plan each interval, and (aircraft only) one each interval gives way to.
     assert replans <= (4 if source is TrackSource.ADSB else 2), replans
     assert replans >= 1
+
+
+def test_an_escape_is_traded_for_a_turn_into_a_turning_track_only_if_the_escape_clears_it(
+    monkeypatch,
+):
+    # Out of a provisional escape (no turn fitted), the re-plan's turn is refused when its
+    # course runs into a track turning now and the escape's own course does not; it is taken
+    # when the escape's would run into it too, when it runs into none, and when the escaped
+    # track is gone (the escape would hold its last heading blind).
+    from companion.core.planning import escape_plan
+
+    turn = avoiding().plan
+    escape = replace(escape_plan(scene(0.0), 0, CFG), provisional=True)
+    s = replace(avoiding(), plan=escape, last_plan_s=-10.0)
+    monkeypatch.setattr(avoider, "plan_avoidance", lambda *_: (turn, "avoiding X: the turn"))
+
+    def hits(turn_enters, escape_enters):
+        def enters(_scene, velocity_m_s, _cfg):
+            is_turn = np.allclose(velocity_m_s, turn.aim.own_velocity_after_m_s)
+            return (
+                "enters T's radius in 3.0 s"
+                if (turn_enters if is_turn else escape_enters)
+                else None
+            )
+
+        monkeypatch.setattr(avoider, "turn_enters_turning", enters)
+
+    hits(True, False)
+    d, s2 = step(ours(1.5), s, CFG)
+    assert d.event is Event.NO_BETTER_PLAN and d.reason.endswith(": escaping on"), d.reason
+    assert s2.plan.escape and s2.last_plan_s == 1.5  # tried again after the interval
+    for turn_enters, escape_enters in ((True, True), (False, False)):
+        hits(turn_enters, escape_enters)
+        d, s2 = step(ours(1.5), s, CFG)
+        assert d.event is Event.REPLAN and s2.plan is turn, d.reason
+    # The escaped track gone (and none lost to put back): the turn is taken.
+    hits(True, False)
+    d, s2 = step(ours(1.5, (FAR,)), replace(s, seen=None, lost=()), CFG)
+    assert d.event is Event.REPLAN and not s2.plan.escape, d.reason
