@@ -268,6 +268,19 @@ def test_an_escape_is_not_traded_for_a_turn_into_an_intruder_turning_now():
     assert refused and "enters intruder2's radius" in refused[0].reason, refused
 
 
+def test_a_take_over_during_the_turn_back_keeps_the_mission_as_the_course_to_hand_back_to():
+    # small-uas-manoeuvring, seed 1, 32185 (an induced loss, 0.15 m inside): handed back at
+    # 24.9 s, the vehicle was taken again 0.1 s later while it turned back onto its mission
+    # (123 deg toward -155, 13.5 m/s toward 6). That take-over remembered the turn's velocity
+    # as the course to hand back to; the hand-back at 30.8 s was judged clear on it, and the
+    # mission's course, flown instead, crossed the intruder's radius 2.8 s later. The mission
+    # known, as the service knows it from the autopilot, it is what the hand-back is judged on.
+    ctl, clearance = fly(32185, "small-uas-manoeuvring")
+    assert clearance.min() >= 0.0, clearance.min()
+    takes = [d for d in ctl.decisions if d.action.value == "take_over"]
+    assert len(takes) >= 2 and takes[1].t_s - takes[0].t_s > 10.0, [d.t_s for d in takes]
+
+
 def test_the_speed_change_that_met_a_second_intruder_while_slowing_is_not_flown():
     # small-uas seed 1, encounter 95185 of 100,000: a plan to slow from 12 m/s to 0.5 on
     # course for one intruder, judged at the new velocity, met a second 2.8 s later, 2.8 m

@@ -65,6 +65,9 @@ class SimAutopilot:
         self._sources = (TrackSource.SIMULATED,) * len(self._ids)
         self._numbers = tuple(range(1, len(self._ids) + 1))
         self._all_rows = np.arange(len(self._ids), dtype=np.int64)
+        cruise = np.asarray(sc.ownship.velocity_m_s, dtype=float)
+        self._mission_speed = float(np.linalg.norm(cruise))
+        self._mission_course = cruise / self._mission_speed if self._mission_speed > 0 else None
         # Each intruder's manoeuvre as the receiver measures it from the velocities it is
         # given (guidance.track_filter.gauge_rows, as the service's world does per track).
         self.gauge = new_gauges(len(self._ids))
@@ -97,6 +100,11 @@ class SimAutopilot:
                 mode=self.mode,
                 companion_mode=self.mode == COMPANION_MODE,
                 setpoint_gap_s=0.0,
+                # The mission is known, as the service knows it from the autopilot: its course
+                # is the scenario's cruise velocity (what the simulated autopilot flies).
+                mission_mode=MISSION_MODE,
+                mission_course=self._mission_course,
+                mission_speed_m_s=self._mission_speed,
             ),
             ids=held.ids,
             position_m=obs_pos,
