@@ -100,6 +100,7 @@ from companion.core.threats import (
     still_closing,
     threatened,
 )
+from guidance.aim import escape_accel_m_s2
 
 __all__ = [
     "TABLE",
@@ -305,6 +306,10 @@ class AvoiderState:
     restore_mode: str | None = None
     """The mode the vehicle was taken from: the hand-back restores it (kept across stops)."""
     resume_velocity_m_s: NDArray[np.float64] | None = None
+    handed_back_m_s: NDArray[np.float64] | None = None
+    """The course last handed back to (NED m/s), kept while the vehicle may still be going
+    back onto it (until ``handed_back_until_s``): a take-over then hands back to it too."""
+    handed_back_until_s: float = -math.inf
     last_command_m_s: NDArray[np.float64] | None = None
     intended_m_s: NDArray[np.float64] | None = None
     """Avoiding: the velocity the plan asked for at the last tick (unshaped)."""
@@ -1209,18 +1214,15 @@ def _transition(k: _Tick, fired: _Fired) -> tuple[Decision, AvoiderState]:
         changes["since_s"] = t
     vehicle = scene.vehicle
     if action is Action.TAKE_OVER:
-        own = scene.own
         changes.update(
             plan=fired.plan,
             last_plan_s=t,
             heard_ids=frozenset(scene.ids),
             companion_mode_seen=vehicle.companion_mode,
             restore_mode=st.restore_mode or vehicle.mode or None,
-            resume_velocity_m_s=(
-                st.resume_velocity_m_s
-                if st.resume_velocity_m_s is not None
-                else own.velocity_m_s.copy()
-            ),
+            resume_velocity_m_s=_course_taken_from(st, scene),
+            handed_back_m_s=None,
+            handed_back_until_s=-math.inf,
             resume_after_s=-math.inf,
             airframe_fallback=False,
         )
@@ -1279,6 +1281,8 @@ def _transition(k: _Tick, fired: _Fired) -> tuple[Decision, AvoiderState]:
             suspended_ours=False,
             airframe_fallback=False,
         )
+    if fired.event is Event.HANDED_BACK:
+        changes.update(_handed_back_course(k))
     if action is Action.FALL_BACK:
         changes["airframe_fallback"] = True
     changes.update(_remember_lost(k, nxt))
@@ -1335,6 +1339,32 @@ def _transition(k: _Tick, fired: _Fired) -> tuple[Decision, AvoiderState]:
 
 _PLAIN = (float, int, bool, str, tuple, State, type(None))
 _STATE_FIELDS = frozenset(f.name for f in fields(AvoiderState))
+
+
+def _course_taken_from(st: AvoiderState, scene: Scene) -> NDArray[np.float64]:
+    """The course a take-over is to hand back to (NED m/s): the encounter's, if it has one;
+    the course last handed back to while the vehicle may still be going back onto it; else
+    the velocity it is taken at. Taken 0.1 s after a hand-back, as the vehicle turned back onto
+    its mission, a take-over that remembered the turn's velocity judged its own hand-back on a
+    course nobody flew (``small-uas-manoeuvring`` seed 1's 32185, the mission unknown)."""
+    if st.resume_velocity_m_s is not None:
+        return st.resume_velocity_m_s
+    if st.handed_back_m_s is not None and scene.t_s <= st.handed_back_until_s:
+        return st.handed_back_m_s
+    return scene.own.velocity_m_s.copy()
+
+
+def _handed_back_course(k: _Tick) -> dict:
+    """On the hand-back: the course handed back to, and until when the vehicle may still be
+    going back onto it (its change of velocity at the escape's acceleration, then its response
+    time, from now)."""
+    st, scene, cfg = k.st, k.scene, k.cfg
+    if scene.ownship is None:
+        return {}
+    course = resume_velocity(scene, st.resume_velocity_m_s, st.restore_mode)
+    change_m_s = float(np.linalg.norm(course - scene.own.velocity_m_s))
+    going_s = change_m_s / escape_accel_m_s2(cfg.limits) + cfg.velocity_time_constant_s
+    return {"handed_back_m_s": course, "handed_back_until_s": scene.t_s + going_s}
 
 
 def _update(st: AvoiderState, **changes) -> AvoiderState:
