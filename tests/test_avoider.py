@@ -632,29 +632,40 @@ def test_the_threat_passing_while_suspended_hands_the_vehicle_back():
     assert d.restore_mode == "MISSION"
 
 
-def test_a_take_over_while_the_vehicle_goes_back_onto_its_course_hands_back_to_that_course():
-    # Handed back at 1 s while still flying the avoidance north (the mission unknown: the
-    # course handed back to is the one taken at, east at 8 m/s), the vehicle is taken again
-    # as it turns back. That take-over is to hand back to the course east, not to the turn's
-    # velocity; once the vehicle has had time to get back onto it (11.3 m/s of change at the
-    # escape's 3 m/s2, and its response), a take-over hands back to what it flies then.
+def test_a_take_over_while_the_vehicle_goes_back_onto_its_mission_hands_back_to_that_course():
+    # Handed back to the mission at 1 s while still flying the avoidance north (the mission's
+    # course unknown: the course handed back to is the one taken at, east at 8 m/s), the
+    # vehicle is taken again as it turns back. That take-over is to hand back to the course
+    # east, not to the turn's velocity; once the vehicle has had time to get back onto it
+    # (11.3 m/s of change at the escape's 3 m/s2, and its response), or in another mode than
+    # the mission's (a pilot's choice, a restart's), to what it flies then.
     s = recovering()
-    d, s = step(scene(1.0, (), own_v=(0.0, 8.0, 0.0)), s, CFG)
+    d, s = step(scene(1.0, (), own_v=(0.0, 8.0, 0.0), mission_mode="MISSION"), s, CFG)
     assert (d.event, d.state, d.action) == (Event.HANDED_BACK, State.CLEAR, Action.RELEASE)
-    np.testing.assert_allclose(s.handed_back_m_s, [8.0, 0.0, 0.0])
-    assert s.handed_back_until_s == pytest.approx(1.0 + 8.0 * math.sqrt(2.0) / 3.0 + 0.3)
+    assert s.handed_back is not None and s.handed_back.mode == "MISSION"
+    np.testing.assert_allclose(s.handed_back.course_m_s, [8.0, 0.0, 0.0])
+    assert s.handed_back.until_s == pytest.approx(1.0 + 8.0 * math.sqrt(2.0) / 3.0 + 0.3)
 
-    def taken(t: float, own_v: tuple[float, float, float]) -> AvoiderState:
+    def taken(t: float, own_v: tuple[float, float, float], **vehicle) -> AvoiderState:
         ahead = np.array(own_v) / np.linalg.norm(own_v)
         track = Track("Y", 200.0 * ahead + [0.0, 0.0, 0.5], -8.0 * ahead, 10.0)
-        d, taken = step(scene(t, (track,), own_v=own_v), s, CFG)
+        vehicle.setdefault("mission_mode", "MISSION")
+        d, taken = step(scene(t, (track,), own_v=own_v, **vehicle), s, CFG)
         assert (d.state, d.action) == (State.AVOIDING, Action.TAKE_OVER), d.reason
         return taken
 
-    np.testing.assert_allclose(taken(1.5, (4.0, 6.0, 0.0)).resume_velocity_m_s, [8.0, 0.0, 0.0])
+    turning = (4.0, 6.0, 0.0)
+    np.testing.assert_allclose(taken(1.5, turning).resume_velocity_m_s, [8.0, 0.0, 0.0])
     later = taken(5.5, (6.0, 2.0, 0.0))
     np.testing.assert_allclose(later.resume_velocity_m_s, [6.0, 2.0, 0.0])
-    assert later.handed_back_m_s is None
+    assert later.handed_back is None
+    np.testing.assert_allclose(taken(1.5, turning, mode="POSCTL").resume_velocity_m_s, turning)
+    restarted = taken(1.5, turning, rebooted_s=1.2)
+    np.testing.assert_allclose(restarted.resume_velocity_m_s, turning)
+    # A hand-back to another mode than the mission's keeps no course.
+    other = replace(recovering(), restore_mode="LOITER")
+    _, other = step(scene(1.0, (), own_v=(0.0, 8.0, 0.0), mode="LOITER"), other, CFG)
+    assert other.state is State.CLEAR and other.handed_back is None
 
 
 def test_shutdown_while_avoiding_relinquishes_with_the_mode_to_restore():

@@ -293,6 +293,17 @@ class LostTrack:
 
 
 @dataclass(frozen=True)
+class HandedBack:
+    """A hand-back to the mission: the course handed back to (NED m/s), the mode, when (vehicle
+    s), and until when the vehicle may still be going back onto that course (vehicle s)."""
+
+    course_m_s: NDArray[np.float64]
+    mode: str
+    t_s: float
+    until_s: float
+
+
+@dataclass(frozen=True)
 class AvoiderState:
     state: State = State.CLEAR
     since_s: float = 0.0
@@ -306,10 +317,9 @@ class AvoiderState:
     restore_mode: str | None = None
     """The mode the vehicle was taken from: the hand-back restores it (kept across stops)."""
     resume_velocity_m_s: NDArray[np.float64] | None = None
-    handed_back_m_s: NDArray[np.float64] | None = None
-    """The course last handed back to (NED m/s), kept while the vehicle may still be going
-    back onto it (until ``handed_back_until_s``): a take-over then hands back to it too."""
-    handed_back_until_s: float = -math.inf
+    handed_back: HandedBack | None = None
+    """The mission's course last handed back to, kept while the vehicle may still be going back
+    onto it: a take-over then hands back to it too."""
     last_command_m_s: NDArray[np.float64] | None = None
     intended_m_s: NDArray[np.float64] | None = None
     """Avoiding: the velocity the plan asked for at the last tick (unshaped)."""
@@ -1221,8 +1231,7 @@ def _transition(k: _Tick, fired: _Fired) -> tuple[Decision, AvoiderState]:
             companion_mode_seen=vehicle.companion_mode,
             restore_mode=st.restore_mode or vehicle.mode or None,
             resume_velocity_m_s=_course_taken_from(st, scene),
-            handed_back_m_s=None,
-            handed_back_until_s=-math.inf,
+            handed_back=None,
             resume_after_s=-math.inf,
             airframe_fallback=False,
         )
@@ -1343,28 +1352,38 @@ _STATE_FIELDS = frozenset(f.name for f in fields(AvoiderState))
 
 def _course_taken_from(st: AvoiderState, scene: Scene) -> NDArray[np.float64]:
     """The course a take-over is to hand back to (NED m/s): the encounter's, if it has one;
-    the course last handed back to while the vehicle may still be going back onto it; else
-    the velocity it is taken at. Taken 0.1 s after a hand-back, as the vehicle turned back onto
-    its mission, a take-over that remembered the turn's velocity judged its own hand-back on a
-    course nobody flew (``small-uas-manoeuvring`` seed 1's 32185, the mission unknown)."""
+    the mission's course last handed back to while the vehicle may still be going back onto it
+    (in the mode handed back to, no restart since); else the velocity it is taken at. Taken
+    0.1 s after a hand-back, as the vehicle turned back onto its mission, a take-over that
+    remembered the turn's velocity judged its own hand-back on a course nobody flew (before
+    the campaign's autopilot reported its mission: ``small-uas-manoeuvring`` seed 1's 32185)."""
     if st.resume_velocity_m_s is not None:
         return st.resume_velocity_m_s
-    if st.handed_back_m_s is not None and scene.t_s <= st.handed_back_until_s:
-        return st.handed_back_m_s
+    back, v = st.handed_back, scene.vehicle
+    if (
+        back is not None
+        and scene.t_s <= back.until_s
+        and v.mode == back.mode
+        and (v.rebooted_s is None or v.rebooted_s < back.t_s)
+    ):
+        return back.course_m_s
     return scene.own.velocity_m_s.copy()
 
 
 def _handed_back_course(k: _Tick) -> dict:
-    """On the hand-back: the course handed back to, and until when the vehicle may still be
-    going back onto it (its change of velocity at the escape's acceleration, then its response
-    time, from now)."""
+    """On a hand-back to the mission: the course handed back to, and until when the vehicle may
+    still be going back onto it. A rough bound: its change of velocity at the escape's
+    acceleration, then its response time (the autopilot's own mission acceleration may be
+    lower, and a fixed-wing turns faster than it changes speed)."""
     st, scene, cfg = k.st, k.scene, k.cfg
-    if scene.ownship is None:
-        return {}
-    course = resume_velocity(scene, st.resume_velocity_m_s, st.restore_mode)
+    mode = st.restore_mode
+    if scene.ownship is None or not mode or mode != scene.vehicle.mission_mode:
+        return {"handed_back": None}
+    course = resume_velocity(scene, st.resume_velocity_m_s, mode)
     change_m_s = float(np.linalg.norm(course - scene.own.velocity_m_s))
     going_s = change_m_s / escape_accel_m_s2(cfg.limits) + cfg.velocity_time_constant_s
-    return {"handed_back_m_s": course, "handed_back_until_s": scene.t_s + going_s}
+    t = scene.t_s
+    return {"handed_back": HandedBack(course, mode, t, t + going_s)}
 
 
 def _update(st: AvoiderState, **changes) -> AvoiderState:
