@@ -268,17 +268,29 @@ def test_an_escape_is_not_traded_for_a_turn_into_an_intruder_turning_now():
     assert refused and "enters intruder2's radius" in refused[0].reason, refused
 
 
-def test_a_take_over_during_the_turn_back_keeps_the_mission_as_the_course_to_hand_back_to():
+@pytest.mark.parametrize("mission_known", [True, False])
+def test_a_take_over_during_the_turn_back_hands_back_to_the_mission(mission_known, monkeypatch):
     # small-uas-manoeuvring, seed 1, 32185 (an induced loss, 0.15 m inside): handed back at
     # 24.9 s, the vehicle was taken again 0.1 s later while it turned back onto its mission
     # (123 deg toward -155, 13.5 m/s toward 6). That take-over remembered the turn's velocity
     # as the course to hand back to; the hand-back at 30.8 s was judged clear on it, and the
-    # mission's course, flown instead, crossed the intruder's radius 2.8 s later. The mission
-    # known, as the service knows it from the autopilot, it is what the hand-back is judged on.
+    # mission's course, flown instead, crossed the intruder's radius 2.8 s later. The hand-back
+    # is judged on the mission's course: known, as the service knows it from the autopilot, or
+    # (unknown) the course last handed back to, kept while the vehicle goes back onto it.
+    from companion.evaluation.closed_loop import SimAutopilot
+
+    if not mission_known:
+        told = SimAutopilot.__post_init__
+
+        def unknown(self):
+            told(self)
+            self._mission_course = None
+
+        monkeypatch.setattr(SimAutopilot, "__post_init__", unknown)
     ctl, clearance = fly(32185, "small-uas-manoeuvring")
     assert clearance.min() >= 0.0, clearance.min()
-    takes = [d for d in ctl.decisions if d.action.value == "take_over"]
-    assert len(takes) >= 2 and takes[1].t_s - takes[0].t_s > 10.0, [d.t_s for d in takes]
+    takes = [d.t_s for d in ctl.decisions if d.action.value == "take_over"]
+    assert takes[:2] == pytest.approx([8.3, 25.0]), takes
 
 
 def test_the_speed_change_that_met_a_second_intruder_while_slowing_is_not_flown():

@@ -1,6 +1,7 @@
 """Closed-loop properties of the simulated avoidance."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 from hypothesis import assume, given
@@ -93,6 +94,30 @@ def test_head_on_hands_back_to_the_cruise_velocity():
     assert res.phase[-1] == "clear" and res.controller.handed_back
     np.testing.assert_allclose(res.own_vel_m_s[-1], own.velocity_m_s, atol=0.05)
     assert engagements(res)[0].aim.side == 1  # tie: right, as the rules of the air
+
+
+def test_the_simulated_autopilot_tells_the_avoider_its_mission(monkeypatch):
+    # The service knows the mission's course (and a multirotor's mission speed) from the
+    # autopilot; the simulated one says the same of the mission it flies, its cruise velocity.
+    import companion.evaluation.closed_loop as closed_loop
+
+    seen = []
+    real = closed_loop.step
+    monkeypatch.setattr(
+        closed_loop, "step", lambda sc, st, cfg: (seen.append(sc), real(sc, st, cfg))[1]
+    )
+    intruder, own = encounter(20.0, 0.0, 8.0, math.pi)
+    fly(scenario([intruder], own, duration=5.0))
+    v = seen[-1].vehicle
+    assert v.mission_mode == "MISSION" and v.mission_speed_m_s == 10.0
+    np.testing.assert_allclose(v.mission_course * v.mission_speed_m_s, own.velocity_m_s)
+    # A fixed-wing's autopilot gives no mission speed: the speed taken at stands for it.
+    seen.clear()
+    fixed = scenario([intruder], own, duration=5.0)
+    fixed = Scenario(**{**fixed.__dict__, "limits": replace(LIM, min_speed_m_s=8.0)})
+    fly(fixed)
+    assert seen[-1].vehicle.mission_speed_m_s is None
+    assert seen[-1].vehicle.mission_course is not None
 
 
 def test_three_intruders_at_once_all_stay_clear():

@@ -65,9 +65,13 @@ class SimAutopilot:
         self._sources = (TrackSource.SIMULATED,) * len(self._ids)
         self._numbers = tuple(range(1, len(self._ids) + 1))
         self._all_rows = np.arange(len(self._ids), dtype=np.int64)
+        # The mission as the service knows it (``companion.core.pipeline``): the course to the
+        # next item, and the speed of the autopilot's mission parameter, which a fixed-wing's
+        # autopilot does not give (it flies its airspeed).
         cruise = np.asarray(sc.ownship.velocity_m_s, dtype=float)
-        self._mission_speed = float(np.linalg.norm(cruise))
-        self._mission_course = cruise / self._mission_speed if self._mission_speed > 0 else None
+        speed = float(np.linalg.norm(cruise))
+        self._mission_course = cruise / speed if speed > 0 else None
+        self._mission_speed = None if sc.limits.min_speed_m_s > 0 else speed
         # Each intruder's manoeuvre as the receiver measures it from the velocities it is
         # given (guidance.track_filter.gauge_rows, as the service's world does per track).
         self.gauge = new_gauges(len(self._ids))
@@ -101,7 +105,8 @@ class SimAutopilot:
                 companion_mode=self.mode == COMPANION_MODE,
                 setpoint_gap_s=0.0,
                 # The mission is known, as the service knows it from the autopilot: its course
-                # is the scenario's cruise velocity (what the simulated autopilot flies).
+                # is the scenario's cruise velocity (what the simulated autopilot flies in its
+                # mission mode).
                 mission_mode=MISSION_MODE,
                 mission_course=self._mission_course,
                 mission_speed_m_s=self._mission_speed,
