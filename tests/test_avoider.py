@@ -30,7 +30,7 @@ from companion.core.scene import Ownship, Scene, Track, TrackSource, VehicleStat
 from companion.core.threats import alert_threats, conflicts
 from guidance.cone import closest_of_states
 from guidance.frames import G_M_S2
-from guidance.kinematics import normal_acceleration_m_s2
+from guidance.kinematics import normal_acceleration_m_s2, turning_offsets_m
 from guidance.limits import VehicleLimits, shape_command
 
 LIM = VehicleLimits(
@@ -918,6 +918,34 @@ def test_a_threat_whose_reports_stop_is_still_avoided_and_cleared_before_the_han
     _, away = step(ours(0.2, (AWAY,)), away, CFG)
     d, _ = step(ours(0.3, ()), away, CFG)
     assert d.state is State.RECOVERING, d.reason
+
+
+def test_a_turning_track_whose_reports_stop_is_held_on_its_turn():
+    # An exact track measured turning at 15 deg/s drops out: held flown straight, a turn of
+    # 3 s at 8 m/s would be 10 m off the straight line, more than its radius grows in that
+    # time. It is held on its arc (for turn_continues_s, then straight), its velocity turned
+    # with it, and turning on for what is left of that.
+    rate = math.radians(15.0)
+    turning = replace(ours(0.3), turn_rate_rad_s=np.array([rate]))
+    _, st = step(turning, avoiding(), CFG)
+    _, st = step(replace(ours(0.4, ()), turn_rate_rad_s=np.zeros(0)), st, CFG)
+    assert [(t.id, t.turn_rate_rad_s) for t in st.lost] == [("X", pytest.approx(rate))]
+    lost = st.lost[0]
+    for age, still in ((3.0, rate), (CFG.turn_continues_s + 2.0, 0.0)):
+        now = replace(ours(0.3 + age, ()), turn_rate_rad_s=np.zeros(0))
+        held = avoider._held(now, st.lost, 1.0, CFG.turn_continues_s)
+        arc = turning_offsets_m(
+            lost.velocity_m_s[None], np.array([rate]), [age], CFG.turn_continues_s
+        )
+        np.testing.assert_allclose(held.position_m[0], lost.position_m + arc[0, 0])
+        turned = rate * min(age, CFG.turn_continues_s)
+        heading = math.atan2(held.velocity_m_s[0, 1], held.velocity_m_s[0, 0])
+        assert heading == pytest.approx(math.atan2(0.0, -8.0) + turned - 2 * math.pi)
+        assert held.turn_rate_rad_s[0] == still
+        assert held.radius_m[0] == pytest.approx(lost.radius_m + age)
+    # The straight ones as before: flown on at their velocity.
+    straight = avoider._held(ours(3.3, ()), (replace(lost, turn_rate_rad_s=0.0),), 1.0, 5.0)
+    np.testing.assert_allclose(straight.position_m[0], lost.position_m + 3.0 * lost.velocity_m_s)
 
 
 def test_a_threat_that_noise_drops_between_reports_is_confirmed_from_when_it_first_showed():
