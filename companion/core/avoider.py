@@ -876,10 +876,11 @@ def _lost_tracks(seen: Scene, st: AvoiderState, cfg: AvoiderConfig) -> tuple[Los
 
 def _held(seen: Scene, lost: tuple[LostTrack, ...], growth_m_s: float, turn_for_s: float) -> Scene:
     """``seen`` with the tracks ``lost`` put back: each flown on from where it was last seen at
-    the velocity it had (one measured turning, on its arc for ``turn_for_s`` (s) from then, and
-    turning on for what is left of that), its protected radius (and uncertainty) grown by
-    ``growth_m_s`` (m/s) for every second since. A track whose reports stopped (a drop-out) has
-    not stopped flying: the plan, the escape and the hand-back keep clear of where it may be."""
+    the velocity it had (one measured turning, on its arc for ``turn_for_s`` (s) from then,
+    and turning on in the scene for what is left of that), its protected radius (and
+    uncertainty) grown by ``growth_m_s`` (m/s) for every second since. A track whose reports
+    stopped (a drop-out) has not stopped flying: the plan, the escape and the hand-back keep
+    clear of where it may be."""
     age = np.array([seen.t_s - t.t_s for t in lost])
     grown = growth_m_s * age
     velocity = np.array([t.velocity_m_s for t in lost])
@@ -898,7 +899,11 @@ def _held(seen: Scene, lost: tuple[LostTrack, ...], growth_m_s: float, turn_for_
             ),
             axis=-1,
         )
-        turn = np.where(age < turn_for_s, turn, 0.0)
+        # The scene's checks turn a track on for turn_for_s from now: what is left of the
+        # turn is carried as a rate scaled down by the share of it left, so that the heading
+        # change predicted in all is the one turn_for_s would give (and none after it).
+        left = np.clip(turn_for_s - age, 0.0, None) / turn_for_s if turn_for_s > 0 else 0.0
+        turn = turn * left
     else:
         moved = velocity * age[:, None]
     return seen.with_rows(

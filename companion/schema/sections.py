@@ -186,8 +186,9 @@ class AvoidanceSection:
             0.0,
             60.0,
             "s",
-            "A plan is kept through an intruder's turn only if it also clears the intruder "
-            "turning on this long at the rate it has turned (0: its straight path only).",
+            "How long an intruder measured turning is taken to turn on (0: its straight path "
+            "only): a plan is kept through its turn only if it clears that, and a track lost "
+            "in an encounter is held on its turn.",
         ),
     ] = _CORE.turn_continues_s
     urgent_replan_s: Annotated[
