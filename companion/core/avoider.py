@@ -101,7 +101,7 @@ from companion.core.threats import (
     threatened,
 )
 from guidance.aim import escape_accel_m_s2
-from guidance.kinematics import turning_offsets_m
+from guidance.kinematics import turned_rows_m
 
 __all__ = [
     "TABLE",
@@ -886,19 +886,7 @@ def _held(seen: Scene, lost: tuple[LostTrack, ...], growth_m_s: float, turn_for_
     velocity = np.array([t.velocity_m_s for t in lost])
     turn = np.array([t.turn_rate_rad_s for t in lost])
     if turn.any():
-        # Each on its own arc for its own age (the diagonal of the tracks-by-ages offsets).
-        rows = np.arange(len(lost))
-        moved = turning_offsets_m(velocity, turn, age, turn_for_s)[rows, rows]
-        heading = turn * np.minimum(age, max(turn_for_s, 0.0))
-        c, s = np.cos(heading), np.sin(heading)
-        velocity = np.stack(
-            (
-                c * velocity[:, 0] - s * velocity[:, 1],
-                s * velocity[:, 0] + c * velocity[:, 1],
-                velocity[:, 2],
-            ),
-            axis=-1,
-        )
+        moved, velocity = turned_rows_m(velocity, turn, age, turn_for_s)
         # The scene's checks turn a track on for turn_for_s from now: what is left of the
         # turn is carried as a rate scaled down by the share of it left, so that the heading
         # change predicted in all is the one turn_for_s would give (and none after it).
