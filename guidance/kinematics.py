@@ -104,36 +104,6 @@ def turning_offsets_m(
     v = np.asarray(velocity_m_s, dtype=float).reshape(-1, 3)
     w = np.asarray(turn_rate_rad_s, dtype=float).reshape(-1)[:, None]
     t = np.asarray(times_s, dtype=float).reshape(-1)[None, :]
-    return _turned(v, w, t, turn_for_s)[0]
-
-
-def turned_rows_m(
-    velocity_m_s: ArrayLike,
-    turn_rate_rad_s: ArrayLike,
-    times_s: ArrayLike,
-    turn_for_s: float,
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Each of K tracks ``times_s[k]`` (s) on, as :func:`turning_offsets_m` flies it (turning
-    at ``turn_rate_rad_s`` for ``turn_for_s``, then straight): (its offset, NED m, (K, 3);
-    its velocity then, NED m/s, (K, 3))."""
-    v = np.asarray(velocity_m_s, dtype=float).reshape(-1, 3)
-    w = np.asarray(turn_rate_rad_s, dtype=float).reshape(-1)[:, None]
-    t = np.asarray(times_s, dtype=float).reshape(-1)[:, None]
-    offsets, heading = _turned(v, w, t, turn_for_s)
-    speed = np.hypot(v[:, 0], v[:, 1])
-    h = heading[:, 0]
-    velocity = np.stack([speed * np.cos(h), speed * np.sin(h), v[:, 2]], axis=-1)
-    # A track too slow to have a heading keeps its velocity (its turn moves it nowhere).
-    still = speed < 1e-12
-    velocity[still] = v[still]
-    return offsets[:, 0, :], velocity
-
-
-def _turned(
-    v: NDArray[np.float64], w: NDArray[np.float64], t: NDArray[np.float64], turn_for_s: float
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """The arc of :func:`turning_offsets_m`: velocities (K, 3), rates (K, 1), times (K or 1,
-    T); (offsets (K, T, 3) NED m, headings after (K, T) rad)."""
     speed = np.hypot(v[:, 0], v[:, 1])[:, None]
     h0 = np.arctan2(v[:, 1], v[:, 0])[:, None]
     tau = np.minimum(t, max(float(turn_for_s), 0.0))
@@ -146,7 +116,7 @@ def _turned(
     after = t - tau
     north = north + speed * np.cos(h) * after
     east = east + speed * np.sin(h) * after
-    return np.stack([north, east, v[:, 2:3] * t], axis=-1), np.broadcast_to(h, north.shape)
+    return np.stack([north, east, v[:, 2:3] * t], axis=-1)
 
 
 def track_offsets_m(

@@ -27,7 +27,6 @@ from guidance.track_filter import (
     new_gauges,
 )
 from tests.campaign_encounter import fly
-from tests.test_avoider import _flown_on
 from tests.test_obstacles import fix, world
 from tests.test_track_filter import NOISY, _report
 
@@ -161,34 +160,6 @@ def test_the_world_measures_an_exact_tracks_manoeuvre_and_turn_and_not_a_filtere
     for i in range(1, 30):
         straight.update(0.1 * i, np.array([0.5 * i, 0.0, 0.0]), np.array([5.0, 0.0, 0.0]))
     assert straight.acceleration_m_s2 == 0.0
-
-
-def test_the_world_flies_an_exact_turning_track_on_its_turn_between_reports():
-    # Unheard for 3 s (a drop-out within track_timeout_s), a track measured turning at
-    # 10 deg/s is predicted on its arc, its velocity turned with it: flown straight it would be
-    # about 8 m off. A straight one is predicted straight, as before.
-    w = world(ownship_radius_m=5.0, intruder_radius_m=10.0)
-    w.update(fix(0.0), 0.0)
-    rate = math.radians(10.0)
-    for i in range(31):
-        t = 0.1 * i
-        v = (-10 * math.cos(rate * t), -10 * math.sin(rate * t), 0.0)
-        w.update(_report(500.0 - 10.0 * t, vel=v), t)
-    last = w.scene(3.0)
-    measured = float(last.turn_rate_rad_s[0])
-    later = w.scene(6.0)
-    p, v = _flown_on(last.position_m[0], last.velocity_m_s[0], measured, 3.0, math.inf)
-    np.testing.assert_allclose(later.position_m[0], p, atol=2e-3)
-    np.testing.assert_allclose(later.velocity_m_s[0], v, atol=1e-3)
-    straight = last.position_m[0] + 3.0 * last.velocity_m_s[0]
-    assert np.linalg.norm(p - straight) > 7.0
-    assert later.turn_rate_rad_s[0] == measured
-    flat = world(ownship_radius_m=5.0, intruder_radius_m=10.0)
-    flat.update(fix(0.0), 0.0)
-    flat.update(_report(500.0, vel=(-10.0, 0.0, 0.0)), 0.0)
-    np.testing.assert_allclose(
-        flat.scene(3.0).position_m[0], flat.scene(0.0).position_m[0] + [-30.0, 0, 0]
-    )
 
 
 def test_the_simulator_measures_it_the_same_way():

@@ -920,55 +920,6 @@ def test_a_threat_whose_reports_stop_is_still_avoided_and_cleared_before_the_han
     assert d.state is State.RECOVERING, d.reason
 
 
-def _flown_on(p, v, rate, age, turn_for, dt=1e-4):
-    """Where a track is ``age`` s on, turning at ``rate`` (heading increasing) for ``turn_for``
-    s and straight after, by small steps: NED m, NED m/s."""
-    p, v = np.array(p, dtype=float), np.array(v, dtype=float)
-    for k in range(round(age / dt)):
-        w = rate if k * dt < turn_for else 0.0
-        c, s = math.cos(w * dt), math.sin(w * dt)
-        v = np.array([c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]])
-        p = p + v * dt
-    return p, v
-
-
-def test_turning_tracks_whose_reports_stop_are_held_on_their_turns():
-    # An exact track measured turning at 15 deg/s drops out: flown straight, a turn at 8 m/s
-    # is 9 m off that line 3 s later, more than its radius grows in that time. Each lost
-    # track is held on its own arc for turn_continues_s from when it left the scene (then
-    # straight), its velocity turned with it, and turning on in the scene only for what is left
-    # of that; a straight one as before.
-    T = CFG.turn_continues_s
-    w1, w2 = math.radians(15.0), math.radians(-8.0)
-    a = Track("A", np.array([200.0, 30.0, 0.0]), np.array([-8.0, 0.0, 0.0]), 10.0)
-    b = Track("B", np.array([150.0, -60.0, 0.0]), np.array([0.0, 6.0, 1.0]), 10.0)
-    c = Track("C", np.array([250.0, 80.0, 0.0]), np.array([-5.0, -5.0, 0.0]), 10.0)
-    st = avoiding()
-    three = replace(ours(0.3, (a, b, c)), turn_rate_rad_s=np.array([w1, w2, 0.0]))
-    _, st = step(three, st, CFG)
-    # A goes at 0.4 s, B and C at 1.4 s: ages apart at once.
-    _, st = step(replace(ours(0.4, (b, c)), turn_rate_rad_s=np.array([w2, 0.0])), st, CFG)
-    _, st = step(replace(ours(1.4, ()), turn_rate_rad_s=np.zeros(0)), st, CFG)
-    # X (the plan's track, straight) went at 0.3 s.
-    assert [(t.id, t.turn_rate_rad_s) for t in st.lost] == [
-        ("X", 0.0),
-        ("A", pytest.approx(w1)),
-        ("B", pytest.approx(w2)),
-        ("C", 0.0),
-    ]
-    for t_s in (3.4, 0.3 + T + 2.0):
-        now = replace(ours(t_s, ()), turn_rate_rad_s=np.zeros(0))
-        held = avoider._Tick(now, st, CFG).scene  # as every decision's scene holds them
-        for row, lost in enumerate(st.lost):
-            age = t_s - lost.t_s
-            p, v = _flown_on(lost.position_m, lost.velocity_m_s, lost.turn_rate_rad_s, age, T)
-            np.testing.assert_allclose(held.position_m[row], p, atol=2e-3)
-            np.testing.assert_allclose(held.velocity_m_s[row], v, atol=1e-3)
-            left = max(T - age, 0.0) / T
-            assert held.turn_rate_rad_s[row] == pytest.approx(lost.turn_rate_rad_s * left)
-            assert held.radius_m[row] == pytest.approx(lost.radius_m + age)
-
-
 def test_a_threat_that_noise_drops_between_reports_is_confirmed_from_when_it_first_showed():
     # Noisy tracks: the closest approach jumps in and out of the release radius from one
     # report to the next. The alert fades (held for clear_hysteresis_s) instead of ending, and

@@ -101,7 +101,6 @@ from companion.core.threats import (
     threatened,
 )
 from guidance.aim import escape_accel_m_s2
-from guidance.kinematics import turned_rows_m
 
 __all__ = [
     "TABLE",
@@ -281,7 +280,7 @@ TABLE: dict[tuple[State, Event], tuple[State, Action]] = {
 class LostTrack:
     """A track last seen at ``t_s`` (vehicle s) at ``position_m`` (NED m) flying
     ``velocity_m_s`` (NED m/s), with its combined protected radius then (m), the uncertainty
-    that radius was widened by (m), where it came from, and its turn."""
+    that radius was widened by (m) and where it came from."""
 
     id: str
     t_s: float
@@ -291,8 +290,6 @@ class LostTrack:
     uncertainty_m: float
     source: TrackSource
     number: int
-    turn_rate_rad_s: float = 0.0
-    """Its turn rate as measured when last seen, rad/s (0: straight, or not measured)."""
 
 
 @dataclass(frozen=True)
@@ -470,11 +467,7 @@ class _Tick:
         self.lost = _lost_tracks(seen, st, cfg)
         """The tracks lost in the encounter (the companion has had the vehicle), this tick's
         included."""
-        scene = (
-            _held(seen, self.lost, cfg.lost_track_growth_m_s, cfg.turn_continues_s)
-            if self.lost
-            else seen
-        )
+        scene = _held(seen, self.lost, cfg.lost_track_growth_m_s) if self.lost else seen
         self.scene, self.st, self.cfg = scene, st, cfg
         self.threats: list[Threat] = []
         if scene.ownship is not None and scene.count:
@@ -855,7 +848,7 @@ def _lost_tracks(seen: Scene, st: AvoiderState, cfg: AvoiderConfig) -> tuple[Los
     ids = set(seen.ids)
     kept = tuple(t for t in st.lost if t.id not in ids and seen.t_s - t.t_s <= cfg.alert_horizon_s)
     if prev is not None and prev.t_s < seen.t_s <= prev.t_s + cfg.alert_horizon_s:
-        sources, numbers, turn = prev.sources, prev.numbers, prev.turn_rate_rad_s
+        sources, numbers = prev.sources, prev.numbers
         kept += tuple(
             LostTrack(
                 tid,
@@ -866,7 +859,6 @@ def _lost_tracks(seen: Scene, st: AvoiderState, cfg: AvoiderConfig) -> tuple[Los
                 0.0 if prev.uncertainty_m is None else float(prev.uncertainty_m[i]),
                 sources[i],
                 numbers[i],
-                0.0 if turn is None else float(turn[i]),
             )
             for i, tid in enumerate(prev.ids)
             if tid not in ids and sources[i] is not TrackSource.OBSTACLE
@@ -874,35 +866,22 @@ def _lost_tracks(seen: Scene, st: AvoiderState, cfg: AvoiderConfig) -> tuple[Los
     return kept
 
 
-def _held(seen: Scene, lost: tuple[LostTrack, ...], growth_m_s: float, turn_for_s: float) -> Scene:
+def _held(seen: Scene, lost: tuple[LostTrack, ...], growth_m_s: float) -> Scene:
     """``seen`` with the tracks ``lost`` put back: each flown on from where it was last seen at
-    the velocity it had (one measured turning, on its arc for ``turn_for_s`` (s) from then,
-    and turning on in the scene for what is left of that), its protected radius (and
-    uncertainty) grown by ``growth_m_s`` (m/s) for every second since. A track whose reports
-    stopped (a drop-out) has not stopped flying: the plan, the escape and the hand-back keep
-    clear of where it may be."""
+    the velocity it had, its protected radius (and uncertainty) grown by ``growth_m_s`` (m/s)
+    for every second since. A track whose reports stopped (a drop-out) has not stopped flying:
+    the plan, the escape and the hand-back keep clear of where it may be."""
     age = np.array([seen.t_s - t.t_s for t in lost])
     grown = growth_m_s * age
     velocity = np.array([t.velocity_m_s for t in lost])
-    turn = np.array([t.turn_rate_rad_s for t in lost])
-    if turn.any():
-        moved, velocity = turned_rows_m(velocity, turn, age, turn_for_s)
-        # The scene's checks turn a track on for turn_for_s from now: what is left of the
-        # turn is carried as a rate scaled down by the share of it left, so that the heading
-        # change predicted in all is the one turn_for_s would give (and none after it).
-        left = np.clip(turn_for_s - age, 0.0, None) / turn_for_s if turn_for_s > 0 else 0.0
-        turn = turn * left
-    else:
-        moved = velocity * age[:, None]
     return seen.with_rows(
         ids=[t.id for t in lost],
-        position_m=np.array([t.position_m for t in lost]) + moved,
+        position_m=np.array([t.position_m for t in lost]) + velocity * age[:, None],
         velocity_m_s=velocity,
         radius_m=np.array([t.radius_m for t in lost]) + grown,
         uncertainty_m=np.array([t.uncertainty_m for t in lost]) + grown,
         sources=[t.source for t in lost],
         numbers=[t.number for t in lost],
-        turn_rate_rad_s=turn,
     )
 
 

@@ -197,16 +197,13 @@ class Scene:
         uncertainty_m: NDArray[np.float64],
         sources: Sequence[TrackSource],
         numbers: Sequence[int],
-        turn_rate_rad_s: NDArray[np.float64] | None = None,
     ) -> Scene:
         """This scene with more tracks after its own: ``ids`` at ``position_m`` (NED m, (J, 3))
         flying ``velocity_m_s`` (NED m/s), combined protected radius ``radius_m`` (m, (J,)),
         widened by ``uncertainty_m`` (m; kept only if the scene's tracks carry one), their
-        accelerations not measured (the whole alert margin), turning at ``turn_rate_rad_s``
-        (rad/s, (J,); kept only if the scene's tracks carry one; None: straight)."""
+        accelerations not measured (the whole alert margin), flying straight."""
         accel = self.acceleration_m_s2
         turn = self.turn_rate_rad_s
-        more_turn = np.zeros(len(ids)) if turn_rate_rad_s is None else turn_rate_rad_s
         return replace(
             self,
             ids=self.ids + tuple(ids),
@@ -221,7 +218,7 @@ class Scene:
             acceleration_m_s2=(
                 None if accel is None else np.concatenate((accel, np.full(len(ids), np.inf)))
             ),
-            turn_rate_rad_s=None if turn is None else np.concatenate((turn, more_turn)),
+            turn_rate_rad_s=None if turn is None else np.concatenate((turn, np.zeros(len(ids)))),
             sources=self.sources + tuple(sources),
             numbers=self.numbers + tuple(numbers),
         )

@@ -47,12 +47,10 @@ class AvoiderConfig:
     clear_hysteresis_s: float = 2.0
     replan_velocity_tolerance_m_s: float = 1.5
     turn_continues_s: float = 5.0
-    """How long a track measured turning is taken to turn on, s (0: its straight path only). A
-    plan is kept, or the course flown held, through the binding track's manoeuvre only if it
-    also clears the track turning on at the rate it has turned since the plan took its
-    velocity (``companion.core.planning.turn_continued_enters``); a change of speed, and a turn
-    out of an escape, are checked against the tracks turning on; a track lost in an encounter
-    is held on its turn for this long from when it left the scene."""
+    """A plan is kept, or the course flown held, through the binding track's manoeuvre only if
+    it also clears the track turning on at the rate it has turned since the plan took its
+    velocity, for this long (``companion.core.planning.turn_continued_enters``); 0: the
+    track's straight path only."""
     tracks: TrackFilterSettings = EXACT
     """What the receiver assumes of the tracks' reports (``guidance.track_filter``): the
     simulator's receiver filters with it, and widens each protected radius by it."""

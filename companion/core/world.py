@@ -44,7 +44,6 @@ from companion.core.scene import Ownship, Scene, TrackSource, VehicleStatus
 from companion.core.sources import ObstacleFrame, ObstaclePoint, ObstacleScan
 from companion.core.track_rows import TrackRows
 from guidance.frames import geodetic_to_ned
-from guidance.kinematics import turned_rows_m
 from guidance.track_filter import (
     EXACT,
     ReportAccuracy,
@@ -390,18 +389,7 @@ class World:
             # Each track predicted from its estimate to t_s, all rows at once.
             vel[:k] = track_vel
             age_s = t_s - track_t
-            ahead_s = np.maximum(age_s, 0.0)
-            pos[:k] = track_pos + track_vel * ahead_s[:, None]
-            turning = exact & (rows.turn_rate_rad_s[:k] != 0.0) & (ahead_s > 0.0)
-            if turning.any():
-                # An exact track measured turning turns on between its reports (and through a
-                # drop-out, until track_timeout_s): flown straight, a 15 deg/s turn at 8 m/s is
-                # 9 m off in 3 s.
-                rate = rows.turn_rate_rad_s[:k][turning]
-                moved, vel[:k][turning] = turned_rows_m(
-                    track_vel[turning], rate, ahead_s[turning], math.inf
-                )
-                pos[:k][turning] = track_pos[turning] + moved
+            pos[:k] = track_pos + track_vel * np.maximum(age_s, 0.0)[:, None]
             filtered = ~exact
             if filtered.any():
                 widening[filtered] = widening_rows_m(

@@ -186,9 +186,8 @@ class AvoidanceSection:
             0.0,
             60.0,
             "s",
-            "How long an intruder measured turning is taken to turn on (0: its straight path "
-            "only): a plan is kept through its turn only if it clears that, and a track lost "
-            "in an encounter is held on its turn.",
+            "A plan is kept through an intruder's turn only if it also clears the intruder "
+            "turning on this long at the rate it has turned (0: its straight path only).",
         ),
     ] = _CORE.turn_continues_s
     urgent_replan_s: Annotated[
