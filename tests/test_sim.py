@@ -114,8 +114,7 @@ def test_the_simulated_autopilot_tells_the_avoider_its_mission(monkeypatch):
     # A fixed-wing's autopilot gives no mission speed: the speed taken at stands for it.
     seen.clear()
     fixed = scenario([intruder], own, duration=5.0)
-    fixed = Scenario(**{**fixed.__dict__, "limits": replace(LIM, min_speed_m_s=8.0)})
-    fly(fixed)
+    fly(replace(fixed, limits=replace(LIM, min_speed_m_s=8.0)))
     assert seen[-1].vehicle.mission_speed_m_s is None
     assert seen[-1].vehicle.mission_course is not None
 
