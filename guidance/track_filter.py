@@ -277,16 +277,32 @@ quantization over the baseline, below a turn of 1 deg/s at 3 m/s."""
 MANOEUVRE_MEMORY_S = 10.0
 """How long a measured manoeuvre is remembered, s: a track that has just turned may turn again,
 so the largest acceleration measured within this is the one the alert margin grows with."""
+NOISE_WINDOW = 5
+"""How many of a track's last changes of acceleration its noise is judged from: their median
+is the noise, which one manoeuvre's start or end (a single large change) does not move."""
+TURN_NOISE_FACTOR = 1.5
+"""A turn is measured only once the heading's change over a baseline is more than this times
+the noise in the acceleration (``NOISE_WINDOW``'s median), over the speed. With a velocity
+error of sigma per axis in every report, the change of acceleration is Rayleigh of scale
+sqrt(6) sigma over a baseline (its median 2.88 sigma), and the heading's change has a
+standard deviation of sqrt(2) sigma over the speed: 1.5 times the median is 3 of those. A turn
+flown steadily changes the acceleration by the acceleration times the turn over a baseline,
+which lets every turn up to 1 / 1.5 rad per baseline (38 deg/s over 1 s) through."""
 ONE_ROW = np.zeros(1, dtype=np.int64)
 """The row index of a single gauge."""
+_NOISE = 9
+"""The first column of a gauge's window of changes of acceleration."""
+GAUGE_COLUMNS = _NOISE + NOISE_WINDOW
 
 
 def new_gauges(k: int) -> NDArray[np.float64]:
     """K manoeuvre gauges, none yet read: rows of (reference time s, reference north and east
     velocity m/s, the acceleration held m/s^2, when it was measured s, the turn rate last
-    measured rad/s)."""
-    g = np.zeros((k, 6))
+    measured rad/s, the last measured north and east acceleration m/s^2, how many changes of
+    acceleration were measured, then the last ``NOISE_WINDOW`` of those, m/s^2)."""
+    g = np.zeros((k, GAUGE_COLUMNS))
     g[:, 0] = np.nan
+    g[:, 6:8] = np.nan
     return g
 
 
@@ -300,20 +316,34 @@ def gauge_rows(
     them is measured (0 below ``STRAIGHT_BELOW_M_S2``) and the velocity is the new reference.
     The gauge holds the largest acceleration measured within ``MANOEUVRE_MEMORY_S``, and the
     turn rate of the last measurement (the heading's change over it, > 0 clockwise seen from
-    above; 0 flying straight or slower than ``TURN_MIN_SPEED_M_S``). A first reading, or one
-    dated before the reference (a clock gone back), starts afresh."""
+    above). The turn rate is 0 flying straight, slower than ``TURN_MIN_SPEED_M_S``, before the
+    track's second measurement, and while the heading's change is within the reports' own
+    noise (``TURN_NOISE_FACTOR``): a report's velocity error would otherwise read as a turn,
+    and a track would be flown on a phantom arc. A first reading, or one dated before the
+    reference (a clock gone back), starts afresh."""
     for j in range(rows.shape[0]):
         g = gauge[rows[j]]
         vn, ve = velocity_m_s[j, 0], velocity_m_s[j, 1]
         dt = t_s - g[0]
         if not dt >= 0.0:  # first reading (NaN reference) or the clock went back
             g[0], g[1], g[2], g[3], g[4], g[5] = t_s, vn, ve, 0.0, t_s, 0.0
+            g[6], g[7], g[8] = np.nan, np.nan, 0.0
         elif dt >= MANOEUVRE_BASELINE_S:
-            a = math.sqrt((vn - g[1]) ** 2 + (ve - g[2]) ** 2) / dt
+            an, ae = (vn - g[1]) / dt, (ve - g[2]) / dt
+            a = math.sqrt(an * an + ae * ae)
             a = a if a >= STRAIGHT_BELOW_M_S2 else 0.0
-            slow = min(math.hypot(vn, ve), math.hypot(g[1], g[2])) < TURN_MIN_SPEED_M_S
-            turned = math.atan2(g[1] * ve - g[2] * vn, g[1] * vn + g[2] * ve)
-            g[5] = 0.0 if a == 0.0 or slow else turned / dt
+            noise = math.inf  # no change of acceleration measured yet: no turn either
+            if g[6] == g[6]:  # a previous measurement: the change since is one of noise's
+                n = int(g[8])
+                g[_NOISE + n % NOISE_WINDOW] = math.hypot(an - g[6], ae - g[7])
+                g[8] = n + 1
+                noise = np.median(g[_NOISE : _NOISE + min(n + 1, NOISE_WINDOW)])
+            g[6], g[7] = an, ae
+            speed = min(math.hypot(vn, ve), math.hypot(g[1], g[2]))
+            turned = math.atan2(g[1] * ve - g[2] * vn, g[1] * vn + g[2] * ve) / dt
+            slow = speed < TURN_MIN_SPEED_M_S
+            quiet = abs(turned) * speed <= TURN_NOISE_FACTOR * noise
+            g[5] = 0.0 if a == 0.0 or slow or quiet else turned
             g[0], g[1], g[2] = t_s, vn, ve
             if a >= g[3] or t_s - g[4] > MANOEUVRE_MEMORY_S:
                 g[3], g[4] = a, t_s

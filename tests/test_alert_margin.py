@@ -82,6 +82,45 @@ def test_the_gauge_reads_a_turn_rate_with_its_sense_and_forgets_it_once_straight
     assert rate_after([(5.0 + 0.1 * i, 0.0) for i in range(40)]) == 0.0
 
 
+def _turn_rates(velocities, step_s=1.0, sigma_m_s=0.0, seed=0):
+    """The turn rate a gauge reads after each of ``velocities`` (north, east), every
+    ``step_s``, each with a velocity error of ``sigma_m_s`` per axis."""
+    rng = np.random.default_rng(seed)
+    g = new_gauges(1)
+    rows = np.zeros(1, dtype=np.int64)
+    out = []
+    for i, (vn, ve) in enumerate(velocities):
+        error = rng.normal(0.0, sigma_m_s, 2) if sigma_m_s > 0 else np.zeros(2)
+        gauge_rows(g, rows, i * step_s, np.array([[vn + error[0], ve + error[1], 0.0]]))
+        out.append(float(g[0, 5]))
+    return np.array(out)
+
+
+def test_the_gauge_reads_no_turn_in_a_straight_tracks_velocity_noise():
+    # A straight 10 m/s track reported at 1 Hz with NACv 3's velocity error (0.4 m/s per axis):
+    # every heading change is noise, 3.2 deg/s of it; read as turns, nearly every reading was
+    # one (the track would be flown on an arc of up to 12 deg/s).
+    rates = _turn_rates([(10.0, 0.0)] * 600, sigma_m_s=0.4)
+    assert np.mean(rates[5:] != 0.0) < 0.05
+    # A 15 deg/s turn in the same noise is read, and with its sense.
+    w = math.radians(15.0)
+    turn = [(10.0, 0.0)] * 20 + [(10 * math.cos(w * i), 10 * math.sin(w * i)) for i in range(60)]
+    read = np.concatenate([_turn_rates(turn, sigma_m_s=0.4, seed=s)[21:] for s in range(20)])
+    assert np.mean(read > 0.0) > 0.5 and np.mean(read < 0.0) < 0.02
+    assert np.median(read[read > 0.0]) == pytest.approx(w, rel=0.25)
+
+
+def test_the_gauge_reads_an_exact_tracks_turn_at_once_but_not_before_its_second_measurement():
+    w = math.radians(5.0)
+    # Straight, then turning: read at the turn's first measurement, at its rate.
+    turn = [(10.0, 0.0)] * 10 + [(10 * math.cos(w * i), 10 * math.sin(w * i)) for i in range(5)]
+    rates = _turn_rates(turn)
+    assert rates[10] == 0.0 and rates[11] == pytest.approx(w, rel=0.02)
+    # A track first heard turning: its first measurement has no noise to judge it by.
+    rates = _turn_rates(turn[10:])
+    assert rates[1] == 0.0 and rates[2] == pytest.approx(w, rel=0.02)
+
+
 def test_the_gauge_remembers_a_manoeuvre_for_a_while():
     turn = [(10.0, 0.0)] * 5 + [(10.0 - 1.0 * 0.1 * i, 0.0) for i in range(20)]
     held = _gauge(turn + [(8.0, 0.0)] * 50)  # slowing at 1 m/s^2, then 5 s straight
@@ -160,6 +199,22 @@ def test_the_world_measures_an_exact_tracks_manoeuvre_and_turn_and_not_a_filtere
     for i in range(1, 30):
         straight.update(0.1 * i, np.array([0.5 * i, 0.0, 0.0]), np.array([5.0, 0.0, 0.0]))
     assert straight.acceleration_m_s2 == 0.0
+
+
+def test_the_world_does_not_fly_a_straight_noisy_track_on_a_phantom_arc():
+    # ADS-B taken as exact (the defaults) from a straight intruder whose reported velocity
+    # is 0.4 m/s off per axis: the scene carries no turn for it nearly always.
+    w = world(ownship_radius_m=5.0, intruder_radius_m=10.0)
+    rng = np.random.default_rng(4)
+    turning = []
+    for t in range(120):
+        w.update(fix(float(t)), float(t))
+        v = (-10.0 + rng.normal(0.0, 0.4), rng.normal(0.0, 0.4), 0.0)
+        w.update(_report(2000.0 - 10.0 * t, vel=v), float(t))
+        sc = w.scene(float(t))
+        assert sc.turn_rate_rad_s is not None
+        turning.append(sc.turn_rate_rad_s[0] != 0.0)
+    assert np.mean(turning[5:]) < 0.05
 
 
 def test_the_simulator_measures_it_the_same_way():
