@@ -47,12 +47,13 @@ avoidance:
                                 #   re-plan interval is out (0: it waits the interval)
   lost_track_growth_m_s: 1.0    # a track whose reports stop while avoided is avoided on,
                                 #   its protected radius growing this fast while unheard
-  track_position_sigma_m: 0.0    # 1-sigma horizontal error of a track as your receiver reports it
-                                #   (ADS-B NACp 10: 4.1, NACp 9: 12.3, Remote ID's 30 m class: 12.3):
-                                #   each track is then a Kalman filter of its reports, and the plan
-                                #   holds while a track stays within its uncertainty;
-                                #   0 with the velocity's: tracks taken as exact
-  track_velocity_sigma_m_s: 0.0  # 1-sigma velocity error (NACv 3: 0.4)
+  track_position_sigma_m: 4.1    # 1-sigma horizontal error of a track as your receiver reports it
+                                #   (ADS-B NACp 10: 4.1, NACp 9: 12.3, Remote ID's 30 m class: 12.3;
+                                #   ADSB_VEHICLE states none, so NACp 10 is assumed): each track is
+                                #   a Kalman filter of its reports, and the plan holds while a
+                                #   track stays within its uncertainty; 0 with the velocity's:
+                                #   tracks taken as exact (only for a simulator's traffic)
+  track_velocity_sigma_m_s: 0.4  # 1-sigma velocity error (NACv 3: 0.4)
   track_acceleration_sigma_m_s2: 3.0  # the filter's allowance for an intruder's manoeuvres
   track_acceleration_max_m_s2: 5.0    # the most an intruder accelerates: an unheard filtered
                                       #   track's radius grows by half this times its age squared

@@ -328,7 +328,7 @@ async def test_an_adsb_flood_never_makes_the_ownship_stale_and_the_threat_is_avo
     result = await fly("px4", script, relay, speedup=4.0, intruders=ENCOUNTERS["head_on"])
     check(result)
     d = result.daemon
-    assert relay.flooded > 20_000
+    assert relay.flooded > 10_000  # 3000 a wall second over a flight of 5-10 wall seconds
     actions = [x.action.value for x in result.decisions]
     # The ownship first: the flood never stops the commanding. A host so loaded that it
     # starves this process (mock, relay and daemon share it) past the state timeout (125 wall

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import os
 import socket
-from dataclasses import fields
+from dataclasses import fields, replace
 from pathlib import Path
 
 import pytest
@@ -42,7 +42,13 @@ def test_the_avoidance_section_has_one_set_of_defaults_for_every_file():
     scenario = parse_scenario(MINIMAL_SCENARIO).avoidance
     campaign = parse_campaign({}).avoidance
     assert avoidance_settings(campaign) == scenario == AvoidanceSettings()
-    assert avoidance_settings(CompanionConfig().avoidance) == scenario
+    # The one difference: the service reads real ADS-B, which states no accuracy, so it
+    # assumes NACp 10's and NACv 3's; a scenario's and a campaign's traffic is exact unless
+    # their sensor says otherwise (and their file then says what the receiver assumes).
+    assert avoidance_settings(_exact(CompanionConfig().avoidance)) == scenario
+    own = CompanionConfig().avoidance
+    assert (own.track_position_sigma_m, own.track_velocity_sigma_m_s) == (4.1, 0.4)
+    assert scenario.tracks.exact
     assert (service.separation_margin_m, service.alert_confirm_s, service.alert_horizon_s) == (
         10.0,
         0.5,
@@ -258,7 +264,12 @@ def test_a_scenario_without_an_avoidance_section_avoids_as_the_service_does():
     sc = parse_scenario(MINIMAL_SCENARIO, default_name="minimal")
     assert sc.name == "minimal" and sc.intruders[0].id == "intruder1"
     assert sc.ownship.position_m.tolist() == [0.0, 0.0, 0.0] and sc.ownship.radius_m == 5.0
-    assert sc.avoidance == avoidance_settings(CompanionConfig().avoidance)
+    assert sc.avoidance == avoidance_settings(_exact(CompanionConfig().avoidance))
+
+
+def _exact(avoidance):
+    """The service's ``avoidance:`` with its tracks taken as exact, as a scenario's are."""
+    return replace(avoidance, track_position_sigma_m=0.0, track_velocity_sigma_m_s=0.0)
 
 
 def test_a_campaign_range_given_as_one_number_is_named_as_written():

@@ -124,6 +124,29 @@ TIE_SIDES = {"right": 1, "left": -1}
 """``tie_break`` as the avoider's ``tie_side``."""
 
 
+PositionSigma = Annotated[
+    float,
+    number(
+        0.0,
+        1_000.0,
+        "m",
+        "One standard deviation of a track's reported horizontal position (ADS-B NACp 10: "
+        "4.1, NACp 9: 12.3): each track is then the Kalman filter of its reports; 0 with "
+        "the velocity's: reports taken as exact. The service assumes NACp 10's unless told; "
+        "a scenario or campaign 0 (give its sensor's here when it adds errors).",
+    ),
+]
+VelocitySigma = Annotated[
+    float,
+    number(
+        0.0,
+        100.0,
+        "m/s",
+        "One standard deviation of a track's reported velocity (NACv 3: 0.4).",
+    ),
+]
+
+
 @dataclass(frozen=True)
 class AvoidanceSection:
     """``avoidance:``, how the companion avoids: the same keys and defaults in every file."""
@@ -211,26 +234,8 @@ class AvoidanceSection:
             "it was last seen, its protected radius growing this fast while unheard.",
         ),
     ] = _CORE.lost_track_growth_m_s
-    track_position_sigma_m: Annotated[
-        float,
-        number(
-            0.0,
-            1_000.0,
-            "m",
-            "One standard deviation of a track's reported horizontal position (ADS-B NACp 10: "
-            "4.1, NACp 9: 12.3): each track is then the Kalman filter of its reports; 0 with "
-            "the velocity's: reports taken as exact.",
-        ),
-    ] = _CORE.tracks.position_sigma_m
-    track_velocity_sigma_m_s: Annotated[
-        float,
-        number(
-            0.0,
-            100.0,
-            "m/s",
-            "One standard deviation of a track's reported velocity (NACv 3: 0.4).",
-        ),
-    ] = _CORE.tracks.velocity_sigma_m_s
+    track_position_sigma_m: PositionSigma = _CORE.tracks.position_sigma_m
+    track_velocity_sigma_m_s: VelocitySigma = _CORE.tracks.velocity_sigma_m_s
     track_acceleration_sigma_m_s2: Annotated[
         float,
         number(

@@ -30,7 +30,13 @@ from companion.schema.fields import (
     text,
     whole,
 )
-from companion.schema.sections import NULL_IS_EMPTY, AvoidanceSection, limits_type
+from companion.schema.sections import (
+    NULL_IS_EMPTY,
+    AvoidanceSection,
+    PositionSigma,
+    VelocitySigma,
+    limits_type,
+)
 from guidance.limits import VehicleLimits
 
 _CORE = AvoiderConfig()
@@ -174,10 +180,24 @@ ServiceLimits = limits_type("ServiceLimits", SERVICE_LIMITS)
 # ----- avoidance: (the shared section, and the service's own keys) -------------------------
 
 
+ADSB_POSITION_SIGMA_M = 4.1
+"""What the service assumes of an ADS-B report's horizontal position unless told: NACp 10 (95 %
+within 10 m), one standard deviation per axis, m. ADSB_VEHICLE says nothing of its accuracy,
+and reports taken as exact when they are not lost separation in 3.7 % of 1000
+``small-uas-noisy`` encounters (none filtered: ``docs/evaluation.md``)."""
+ADSB_VELOCITY_SIGMA_M_S = 0.4
+"""... and of its velocity: NACv 3 (95 % within 1 m/s), m/s."""
+
+
 @dataclass(frozen=True)
 class ServiceAvoidance(AvoidanceSection):
     """``avoidance:`` of the service: the shared keys, and the radius of the obstacles its
-    proximity sensors see (scenario and campaign files have no such sensor)."""
+    proximity sensors see (scenario and campaign files have no such sensor). Its tracks are
+    real ADS-B, so unless told otherwise they are filtered as NACp 10 and NACv 3 say; a
+    scenario's or campaign's traffic is exact unless its sensor says otherwise."""
+
+    track_position_sigma_m: PositionSigma = ADSB_POSITION_SIGMA_M
+    track_velocity_sigma_m_s: VelocitySigma = ADSB_VELOCITY_SIGMA_M_S
 
     obstacle_radius_m: Annotated[
         float,
