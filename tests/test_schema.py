@@ -43,8 +43,8 @@ def test_the_avoidance_section_has_one_set_of_defaults_for_every_file():
     campaign = parse_campaign({}).avoidance
     assert avoidance_settings(campaign) == scenario == AvoidanceSettings()
     # The one difference: the service reads real ADS-B, which states no accuracy, so it
-    # assumes NACp 10's and NACv 3's; a scenario's and a campaign's traffic is exact unless
-    # their sensor says otherwise (and their file then says what the receiver assumes).
+    # assumes NACp 10's and NACv 3's; a scenario's traffic is exact, and a campaign's
+    # receiver assumes its sensor's errors (perfect here).
     assert avoidance_settings(_exact(CompanionConfig().avoidance)) == scenario
     own = CompanionConfig().avoidance
     assert (own.track_position_sigma_m, own.track_velocity_sigma_m_s) == (4.1, 0.4)

@@ -181,6 +181,24 @@ def test_the_shipped_presets_fly_their_sensors():
     assert not both.sensor.perfect and both.manoeuvres.share > 0.0
 
 
+def test_a_campaigns_receiver_assumes_its_sensors_errors_unless_its_file_says_otherwise():
+    def tracks(doc):
+        return campaign_from_dict(doc).model.avoidance.tracks
+
+    assert tracks({}).exact and tracks({"sensor": {"preset": "perfect"}}).exact
+    nacp9 = tracks({"sensor": {"preset": "nacp-9"}})
+    assert nacp9.position_sigma_m == pytest.approx(30.0 / EPU_TO_SIGMA)
+    assert nacp9.velocity_sigma_m_s == pytest.approx(3.0 / EPU_TO_SIGMA)
+    set_apart = tracks({"sensor": {"preset": "nacp-10", "velocity_error_m_s": 2.0}})
+    assert set_apart.velocity_sigma_m_s == 2.0
+    # A receiver set otherwise (here: taken as exact) is the file's to say, either key.
+    told = {"sensor": {"preset": "nacp-10"}, "avoidance": {"track_velocity_sigma_m_s": 0.0}}
+    assert tracks(told).exact
+    assert tracks({"sensor": {"preset": "nacp-8", "position_error_m": 5000}}).position_sigma_m == (
+        1000.0
+    )
+
+
 @pytest.mark.parametrize(
     ("section", "message"),
     [

@@ -28,6 +28,7 @@ from companion.evaluation.encounters import (
     EncounterModel,
     draw_encounter,
     encounter_model,
+    sensor_model,
 )
 from companion.evaluation.feasibility import Feasibility, feasibility
 from companion.evaluation.metrics import (
@@ -38,7 +39,8 @@ from companion.evaluation.metrics import (
     run_metrics,
 )
 from companion.evaluation.sensed import Sensed, SharedSensor, sensor_rng
-from companion.schema.campaign import CampaignError, parse_campaign
+from companion.schema.campaign import CampaignError, CampaignFile, parse_campaign
+from companion.schema.sections import POSITION_SIGMA_MAX_M, VELOCITY_SIGMA_MAX_M_S
 from companion.schema.yamlfile import file_label, read_yaml
 from guidance.sensing import TrackSensor
 from guidance.sim import simulate_batch
@@ -111,7 +113,7 @@ def campaign_from_dict(
 ) -> Campaign:
     """The campaign a parsed campaign document (from file ``where``) describes; a bad one
     raises CampaignError, one line naming the key, its value and what is allowed."""
-    doc = parse_campaign(data, where)
+    doc = _receiver_knows_its_sensor(parse_campaign(data, where), data)
     m, b = doc.metrics, doc.baselines
     return Campaign(
         model=encounter_model(doc, doc.name if doc.name is not None else default_name),
@@ -126,6 +128,30 @@ def campaign_from_dict(
             recovery_s=b.recovery_s,
         ),
     )
+
+
+TRACK_SIGMA_KEYS = ("track_position_sigma_m", "track_velocity_sigma_m_s")
+
+
+def _receiver_knows_its_sensor(doc: CampaignFile, data: Any) -> CampaignFile:
+    """``doc`` with its receiver assuming its sensor's errors (one standard deviation per
+    horizontal axis, m and m/s) when its ``avoidance:`` gives neither track sigma: a receiver
+    set to its traffic's accuracy, as the service's configuration asks. A campaign that
+    measures a receiver set otherwise says so in its file; a perfect sensor's tracks stay
+    exact."""
+    given = data.get("avoidance") if isinstance(data, dict) else None
+    if isinstance(given, dict) and any(k in given for k in TRACK_SIGMA_KEYS):
+        return doc
+    s = sensor_model(doc)
+    if s.position_error_m == 0.0 and s.velocity_error_m_s == 0.0:
+        return doc
+    # The keys' own upper bounds: a sensor may be set worse.
+    av = replace(
+        doc.avoidance,
+        track_position_sigma_m=min(s.position_error_m, POSITION_SIGMA_MAX_M),
+        track_velocity_sigma_m_s=min(s.velocity_error_m_s, VELOCITY_SIGMA_MAX_M_S),
+    )
+    return replace(doc, avoidance=av)
 
 
 def load_campaign(target: str) -> Campaign:

@@ -124,23 +124,27 @@ TIE_SIDES = {"right": 1, "left": -1}
 """``tie_break`` as the avoider's ``tie_side``."""
 
 
+POSITION_SIGMA_MAX_M = 1_000.0
+"""The largest ``track_position_sigma_m``, m."""
+VELOCITY_SIGMA_MAX_M_S = 100.0
+"""The largest ``track_velocity_sigma_m_s``, m/s."""
 PositionSigma = Annotated[
     float,
     number(
         0.0,
-        1_000.0,
+        POSITION_SIGMA_MAX_M,
         "m",
         "One standard deviation of a track's reported horizontal position (ADS-B NACp 10: "
         "4.1, NACp 9: 12.3): each track is then the Kalman filter of its reports; 0 with "
-        "the velocity's: reports taken as exact. The service assumes NACp 10's unless told; "
-        "a scenario or campaign 0 (give its sensor's here when it adds errors).",
+        "the velocity's: reports taken as exact. The service assumes NACp 10's unless told, "
+        "a scenario 0, a campaign its sensor's errors.",
     ),
 ]
 VelocitySigma = Annotated[
     float,
     number(
         0.0,
-        100.0,
+        VELOCITY_SIGMA_MAX_M_S,
         "m/s",
         "One standard deviation of a track's reported velocity (NACv 3: 0.4).",
     ),

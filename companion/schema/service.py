@@ -194,7 +194,8 @@ class ServiceAvoidance(AvoidanceSection):
     """``avoidance:`` of the service: the shared keys, and the radius of the obstacles its
     proximity sensors see (scenario and campaign files have no such sensor). Its tracks are
     real ADS-B, so unless told otherwise they are filtered as NACp 10 and NACv 3 say; a
-    scenario's or campaign's traffic is exact unless its sensor says otherwise."""
+    scenario's traffic is exact, and a campaign's receiver assumes its sensor's errors
+    (``companion.evaluation.campaign``)."""
 
     track_position_sigma_m: PositionSigma = ADSB_POSITION_SIGMA_M
     track_velocity_sigma_m_s: VelocitySigma = ADSB_VELOCITY_SIGMA_M_S
