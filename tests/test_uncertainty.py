@@ -13,6 +13,7 @@ import pytest
 from companion.core.avoider import AvoiderConfig, AvoiderState, step
 from companion.core.ingest import TrafficReport
 from companion.core.scene import Ownship, Scene, Track, TrackSource, VehicleStatus
+from companion.core.threats import conflicts, course_widening_m
 from companion.evaluation.campaign import load_campaign, run_chunk
 from guidance.frames import ned_to_geodetic
 from guidance.limits import VehicleLimits
@@ -126,3 +127,59 @@ def test_a_track_first_heard_near_its_closest_approach_is_planned_for_at_once():
     waited_s = plans[late].t_s - plans[late - 1].t_s
     assert waited_s < AvoiderConfig().replan_min_interval_s - 0.05  # a tick is 0.1 s
     assert clearance.min() > 0.0
+
+
+def test_a_course_handed_back_to_is_judged_with_the_widening_it_carries():
+    # Flying north away from a slow intruder ahead on the mission's leg east: on the present
+    # course the two are opening, so the scene widens the intruder for no time to its closest
+    # approach. Back on the leg it is overtaken 25 s from now, 35 m abeam, and its velocity's
+    # error carried that far (2 sigma of 0.4 m/s: 20 m) puts the pass inside its radius and
+    # the margin; judged with the present course's widening, the leg was clear.
+    tracks = TrackFilterSettings(position_sigma_m=4.1, velocity_sigma_m_s=0.4)
+    w = world(ownship_radius_m=5.0, intruder_radius_m=10.0, tracks=tracks)
+    w.update(fix(10.0, vel=(8.0, 0.0, 0.0)), 10.0)
+    lat, lon, _ = ned_to_geodetic(np.array([35.0, 150.0, 0.0]), (47.0, 8.0, 500.0))
+    w.update(
+        TrafficReport(
+            "A1", TrackSource.ADSB, float(lat), float(lon), 530.0, np.array([0.0, 2.0, 0.0]), 0.0
+        ),
+        10.0,
+    )
+    sc = w.scene(10.0)
+    leg = np.array([0.0, 8.0, 0.0])
+    assert sc.uncertainty_m is not None and sc.uncertainty_m[0] < 10.0  # no approach widening
+    assert course_widening_m(sc, leg, tracks) == pytest.approx([2.0 * 0.4 * 25.0], abs=0.5)
+    assert not conflicts(sc, leg, 10.0, 30.0)
+    assert conflicts(sc, leg, 10.0, 30.0, tracks)
+    # An exact receiver widens nothing, on any course.
+    assert course_widening_m(sc, leg, EXACT) == 0.0
+
+
+def test_a_filtered_track_put_back_into_a_scene_of_no_other_keeps_its_uncertainty():
+    # A filtered track lost while nothing else is heard: the scene it is put back into
+    # (avoider._held) has no uncertainty of its own, and the track must keep its own.
+    w = world(ownship_radius_m=5.0, intruder_radius_m=10.0, tracks=TRACKS)
+    w.update(fix(10.0, vel=(8.0, 0.0, 0.0)), 10.0)
+    empty = w.scene(10.0)
+    assert empty.count == 0 and empty.uncertainty_m is None
+    held = empty.with_rows(
+        ["A1"],
+        np.zeros((1, 3)),
+        np.zeros((1, 3)),
+        np.array([24.0]),
+        np.array([9.0]),
+        [TrackSource.ADSB],
+        [1],
+    )
+    assert held.uncertainty_m is not None and held.uncertainty_m.tolist() == [9.0]
+    # Exact tracks put back into it stay exact.
+    exact = empty.with_rows(
+        ["A1"],
+        np.zeros((1, 3)),
+        np.zeros((1, 3)),
+        np.array([15.0]),
+        np.zeros(1),
+        [TrackSource.ADSB],
+        [1],
+    )
+    assert exact.uncertainty_m is None

@@ -833,7 +833,7 @@ def _clear_to_resume(k: _Tick) -> _Fired | None:
     resume = _resume_velocity(k)
     # The scene holds the tracks lost in the encounter (``_held``): a track whose reports
     # stopped (a drop-out), flown on from where it was last seen, also holds the hand-back.
-    if conflicts(scene, resume, cfg.separation_margin_m, cfg.alert_horizon_s):
+    if conflicts(scene, resume, cfg.separation_margin_m, cfg.alert_horizon_s, cfg.tracks):
         return None
     return _Fired(Event.CLEAR_TO_RESUME, "clear of conflict: handing back")
 

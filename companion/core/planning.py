@@ -668,7 +668,7 @@ def held_through_manoeuvre(
     course = np.asarray(flown_m_s, dtype=float)
     if not bool(velocity_within_limits(course, cfg.limits)):
         return None
-    if conflicts(scene, course, cfg.separation_margin_m, cfg.alert_horizon_s):
+    if conflicts(scene, course, cfg.separation_margin_m, cfg.alert_horizon_s, cfg.tracks):
         return None
     if turn_continued_enters(scene, plan, row, course, cfg):
         return None

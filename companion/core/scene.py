@@ -200,10 +200,15 @@ class Scene:
     ) -> Scene:
         """This scene with more tracks after its own: ``ids`` at ``position_m`` (NED m, (J, 3))
         flying ``velocity_m_s`` (NED m/s), combined protected radius ``radius_m`` (m, (J,)),
-        widened by ``uncertainty_m`` (m; kept only if the scene's tracks carry one), their
-        accelerations not measured (the whole alert margin), flying straight."""
+        widened by ``uncertainty_m`` (m; the scene's own tracks, if they carry none, exact),
+        their accelerations not measured (the whole alert margin), flying straight."""
         accel = self.acceleration_m_s2
         turn = self.turn_rate_rad_s
+        # A scene of exact tracks (or of none) carries no uncertainty; tracks put back with
+        # one (a filtered track lost while nothing else was heard) must keep theirs.
+        own_uncertainty = self.uncertainty_m
+        if own_uncertainty is None and np.any(np.asarray(uncertainty_m) > 0.0):
+            own_uncertainty = np.zeros(self.count)
         return replace(
             self,
             ids=self.ids + tuple(ids),
@@ -212,8 +217,8 @@ class Scene:
             radius_m=np.concatenate((self.radius_m, radius_m)),
             uncertainty_m=(
                 None
-                if self.uncertainty_m is None
-                else np.concatenate((self.uncertainty_m, uncertainty_m))
+                if own_uncertainty is None
+                else np.concatenate((own_uncertainty, uncertainty_m))
             ),
             acceleration_m_s2=(
                 None if accel is None else np.concatenate((accel, np.full(len(ids), np.inf)))

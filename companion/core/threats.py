@@ -27,6 +27,7 @@ from guidance.cone import (
     threatened_rows,
 )
 from guidance.kernel_args import kernel_array
+from guidance.track_filter import TrackFilterSettings
 
 
 @dataclass(frozen=True)
@@ -216,10 +217,46 @@ def most_urgent(threats: list[Threat]) -> Threat | None:
     return min(threats, key=lambda t: t.cpa_time_s) if threats else None
 
 
-def conflicts(scene: Scene, own_velocity_m_s: ArrayLike, extra_m: float, horizon_s: float) -> bool:
+def conflicts(
+    scene: Scene,
+    own_velocity_m_s: ArrayLike,
+    extra_m: float,
+    horizon_s: float,
+    tracks: TrackFilterSettings | None = None,
+) -> bool:
     """Whether flying ``own_velocity_m_s`` brings any closing track inside its protected
-    radius plus ``extra_m`` within the horizon."""
-    return bool(find_threats(scene, extra_m, horizon_s, own_velocity_m_s, strictly_closing=True))
+    radius plus ``extra_m`` within the horizon; given the receiver's ``tracks`` settings, each
+    filtered track's radius as widened on that course (:func:`course_widening_m`)."""
+    extra = (
+        extra_m if tracks is None else extra_m + course_widening_m(scene, own_velocity_m_s, tracks)
+    )
+    return bool(find_threats(scene, extra, horizon_s, own_velocity_m_s, strictly_closing=True))
+
+
+def course_widening_m(
+    scene: Scene, own_velocity_m_s: ArrayLike, tracks: TrackFilterSettings
+) -> float | NDArray[np.float64]:
+    """What each filtered track's protected radius grows by, m (0 or (K,)), when the vehicle
+    flies ``own_velocity_m_s`` (NED m/s) instead of its present velocity: the scene widens a
+    filtered track for its velocity's error until its closest approach on the present
+    velocity (``guidance.track_filter.approach_widening_m``), and a course with a later closest
+    approach carries that error further. Never less than on the present velocity: a course
+    handed back to is judged at least as widely as the alert now judges the track. A course
+    back to the mission judged with an avoidance course's widening (the track opening on it,
+    so widened for no time at all) was handed back to beside a slow intruder it overtook
+    there: the alert took the vehicle again 1.6 s later (demo-multi, flown live)."""
+    if scene.uncertainty_m is None or scene.ownship is None or tracks.velocity_sigma_m_s == 0.0:
+        return 0.0
+    own = scene.own
+    course = np.asarray(own_velocity_m_s, dtype=np.float64)
+    h = tracks.approach_horizon_s
+    now, _ = closest_of_states(
+        scene.position_m, scene.velocity_m_s, own.position_m, own.velocity_m_s, h
+    )
+    then, _ = closest_of_states(scene.position_m, scene.velocity_m_s, own.position_m, course, h)
+    # A filtered track's uncertainty is > 0 (its report's floor); an exact one or an obstacle 0.
+    rate = np.where(scene.uncertainty_m > 0.0, tracks.sigmas * tracks.velocity_sigma_m_s, 0.0)
+    return rate * np.maximum(then.time_s - now.time_s, 0.0)
 
 
 def still_closing(scene: Scene, ids: tuple[str, ...]) -> bool:
