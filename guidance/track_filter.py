@@ -282,12 +282,16 @@ NOISE_WINDOW = 5
 is the noise, which one manoeuvre's start or end (a single large change) does not move."""
 TURN_NOISE_FACTOR = 1.5
 """A turn is measured only once the heading's change over a baseline is more than this times
-the noise in the acceleration (``NOISE_WINDOW``'s median), over the speed. With a velocity
-error of sigma per axis in every report, the change of acceleration is Rayleigh of scale
-sqrt(6) sigma over a baseline (its median 2.88 sigma), and the heading's change has a
-standard deviation of sqrt(2) sigma over the speed: 1.5 times the median is 3 of those. A turn
-flown steadily changes the acceleration by the acceleration times the turn over a baseline,
-which lets every turn up to 1 / 1.5 rad per baseline (38 deg/s over 1 s) through."""
+the noise in the acceleration (``NOISE_WINDOW``'s median), over the speed. The noise is the
+change of acceleration between two measurements, the earlier turned with the velocity
+meanwhile: a steady turn's acceleration turns with the velocity and changes by nothing, at any
+rate. With a velocity error of sigma per axis in every report and baselines of one length,
+that change is about Rayleigh of scale sqrt(6) sigma over a baseline (its median 2.88 sigma)
+and the heading's change has a standard deviation of sqrt(2) sigma over the speed: 1.5 times
+the median is nominally 3 of those. The median of five correlated changes scatters, so a
+straight track read a turn in 1-2 % of its measurements in the tests, not 0.3 %; and with
+fewer than three changes yet, one manoeuvre's start can hold the first turn back for two
+measurements."""
 ONE_ROW = np.zeros(1, dtype=np.int64)
 """The row index of a single gauge."""
 _NOISE = 9
@@ -332,15 +336,22 @@ def gauge_rows(
             an, ae = (vn - g[1]) / dt, (ve - g[2]) / dt
             a = math.sqrt(an * an + ae * ae)
             a = a if a >= STRAIGHT_BELOW_M_S2 else 0.0
+            # The heading's change over the baseline, rad (> 0 clockwise seen from above).
+            theta = math.atan2(g[1] * ve - g[2] * vn, g[1] * vn + g[2] * ve)
             noise = math.inf  # no change of acceleration measured yet: no turn either
             if g[6] == g[6]:  # a previous measurement: the change since is one of noise's
+                # The last acceleration turned with the velocity: a steady turn's acceleration
+                # turns with it and changes by nothing, noise changes it whichever way.
+                c, sn = math.cos(theta), math.sin(theta)
                 n = int(g[8])
-                g[_NOISE + n % NOISE_WINDOW] = math.hypot(an - g[6], ae - g[7])
+                g[_NOISE + n % NOISE_WINDOW] = math.hypot(
+                    an - (c * g[6] - sn * g[7]), ae - (sn * g[6] + c * g[7])
+                )
                 g[8] = n + 1
                 noise = np.median(g[_NOISE : _NOISE + min(n + 1, NOISE_WINDOW)])
             g[6], g[7] = an, ae
             speed = min(math.hypot(vn, ve), math.hypot(g[1], g[2]))
-            turned = math.atan2(g[1] * ve - g[2] * vn, g[1] * vn + g[2] * ve) / dt
+            turned = theta / dt
             slow = speed < TURN_MIN_SPEED_M_S
             quiet = abs(turned) * speed <= TURN_NOISE_FACTOR * noise
             g[5] = 0.0 if a == 0.0 or slow or quiet else turned

@@ -119,6 +119,14 @@ def test_the_gauge_reads_an_exact_tracks_turn_at_once_but_not_before_its_second_
     # A track first heard turning: its first measurement has no noise to judge it by.
     rates = _turn_rates(turn[10:])
     assert rates[1] == 0.0 and rates[2] == pytest.approx(w, rel=0.02)
+    # A fast steady turn is no noise: its acceleration turns with it (judged as a change of
+    # acceleration alone, 45 deg/s at 1 Hz and 20 deg/s at 0.5 Hz read as straight forever).
+    for deg, every_s in ((45.0, 1.0), (90.0, 1.0), (20.0, 2.0)):
+        w = math.radians(deg)
+        fast = [(10.0, 0.0)] * 10 + [
+            (10 * math.cos(w * i * every_s), 10 * math.sin(w * i * every_s)) for i in range(1, 10)
+        ]
+        assert _turn_rates(fast, step_s=every_s)[12:] == pytest.approx(w, rel=0.02), deg
 
 
 def test_the_gauge_remembers_a_manoeuvre_for_a_while():
