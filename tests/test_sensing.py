@@ -191,9 +191,13 @@ def test_a_campaigns_receiver_assumes_its_sensors_errors_unless_its_file_says_ot
     assert nacp9.velocity_sigma_m_s == pytest.approx(3.0 / EPU_TO_SIGMA)
     set_apart = tracks({"sensor": {"preset": "nacp-10", "velocity_error_m_s": 2.0}})
     assert set_apart.velocity_sigma_m_s == 2.0
-    # A receiver set otherwise (here: taken as exact) is the file's to say, either key.
-    told = {"sensor": {"preset": "nacp-10"}, "avoidance": {"track_velocity_sigma_m_s": 0.0}}
-    assert tracks(told).exact
+    # A receiver set otherwise is the file's to say: both keys 0, taken as exact; one key
+    # given, the other is the sensor's.
+    exact = {"track_position_sigma_m": 0, "track_velocity_sigma_m_s": 0}
+    assert tracks({"sensor": {"preset": "nacp-10"}, "avoidance": exact}).exact
+    one = tracks({"sensor": {"preset": "nacp-10"}, "avoidance": {"track_velocity_sigma_m_s": 0}})
+    assert one.velocity_sigma_m_s == 0.0
+    assert one.position_sigma_m == pytest.approx(10.0 / EPU_TO_SIGMA)
     assert tracks({"sensor": {"preset": "nacp-8", "position_error_m": 5000}}).position_sigma_m == (
         1000.0
     )

@@ -130,28 +130,24 @@ def campaign_from_dict(
     )
 
 
-TRACK_SIGMA_KEYS = ("track_position_sigma_m", "track_velocity_sigma_m_s")
-
-
 def _receiver_knows_its_sensor(doc: CampaignFile, data: Any) -> CampaignFile:
     """``doc`` with its receiver assuming its sensor's errors (one standard deviation per
-    horizontal axis, m and m/s) when its ``avoidance:`` gives neither track sigma: a receiver
-    set to its traffic's accuracy, as the service's configuration asks. A campaign that
-    measures a receiver set otherwise says so in its file; a perfect sensor's tracks stay
-    exact."""
+    horizontal axis, m and m/s) for each track sigma its ``avoidance:`` does not give: a
+    receiver set to its traffic's accuracy, as the service's configuration asks. A campaign
+    that measures a receiver set otherwise gives the keys in its file; a perfect sensor's
+    tracks stay exact."""
     given = data.get("avoidance") if isinstance(data, dict) else None
-    if isinstance(given, dict) and any(k in given for k in TRACK_SIGMA_KEYS):
-        return doc
+    given = given if isinstance(given, dict) else {}
     s = sensor_model(doc)
-    if s.position_error_m == 0.0 and s.velocity_error_m_s == 0.0:
-        return doc
     # The keys' own upper bounds: a sensor may be set worse.
-    av = replace(
-        doc.avoidance,
-        track_position_sigma_m=min(s.position_error_m, POSITION_SIGMA_MAX_M),
-        track_velocity_sigma_m_s=min(s.velocity_error_m_s, VELOCITY_SIGMA_MAX_M_S),
-    )
-    return replace(doc, avoidance=av)
+    assumed = {
+        "track_position_sigma_m": min(s.position_error_m, POSITION_SIGMA_MAX_M),
+        "track_velocity_sigma_m_s": min(s.velocity_error_m_s, VELOCITY_SIGMA_MAX_M_S),
+    }
+    missing = {k: v for k, v in assumed.items() if k not in given}
+    if not any(missing.values()):
+        return doc
+    return replace(doc, avoidance=replace(doc.avoidance, **missing))
 
 
 def load_campaign(target: str) -> Campaign:

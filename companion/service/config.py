@@ -18,7 +18,6 @@ from typing import Any
 from companion.schema.errors import problem
 from companion.schema.mapping import core_config
 from companion.schema.mapping import service_avoider_config as avoider_config
-from companion.schema.sections import AvoidanceSection
 from companion.schema.service import (
     CompanionConfig,
     ConfigError,
@@ -26,6 +25,7 @@ from companion.schema.service import (
     LoggingConfig,
     RecordingConfig,
     SafetyConfig,
+    ServiceAvoidance,
     SigningConfig,
     TrafficConfig,
     VehicleConfig,
@@ -37,13 +37,13 @@ from companion.schema.yamlfile import file_label, read_yaml
 from companion.service.signing import KeyFileError, load_signing_key
 
 __all__ = [
-    "AvoidanceSection",
     "CompanionConfig",
     "ConfigError",
     "ConnectionConfig",
     "LoggingConfig",
     "RecordingConfig",
     "SafetyConfig",
+    "ServiceAvoidance",
     "SigningConfig",
     "TrafficConfig",
     "VehicleConfig",
