@@ -256,6 +256,8 @@ def test_evaluate_cli_json_and_plots(tmp_path, capsys):
     out = json.loads(captured.out)
     assert out["encounters"] == 8 and out["seed"] == 4
     assert set(out["logics"]) == set(LOGICS)
+    # small-uas: a perfect sensor, its tracks taken as exact.
+    assert out["receiver_position_sigma_m"] == out["receiver_velocity_sigma_m_s"] == 0.0
     assert "encounters/s" in captured.err
     assert (tmp_path / "distributions.png").stat().st_size > 10_000
     assert (tmp_path / "miss_vs_geometry.png").stat().st_size > 10_000

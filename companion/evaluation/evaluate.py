@@ -386,6 +386,9 @@ def summarise(
         "protected_radius_m": campaign.model.protected_radius_m,
         "risk_ratio_volume": campaign.risk_volume,
         "sensor": campaign.model.sensor.name,
+        # What the receiver assumed of the reports (0 and 0: taken as exact).
+        "receiver_position_sigma_m": campaign.model.avoidance.tracks.position_sigma_m,
+        "receiver_velocity_sigma_m_s": campaign.model.avoidance.tracks.velocity_sigma_m_s,
         "intruders_manoeuvring": campaign.model.manoeuvres.share,
         "intruders_equipped": campaign.model.equipped_share,
         "feasible_fraction": float(feasible.mean()) if n else None,
