@@ -27,7 +27,7 @@ from guidance.cone import (
     threatened_rows,
 )
 from guidance.kernel_args import kernel_array
-from guidance.track_filter import TrackFilterSettings
+from guidance.track_filter import TrackFilterSettings, approach_widening_m
 
 
 @dataclass(frozen=True)
@@ -249,14 +249,11 @@ def course_widening_m(
         return 0.0
     own = scene.own
     course = np.asarray(own_velocity_m_s, dtype=np.float64)
-    h = tracks.approach_horizon_s
-    now, _ = closest_of_states(
-        scene.position_m, scene.velocity_m_s, own.position_m, own.velocity_m_s, h
-    )
-    then, _ = closest_of_states(scene.position_m, scene.velocity_m_s, own.position_m, course, h)
+    p, v = scene.position_m, scene.velocity_m_s
+    then = approach_widening_m(p, v, own.position_m, course, tracks)
+    now = approach_widening_m(p, v, own.position_m, own.velocity_m_s, tracks)
     # A filtered track's uncertainty is > 0 (its report's floor); an exact one or an obstacle 0.
-    rate = np.where(scene.uncertainty_m > 0.0, tracks.sigmas * tracks.velocity_sigma_m_s, 0.0)
-    return rate * np.maximum(then.time_s - now.time_s, 0.0)
+    return np.where(scene.uncertainty_m > 0.0, np.maximum(then - now, 0.0), 0.0)
 
 
 def still_closing(scene: Scene, ids: tuple[str, ...]) -> bool:
